@@ -2,8 +2,9 @@
 
 ``build_estimator(kind, *, nodes, model, sensors, x0, P0, options) -> list[NodeBlock]``: one node block per node
 (the port protocol of ``blocks/ports.py``: unit tests, a master of one's own);
-``build_group(kind, ...)`` (same arguments): the estimator as one node group (``blocks.estimators.group``), what
-the co-simulation master steps: the kind's vectorized group when its class declares ``group_class``, else the
+``build_group(kind, ...)`` (same arguments): the estimator as one node group (the protocol of
+``blocks.estimators.protocol``, implemented by ``blocks.estimators.group.NodeGroup``), what the co-simulation
+master steps: the kind's vectorized group when its class declares ``group_class``, else the
 per-node blocks behind ``BlocksGroup`` (a kind written node by node outside dcukf).
 
 Every kind is registered with its options and capabilities (:mod:`blocks.estimators.registry`); the factory
@@ -31,7 +32,10 @@ import numpy as np
 
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators.base import FilterNode
-from dcukf.blocks.estimators.group import BlocksGroup, NodeGroup, RunChunks
+from dcukf.blocks.estimators.blocks_group import BlocksGroup
+from dcukf.blocks.estimators.chunks import RunChunks
+from dcukf.blocks.estimators.group import NodeGroup
+from dcukf.blocks.estimators.protocol import NodeGroupProtocol
 # registration order is the listing order
 from dcukf.blocks.estimators.isolated import IsolatedNode
 from dcukf.blocks.estimators.state_diffusion import StateDiffusionNode
@@ -170,7 +174,7 @@ def build_estimator(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: M
                       **common, **own) for l, nb, w, ss, x, P in specs]
 
 
-CHUNK = 16384   # node-runs per part of a vectorized group (blocks.estimators.group.RunChunks): bounds the memory of a step
+CHUNK = 16384   # node-runs per part of a vectorized group (blocks.estimators.chunks.RunChunks): bounds the memory of a step
 
 
 def build_group(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mapping[str, SensorModel],
@@ -180,10 +184,10 @@ def build_group(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mappi
 
     A kind whose class declares its own ``group_class`` is built as that vectorized group over every node
     (numbers identical to its node blocks); any other kind (written node by node) as its node blocks behind
-    :class:`blocks.estimators.group.BlocksGroup`. A batch of more than ``chunk`` (default ``CHUNK``) node-runs
+    :class:`blocks.estimators.blocks_group.BlocksGroup`. A batch of more than ``chunk`` (default ``CHUNK``) node-runs
     is split over its runs into parts (``RunChunks``) when the group class allows it (``chunkable``)."""
     entry = estimator_kind(kind)
-    if "group_class" not in vars(entry.cls):
+    if not entry.vectorized:
         return BlocksGroup(build_estimator(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
                                            options=options))
     entry, common, own, specs, stale = _prepare(kind, nodes, model, sensors, x0, P0, options)
@@ -202,8 +206,8 @@ def build_group(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mappi
     return RunChunks(parts, bounds)
 
 
-__all__ = ["build_estimator", "build_group", "NodeGroup", "BlocksGroup", "estimator_options", "estimator_kind",
-           "estimator_kinds", "accepted_fusion_rules", "fusion_acceptance", "register_estimator",
+__all__ = ["build_estimator", "build_group", "NodeGroup", "NodeGroupProtocol", "BlocksGroup", "RunChunks",
+           "estimator_options", "estimator_kind", "estimator_kinds", "accepted_fusion_rules", "fusion_acceptance", "register_estimator",
            "unregister_estimator", "EstimatorKind", "ESTIMATORS", "FilterNode", "IsolatedNode",
            "StateDiffusionNode", "SubspaceNode", "InfoDiffusionNode", "HinfNode", "WACNode", "CentralizedNode",
            "hinf_constants", "prefix_check"]

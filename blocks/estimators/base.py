@@ -17,7 +17,7 @@ Timing: the prior (x0, P0) is the estimate x_{0|-1}, P_{0|-1}, so tick 0 updates
 prediction; ``predict`` must be called for every tick n >= 1, before ``update``.
 
 A kind defined outside dcukf may subclass :class:`FilterNode` and override the port methods; without a
-``group_class`` of its own it runs in the master through :class:`blocks.estimators.group.BlocksGroup`
+``group_class`` of its own it runs in the master through :class:`blocks.estimators.blocks_group.BlocksGroup`
 (node by node).
 """
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from dcukf.blocks.estimators.base import FilterNode
-from dcukf.blocks.estimators.group import NodeGroup, _SignatureGroup
+from dcukf.blocks.estimators.group import NodeGroup
+from dcukf.blocks.estimators.signatures import SignatureGroup
 from dcukf.blocks.estimators.registry import register_estimator
 
 
@@ -45,7 +46,7 @@ class CentralizedGroup(NodeGroup):
             if len(idx) == 0:
                 continue
             before = len(self._chunks)
-            self._local_update(tick, Y, _SignatureGroup(idx, self.slot[idx, i:i + 1]))
+            self._local_update(tick, Y, SignatureGroup(idx, self.slot[idx, i:i + 1]))
             parts.append(self._chunks.pop(before))
         if not parts:
             return

@@ -41,7 +41,8 @@ import numpy as np
 from dcukf.blocks import cukf
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators.base import FilterNode
-from dcukf.blocks.estimators.group import GroupInbox, Inbox, NodeGroup, Outgoing, PortInbox, field_scalars
+from dcukf.blocks.estimators.group import NodeGroup
+from dcukf.blocks.estimators.messages import GroupInbox, Inbox, Outgoing, PortInbox, field_scalars
 from dcukf.blocks.estimators.registry import register_estimator
 from dcukf.blocks.linalg import Factor, cholesky, cholesky_of_inverse, inv_from_cholesky, sym
 from dcukf.blocks.ports import Message

@@ -20,7 +20,8 @@ import numpy as np
 
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators.base import FilterNode
-from dcukf.blocks.estimators.group import GroupInbox, Inbox, NodeGroup, Outgoing, field_scalars
+from dcukf.blocks.estimators.group import NodeGroup
+from dcukf.blocks.estimators.messages import GroupInbox, Inbox, Outgoing, field_scalars
 from dcukf.blocks.estimators.registry import register_estimator
 from dcukf.blocks.linalg import Factor, cholesky_of_inverse, wsum
 from dcukf.declare import Param

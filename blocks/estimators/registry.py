@@ -16,6 +16,14 @@ its own ``params`` are passed to the class constructor as keyword arguments, val
 ``centralized`` (a single block, node 0, holding every sensor, starting from the default estimate key 0),
 ``network_sensors`` (the constructor also receives every sensor model of the network).
 
+The optional capabilities of the kind's node group (``blocks.estimators.protocol``) are flags of the entry
+too, read by the master instead of probing the group: ``supports_weights`` (combination weights recomputed
+per tick on a time-varying graph), ``supports_restart`` (a joining node restarts from its prior),
+``supports_delays`` (late messages kept and fused by the stale policy). By default a kind with a group of its
+own (``group_class``) has all three and a kind written node by node none; registration checks that the group
+class has the methods of each capability it claims (a group class that is not a ``NodeGroup`` declares
+what it lacks as False).
+
 ``build_estimator`` (``blocks.estimators``), the scenario validator (``cosim.run.resolve``), ``dcukf
 estimators`` and the options table of ``docs/scenarios.md`` all read these declarations. A kind defined
 outside dcukf registers the same way (and ``unregister_estimator`` removes it).
@@ -28,6 +36,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from dcukf.blocks.errors import BlockError
+from dcukf.blocks.estimators.protocol import CAPABILITIES, NodeGroupProtocol
 from dcukf.blocks.fusion import FUSION_TYPES, check_rule, rules_for
 from dcukf.blocks.sigma import RULES, SigmaRule
 from dcukf.declare import Param, ParamError, Registry, check_params
@@ -76,6 +85,15 @@ class EstimatorKind:
     centralized: bool = False
     network_sensors: bool = False
     fusion: str | None = None
+    supports_weights: bool = False
+    supports_restart: bool = False
+    supports_delays: bool = False
+
+    @property
+    def vectorized(self) -> bool:
+        """Whether the kind declares a node group of its own (``cls.group_class``); else its node blocks run
+        behind ``BlocksGroup``."""
+        return has_own_group(self.cls)
 
     @property
     def params(self) -> tuple[Param, ...]:
@@ -118,15 +136,42 @@ class EstimatorKind:
 ESTIMATORS: Registry[EstimatorKind] = Registry("estimator kind")
 
 
+def has_own_group(cls: type) -> bool:
+    """Whether the node-block class ``cls`` declares its own node group (``group_class`` in its own body)."""
+    return "group_class" in vars(cls)
+
+
+def _capability(kind: str, name: str, given: bool | None, cls: type) -> bool:
+    """The capability flag ``name`` of kind ``kind`` (``given``; None: whether it has a group of its own),
+    checked against what its group class implements."""
+    flag = has_own_group(cls) if given is None else bool(given)
+    if not flag:
+        return False
+    if not has_own_group(cls):
+        raise BlockError(f"estimator '{kind}': {name} = True needs a node group of its own (group_class); a kind "
+                         f"written node by node runs behind BlocksGroup, which has no such capability")
+    proto = CAPABILITIES[name]
+    missing = [m for m in vars(proto) if not m.startswith("_") and m not in vars(NodeGroupProtocol)
+               and callable(vars(proto)[m]) and not callable(getattr(cls.group_class, m, None))]
+    if missing:
+        raise BlockError(f"estimator '{kind}': its group class {cls.group_class.__name__} has no "
+                         f"{', '.join(missing)} ({proto.__name__}); register it with {name}=False")
+    return True
+
+
 def register_estimator(kind: str, *, params: Sequence[Param] = (), fuses: bool = True,
                        needs_own_sensor: bool = False, centralized: bool = False, network_sensors: bool = False,
-                       summary: str | None = None, fusion: str | None = None, replace: bool = False):
+                       summary: str | None = None, fusion: str | None = None, replace: bool = False,
+                       supports_weights: bool | None = None, supports_restart: bool | None = None,
+                       supports_delays: bool | None = None):
     """Class decorator registering a node-block class as estimator ``kind`` (sets ``cls.kind``).
 
     ``params``: the kind's own options (constructor keyword arguments); ``summary``: its one-line doc
     (default: the first line of the class docstring); ``fusion``: the fusion type ("state" / "information")
     its fusion-weight rules must apply to (default: ``cls.group_class.fusion_type``; None: no
-    ``fusion_weights`` option). See the module docstring for the capabilities.
+    ``fusion_weights`` option); ``supports_*``: the optional capabilities of its node group (None: all of
+    them for a kind with its own ``group_class``, none for a kind written node by node). See the module
+    docstring.
     """
     def deco(cls: type) -> type:
         names = [p.name for p in params]
@@ -142,7 +187,10 @@ def register_estimator(kind: str, *, params: Sequence[Param] = (), fuses: bool =
             raise BlockError(f"estimator '{kind}': fusion type {ftype!r} is not valid; valid: {', '.join(FUSION_TYPES)}")
         entry = EstimatorKind(kind=kind, cls=cls, summary=doc, own=tuple(params), fuses=fuses and not centralized,
                               needs_own_sensor=needs_own_sensor, centralized=centralized,
-                              network_sensors=network_sensors, fusion=ftype)
+                              network_sensors=network_sensors, fusion=ftype,
+                              supports_weights=_capability(kind, "supports_weights", supports_weights, cls),
+                              supports_restart=_capability(kind, "supports_restart", supports_restart, cls),
+                              supports_delays=_capability(kind, "supports_delays", supports_delays, cls))
         try:
             ESTIMATORS.add(kind, entry, replace=replace)
         except ValueError as exc:

@@ -28,7 +28,7 @@ import numpy as np
 
 from dcukf.blocks import cukf
 from dcukf.blocks.linalg import Factor, cholesky, cholesky_of_inverse, inv_from_cholesky, sym
-from dcukf.blocks.estimators.group import Inbox
+from dcukf.blocks.estimators.messages import Inbox
 
 POLICIES = ("propagate", "naive")
 

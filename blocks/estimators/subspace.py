@@ -55,7 +55,8 @@ import numpy as np
 from dcukf.blocks import cukf
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators.base import FilterNode
-from dcukf.blocks.estimators.group import Inbox, NodeGroup, Outgoing, field_scalars
+from dcukf.blocks.estimators.group import NodeGroup
+from dcukf.blocks.estimators.messages import Inbox, Outgoing, field_scalars
 from dcukf.blocks.estimators.registry import register_estimator
 from dcukf.blocks.linalg import Factor, cholesky, inv_from_cholesky, sym
 from dcukf.blocks.observability import Decomposition, decompose

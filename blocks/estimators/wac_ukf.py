@@ -13,7 +13,8 @@ import numpy as np
 
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators.base import FilterNode
-from dcukf.blocks.estimators.group import Inbox, NodeGroup, Outgoing, field_scalars
+from dcukf.blocks.estimators.group import NodeGroup
+from dcukf.blocks.estimators.messages import Inbox, Outgoing, field_scalars
 from dcukf.blocks.estimators.registry import register_estimator
 from dcukf.declare import Param
 

@@ -1,6 +1,6 @@
 """Fusion-weight rules: how a receiver weighs the messages it fuses (the estimator option ``fusion_weights``).
 
-A rule turns what arrived at every receiver of a node group (an :class:`blocks.estimators.group.Inbox`:
+A rule turns what arrived at every receiver of a node group (an :class:`blocks.estimators.messages.Inbox`:
 delivery mask (K, B, L), nominal weights, the senders' fields) into the weights w (K, B, L) of the fusion:
 column-stochastic (each receiver's weights over its K slots sum to one, per run) and compatible with the
 current graph (zero outside the *support*: the slots whose baseline weight ``inbox.weights()`` is positive,
@@ -14,7 +14,7 @@ Each rule says which fusion it applies to (``applies_to``):
 
 and which per-sender quantities it reads from the messages (``needs``, from :data:`QUANTITIES`); a group
 adds those fields to its messages unless they are there already (``info_diffusion`` sends ``Omega``) or the
-receiver computes them from a field that is (``blocks.estimators.group.DERIVED``: tr P and P^-1 from ``P``,
+receiver computes them from a field that is (``blocks.estimators.messages.DERIVED``: tr P and P^-1 from ``P``,
 tr P from ``Omega``).
 
 Rules are registered classes (:func:`register_fusion_rule`), one module each, with declared parameters

@@ -27,12 +27,13 @@ from dcukf.cosim.core.links import LinkState, MessageCounter
 
 class DelayedExchange:
     """The delayed exchange of one estimator's group over one batch: ``route`` is its ``master._Delivery``
-    (slot -> link row, link -> sender position)."""
+    (slot -> link row, link -> sender position); ``stale``: the kind's ``supports_delays`` flag (a group
+    without it gets only the messages of the current tick: horizon 0)."""
 
-    def __init__(self, group, route, links: LinkState):
+    def __init__(self, group, route, links: LinkState, stale: bool = False):
         self.group, self.route, self.links = group, route, links
-        self.horizon = int(getattr(group, "horizon", 0))
-        if hasattr(group, "limit_history"):
+        self.horizon = int(group.horizon) if stale else 0
+        if stale:
             group.limit_history(links.max_delay)
         self.W = links.max_delay + 1
         n_links, B = len(links.links), links.batch

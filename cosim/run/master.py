@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dcukf.blocks.estimators import estimator_kind
 from dcukf.blocks.ports import SampleFrame, SensorLayout
 from dcukf.cosim.core.links import MessageCounter
 from dcukf.cosim.run.assembly import RunSetup
@@ -109,13 +110,16 @@ class _Switching:
         self.present = {name: np.where(c[None, :] >= 0, pres[:, np.maximum(c, 0)], True)
                         for name, c in self.cols.items()}
         self.scenario = sc
+        caps = {spec.name: estimator_kind(spec.kind) for spec, _ in estimators}   # the kinds' capability flags
+        self.restarts = {name: c.supports_restart for name, c in caps.items()}
         for spec, g in estimators:
-            weights_ok = not g.rounds or hasattr(g, "set_current_weights")
-            if not weights_ok or (topo.presence and not hasattr(g, "restart")):
+            weights_ok = not g.rounds or caps[spec.name].supports_weights
+            if not weights_ok or (topo.presence and not caps[spec.name].supports_restart):
                 from dcukf.cosim.errors import CosimError
-                raise CosimError(f"estimator '{spec.name}' ({spec.kind}) is written node by node and cannot "
-                                 f"recompute its weights or restart a joining node on a time-varying graph "
-                                 f"(network.topology / network.membership); use a static graph with it")
+                raise CosimError(f"estimator '{spec.name}' ({spec.kind}) cannot recompute its weights or restart a "
+                                 f"joining node on a time-varying graph (network.topology / network.membership): "
+                                 f"its kind lacks supports_weights / supports_restart (a kind written node by "
+                                 f"node has neither); use a static graph with it")
 
     def links_up(self, tick: int) -> np.ndarray:
         return self.state.links_up(tick)
@@ -134,7 +138,7 @@ class _Switching:
     def join(self, name: str, group, tick: int) -> None:
         """Restart the nodes of ``group`` that join at ``tick`` from their initial estimate."""
         joining = self.topology.joining(tick)
-        if not joining or not hasattr(group, "restart"):
+        if not joining or not self.restarts[name]:
             return
         nodes = list(group.nodes)
         idx = [nodes.index(v) for v in joining if v in nodes]
@@ -220,7 +224,8 @@ def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = No
     link_state = setup.network.start(B, link_rngs)
     links = setup.network.directed_links()
     routes = {spec.name: _Delivery(g, links) for spec, g in estimators}
-    delayed = {spec.name: DelayedExchange(g, routes[spec.name], link_state)
+    delayed = {spec.name: DelayedExchange(g, routes[spec.name], link_state,
+                                          estimator_kind(spec.kind).supports_delays)
                for spec, g in estimators} if link_state.max_delay > 0 else {}
     sampling = _Sampling(setup, v, T)
     watch = _Threshold(sc, B, {spec.name: len(g.nodes) for spec, g in estimators})

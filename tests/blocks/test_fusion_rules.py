@@ -9,7 +9,7 @@ import pytest
 
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators import accepted_fusion_rules, build_estimator, build_group, estimator_kinds
-from dcukf.blocks.estimators.group import Inbox
+from dcukf.blocks.estimators.messages import Inbox
 from dcukf.blocks.fusion import (FUSION_RULES, NisWindow, ci_objective, fusion_rule, fusion_rule_names, make_rule,
                                  optimize_ci, rules_for)
 from blocks_test_networks import wac
@@ -223,7 +223,7 @@ def test_receiver_derived_quantities_equal_the_sent_ones():
     g = build_group("wac_ukf", options={"fusion_weights": "ci"}, nodes=nodes, model=model, sensors=sensors,
                     x0=x0, P0=P0)
     out = g.outgoing(0, 0)
-    from dcukf.blocks.estimators.group import GroupInbox
+    from dcukf.blocks.estimators.messages import GroupInbox
     K = g.K
     inbox = GroupInbox(g, out, np.ones((K, B, g.L), dtype=bool))
     w = g.fusion_weights_of(inbox)

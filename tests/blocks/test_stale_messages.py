@@ -195,7 +195,7 @@ def test_bad_stale_options_are_clear_errors():
 
 def test_run_chunks_give_the_same_numbers_with_delays():
     """A group split over its runs (RunChunks) handles stale messages run by run like the whole group."""
-    from dcukf.blocks.estimators.group import RunChunks
+    from dcukf.blocks.estimators.chunks import RunChunks
     model, sensors, nodes, x0, P0, ys = network()
     opts = {"mean": "information", "stale": "propagate", "horizon": 3}
     whole = build_group("info_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=opts)
