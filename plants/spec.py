@@ -24,14 +24,32 @@ class Variable:
     positive: bool = False
 
 
+@dataclass(frozen=True, eq=False)
+class ChannelFamily:
+    """Channels computed together by one vectorized function: ``h(x (..., n), params) -> (..., k)``, output j
+    being channel ``names[j]`` (e.g. every machine's electrical power from one evaluation of the network
+    equations). A filter evaluates the channels of one family for many sensors in one call."""
+
+    name: str
+    h: Callable[[np.ndarray, Mapping[str, float] | None], np.ndarray]
+    names: tuple[str, ...]
+
+
 @dataclass(frozen=True)
 class Channel:
-    """One scalar sensor output y = h(x): ``h`` maps states (..., n) to values (...,)."""
+    """One scalar sensor output y = h(x): ``h`` maps states (..., n) to values (...,).
+
+    A channel may declare how it is computed, so that a filter evaluates it for many sensors at once:
+    ``row`` (n,): it is linear in the state, y = row . x (for every parameter value); ``family``: it is
+    output ``family.names.index(name)`` of a vectorized function shared with other channels. ``h`` stays the
+    reference (and the only description of a channel that declares neither)."""
 
     name: str
     h: SensorFunction
     unit: str = ""
     description: str = ""
+    row: tuple[float, ...] | None = None
+    family: ChannelFamily | None = None
 
 
 @dataclass(frozen=True)

@@ -93,6 +93,12 @@ class HinfGroup(NodeGroup):
         net = [self._network[s] for s in self._net_names]
         self._net_p = np.array([m.p for m in net], dtype=np.int64)
         self._net_linear = np.array([m.is_linear for m in net], dtype=bool)
+        # the shared functions of the network's sensors (blocks.sensors.SharedOutputs): one call per function
+        keys = {m.shared.key: m.shared for m in net if m.is_shared}
+        self._shared_fns = list(keys.values())
+        order = {k: i for i, k in enumerate(keys)}
+        self._net_shared = np.array([order[m.shared.key] if m.is_shared else -1 for m in net], dtype=np.int64)
+        self._net_cols: dict[int, np.ndarray] = {}
         self._info_tick = -1
         self._sampled = np.zeros(len(self.layout.names), dtype=bool)
         lay = self.layout
@@ -114,7 +120,10 @@ class HinfGroup(NodeGroup):
             members = np.flatnonzero(self._net_p == p)
             self._net_pos[members] = np.arange(len(members))
             self._net_R[p] = np.stack([net[i].R for i in members])
-            self._net_C[p] = np.stack([net[i].C if net[i].is_linear else np.zeros((p, n)) for i in members])
+            self._net_C[p] = np.stack([net[i].C if net[i].is_linear else net[i].rows if net[i].rows is not None
+                                       else np.zeros((p, n)) for i in members])
+            self._net_cols[p] = np.array([net[i].columns if net[i].is_shared else (-1,) * p for i in members],
+                                         dtype=np.int64).reshape(len(members), p)
         self._pair_tables()
 
     def _pair_tables(self) -> None:
@@ -242,7 +251,7 @@ class HinfGroup(NodeGroup):
 
     def _h_pairs(self, x: np.ndarray, pr: _Pairs) -> np.ndarray:
         """h_s(x_l) for every pair: x (B, L, n) -> (B, L, Q, p); one stacked product for the linear sensors,
-        one call per nonlinear sensor."""
+        one call per shared function (``blocks.sensors.SharedOutputs``), one call per other nonlinear sensor."""
         B, L, n = x.shape
         Q, p = pr.sensor.shape[1], pr.p
         sens = pr.sensor
@@ -252,7 +261,19 @@ class HinfGroup(NodeGroup):
         if lin.any():
             C = self._net_C[p][self._net_pos[np.maximum(sens, 0)]] * lin[..., None, None]   # (L, Q, p, n)
             hx = np.matmul(C[None], x[:, :, None, :, None])[..., 0]
-        for s in np.unique(sens[valid & ~lin]):
+        fam = np.where(valid & ~lin, self._net_shared[np.maximum(sens, 0)], -1)
+        for f in np.unique(fam[fam >= 0]):
+            ll, qq = np.nonzero(fam == f)
+            fn = self._shared_fns[f]
+            F = np.reshape(np.asarray(fn(x), dtype=np.float64), (B, L, fn.k))     # every receiver, one call
+            at = self._net_pos[sens[ll, qq]]
+            cols = self._net_cols[p][at]                                        # (M, p), -1: a linear output
+            vals = F[:, ll[:, None], np.maximum(cols, 0)]                       # (B, M, p)
+            if (cols < 0).any():
+                rows = self._net_C[p][at]                                       # (M, p, n)
+                vals = np.where(cols >= 0, vals, np.einsum("mpn,bmn->bmp", rows, x[:, ll]))
+            hx[:, ll, qq] = vals
+        for s in np.unique(sens[valid & ~lin & (fam < 0)]):
             ll, qq = np.nonzero(sens == s)
             vals = self._network[self._net_names[s]].h(x[:, ll])
             hx[:, ll, qq] = np.reshape(vals, (B, len(ll), p))

@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from dcukf.plants.errors import PlantError
-from dcukf.plants.spec import Channel, PlantSpec, Variable
+from dcukf.plants.spec import Channel, ChannelFamily, PlantSpec, Variable
 
 CASE_DIR = Path(__file__).resolve().parent / "cases"
 #: built-in plant name -> case file stem
@@ -193,6 +193,8 @@ class SwingEquations:
 
 
 def _channels(case: Case, swing: SwingEquations) -> tuple[Channel, ...]:
+    """The PMU channels: angle differences and speeds linear in the state (their rows), the electrical powers
+    one family (every machine's P_e from one evaluation of ``electrical_power``)."""
     def angle(i: int):
         return lambda x, params=None: np.asarray(x)[..., 2 * i] - np.asarray(x)[..., 0]
 
@@ -202,13 +204,23 @@ def _channels(case: Case, swing: SwingEquations) -> tuple[Channel, ...]:
     def power(i: int):
         return lambda x, params=None: swing.electrical_power(x)[..., i]
 
+    def unit_row(*entries: tuple[int, float]) -> tuple[float, ...]:
+        r = np.zeros(2 * m)
+        for k, v in entries:
+            r[k] = v
+        return tuple(float(v) for v in r)
+
     m = case.m
+    powers = ChannelFamily("electrical_power", lambda x, params=None: swing.electrical_power(x),
+                           tuple(f"h_pe{i + 1}" for i in range(m)))
     out = [Channel(f"h_delta{i + 1}_1", angle(i), "rad",
-                   f"delta{i + 1} - delta1: rotor angle of machine {i + 1} ({case.names[i]}) relative to machine 1")
+                   f"delta{i + 1} - delta1: rotor angle of machine {i + 1} ({case.names[i]}) relative to machine 1",
+                   row=unit_row((2 * i, 1.0), (0, -1.0)))
            for i in range(1, m)]
-    out += [Channel(f"h_omega{i + 1}", speed(i), "rad/s", f"omega{i + 1}: speed deviation of machine {i + 1}")
+    out += [Channel(f"h_omega{i + 1}", speed(i), "rad/s", f"omega{i + 1}: speed deviation of machine {i + 1}",
+                    row=unit_row((2 * i + 1, 1.0))) for i in range(m)]
+    out += [Channel(f"h_pe{i + 1}", power(i), "", f"electrical power of machine {i + 1} [p.u.]", family=powers)
             for i in range(m)]
-    out += [Channel(f"h_pe{i + 1}", power(i), "", f"electrical power of machine {i + 1} [p.u.]") for i in range(m)]
     return tuple(out)
 
 
