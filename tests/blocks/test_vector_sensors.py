@@ -154,8 +154,8 @@ def test_a_large_pmu_network_is_a_few_signature_groups():
     assert counts[60, False] == counts[1000, False] <= 6
 
 
-def test_one_call_of_the_shared_function_per_signature_group(monkeypatch):
-    """The electrical powers of every node measuring one are computed in one call per tick."""
+def _count_power_calls(monkeypatch) -> list:
+    """From now on, the shape of every call of the swing equations' electrical power."""
     from dcukf.plants.power_grid import twin
     calls = []
     real = twin.SwingEquations.electrical_power
@@ -164,12 +164,22 @@ def test_one_call_of_the_shared_function_per_signature_group(monkeypatch):
         calls.append(np.shape(x))
         return real(self, x)
 
-    model, sensors, nodes = grid_network(300)
+    monkeypatch.setattr(twin.SwingEquations, "electrical_power", counting)
+    return calls
+
+
+def _pmu_group(kind: str, N: int, **options):
+    model, sensors, nodes = grid_network(N)
     case = load_case("ieee14")
     x0, P0 = _priors(nodes, case.x0[None], 0.01 * np.eye(10)[None])
-    g = build_group("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0)
+    return build_group(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=options), sensors
+
+
+def test_one_call_of_the_shared_function_per_signature_group(monkeypatch):
+    """The electrical powers of every node measuring one are computed in one call per tick."""
+    g, sensors = _pmu_group("isolated", 300)
     frame = {s: np.zeros((1, sm.p)) for s, sm in sensors.items() if sm.is_shared}   # every power sensor
-    monkeypatch.setattr(twin.SwingEquations, "electrical_power", counting)
+    calls = _count_power_calls(monkeypatch)
     g.update(0, frame)
     groups = g.sensing.signature_groups(np.array([sensors[s].is_shared for s in g.layout.names]))
     assert len(calls) == len(groups) <= 4
@@ -179,21 +189,10 @@ def test_one_call_of_the_shared_function_per_signature_group(monkeypatch):
 def test_hinf_evaluates_its_neighbours_power_sensors_in_one_call_per_output_dimension(monkeypatch):
     """hinf's information update evaluates every neighbour's sensor at each receiver: the electrical powers
     in one call per output dimension (1 and 2 here), not one per sensor."""
-    from dcukf.plants.power_grid import twin
-    calls = []
-    real = twin.SwingEquations.electrical_power
-
-    def counting(self, x):
-        calls.append(np.shape(x))
-        return real(self, x)
-
-    model, sensors, nodes = grid_network(300)
-    case = load_case("ieee14")
-    x0, P0 = _priors(nodes, case.x0[None], 0.01 * np.eye(10)[None])
-    g = build_group("hinf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"theta": 10.0})
+    g, sensors = _pmu_group("hinf", 300, theta=10.0)
     g.update(0, {s: np.zeros((1, sm.p)) for s, sm in sensors.items()})
     K = g.neighbour_table()[0].shape[1]
-    monkeypatch.setattr(twin.SwingEquations, "electrical_power", counting)
+    calls = _count_power_calls(monkeypatch)
     g.exchange(0, 0, np.ones((K, 1, len(g.nodes)), dtype=bool))
     assert len(calls) == 2 and all(c == (1, 300, 10) for c in calls)
 

@@ -9,10 +9,10 @@ from dcukf.cosim.campaign.engines import run_campaign
 from dcukf.cosim.config.files import list_builtin
 from dcukf.logs.diff import diff
 
-#: built-ins too large for the default suite (power grids: n = 10 and 96), run in the slow step of .ci/run
-SLOW = ("power_grid_14", "power_grid_npcc", "power_grid_14_subspace")
+#: built-ins too large for the default suite (power grids: n = 10, 20 and 96), run in the slow step of .ci/run
+SLOW = ("power_grid_14", "power_grid_39", "power_grid_npcc", "power_grid_14_subspace")
 #: short enough for the large plants, long enough to pass steady_after and every sampling period
-DURATION = {"power_grid_14": "1.2", "power_grid_npcc": "0.3"}
+DURATION = {"power_grid_14": "1.2", "power_grid_39": "1.2", "power_grid_npcc": "0.3"}
 BUILTINS = [pytest.param(name, marks=pytest.mark.slow) if name in SLOW else name for name, _ in list_builtin()]
 
 

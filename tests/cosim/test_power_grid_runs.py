@@ -1,5 +1,6 @@
-"""The power-grid built-ins run from the CLI: power_grid_14 with every estimator (shortened), power_grid_npcc
-shortened to two estimators and three ticks; the full `dcukf run power_grid_npcc --runs 1` is `slow`."""
+"""The power-grid built-ins run from the CLI: power_grid_14 and power_grid_39 with every estimator (shortened),
+power_grid_npcc shortened to two estimators and three ticks; the full `dcukf run power_grid_npcc --runs 1` is
+`slow`."""
 
 from __future__ import annotations
 
@@ -32,6 +33,26 @@ def test_power_grid_14_runs_every_estimator(tmp_path, capsys):
     assert x.shape == (21, 10) and np.all(np.isfinite(x))
     # the multi-rate groups: node 6 (electrical powers, every 5th tick) reports at ticks 0, 5, 10, ...
     assert log.get("/sensors/6", "tick").tolist() == [0, 5, 10, 15, 20]
+
+
+def test_power_grid_39_runs_every_estimator(tmp_path):
+    """The IEEE 39-bus built-in: every estimator over 21 ticks without a covariance failure (the scaled sigma
+    set, centre weight (3 - n)/3 = -17/3 at n = 20, failed at tick 0 at the power concentrators: the scenario
+    uses rule = "equal"), the concentrators at 10 frames per second."""
+    out = tmp_path / "r39"
+    assert main(["run", "power_grid_39", "--runs", "1", "--duration", "0.4", "--workers", "1", "--out",
+                 str(out)]) == 0
+    s = summary(out)
+    sc = load_scenario("power_grid_39")
+    assert list(s["estimators"]) == [e.name for e in sc.estimators] and s["ticks"] == 21
+    assert {e.kind for e in sc.estimators} == {"isolated", "state_diffusion", "subspace", "info_diffusion", "hinf",
+                                               "wac_ukf", "centralized"}
+    for name, e in s["estimators"].items():
+        assert e["diverged"] == 0, name
+    log = read(out / "logs" / "run0000.mcap")
+    x = log.get("/truth", "x")
+    assert x.shape == (21, 20) and np.all(np.isfinite(x))
+    assert log.get("/sensors/11", "tick").tolist() == [0, 5, 10, 15, 20]
 
 
 def test_power_grid_npcc_runs_shortened(tmp_path):

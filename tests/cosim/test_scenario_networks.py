@@ -310,3 +310,7 @@ def test_power_grid_builtins_use_both():
     assert npcc.sensors[11].outputs == ("h_omega45", "h_omega46", "h_omega47", "h_omega48", "h_delta48_1")
     assert [s.every for s in npcc.sensors[:3]] == [1, 2, 1]
     assert len(npcc.text.splitlines()) < 200   # a 48-machine, 12-node scenario is about a page of TOML
+    sc39 = load_scenario("power_grid_39")
+    assert sc39.n == 20 and len(sc39.nodes) == 13 and sc39.network.origin.startswith("small_world(nodes=13")
+    assert {s.name: s.outputs for s in sc39.sensors}["power_12"] == ("h_pe4", "h_pe5", "h_pe6", "h_pe7")
+    assert [s.every for s in sc39.sensors[:3]] == [1, 2, 1]

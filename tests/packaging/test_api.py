@@ -65,7 +65,8 @@ def test_load_scenario_from_name_file_and_text_with_overrides(tmp_path):
         assert (s.hash, s.runs, s.seed, s.log, float(s.duration)) == (sc.hash, 3, 5, "none", 2.0)
         assert [e.name for e in s.estimators] == SHORT["estimators"]
     assert from_file.path == path and from_text.path is None
-    with pytest.raises(ScenarioError, match="valid: power_grid_14, power_grid_14_subspace, power_grid_npcc, three_inertia_multirate"):
+    with pytest.raises(ScenarioError, match="valid: power_grid_14, power_grid_14_subspace, power_grid_39, power_grid_npcc, "
+                       "three_inertia_multirate"):
         dcukf.load_scenario("no_such_scenario")
     with pytest.raises(ScenarioError, match="runs"):
         dcukf.load_scenario("wac_multirate", runs=0)
