@@ -40,6 +40,25 @@ def pe_pairwise(case: pg.Case, x: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------------------------------------- case data
 
+
+@pytest.mark.parametrize("name", GRID_PLANTS)
+def test_channel_declarations_agree_with_their_functions(name):
+    """Angles and speeds declare their rows (y = row . x exactly), the electrical powers one family whose
+    column j is channel h_pe<j+1>: the declarations give the channels' values bit for bit."""
+    spec = get_plant(name)
+    m = MACHINES[name]
+    x = x_eq(name) + 0.2 * np.random.default_rng(1).standard_normal((4, 3, 2 * m))
+    fams = {id(c.family) for c in spec.channels if c.family is not None}
+    assert len(fams) == 1
+    for c in spec.channels:
+        ref = c.h(x, spec.default_params())
+        if c.name.startswith("h_pe"):
+            assert c.row is None and c.family.names[int(c.name[4:]) - 1] == c.name
+            np.testing.assert_array_equal(c.family.h(x, None)[..., c.family.names.index(c.name)], ref)
+        else:
+            assert c.family is None and len(c.row) == 2 * m
+            np.testing.assert_array_equal(x @ np.array(c.row), ref)
+
 def test_case_data_come_from_andes_with_the_documented_damping():
     c14 = pg.load_case("ieee14")
     assert c14.source == {"package": "andes", "version": "2.0.0", "case_file": "ieee14/ieee14.json",
