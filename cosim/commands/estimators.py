@@ -1,5 +1,6 @@
-"""``dcukf estimators``: every registered estimator kind (one-line doc, capabilities, options) and link model,
-read from their declarations (``blocks.estimators.registry``, ``cosim.core.links``).
+"""``dcukf estimators``: every registered estimator kind (one-line doc, capabilities, options), fusion-weight
+rule, process-model kind and link model, read from their declarations (``blocks.estimators.registry``,
+``blocks.fusion``, ``blocks.models.registry``, ``cosim.core.links``), plugins included.
 
 ``markdown_sections()`` renders the same declarations as the tables of ``docs/scenarios.md`` (a test checks
 the file holds exactly them; ``dcukf estimators --markdown`` prints them to paste).
@@ -13,6 +14,7 @@ from collections.abc import Sequence
 from dcukf.blocks.estimators import ESTIMATORS, EstimatorKind
 from dcukf.blocks.estimators.registry import COMMON, EXCHANGE, fusion_params
 from dcukf.blocks.fusion import FUSION_RULES
+from dcukf.blocks.models import PROCESS_MODELS
 from dcukf.cosim.core.links import LINK_MODELS, link_summary
 from dcukf.cosim.errors import CosimError
 from dcukf.declare import Param
@@ -45,6 +47,16 @@ def describe_link_models() -> str:
     for cls in LINK_MODELS:
         lines.append(f"{cls.kind}: {link_summary(cls)}")
         lines += _param_block(cls.params, "keys")
+    return "\n".join(lines)
+
+
+def describe_process_models() -> str:
+    """Every process-model kind in text: its one-line doc and its own keys."""
+    lines = ["process models ([model] kind = '<kind>' plus its keys; every kind also takes substeps, comminution, "
+             "Q, parameters):"]
+    for k in PROCESS_MODELS:
+        lines.append(f"{k.kind}: {k.summary}")
+        lines += _param_block(k.params, "keys")
     return "\n".join(lines)
 
 
@@ -97,6 +109,17 @@ def link_models_markdown() -> str:
     return "\n".join(out)
 
 
+def process_models_markdown() -> str:
+    """The process-model kinds and their own keys as a markdown table."""
+    out = [_row("kind", "what it does", "key", "type", "default", "valid", "meaning"), "|---|---|---|---|---|---|---|"]
+    for k in PROCESS_MODELS:
+        if not k.params:
+            out.append(_row(f"`{k.kind}`", k.summary, "—", "", "", "", ""))
+        for i, p in enumerate(k.params):
+            out.append(_row(f"`{k.kind}`" if i == 0 else "", k.summary if i == 0 else "", *_param_cells(p)))
+    return "\n".join(out)
+
+
 def fusion_rules_markdown() -> str:
     """The fusion-weight rules (``fusion_weights``), the fusion they apply to, and their parameters."""
     out = [_row("rule", "what it does", "fusion", "parameter", "type", "default", "valid", "meaning"),
@@ -123,7 +146,7 @@ def describe_fusion_rules() -> str:
 def markdown_sections() -> dict[str, str]:
     """Section name -> markdown of the generated sections of ``docs/scenarios.md``."""
     return {"estimators": estimators_markdown(), "fusion rules": fusion_rules_markdown(),
-            "link models": link_models_markdown()}
+            "process models": process_models_markdown(), "link models": link_models_markdown()}
 
 
 def markdown_text() -> str:
@@ -132,7 +155,8 @@ def markdown_text() -> str:
 
 
 def estimators_command(kinds: Sequence[str] = (), markdown: bool = False) -> int:
-    """Print the estimator kinds (all, or those named) and the link models; ``markdown``: the doc tables."""
+    """Print the estimator kinds (all, or those named), then the fusion rules, process models and link models;
+    ``markdown``: the doc tables."""
     if markdown:
         print(markdown_text())
         return 0
@@ -146,6 +170,8 @@ def estimators_command(kinds: Sequence[str] = (), markdown: bool = False) -> int
     if not kinds:
         print()
         print(describe_fusion_rules())
+        print()
+        print(describe_process_models())
         print()
         print(describe_link_models())
     return 0

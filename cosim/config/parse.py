@@ -5,8 +5,8 @@ node that is not in the graph, an FMU file that is missing, not an FMU, has no b
 lacks the interface asked for) raises ``ScenarioError`` naming the file and the key path. Data only: the
 values derived from code (weights, Q, a built-in linear model's matrices, python entry points) are filled
 and checked by ``dcukf.cosim.run.resolve``, which ``load_scenario`` calls; so are the estimator kinds and
-options and the link model, which their registries declare (here they are only checked to be a string and
-tables).
+options, the process-model kind and its own keys, and the link model, which their registries declare (here
+they are only checked to be a string and tables).
 """
 
 from __future__ import annotations
@@ -22,13 +22,13 @@ import numpy as np
 
 from dcukf.cosim.config.catalogue import Catalogue, builtin_catalogue, fmu_catalogue
 from dcukf.cosim.config.networks import generate_graph, read_edge_list
-from dcukf.cosim.config.schema import (COMMINUTIONS, MAX_RUNS, MODEL_KINDS, WEIGHT_RULES, EstimatorSpec, Gaussian, as_log_level,
-                                       Metrics, Model, Network, OutageSpec, Plant, Scenario, Sensor, check_ticks,
+from dcukf.cosim.config.schema import (COMMINUTIONS, MAX_RUNS, WEIGHT_RULES, EstimatorSpec, Gaussian, as_log_level,
+                                       Metrics, ModelSpec, Network, OutageSpec, Plant, Scenario, Sensor, check_ticks,
                                        default_steady_after, frozen)
 from dcukf.cosim.config.engine import ENGINE_KEYS, engine_table
 from dcukf.cosim.config.sensor_groups import GROUP_KEYS, expand_groups, group_periods
 from dcukf.cosim.config.topology import membership_tables, topology_table
-from dcukf.cosim.config.values import (Table, as_bool, as_choice, as_cov, as_float, as_int, as_list, as_matrix,
+from dcukf.cosim.config.values import (Table, as_choice, as_cov, as_float, as_int, as_list, as_matrix,
                                        as_name, as_str, as_vector, str_list, type_name)
 from dcukf.cosim.core.graph import Graph
 from dcukf.cosim.core.grid import Grid, base_period, positive_fraction, ticks_of, to_fraction
@@ -37,7 +37,8 @@ from dcukf.cosim.errors import ScenarioError, warn_scenario
 _TOP = ("name", "description", "duration", "runs", "seed", "log", "base_period", "plugins", "plant", "model",
         "initial", "estimate", "sensors", "sensor_groups", "network", "estimators", "metrics", "engine")
 _PLANT = ("builtin", "fmu", "fmi_version", "parameters", "inputs", "noise", "state", "initial_state")
-_MODEL = ("kind", "substeps", "comminution", "Q", "parameters", "A", "B", "C", "G", "discrete", "f", "h")
+#: the keys of [model] every process-model kind shares (blocks.models.registry.SHARED_KEYS; the kinds declare the rest)
+_MODEL_SHARED = ("kind", "substeps", "comminution", "Q", "parameters")
 _SENSOR = ("name", "node", "outputs", "std", "period", "offset")
 _NETWORK = ("nodes", "edges", "generate", "edge_list", "weights", "matrix", "links", "outages", "topology",
             "membership")
@@ -127,104 +128,33 @@ def _plant(t: Table, base_dir: Path) -> tuple[Plant, Catalogue]:
                     f"plant.initial_state", key=f"{init_key}[{i}]")
     plant = Plant(builtin=name, fmu=fmu_path, fmi_version=version, parameters=MappingProxyType(params),
                   inputs=MappingProxyType(inputs), noise=MappingProxyType(noise), state=tuple(state),
-                  initial_state=tuple(init), outputs=cat.outputs, model_exchange=cat.model_exchange)
+                  initial_state=tuple(init), outputs=cat.outputs, model_exchange=cat.model_exchange,
+                  continuous_states=tuple(cat.states), event_indicators=cat.event_indicators)
     return plant, cat
 
 
-def _model(t: Table, plant: Plant, cat: Catalogue, grid: Grid, base_dir: Path) -> Model:
-    kind = as_choice(t.get("kind"), t.path("kind"), MODEL_KINDS)
-    n = plant.n
-    substeps = as_int(t.get("substeps", 1), t.path("substeps"), lo=1)
-    comminution = as_choice(t.get("comminution", COMMINUTIONS[0]), t.path("comminution"), COMMINUTIONS)
+def _model_spec(top: Table, plant: Plant, cat: Catalogue, base_dir: Path) -> ModelSpec:
+    """``[model]`` as data: the keys every kind shares checked here, the kind and its own keys kept as written
+    (``cosim.run.resolve`` checks them against the process-model registry)."""
+    if not top.has("model"):
+        top.sub("model", (), required=True)    # the missing-table error
+    raw = top.get("model")
+    t = Table(raw, top.path("model"), tuple(raw) if isinstance(raw, dict) else ())
+    kind = as_str(t.get("kind"), t.path("kind"))
     mparams_t = t.get("parameters", {})
     if not isinstance(mparams_t, dict):
         raise ScenarioError(f"expected a table of name = value, got {type_name(mparams_t)}", key=t.path("parameters"))
     mparams = {cat.check(k, "parameter", f"{t.path('parameters')}.{k}"): cat.value(k, v, f"{t.path('parameters')}.{k}")
                for k, v in mparams_t.items()}
-    spec = plant.spec
-    defaults = spec.default_params() if spec is not None else cat.parameter_starts()
+    defaults = plant.spec.default_params() if plant.spec is not None else cat.parameter_starts()
     params = {**defaults, **plant.parameters, **mparams}
     params.pop("max_step", None)
-    for k in ("A", "B", "C", "G", "discrete"):
-        if t.has(k) and kind != "linear":
-            raise ScenarioError(f"'{k}' belongs to a linear model (model.kind = 'linear'), not '{kind}'", key=t.path(k))
-    for k in ("f", "h"):
-        if t.has(k) and kind != "python":
-            raise ScenarioError(f"'{k}' belongs to a python model (model.kind = 'python'), not '{kind}'", key=t.path(k))
-    A = B = None
-    C: dict[str, np.ndarray] | None = None
-    G = None
-    discrete = False
-    a_from_plant = False
-    f_ep = h_ep = None
-    if kind == "twin":
-        if spec is None:
-            raise ScenarioError("'twin' needs a built-in plant (its numpy twin); for an FMU file use "
-                                "'fmu', 'linear' or 'python'", key=t.path("kind"))
-    elif kind == "fmu":
-        if not plant.model_exchange:
-            raise ScenarioError(f"'fmu' needs the Model Exchange interface of {plant.label}, which has only "
-                                f"Co-Simulation; use 'linear' or 'python'", key=t.path("kind"))
-        if cat.event_indicators:
-            raise ScenarioError(f"{cat.label} has {cat.event_indicators} event indicator(s): its dynamics switch "
-                                f"at state events (e.g. a bounce), which the 'fmu' process model does not detect or "
-                                f"handle, so the filter would propagate wrong dynamics; use a 'python' or 'linear' "
-                                f"model", key=t.path("kind"))
-        if spec is None:
-            for i, nm in enumerate(plant.state):
-                cat.check(nm, "me_state", f"plant.state[{i}]")
-            missing = [s for s in cat.states if s not in plant.state]
-            if missing:
-                raise ScenarioError(f"the 'fmu' model propagates every continuous state of {plant.label}; "
-                                    f"plant.state lacks {missing} (continuous states: {list(cat.states)})",
-                                    key="plant.state")
-    elif kind == "python":
-        f_ep = as_str(t.get("f"), t.path("f"))
-        if t.has("h"):
-            h_ep = as_str(t.get("h"), t.path("h"))
-        elif spec is None and not plant.model_exchange:
-            raise ScenarioError(f"a python model needs h (model.h = 'module:function') because {plant.label} has "
-                                f"no Model Exchange interface to evaluate its outputs at sigma points", key="model")
-    elif kind == "linear":
-        discrete = as_bool(t.get("discrete", False), t.path("discrete"))
-        n_u = len(plant.inputs) if spec is None else len(spec.inputs)
-        if t.has("A"):
-            A = as_matrix(t.get("A"), t.path("A"), (n, n))
-            if t.has("B"):
-                B = as_matrix(t.get("B"), t.path("B"), (n, None))
-                if B.shape[1] != n_u:
-                    raise ScenarioError(f"B has {B.shape[1]} columns; it maps the {n_u} known inputs "
-                                        f"{list(plant.inputs) if spec is None else [u.name for u in spec.inputs]}",
-                                        key=t.path("B"))
-            if not t.has("C"):
-                raise ScenarioError("missing required key 'C': a table output = [row of n numbers] giving each "
-                                    "measured output as C x", key=t.key)
-            ct = t.get("C")
-            if not isinstance(ct, dict):
-                raise ScenarioError(f"expected a table output = [row], got {type_name(ct)}", key=t.path("C"))
-            C = {cat.check(k, "output", f"{t.path('C')}.{k}"): as_vector(r, f"{t.path('C')}.{k}", n)
-                 for k, r in ct.items()}
-            if t.has("G"):
-                G = as_matrix(t.get("G"), t.path("G"), (n, len(plant.noise)))
-        else:
-            for k in ("B", "C", "G"):
-                if t.has(k):
-                    raise ScenarioError(f"'{k}' is given without A; give A, B, C together, or none to take the "
-                                        f"built-in plant's matrices", key=t.path(k))
-            if spec is None:
-                raise ScenarioError(f"no matrices given (A, C) and {plant.label} is not a built-in plant; give A "
-                                    f"and C, or use another model kind", key=t.path("kind"))
-            if discrete:
-                raise ScenarioError("discrete = true needs A given explicitly", key=t.path("discrete"))
-            a_from_plant = True   # A, B, C come from the built-in twin when the scenario is resolved
-    Q = as_cov(t.get("Q"), t.path("Q"), n, definite=False) if t.has("Q") else None
-    return Model(kind=kind, substeps=substeps, Q=None if Q is None else frozen(Q),
-                 Q_source="given (model.Q)" if Q is not None else "", parameters=MappingProxyType(params),
-                 discrete=discrete, A=None if A is None else frozen(A), B=None if B is None else frozen(B),
-                 C=None if C is None else MappingProxyType({k: frozen(v) for k, v in C.items()}),
-                 G=None if G is None else frozen(G), linear_from_plant=a_from_plant, f=f_ep, h=h_ep,
-                 base_dir=base_dir, comminution=comminution)
-
+    Q = as_cov(t.get("Q"), t.path("Q"), plant.n, definite=False) if t.has("Q") else None
+    return ModelSpec(kind=kind, substeps=as_int(t.get("substeps", 1), t.path("substeps"), lo=1),
+                     comminution=as_choice(t.get("comminution", COMMINUTIONS[0]), t.path("comminution"), COMMINUTIONS),
+                     Q=None if Q is None else frozen(Q), Q_source="given (model.Q)" if Q is not None else "",
+                     parameters=MappingProxyType(params), base_dir=base_dir,
+                     values=MappingProxyType({k: v for k, v in raw.items() if k not in _MODEL_SHARED}))
 
 
 def _sensor_periods(tables: list[Table], default: Fraction | None) -> dict[str, Fraction]:
@@ -506,14 +436,7 @@ def _build(data: dict, text: str, path: Path | None, base_dir: Path, notes: list
     names: dict[str, str] = {}
     sensors = _sensors(sensor_t, periods, grid, cat, network.graph.nodes, names)
     sensors += expand_groups(group_t, periods, grid, cat, network.graph.nodes, names)
-    model = _model(top.sub("model", _MODEL, required=True), plant, cat, grid, base_dir)
-    if model.kind == "linear" and model.C is not None:
-        for s in sensors:
-            for j, o in enumerate(s.outputs):
-                if o not in model.C:
-                    key = f"{s.key}.outputs[{j}]" if s.key.startswith("sensors[") else s.key
-                    raise ScenarioError(f"the linear model has no row for output '{o}' (model.C gives "
-                                        f"{sorted(model.C)})", key=key)
+    model = _model_spec(top, plant, cat, base_dir)
     it = top.sub("initial", ("mean", "cov"), required=True)
     initial = Gaussian(frozen(as_vector(it.get("mean"), it.path("mean"), n)),
                        frozen(as_cov(it.get("cov", 0.0), it.path("cov"), n, definite=False)))

@@ -1,9 +1,9 @@
 """The scenario schema: frozen dataclasses holding a validated scenario (``docs/scenarios.md``).
 
 Data only: nothing here builds a runtime object or imports filter code. A parsed scenario leaves the few
-values that are derived from code (combination weights, the process-noise Q, a built-in linear model's
-matrices) as None; ``dcukf.cosim.run.resolve`` fills them. Estimator kinds and options and the link model
-are kept as written (kind strings and raw tables): their registries (``blocks.estimators``,
+values that are derived from code (combination weights, the process-noise Q) as None;
+``dcukf.cosim.run.resolve`` fills them. Estimator, process-model and link-model kinds and their own keys are
+kept as written (kind strings and raw tables): their registries (``blocks.estimators``, ``blocks.models``,
 ``cosim.core.links``) decide what is valid, and ``resolve`` checks them against those declarations.
 """
 
@@ -26,8 +26,6 @@ from dcukf.cosim.core.graph import Graph
 from dcukf.cosim.core.grid import Grid, positive_fraction
 from dcukf.cosim.errors import ScenarioError, warn_scenario
 
-#: the process-model kinds whose keys the parser checks (``blocks.models.registry`` builds them)
-MODEL_KINDS = ("twin", "linear", "fmu", "python")
 #: how the prediction uses the m sub-steps (blocks.models.comminution.COMMINUTIONS; the first is the default)
 COMMINUTIONS = ("per_substep", "per_period")
 LOG_LEVELS = ("full", "estimates", "none")
@@ -65,7 +63,8 @@ class Plant:
     u. ``noise``: process-noise input -> std (ordered; empty: no process noise). ``state``: the variables
     forming the true state x (n,). ``initial_state``: the variables that receive x0 before initialization (the
     state variables themselves unless the scenario names others, e.g. parameters of an FMU whose states have
-    no start value). ``outputs``: every output variable a sensor may read.
+    no start value). ``outputs``: every output variable a sensor may read. ``continuous_states``: the FMU's
+    continuous states (a built-in plant's states); ``event_indicators``: its count of state-event indicators.
     """
 
     builtin: str | None
@@ -78,6 +77,8 @@ class Plant:
     initial_state: tuple[str, ...]
     outputs: tuple[str, ...]
     model_exchange: bool
+    continuous_states: tuple[str, ...] = ()
+    event_indicators: int = 0
 
     @property
     def n(self) -> int:
@@ -106,19 +107,18 @@ class Plant:
 
 
 @dataclass(frozen=True, eq=False)
-class Model:
-    """The filter's process model.
+class ModelSpec:
+    """The filter's process model as the scenario gives it (``[model]``).
 
-    ``kind``: twin | linear | fmu | python. ``substeps``: m CUKF sub-steps per base period. ``Q`` (n, n): the
-    discrete process-noise covariance per base period (given, or derived when the scenario is resolved:
-    ``Q_source`` says how; None in a parsed, unresolved scenario). ``G`` (n, n_w): how the noise inputs enter
-    dx/dt of a linear model (optional). ``linear_from_plant``: a linear model taking A, B, C from the built-in
-    plant's twin (filled when resolved).
-    ``parameters``: the parameter values the model uses (plant defaults, plant values, model overrides).
-    linear: ``A`` (n, n) continuous (or the one-period map if ``discrete``), ``B`` (n, n_u) or None,
-    ``C`` {output: row (n,)}; python: entry points ``f`` and optionally ``h`` (``module:function``).
-    ``comminution``: how the prediction uses the sub-steps, ``per_substep`` (fresh sigma points and the
-    sub-step noise every sub-step, Appendix A) or ``per_period`` (points carried through all sub-steps, Q once).
+    ``kind``: a registered process-model kind (``blocks.models.registry``; checked, with its own keys, by
+    ``dcukf.cosim.run.resolve``). The keys every kind shares: ``substeps`` m CUKF sub-steps per base period;
+    ``comminution`` how the prediction uses them, ``per_substep`` (fresh sigma points and the sub-step noise
+    every sub-step, Appendix A) or ``per_period`` (points carried through all sub-steps, Q once); ``Q`` (n, n)
+    the discrete process-noise covariance per base period (given, or derived when the scenario is resolved:
+    ``Q_source`` says how; None in a parsed, unresolved scenario); ``parameters`` the parameter values the
+    model uses (plant defaults, plant values, model overrides). ``values``: the kind's own keys, as written in
+    a parsed scenario, validated by the kind's declaration (every declared key, defaults filled) once
+    resolved. ``base_dir``: where python entry points are looked for first.
     """
 
     kind: str
@@ -126,16 +126,14 @@ class Model:
     Q: np.ndarray | None
     Q_source: str
     parameters: Mapping[str, float]
-    discrete: bool = False
-    A: np.ndarray | None = None
-    B: np.ndarray | None = None
-    C: Mapping[str, np.ndarray] | None = None
-    G: np.ndarray | None = None
-    linear_from_plant: bool = False
-    f: str | None = None
-    h: str | None = None
+    values: Mapping[str, Any] = field(default_factory=dict)
     base_dir: Path | None = None
     comminution: str = COMMINUTIONS[0]
+
+    def get(self, key: str, default: Any = None) -> Any:
+        """The kind's own key ``key`` (e.g. a linear model's ``C``), or ``default``."""
+        v = self.values.get(key, default)
+        return default if v is None else v
 
 
 @dataclass(frozen=True, eq=False)
@@ -281,7 +279,7 @@ class Scenario:
     text: str
     hash: str
     plant: Plant
-    model: Model
+    model: ModelSpec
     initial: Gaussian
     estimates: Mapping[int, Gaussian]
     sensors: tuple[Sensor, ...]

@@ -56,12 +56,12 @@ def process_model(scenario: Scenario, fmu_path: Path) -> ProcessModel:
     from dcukf.blocks.models.registry import ModelInputs, build_process_model
     m, plant = scenario.model, scenario.plant
     f = None
-    if m.f is not None:   # a python vector field: tried once at the initial estimate
+    if m.get("f") is not None:   # a python vector field: tried once at the initial estimate
         f = model_f(m)
         _check_python_f(scenario, f, dict(m.parameters))
     inputs = ModelInputs(dt=float(scenario.delta), Q=m.Q, substeps=m.substeps, parameters=m.parameters,
-                         state_names=plant.state, input_names=tuple(plant.inputs), plant=plant.spec, A=m.A, B=m.B,
-                         discrete=m.discrete, f=f, fmu=fmu_path, name=m.f or "", comminution=m.comminution)
+                         state_names=plant.state, input_names=tuple(plant.inputs), plant=plant.spec, values=m.values,
+                         f=f, fmu=fmu_path, name=m.get("f", ""), comminution=m.comminution)
     return build_process_model(m.kind, inputs)
 
 
@@ -79,13 +79,13 @@ def _check_python_f(scenario: Scenario, f: Callable, params: Mapping[str, float]
     try:
         dx = np.asarray(f(x, u, None, params), dtype=np.float64)
     except Exception as exc:
-        raise ScenarioError(f"'{scenario.model.f}' failed when called as f(x (1, {n}), u, None, params) at the "
+        raise ScenarioError(f"'{scenario.model.get('f')}' failed when called as f(x (1, {n}), u, None, params) at the "
                             f"initial estimate: {type(exc).__name__}: {exc}", key=key) from None
     if dx.shape != (1, n):
-        raise ScenarioError(f"'{scenario.model.f}' returned shape {dx.shape} for x of shape (1, {n}); f(x, u, w, "
+        raise ScenarioError(f"'{scenario.model.get('f')}' returned shape {dx.shape} for x of shape (1, {n}); f(x, u, w, "
                             f"params) must return dx/dt with the shape of x (..., n)", key=key)
     if not np.all(np.isfinite(dx)):
-        raise ScenarioError(f"'{scenario.model.f}' returned non-finite values {dx[0].tolist()} at the initial "
+        raise ScenarioError(f"'{scenario.model.get('f')}' returned non-finite values {dx[0].tolist()} at the initial "
                             f"estimate", key=key)
 
 
@@ -103,22 +103,22 @@ def _python_h(scenario: Scenario, sensor: Sensor) -> Callable[[np.ndarray], np.n
     try:
         vals = h(x, params)
     except Exception as exc:
-        raise ScenarioError(f"'{m.h}' failed when called as h(x (1, {scenario.n}), params) at the initial "
+        raise ScenarioError(f"'{m.get('h')}' failed when called as h(x (1, {scenario.n}), params) at the initial "
                             f"estimate: {type(exc).__name__}: {exc}", key="model.h") from None
     if not isinstance(vals, Mapping):
-        raise ScenarioError(f"'{m.h}' returned {type(vals).__name__}; h(x, params) must return a mapping "
+        raise ScenarioError(f"'{m.get('h')}' returned {type(vals).__name__}; h(x, params) must return a mapping "
                             f"{{output name: array (...,)}}", key="model.h")
     missing = [o for o in outs if o not in vals]
     if missing:
-        raise ScenarioError(f"'{m.h}' gives no value for {missing} (sensor '{sensor.name}' measures "
+        raise ScenarioError(f"'{m.get('h')}' gives no value for {missing} (sensor '{sensor.name}' measures "
                             f"{list(outs)}); it returned {sorted(map(str, vals))}", key="model.h")
     try:
         y = hs(x)
     except ValueError as exc:
-        raise ScenarioError(f"'{m.h}': the values for {list(outs)} do not have the leading shape (1,) of x "
+        raise ScenarioError(f"'{m.get('h')}': the values for {list(outs)} do not have the leading shape (1,) of x "
                             f"(1, {scenario.n}): {exc}", key="model.h") from None
     if not np.all(np.isfinite(y)):
-        raise ScenarioError(f"'{m.h}' returned non-finite values {y[0].tolist()} for {list(outs)} at the initial "
+        raise ScenarioError(f"'{m.get('h')}' returned non-finite values {y[0].tolist()} for {list(outs)} at the initial "
                             f"estimate", key="model.h")
     return hs
 
@@ -135,7 +135,7 @@ def fmu_output_model(scenario: Scenario, fmu_path: Path, model: ProcessModel):
         return None
     if isinstance(model, FMUModel):
         return model
-    if m.kind != "python" or m.h is not None:
+    if m.kind != "python" or m.get("h") is not None:
         return None
     from dcukf.blocks.errors import BlockError
     try:
@@ -153,9 +153,9 @@ def sensor_model(scenario: Scenario, sensor: Sensor, fmu=None) -> SensorModel:
     ``fmu``: the ``FMUModel`` from ``fmu_output_model`` whose outputs give h when no other h applies.
     """
     m, plant = scenario.model, scenario.plant
-    if m.kind == "linear" and m.C is not None:
-        return SensorModel.linear(sensor.name, np.stack([m.C[o] for o in sensor.outputs]), sensor.R)
-    if m.kind == "python" and m.h is not None:
+    if m.get("C") is not None:    # output rows C (a linear model)
+        return SensorModel.linear(sensor.name, np.stack([m.get("C")[o] for o in sensor.outputs]), sensor.R)
+    if m.get("h") is not None:    # a python h
         return SensorModel(sensor.name, _python_h(scenario, sensor), sensor.R)
     if plant.spec is not None:
         return SensorModel.from_plant(plant.spec, sensor.outputs, sensor.R, name=sensor.name, params=m.parameters)

@@ -1,10 +1,11 @@
 """Resolving a parsed scenario: the values it derives from code, filled and checked before anything runs.
 
 ``parse_text`` / ``read_scenario`` (``dcukf.cosim.config``) validate the file as data. ``resolve`` then
-computes the combination weights (``blocks.weights``), a built-in linear model's A, B, C (the plant's twin)
-and Q (``process_noise``), imports the python entry points, and checks every estimator (kind, options,
-capabilities such as a sensor at every node) against the estimator registry (``blocks.estimators``) and the
-link model against the link-model registry (``cosim.core.links``): the declarations decide what is valid,
+checks the process model (kind and its own keys) against the process-model registry (``blocks.models``:
+a built-in linear model's A, B, C come from the plant's twin, python entry points are imported), derives Q
+(``process_noise``), computes the combination weights (``blocks.weights``), and checks every estimator
+(kind, options, capabilities such as a sensor at every node) against the estimator registry
+(``blocks.estimators``) and the link model against the link-model registry (``cosim.core.links``): the declarations decide what is valid,
 and every error names the file and the key path. ``load_scenario`` and ``parse_scenario`` are parse +
 resolve: what users call.
 """
@@ -17,17 +18,17 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-import numpy as np
 
 from dcukf.blocks.estimators import ESTIMATORS
+from dcukf.blocks.models.registry import PROCESS_MODELS, ContextError, ModelContext, check_model_values
 from dcukf.cosim.config.files import read_scenario
 from dcukf.cosim.config.parse import parse_text
-from dcukf.cosim.config.schema import Model, Scenario, frozen
+from dcukf.cosim.config.schema import ModelSpec, Scenario, frozen
 from dcukf.errors import unknown
 from dcukf.cosim.core.links import LINK_MODELS, link_model
 from dcukf.cosim.errors import ScenarioError, warn_scenario
 from dcukf.cosim.run.entry_points import import_scenario_module, resolve_entry_point
-from dcukf.cosim.run.process_noise import process_noise, twin_functions
+from dcukf.cosim.run.process_noise import process_noise
 from dcukf.cosim.run.wiring import combination_weights, switching_rule
 from dcukf.declare import ParamError, Registry, check_params
 
@@ -48,10 +49,10 @@ def resolve(scenario: Scenario) -> Scenario:
     estimators and link model against their registries; errors name the scenario file and the key."""
     try:
         import_plugins(scenario)
+        model = check_model(scenario)
         check_estimators(scenario)
         check_links(scenario)
         check_topology(scenario)
-        model = _resolve_model(scenario)
         net = scenario.network
         key = "network.matrix" if net.weight_rule == "matrix" else "network.weights"
         W = combination_weights(net.graph, net.weight_rule, net.matrix, key=key)
@@ -60,39 +61,51 @@ def resolve(scenario: Scenario) -> Scenario:
     return dataclasses.replace(scenario, model=model, network=dataclasses.replace(net, weights=frozen(W)))
 
 
-def model_f(model: Model) -> Callable:
-    """The python model's f(x (..., n), u (..., n_u) | None, w | None, params) -> (..., n)."""
-    if model.f is None:
+def model_f(model: ModelSpec) -> Callable:
+    """The model's python vector field f(x (..., n), u (..., n_u) | None, w | None, params) -> (..., n) (the
+    entry point its key ``f`` names)."""
+    if model.get("f") is None:
         raise ScenarioError(f"model kind '{model.kind}' has no python entry point f", key="model.f")
-    return resolve_entry_point(model.f, model.base_dir, "model.f")
+    return resolve_entry_point(model.get("f"), model.base_dir, "model.f")
 
 
-def model_h(model: Model) -> Callable | None:
-    """The python model's h(x (..., n), params) -> {output name: (...,)}, or None."""
-    return None if model.h is None else resolve_entry_point(model.h, model.base_dir, "model.h")
+def model_h(model: ModelSpec) -> Callable | None:
+    """The model's python h(x (..., n), params) -> {output name: (...,)} (its key ``h``), or None."""
+    h = model.get("h")
+    return None if h is None else resolve_entry_point(h, model.base_dir, "model.h")
 
 
-def _resolve_model(scenario: Scenario) -> Model:
-    model, plant = scenario.model, scenario.plant
-    if model.kind == "python":
-        model_f(model)
-        model_h(model)
-    if model.linear_from_plant:
-        spec = plant.spec
-        if "matrices" not in twin_functions(spec.name):
-            raise ScenarioError(f"no matrices given (A, C) and {plant.label} has no linear model; give A and "
-                                f"C, or use another model kind", key="model.kind")
-        A, Bu, Cm = (np.asarray(m, dtype=np.float64) for m in twin_functions(spec.name)["matrices"](model.parameters))
-        model = dataclasses.replace(model, A=frozen(A), B=frozen(Bu) if Bu.size else None,
-                                    C=MappingProxyType({nm: frozen(Cm[i]) for i, nm in enumerate(spec.channel_names)}))
-    if model.discrete and model.substeps > 1 and model.comminution == "per_substep":
-        raise ScenarioError(f"substeps = {model.substeps} with comminution = 'per_substep' needs a continuous A "
-                            f"(a discrete one-period map has no sub-step); use substeps = 1 or comminution = "
-                            f"'per_period'", key="model.comminution")
-    Q, source = process_noise(model, plant, scenario.grid)
-    if model.Q is None and not plant.noise:
-        warn_scenario(f"{plant.label} has no process-noise inputs in plant.noise, so the filter's Q is zero and "
-                      f"it will trust its model completely (overconfident if the model is not exact); give "
+def model_context(scenario: Scenario) -> ModelContext:
+    """What a process-model kind checks its keys against: the plant, the sensors, the shared model keys."""
+    plant, model = scenario.plant, scenario.model
+    measured = tuple((f"{s.key}.outputs[{j}]" if s.key.startswith("sensors[") else s.key, o)
+                     for s in scenario.sensors for j, o in enumerate(s.outputs))
+    return ModelContext(n=plant.n, state_names=plant.state, input_names=tuple(plant.inputs),
+                        noise_names=plant.noise_names, outputs=plant.outputs, sensor_outputs=measured,
+                        plant=plant.spec, label=plant.label, model_exchange=plant.model_exchange,
+                        event_indicators=plant.event_indicators, continuous_states=plant.continuous_states,
+                        parameters=model.parameters, substeps=model.substeps, comminution=model.comminution,
+                        entry_point=lambda ref, k: resolve_entry_point(ref, model.base_dir, f"model.{k}"))
+
+
+def check_model(scenario: Scenario) -> ModelSpec:
+    """The model's kind is registered and its own keys are valid for it and for the plant (the kind's
+    declaration and checks, ``blocks.models.registry``); then Q, given or derived. Returns the resolved model."""
+    model = scenario.model
+    if model.kind not in PROCESS_MODELS:
+        raise ScenarioError(unknown(model.kind, PROCESS_MODELS.kinds(), "process model kind"), key="model.kind")
+    ctx = model_context(scenario)
+    try:
+        values = check_model_values(model.kind, model.values, ctx)
+    except ContextError as exc:
+        raise ScenarioError(exc.detail, key=exc.key) from None
+    except ParamError as exc:
+        raise ScenarioError(exc.detail, key=f"model.{exc.key}" if exc.key else "model") from None
+    model = dataclasses.replace(model, values=MappingProxyType(values))
+    Q, source = process_noise(model, scenario.plant, scenario.grid, ctx)
+    if model.Q is None and not scenario.plant.noise:
+        warn_scenario(f"{scenario.plant.label} has no process-noise inputs in plant.noise, so the filter's Q is zero "
+                      f"and it will trust its model completely (overconfident if the model is not exact); give "
                       f"model.Q, or name the noise inputs in [plant.noise]", file=scenario.path or "<scenario>",
                       key="model.Q")
     return dataclasses.replace(model, Q=frozen(Q), Q_source=source)

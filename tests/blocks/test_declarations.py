@@ -107,7 +107,7 @@ def test_estimator_registration_is_checked_and_reversible():
 def test_process_model_registry_builds_the_kinds():
     assert process_model_kinds()[:4] == ("twin", "linear", "fmu", "python")
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])
-    lin = build_process_model("linear", ModelInputs(dt=0.1, Q=np.eye(2) * 1e-4, A=A, state_names=("a", "b")))
+    lin = build_process_model("linear", ModelInputs(dt=0.1, Q=np.eye(2) * 1e-4, values={"A": A}, state_names=("a", "b")))
     py = build_process_model("python", ModelInputs(dt=0.1, Q=np.eye(2) * 1e-4, state_names=("a", "b"),
                                                    f=lambda x, u, w, p: x @ A.T, substeps=50))
     x = np.array([[1.0, 0.5]])

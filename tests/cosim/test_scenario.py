@@ -165,7 +165,7 @@ def test_three_inertia_builtins():
         assert all(np.all(x.std == 0.02) for x in s.sensors)
         assert set(e.kind for e in s.estimators) == set(estimator_kinds())
         np.testing.assert_array_equal(s.metrics.invisible[:, 0], [1, 0, 1, 0, 1, 0])
-        assert s.model.kind == "linear" and s.model.C is not None
+        assert s.model.kind == "linear" and s.model.get("C") is not None
         np.testing.assert_allclose(s.model.Q, discretize(0.05, 0.02)[2], rtol=1e-14)
         assert "Gamma" in s.model.Q_source
         hinf = s.estimator("hinf")
@@ -412,10 +412,15 @@ def test_estimators(tmp_path):
           "estimators[1].options.diagnostics", "expected true or false, got string 'yes'")
 
 
-def test_process_model_kinds_match_blocks():
-    from dcukf.blocks.models import process_model_kinds
-    from dcukf.cosim.config.schema import MODEL_KINDS
-    assert process_model_kinds()[:len(MODEL_KINDS)] == MODEL_KINDS
+def test_model_shared_keys_match_blocks():
+    """The [model] keys the parser checks for every kind are the registry's shared keys (cosim.config may not
+    import blocks: one list, checked); the kinds declare the rest and none redeclares a shared key."""
+    from dcukf.blocks.models import PROCESS_MODELS, process_model_kinds
+    from dcukf.blocks.models.registry import SHARED_KEYS
+    from dcukf.cosim.config import parse
+    assert parse._MODEL_SHARED == SHARED_KEYS
+    assert process_model_kinds()[:4] == ("twin", "linear", "fmu", "python")
+    assert not [p.name for k in PROCESS_MODELS for p in k.params if p.name in SHARED_KEYS]
 
 
 def test_builtin_estimator_options_are_accepted_by_blocks():
@@ -476,7 +481,7 @@ def test_model_section(tmp_path):
     fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "linear"'), "model.kind", "has no linear model")
     fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "twin"\nA = [[0.0]]'), "model.A", "belongs to a linear model")
     fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "twin"\nQ = [1.0]'), "model.Q", "expected 2 numbers")
-    fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "python"'), "model", "missing required key 'f'")
+    fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "python"'), "model", "missing required 'python' model key 'f'")
     fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "python"\nf = "no_such_mod_xyz:f"'), "model.f",
           "cannot import module 'no_such_mod_xyz'")
     fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "python"\nf = "nocolon"'), "model.f", "package.module:function")
@@ -622,7 +627,8 @@ def test_fmu_variables_and_causality(tmp_path):
     fails(tmp_path, edit(text, "w = 0.1", "mode = 0.1"), "plant.noise.mode", "type Integer")
     fails(tmp_path, edit(text, 'state = ["x", "v"]', 'state = ["x", "loc"]'), "plant.state[1]",
           "not a continuous state")
-    fails(tmp_path, edit(text, 'state = ["x", "v"]', 'state = ["x"]'), "plant.state", "lacks ['v']")
+    fails(tmp_path, edit(edit(text, 'state = ["x", "v"]', 'state = ["x"]'), "mean = [1.0, 0.0]", "mean = [1.0]"),
+          "plant.state", "lacks ['v']")
     fails(tmp_path, edit(text, 'state = ["x", "v"]', 'state = ["x", "vv"]'), "plant.state[1]",
           "unknown FMU variable 'vv'")
     fails(tmp_path, edit(text, 'state = ["x", "v"]', 'state = ["x", "y"]\ninitial_state = ["x", "v"]'),

@@ -129,7 +129,8 @@ def test_fmu_with_event_indicators_is_refused_as_the_fmu_model(tmp_path):
     p = write(tmp_path, edit(FMU_SCENARIO.format(fmu="ev.fmu"), 'kind = "fmu"', 'kind = "fmu"\nQ = 1e-4'))
     with pytest.raises(ScenarioError) as e:
         load_scenario(p)
-    assert str(e.value).startswith(f"{p}: model.kind: FMU ev.fmu has 1 event indicator(s): its dynamics switch at "
+    assert str(e.value).startswith(f"{p}: model.kind: FMU '{tmp_path / 'ev.fmu'}' has 1 event indicator(s): its "
+                                   f"dynamics switch at "
                                    f"state events"), str(e.value)
 
 
