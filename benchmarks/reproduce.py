@@ -23,7 +23,7 @@ from pathlib import Path
 # keep this folder off the import path (benchmarks/cosim.py would shadow the cosim package)
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 
-from dcukf.cosim.commands.reproduce import B2_SCENARIO, FULL, QUICK, reproduce  # noqa: E402
+from dcukf.studies.reproduce import B2_SCENARIO, FULL, QUICK, reproduce  # noqa: E402
 
 TARGET_S = 60.0
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from dcukf.blocks.errors import BlockError
-from dcukf.cosim.commands.cli import main
+from dcukf.commands.cli import main
 from dcukf.cosim.errors import CosimError, ScenarioError
 from dcukf.errors import DcukfError, did_you_mean, unknown
 from dcukf.logs.errors import CorruptLogError, LogError

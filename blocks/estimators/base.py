@@ -24,6 +24,7 @@ A kind defined outside dcukf may subclass :class:`FilterNode` and override the p
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,6 +35,9 @@ from dcukf.blocks.models.base import ProcessModel
 from dcukf.blocks.ports import Delivery, Estimate, Failure, Message, NodeBlock, NodeConfig
 from dcukf.blocks.sensors import SensorModel
 from dcukf.blocks.sigma import SigmaRule
+
+if TYPE_CHECKING:
+    from dcukf.blocks.estimators.assumptions import NominalBounds
 
 
 class FilterNode(NodeBlock):
@@ -47,6 +51,13 @@ class FilterNode(NodeBlock):
 
     kind = ""      # set by blocks.estimators.registry.register_estimator
     group_class: type[NodeGroup] = NodeGroup
+
+    @classmethod
+    def assumption_report(cls, bounds: "NominalBounds", options: Mapping[str, object]) -> str | None:
+        """The kind's own theoretical assumptions checked on the nominal ``bounds``
+        (``blocks.estimators.assumptions``) for an estimator with ``options``, in words; None (the default):
+        the kind states none beyond the collective detectability every estimator relies on."""
+        return None
 
     def __init__(self, *, node: int, neighbours: Sequence[int], weights: Mapping[int, float],
                  sensors: Mapping[str, SensorModel], model: ProcessModel, rule: SigmaRule,

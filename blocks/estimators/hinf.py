@@ -305,6 +305,29 @@ class HinfNode(FilterNode):
     def theta(self) -> float:
         return self._g.theta
 
+    @classmethod
+    def assumption_report(cls, bounds, options) -> str | None:
+        """Assumption 2: its constants from the nominal ``bounds``, then the finite-prefix margin of the
+        recorded ``M`` over the first N ticks of run 0."""
+        theta = float(options.get("theta", math.inf))
+        if not bounds.beta > 0:
+            return (f"theta = {theta:g}: Assumption 2 cannot hold: the full-space Gramian floor is {bounds.beta:.3g} "
+                    f"(V != {{0}}: the H-infinity construction is not covered on the full state, Remark 2 of the "
+                    f"paper)")
+        try:
+            k = hinf_constants(theta=theta, P0_inv_max=bounds.P0_inv_max, q_low=bounds.q_low, q_high=bounds.q_high,
+                               f_check=bounds.f_check, h_bar=bounds.h_bar, r_low=bounds.r_low, d_bar=bounds.d_bar,
+                               N=bounds.window, beta=bounds.beta)
+        except BlockError as exc:
+            return f"theta = {theta:g}: constants not available: {exc}"
+        try:
+            m = prefix_check(bounds.prefix("M"), theta, k.p0)
+        except BlockError as exc:
+            return f"theta = {theta:g}, p0 = {k.p0:.3g}: {exc}"
+        return (f"theta = {theta:g}, p_H = {k.p_H:.3g}, alpha_H = {k.alpha_H:.3g}, p0 = {k.p0:.3g}; finite-prefix "
+                f"margin min lambda(M) - p0 = {m.margin:.3g} ({'feasible' if m.feasible else 'NOT feasible'}; "
+                f"worst at node {m.worst[0]}, tick {m.worst[1]})")
+
 
 # --------------------------------------------------------------------------------------- Assumption 2
 @dataclass(frozen=True)

@@ -12,8 +12,9 @@ Two registries, each metric one decorated function with a name and a one-line do
   one-pass form (``Fold``, registered with ``summary_fold``): the campaign then folds each batch of records
   into it as they arrive instead of reading every record again at the end (``cosim.campaign.summary``).
 
-The numerical definitions are the pure functions of :mod:`cosim.campaign.metrics`; this module only says
-which of them make up a record and a summary.
+The numerical definitions are the pure functions of :mod:`cosim.campaign.accuracy`, ``observability``,
+``consistency``, ``communication`` and ``uncertainty``; this module only says which of them make up a record
+and a summary.
 """
 
 from __future__ import annotations
@@ -26,7 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from dcukf.cosim.campaign import metrics
+from dcukf.cosim.campaign import accuracy
+from dcukf.cosim.campaign import consistency
+from dcukf.cosim.campaign import observability
+from dcukf import quotient
 from dcukf.cosim.config.schema import Scenario
 from dcukf.declare import Registry
 
@@ -96,7 +100,7 @@ class BatchContext:
         self.scenario = scenario
         self.result = result
         self.gramian_window = gramian_window
-        self.Pi = metrics.projector(scenario.metrics.invisible, n=scenario.n)
+        self.Pi = quotient.projector(scenario.metrics.invisible, n=scenario.n)
         w, vecs = np.linalg.eigh(self.Pi)
         self.U = vecs[:, w > 0.5]
 
@@ -123,7 +127,7 @@ class EstimatorBatch:
 
     @cached_property
     def err(self) -> np.ndarray:
-        e = metrics.project_errors(self.store["x"] - self.ctx.result.x_true[:, :, None, :], self.ctx.Pi)
+        e = accuracy.project_errors(self.store["x"] - self.ctx.result.x_true[:, :, None, :], self.ctx.Pi)
         if self.present is not None:   # an absent node's error counts nowhere (zero, and left out of the RMSE)
             e = np.where(self.present[None, :, :, None], e, 0.0)
         return e
@@ -135,13 +139,13 @@ class EstimatorBatch:
     @cached_property
     def diverged(self) -> np.ndarray:
         m = self.scenario.metrics
-        return metrics.divergence(self.err, after=m.steady_after, threshold=m.diverge_threshold) | self.flagged
+        return accuracy.divergence(self.err, after=m.steady_after, threshold=m.diverge_threshold) | self.flagged
 
     @cached_property
     def rmse(self) -> np.ndarray:
         if self.present is not None:
-            return metrics.member_rmse(self.err, self.present)
-        return metrics.network_rmse(self.err)
+            return accuracy.member_rmse(self.err, self.present)
+        return accuracy.network_rmse(self.err)
 
     @cached_property
     def usable(self) -> np.ndarray:
@@ -191,7 +195,7 @@ def _max_proj_eig(b: EstimatorBatch) -> np.ndarray:
     lam = np.full(b.rmse.shape, np.nan)
     ok = b.usable
     if ok.size:
-        lam[ok] = metrics.max_projected_eigenvalue(b.store["P"][ok], b.ctx.Pi)
+        lam[ok] = accuracy.max_projected_eigenvalue(b.store["P"][ok], b.ctx.Pi)
     return lam
 
 
@@ -204,11 +208,11 @@ def _nees(b: EstimatorBatch) -> np.ndarray:
         # NEES on the quotient: coordinates U^T e with covariance U^T P U (U spans the range of Pi)
         eq, Pq = b.err[ok] @ U, np.swapaxes(U, 0, 1) @ b.store["P"][ok] @ U
         try:
-            nees[ok] = metrics.nees(eq, Pq).mean(axis=-1)
+            nees[ok] = consistency.nees(eq, Pq).mean(axis=-1)
         except ValueError:  # some run lost definiteness without a flag: go run by run
             for i, k in enumerate(ok):
                 try:
-                    nees[k] = metrics.nees(eq[i], Pq[i]).mean(axis=-1)
+                    nees[k] = consistency.nees(eq[i], Pq[i]).mean(axis=-1)
                 except ValueError:
                     pass
     return nees
@@ -239,9 +243,9 @@ def gramian_floors(scenario: Scenario, st: dict, Pi: np.ndarray, N: int) -> np.n
     ok = np.isfinite(F).all(axis=(1, 2, 3, 4)) & ~st["diverged"].any(axis=(1, 2))
     out = np.full((F.shape[0], F.shape[2]), np.nan)
     if ok.any():
-        Jcol = np.moveaxis(metrics.collective_information(J[ok], nbr), 2, 1)
-        G = metrics.windowed_gramian(np.moveaxis(F[ok], 2, 1), Jcol, N)
-        out[ok] = metrics.gramian_floor(G, Pi, N)
+        Jcol = np.moveaxis(observability.collective_information(J[ok], nbr), 2, 1)
+        G = observability.windowed_gramian(np.moveaxis(F[ok], 2, 1), Jcol, N)
+        out[ok] = observability.gramian_floor(G, Pi, N)
     return out
 
 

@@ -5,6 +5,7 @@ reports (plant failures, events)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -79,3 +80,17 @@ class _Having(Sequence[RunRecord]):
 
     def __getitem__(self, i):
         return list(self)[i]
+
+
+def strict_json(value: Any) -> Any:
+    """``value`` with every non-finite float (NaN, ±inf) replaced by None, numpy scalars and arrays made
+    plain, so that ``json.dumps(..., allow_nan=False)`` writes strict JSON (NaN is not JSON)."""
+    if isinstance(value, dict):
+        return {str(k): strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):   # numpy scalar or array
+        return strict_json(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

@@ -169,7 +169,7 @@ def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None =
             address = own_broker.address
         ref = scenario_ref(scenario)
         for group in groups:
-            cmd = [python, "-m", "dcukf.cosim.commands.cli", "helics", "federate", ref,
+            cmd = [python, "-m", "dcukf.commands.cli", "helics", "federate", ref,
                    "--nodes", ",".join(map(str, group)), "--broker", address, "--timeout", f"{timeout:g}",
                    *override_args(overrides), *extra_args]
             children.start(federate_name(group), group, cmd)

@@ -177,7 +177,9 @@ def sensor_model(scenario: Scenario, sensor: Sensor, fmu=None) -> SensorModel:
 class EstimatorSetup:
     """One estimator of the scenario: ``build(B)`` makes its node group (``blocks.estimators.group``: every
     node of the estimator, vectorized) for a batch of B runs; ``build_blocks(B)`` its node blocks, one per
-    node, stepped through their ports (the HELICS engine's filter federates)."""
+    node, stepped through their ports (the HELICS engine's filter federates, ``dcukf check``'s probes). Both
+    start from the scenario's initial estimates, or from ``x0`` {node: (B, n)} and ``P0`` {node: (B, n, n)}
+    when given (with the key 0 for a centralized estimator)."""
 
     name: str
     kind: str
@@ -340,8 +342,9 @@ def assemble(scenario: Scenario) -> RunSetup:
     configs = node_configs_for(scenario)
 
     for spec in scenario.estimators:
-        def build(batch: int, spec=spec, factory=build_group):
-            x0, P0 = scenario.initial_estimates(batch)
+        def build(batch: int, x0=None, P0=None, spec=spec, factory=build_group):
+            if x0 is None or P0 is None:
+                x0, P0 = scenario.initial_estimates(batch)
             return factory(spec.kind, nodes=configs, model=model, sensors=sensors, x0=x0, P0=P0,
                            options=dict(spec.options))
         setup.estimators.append(EstimatorSetup(spec.name, spec.kind, build,

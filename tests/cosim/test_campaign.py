@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dcukf.cosim.campaign.engines import RunRecord, run_campaign
-from dcukf.cosim.commands.cli import main
+from dcukf.commands.cli import main
 from dcukf.cosim.errors import CosimError
 
 SHORT = {"runs": 4, "duration": "2", "estimators": ["isolated", "info_diffusion_im", "wac_ukf"]}
@@ -104,7 +104,7 @@ def test_realized_gramian_floor_matches_nominal_on_linear_plant():
     """On the linear three_inertia plant the realized F, J of a run equal the nominal pair, so the realized
     floor (eq. gramian, from the run's diagnostics) equals `dcukf check`'s; `subspace`, whose F, J live in
     reduced per-node coordinates, is left out instead of breaking the campaign."""
-    from dcukf.cosim.commands.check import check_scenario
+    from dcukf.studies.detectability import check_scenario
 
     res = run_campaign("three_inertia_multirate", workers=1, log_level="none", gramian_window=8,
                        overrides={"runs": 2, "duration": "2", "estimators": ["subspace", "info_diffusion_im"]})

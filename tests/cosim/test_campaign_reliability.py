@@ -29,11 +29,11 @@ from dcukf.cosim.campaign.outcomes import Outcomes
 from dcukf.cosim.campaign.records import record_path
 from dcukf.cosim.campaign.processes import run_on_processes, sequence_batches
 from dcukf.cosim.campaign.reductions import summarize
-from dcukf.cosim.commands.cli import main
+from dcukf.commands.cli import main
 from dcukf.cosim.errors import CosimError, ScenarioError
 from dcukf.cosim.run.resolve import load_scenario
 
-DCUKF = [sys.executable, "-m", "dcukf.cosim.commands.cli"]
+DCUKF = [sys.executable, "-m", "dcukf.commands.cli"]
 CRASH_WORKER = Path(__file__).parent / "crash_worker"
 needs_proc = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc to list processes")
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dcukf.cosim.commands.check import check_scenario
-from dcukf.cosim.commands.cli import main
+from dcukf.studies.detectability import check_scenario
+from dcukf.commands.cli import main
 from dcukf.cosim.run.resolve import load_scenario
 
 
@@ -21,9 +21,11 @@ def test_three_inertia_figures():
     assert all(rep.floor[n] > 1.0 for n in rep.nodes)
     assert all(abs(rep.floor_full[n]) < 1e-8 for n in rep.nodes)
     assert min(rep.floor, key=rep.floor.get) == 4
-    assert "cannot hold" in rep.hinf["hinf"]
+    kind, text = rep.assumptions["hinf"]     # the kind's own assumptions (hinf: Assumption 2), asked of every kind
+    assert kind == "hinf" and "cannot hold" in text
+    assert set(rep.assumptions) == {"hinf"}  # the other kinds state none
     # the paper is cited by its numbering (Remark 2 = rem:hinfquot), never by a LaTeX label
-    assert "Remark 2 of the paper" in rep.hinf["hinf"] and "hinfquot" not in rep.format()
+    assert "Remark 2 of the paper" in text and "hinfquot" not in rep.format()
 
 
 def test_single_rate_floor_exceeds_multirate():
@@ -49,9 +51,9 @@ def _quotient_kf_radius(setup) -> float:
     """Known answer: the centralized filter's quotient blocks are the Kalman filter of the quotient model
     (U^T A U, H U, U^T Q U, R) (the paper's Corollary 2 (i)); its steady-state closed loop (I - K H_q) A_q."""
     import scipy.linalg
-    from dcukf.cosim.campaign import metrics
+    from dcukf import quotient
     sc = setup.scenario
-    Pi = metrics.projector(sc.metrics.invisible, n=sc.n)
+    Pi = quotient.projector(sc.metrics.invisible, n=sc.n)
     w, vecs = np.linalg.eigh(Pi)
     U = vecs[:, w > 0.5]
     A = np.asarray(setup.model.linearize(np.zeros(sc.n)))
@@ -64,7 +66,7 @@ def _quotient_kf_radius(setup) -> float:
 
 
 def test_error_map_radius_has_the_known_answer():
-    from dcukf.cosim.commands.check import error_map_radii
+    from dcukf.studies.detectability import error_map_radii
     from dcukf.cosim.run.assembly import assemble
     setup = assemble(load_scenario("three_inertia_single_rate"))
     try:
@@ -78,7 +80,7 @@ def test_error_map_radius_has_the_known_answer():
 def test_state_only_error_map_is_stable_on_the_quotient():
     """Issue 13's independent figure: state-only diffusion on the 3:2 schedule, per-tick radius about 0.992;
     isolated filters keep a neutral mode (the locally invisible common velocity)."""
-    from dcukf.cosim.commands.check import error_map_radii
+    from dcukf.studies.detectability import error_map_radii
     from dcukf.cosim.run.assembly import assemble
     setup = assemble(load_scenario("three_inertia_multirate"))
     try:

@@ -7,8 +7,8 @@ import re
 from pathlib import Path
 
 from dcukf.blocks.estimators import ESTIMATORS
-from dcukf.cosim.commands.cli import main
-from dcukf.cosim.commands.estimators import BEGIN, END, markdown_sections, markdown_text
+from dcukf.commands.cli import main
+from dcukf.commands.estimators import BEGIN, END, markdown_sections, markdown_text
 from dcukf.cosim.core.links import LINK_MODELS
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "scenarios.md"

@@ -14,9 +14,9 @@ import pytest
 import dcukf.blocks.weights
 from dcukf.cosim.campaign import engines as campaign
 from dcukf.cosim.campaign.golden import MANIFEST, GoldenError, Manifest
-from dcukf.cosim.commands import golden
-from dcukf.cosim.commands.cli import main
-from dcukf.cosim.commands.golden import (ATOL, GOLDEN_DURATIONS, GOLDEN_EXCLUDED, RTOL, compare_golden, golden_dir,
+from dcukf.commands import golden
+from dcukf.commands.cli import main
+from dcukf.commands.golden import (ATOL, GOLDEN_DURATIONS, GOLDEN_EXCLUDED, RTOL, compare_golden, golden_dir,
                                         update_golden)
 from dcukf.cosim.config.files import list_builtin
 
@@ -57,7 +57,7 @@ def test_golden_traces_hold_with_another_cpus_blas_kernels(tmp_path):
     env = {**os.environ, "OPENBLAS_CORETYPE": "Nehalem"}
     args = ["golden", "check", "three_inertia_single_rate", "three_inertia_multirate", "--dir", str(golden_dir()),
             "--out", str(tmp_path)]
-    p = subprocess.run([sys.executable, "-c", f"from dcukf.cosim.commands.cli import main; raise SystemExit(main({args!r}))"],
+    p = subprocess.run([sys.executable, "-c", f"from dcukf.commands.cli import main; raise SystemExit(main({args!r}))"],
                        env=env, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
     assert p.stdout.count(": OK: ") == 2, p.stdout

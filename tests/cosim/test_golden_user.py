@@ -23,7 +23,7 @@ import pytest
 import dcukf
 from dcukf import logs
 from dcukf.cosim.campaign.golden import MANIFEST, MAX_RUNS, MAX_STEPS, Manifest, check, default_settings
-from dcukf.cosim.commands.cli import main
+from dcukf.commands.cli import main
 from dcukf.cosim.run.resolve import load_scenario
 from dcukf.plants.build import build_fmu
 

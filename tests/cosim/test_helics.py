@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dcukf.cosim.commands.golden import ATOL, RTOL
+from dcukf.commands.golden import ATOL, RTOL
 from dcukf.cosim.distributed import codec
 from dcukf.cosim.distributed.plan import Timeline, federate_name, parse_nodes, split_nodes
 from dcukf.cosim.errors import CosimError, ScenarioError
@@ -105,7 +105,7 @@ def test_helics_is_imported_only_inside_the_engine_package():
                          [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
                 offenders += [f"{path.relative_to(ROOT)}:{node.lineno}" for n in names if n.split(".")[0] == "helics"]
     assert not offenders
-    code = ("import sys, dcukf.cosim.commands.cli as c, dcukf.cosim.commands.run, dcukf.cosim.distributed.plan; "
+    code = ("import sys, dcukf.commands.cli as c, dcukf.commands.run, dcukf.cosim.distributed.plan; "
             "c.build_parser(); print('helics' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.stdout.strip() == "False", out.stderr
@@ -121,7 +121,7 @@ needs_helics = pytest.mark.skipif(importlib.util.find_spec("helics") is None,
 def embedded(tmp_path_factory) -> Path:
     """The embedded master's logs of three_inertia_multirate, SHORT."""
     from dcukf.cosim.campaign.engines import run_campaign
-    from dcukf.cosim.commands.run import write_summary
+    from dcukf.commands.run import write_summary
     out = tmp_path_factory.mktemp("embedded")
     write_summary(run_campaign("three_inertia_multirate", overrides=SHORT, out=out, workers=1), out / "summary.json")
     return out
@@ -140,7 +140,7 @@ def _summary(out: Path) -> dict:
 
 @needs_helics
 def test_four_node_federates_in_separate_processes_match_the_embedded_master(embedded, tmp_path):
-    from dcukf.cosim.commands.cli import main
+    from dcukf.commands.cli import main
     out = tmp_path / "helics"
     rc = main(["run", "three_inertia_multirate", "--runs", "2", "--duration", "1.5", "--engine", "helics",
                "--out", str(out), "--timeout", "60"])
@@ -242,7 +242,7 @@ def test_stopped_federate_processes_leave_no_temporary_folder(tmp_path, monkeypa
 
 
 def _dcukf(*args: str, out: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "dcukf.cosim.commands.cli", *args], stdout=open(out, "wb"),
+    return subprocess.Popen([sys.executable, "-m", "dcukf.commands.cli", *args], stdout=open(out, "wb"),
                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
 
@@ -292,7 +292,7 @@ def test_by_hand_a_dead_federate_is_named_by_helics_and_the_plant_finalizes_its_
         time.sleep(0.5)
         procs.append(_dcukf("helics", "federate", "three_inertia_multirate", "--nodes", "1,2", *common,
                             out=tmp_path / "a.txt"))
-        procs.append(subprocess.Popen([sys.executable, "-m", "dcukf.cosim.commands.cli", "helics", "federate",
+        procs.append(subprocess.Popen([sys.executable, "-m", "dcukf.commands.cli", "helics", "federate",
                                        "three_inertia_multirate", "--nodes", "3,4", *common], env=env,
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         plant = _dcukf("helics", "federate", "three_inertia_multirate", "--plant", *common, "--out",

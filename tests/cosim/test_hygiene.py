@@ -25,7 +25,7 @@ def _scenario(tmp_path: Path, duration: str) -> Path:
 
 def _cli(args: list[str], tmp: Path, **kw) -> subprocess.Popen:
     env = dict(os.environ, TMPDIR=str(tmp))
-    return subprocess.Popen([sys.executable, "-m", "dcukf.cosim.commands.cli", *args], env=env,
+    return subprocess.Popen([sys.executable, "-m", "dcukf.commands.cli", *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 

@@ -71,7 +71,7 @@ async def _watch(port: int, proc: subprocess.Popen, limit: float = 120.0):
 
 def _live_session(out):
     port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "dcukf.cosim.commands.cli", "run", "wac_single_rate",
+    proc = subprocess.Popen([sys.executable, "-m", "dcukf.commands.cli", "run", "wac_single_rate",
                              "--runs", "2", "--duration", "1", "--out", str(out), "--live", str(port),
                              "--live-wait", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -114,7 +114,7 @@ def test_live_view_serves_every_channel_and_matches_the_file_log(tmp_path):
 
 
 def test_without_live_foxglove_is_not_imported(tmp_path):
-    code = ("import sys; from dcukf.cosim.commands.cli import main; "
+    code = ("import sys; from dcukf.commands.cli import main; "
             f"rc = main(['run', 'wac_single_rate', '--runs', '1', '--duration', '0.5', '--out', r'{tmp_path}']); "
             "assert rc == 0, rc; bad = [m for m in sys.modules if m.split('.')[0] in ('foxglove', 'websockets')]; "
             "assert not bad, bad")
@@ -125,6 +125,6 @@ def test_without_live_foxglove_is_not_imported(tmp_path):
 
 
 def test_live_refuses_worker_processes(tmp_path):
-    from dcukf.cosim.commands.cli import main
+    from dcukf.commands.cli import main
     assert main(["run", "wac_single_rate", "--runs", "1", "--duration", "0.5", "--out", str(tmp_path),
                  "--live", "0", "--workers", "2"]) == 2

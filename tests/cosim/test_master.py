@@ -157,7 +157,7 @@ def test_fmu_failure_stops_that_run_and_keeps_its_log(tmp_path, capsys):
     an error naming the FMU, the call and the tick; its log so far stays valid; the CLI says so."""
     import re
 
-    from dcukf.cosim.commands.cli import main
+    from dcukf.commands.cli import main
 
     text = re.sub(r"parameters = \{[^}]*\}", "parameters = { a = 1.0, b = -80.0 }",
                   load_scenario("wac_single_rate").text, count=1)

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from dcukf.cosim.campaign import metrics as m
+from dcukf import quotient
+from dcukf.cosim.campaign import accuracy, communication, consistency, observability
 from dcukf.plants.three_inertia import twin
 
 V3 = twin.INVISIBLE  # [1, 0, 1, 0, 1, 0]
@@ -23,7 +24,7 @@ def test_network_rmse_hand_example():
     err[0, 0, 1] = [0.0, 1.0]   # |e|^2 = 1
     err[0, 1, 0] = [1.0, 1.0]   # 2
     err[0, 1, 1] = [1.0, -1.0]  # 2
-    out = m.network_rmse(err)
+    out = accuracy.network_rmse(err)
     assert out.shape == (1, 2)
     np.testing.assert_allclose(out, [[np.sqrt(13.0), np.sqrt(2.0)]], rtol=0, atol=1e-15)
 
@@ -47,7 +48,7 @@ def _campaign() -> np.ndarray:
 
 def test_divergence_flags():
     err = _campaign()
-    np.testing.assert_array_equal(m.divergence(err), [False, True, True, False, True])
+    np.testing.assert_array_equal(accuracy.divergence(err), [False, True, True, False, True])
 
 
 def test_divergence_boundaries():
@@ -56,13 +57,13 @@ def test_divergence_boundaries():
     err[1, 21, 0] = [2e3, 0.0]      # step 21: divergent
     err[2, 25, 0] = [1e3, 0.0]      # equal to the threshold: does not exceed
     err[3, 25, 0] = [800.0, 800.0]  # norm 1131 > 1e3 although each component is below
-    np.testing.assert_array_equal(m.divergence(err), [False, True, False, True])
-    np.testing.assert_array_equal(m.divergence(err, after=25), [False, False, False, False])
+    np.testing.assert_array_equal(accuracy.divergence(err), [False, True, False, True])
+    np.testing.assert_array_equal(accuracy.divergence(err, after=25), [False, False, False, False])
 
 
 def test_steady_state_excludes_and_counts_divergent_runs():
     err = _campaign()
-    ss = m.steady_state_rmse(err)
+    ss = accuracy.steady_state_rmse(err)
     # converged runs 0 (0.3 everywhere) and 3 (0.4 everywhere for t > 20)
     assert ss.n_diverged == 3 and ss.n_runs == 5
     assert ss.value == pytest.approx(np.sqrt((0.09 + 0.16) / 2), rel=1e-14)
@@ -72,33 +73,33 @@ def test_steady_state_excludes_and_counts_divergent_runs():
 
 def test_rmse_over_time_hand_values():
     err = _campaign()
-    d = m.divergence(err)
-    r = m.rmse_over_time(err, d)
+    d = accuracy.divergence(err)
+    r = accuracy.rmse_over_time(err, d)
     assert r.shape == (30,)
     # tick 10: run 0 mean-square 0.09; run 3 ((2e3)^2 + 0.4^2)/2
     assert r[10] == pytest.approx(np.sqrt((0.09 + (4e6 + 0.16) / 2) / 2), rel=1e-14)
     assert r[25] == pytest.approx(np.sqrt((0.09 + 0.16) / 2), rel=1e-14)
     # the steady-state value is the RMS over t > 20 of the curve
-    assert np.sqrt(np.mean(r[21:] ** 2)) == pytest.approx(m.steady_state_rmse(err).value, rel=1e-14)
+    assert np.sqrt(np.mean(r[21:] ** 2)) == pytest.approx(accuracy.steady_state_rmse(err).value, rel=1e-14)
 
 
 def test_all_divergent_gives_nan():
     err = np.full((3, 25, 2, 2), np.nan)
-    ss = m.steady_state_rmse(err)
+    ss = accuracy.steady_state_rmse(err)
     assert np.isnan(ss.value) and ss.n_diverged == 3 and ss.n_runs == 3
-    assert np.all(np.isnan(m.rmse_over_time(err, m.divergence(err))))
+    assert np.all(np.isnan(accuracy.rmse_over_time(err, accuracy.divergence(err))))
 
 
 def test_rmse_bad_input():
     with pytest.raises(ValueError, match="diverged"):
-        m.rmse_over_time(np.zeros((3, 5, 2, 1)), np.zeros(2, dtype=bool))
+        accuracy.rmse_over_time(np.zeros((3, 5, 2, 1)), np.zeros(2, dtype=bool))
     with pytest.raises(ValueError, match="ticks"):
-        m.steady_state_rmse(np.zeros((3, 21, 2, 1)))
+        accuracy.steady_state_rmse(np.zeros((3, 21, 2, 1)))
 
 
 # ------------------------------------------------------------------------------------------- quotient
 def test_projector_removes_exactly_v():
-    Pi = m.projector(V3)
+    Pi = quotient.projector(V3)
     np.testing.assert_allclose(Pi @ V3, 0.0, atol=1e-15)
     np.testing.assert_allclose(Pi @ Pi, Pi, atol=1e-15)
     np.testing.assert_array_equal(Pi, Pi.T)
@@ -110,36 +111,36 @@ def test_projector_removes_exactly_v():
     rng = np.random.default_rng(1)
     err = rng.standard_normal((3, 4, 2, 6))
     shifted = err + rng.standard_normal((3, 4, 2, 1)) * V3
-    np.testing.assert_allclose(m.project_errors(shifted, Pi), m.project_errors(err, Pi), atol=1e-13)
-    assert not np.allclose(m.project_errors(err, Pi), err)  # it does change errors with a v component
+    np.testing.assert_allclose(accuracy.project_errors(shifted, Pi), accuracy.project_errors(err, Pi), atol=1e-13)
+    assert not np.allclose(accuracy.project_errors(err, Pi), err)  # it does change errors with a v component
 
     A = rng.standard_normal((2, 6, 6))
     P = A @ np.swapaxes(A, -1, -2) + np.eye(6)
     P2 = P + 5.0 * np.outer(V3, V3)
-    np.testing.assert_allclose(m.project_covariances(P2, Pi), m.project_covariances(P, Pi), atol=1e-12)
+    np.testing.assert_allclose(accuracy.project_covariances(P2, Pi), accuracy.project_covariances(P, Pi), atol=1e-12)
 
 
 def test_projector_general_basis_and_trivial():
     V = np.array([[1.0, 1.0], [0.0, 1.0], [0.0, 0.0]])  # non-orthonormal basis of span{e1, e2}
-    np.testing.assert_allclose(m.projector(V), np.diag([0.0, 0.0, 1.0]), atol=1e-15)
-    np.testing.assert_array_equal(m.projector(None, n=3), np.eye(3))
-    np.testing.assert_array_equal(m.projector(np.zeros((3, 0))), np.eye(3))
+    np.testing.assert_allclose(quotient.projector(V), np.diag([0.0, 0.0, 1.0]), atol=1e-15)
+    np.testing.assert_array_equal(quotient.projector(None, n=3), np.eye(3))
+    np.testing.assert_array_equal(quotient.projector(np.zeros((3, 0))), np.eye(3))
     with pytest.raises(ValueError, match="dependent"):
-        m.projector(np.array([[1.0, 2.0], [1.0, 2.0], [0.0, 0.0]]))
+        quotient.projector(np.array([[1.0, 2.0], [1.0, 2.0], [0.0, 0.0]]))
 
 
 def test_max_projected_eigenvalue_hand_example():
-    Pi = m.projector(np.array([1.0, 0.0]))  # diag(0, 1)
+    Pi = quotient.projector(np.array([1.0, 0.0]))  # diag(0, 1)
     P = np.zeros((2, 2, 2, 2))              # (T, L, n, n)
     P[0, 0] = [[5.0, 1.0], [1.0, 2.0]]      # Π P Π = diag(0, 2)
     P[0, 1] = [[1.0, 0.0], [0.0, 3.0]]      # diag(0, 3)
     P[1, 0] = [[100.0, 0.0], [0.0, 0.5]]    # the large V direction is ignored
     P[1, 1] = [[1.0, 0.0], [0.0, 0.25]]
-    np.testing.assert_allclose(m.max_projected_eigenvalue(P, Pi), [3.0, 0.5], atol=1e-15)
+    np.testing.assert_allclose(accuracy.max_projected_eigenvalue(P, Pi), [3.0, 0.5], atol=1e-15)
     Pr = np.stack([P, 2.0 * P])              # (R, T, L, n, n)
-    np.testing.assert_allclose(m.max_projected_eigenvalue(Pr, Pi), [[3.0, 0.5], [6.0, 1.0]], atol=1e-14)
+    np.testing.assert_allclose(accuracy.max_projected_eigenvalue(Pr, Pi), [[3.0, 0.5], [6.0, 1.0]], atol=1e-14)
     Pr[1, 1, 0, 0, 0] = np.nan
-    out = m.max_projected_eigenvalue(Pr, Pi)
+    out = accuracy.max_projected_eigenvalue(Pr, Pi)
     assert np.isnan(out[1, 1]) and np.isfinite(out[1, 0])
 
 
@@ -148,37 +149,37 @@ def test_collective_information_hand_example():
     L, n = 3, 1
     J = np.array([1.0, 10.0, 100.0]).reshape(1, L, n, n).repeat(2, axis=0)  # (T=2, L, 1, 1)
     nb = [[0, 1], [0, 1, 2], [1, 2]]
-    Jc = m.collective_information(J, nb)
+    Jc = observability.collective_information(J, nb)
     np.testing.assert_allclose(Jc[..., 0, 0], [[11.0, 111.0, 110.0]] * 2)
     sampled = np.array([[True, True, True], [False, True, True]])
     J_nan = J.copy()
     J_nan[1, 0] = np.nan  # no sample: ignored
-    np.testing.assert_allclose(m.collective_information(J_nan, nb, sampled=sampled)[1, :, 0, 0],
+    np.testing.assert_allclose(observability.collective_information(J_nan, nb, sampled=sampled)[1, :, 0, 0],
                                [10.0, 110.0, 110.0])
     delivered = np.ones((2, L, L), dtype=bool)
     delivered[0, 1, 2] = False  # node 2's packet to node 1 lost at tick 0
-    np.testing.assert_allclose(m.collective_information(J, nb, delivered=delivered)[0, :, 0, 0],
+    np.testing.assert_allclose(observability.collective_information(J, nb, delivered=delivered)[0, :, 0, 0],
                                [11.0, 11.0, 110.0])
     A = np.array([[1, 1, 0], [1, 1, 1], [0, 1, 1]])
-    np.testing.assert_allclose(m.collective_information(J, A), Jc)
+    np.testing.assert_allclose(observability.collective_information(J, A), Jc)
     with pytest.raises(ValueError, match="non-finite"):
-        m.collective_information(J_nan, nb)
+        observability.collective_information(J_nan, nb)
 
 
 def test_gramian_scalar_indexing_hand_example():
     # F[t] linearizes the prediction t-1 -> t (paper F_{t-1}); Φ(n,k) = F[n]···F[k+1].
     F = np.array([np.nan, 2.0, 3.0, 5.0]).reshape(4, 1, 1)  # F[0] is never used
     J = np.array([1.0, 10.0, 100.0, 1000.0]).reshape(4, 1, 1)
-    G = m.windowed_gramian(F, J, 2)[:, 0, 0]
+    G = observability.windowed_gramian(F, J, 2)[:, 0, 0]
     assert np.isnan(G[0])
     assert G[1] == pytest.approx(10.0 + 1.0 / 4.0)
     assert G[2] == pytest.approx(100.0 + 10.0 / 9.0)
     assert G[3] == pytest.approx(1000.0 + 100.0 / 25.0)
-    G3 = m.windowed_gramian(F, J, 3)[:, 0, 0]
+    G3 = observability.windowed_gramian(F, J, 3)[:, 0, 0]
     assert np.all(np.isnan(G3[:2]))
     assert G3[2] == pytest.approx(100.0 + 10.0 / 9.0 + 1.0 / 36.0)
     assert G3[3] == pytest.approx(1000.0 + 100.0 / 25.0 + 10.0 / 225.0)
-    np.testing.assert_array_equal(m.windowed_gramian(F, J, 1), J)
+    np.testing.assert_array_equal(observability.windowed_gramian(F, J, 1), J)
 
 
 def _obsv_window(Binv: np.ndarray, Cw: np.ndarray, N: int) -> np.ndarray:
@@ -203,7 +204,7 @@ def test_gramian_lti_equals_python_control_obsv(N):
     Rm = np.diag([0.02, 0.03, 0.02, 0.05, 0.04]) ** 2
     T = 20
     J = C.T @ np.linalg.solve(Rm, C)
-    G = m.windowed_gramian(np.broadcast_to(Ad, (T, 6, 6)), np.broadcast_to(J, (T, 6, 6)), N)
+    G = observability.windowed_gramian(np.broadcast_to(Ad, (T, 6, 6)), np.broadcast_to(J, (T, 6, 6)), N)
     O = _obsv_window(np.linalg.inv(Ad), np.diag(np.diag(Rm) ** -0.5) @ C, N)
     assert O.shape == (N * 5, 6)
     ref = O.T @ O
@@ -226,7 +227,7 @@ def test_gramian_lti_equals_lyapunov_window():
     W = scipy.linalg.solve_discrete_lyapunov(B.T, J)
     BN = np.linalg.matrix_power(B, N)
     ref = W - BN.T @ W @ BN
-    G = m.windowed_gramian(np.broadcast_to(A, (T, n, n)), np.broadcast_to(J, (T, n, n)), N)
+    G = observability.windowed_gramian(np.broadcast_to(A, (T, n, n)), np.broadcast_to(J, (T, n, n)), N)
     np.testing.assert_allclose(G[N - 1:], np.broadcast_to(ref, (T - N + 1, n, n)), rtol=1e-9, atol=1e-10)
 
 
@@ -237,7 +238,7 @@ def test_gramian_time_varying_matches_brute_force():
     H = rng.standard_normal(lead + (T, 2, n))
     J = np.swapaxes(H, -1, -2) @ H
     J[:, ::3] = 0.0  # ticks without samples
-    G = m.windowed_gramian(F, J, N)
+    G = observability.windowed_gramian(F, J, N)
     for b in range(lead[0]):
         for t in range(N - 1, T):
             ref = np.zeros((n, n))
@@ -263,21 +264,21 @@ def test_gramian_floor_three_inertia():
     T, N = 40, 8
     Ad, _, _ = twin.discretize(0.05)
     J = _three_inertia_J(T)
-    Jc = np.moveaxis(m.collective_information(J, NEIGHBOURS), 1, 0)  # (L, T, n, n)
+    Jc = np.moveaxis(observability.collective_information(J, NEIGHBOURS), 1, 0)  # (L, T, n, n)
     F = np.broadcast_to(Ad, (4, T, 6, 6))
-    G = m.windowed_gramian(F, Jc, N)
-    Pi = m.projector(V3)
+    G = observability.windowed_gramian(F, Jc, N)
+    Pi = quotient.projector(V3)
     scale = np.abs(G[:, N:]).max()
     np.testing.assert_allclose(G[:, N:] @ V3, 0.0, atol=1e-12 * scale)  # v is invisible: G v = 0
-    floor = m.gramian_floor(G, Pi, N)
+    floor = observability.gramian_floor(G, Pi, N)
     assert floor.shape == (4,)
     assert np.all(floor > 1e-6 * scale)                                 # collectively detectable on V^⊥
-    assert np.all(m.gramian_floor(G, np.eye(6), N) < 1e-12 * scale)      # but not on the full space
+    assert np.all(observability.gramian_floor(G, np.eye(6), N) < 1e-12 * scale)      # but not on the full space
     # each node on its own (no neighbourhood) is not detectable on V^⊥: floor ~ 0
-    G_local = m.windowed_gramian(F, np.moveaxis(J, 1, 0), N)
-    assert np.all(m.gramian_floor(G_local, Pi, N) < 1e-12 * scale)
+    G_local = observability.windowed_gramian(F, np.moveaxis(J, 1, 0), N)
+    assert np.all(observability.gramian_floor(G_local, Pi, N) < 1e-12 * scale)
     # per-tick floor is NaN before the window is full
-    lam = m.projected_min_eigenvalue(G, Pi)
+    lam = observability.projected_min_eigenvalue(G, Pi)
     assert lam.shape == (4, T) and np.all(np.isnan(lam[:, : N - 1])) and np.all(np.isfinite(lam[:, N - 1:]))
     np.testing.assert_allclose(floor, lam[:, N:].min(axis=1))
 
@@ -286,11 +287,11 @@ def test_gramian_floor_starts_at_tick_N():
     # scalar, F = 1: G_t = J_t + J_{t-1} for N = 2; the tick n = N-1 = 1 (G = 1.1) is not part of the floor
     F = np.ones((5, 1, 1))
     J = np.array([0.1, 1.0, 1.0, 3.0, 1.0]).reshape(5, 1, 1)
-    G = m.windowed_gramian(F, J, 2)
+    G = observability.windowed_gramian(F, J, 2)
     np.testing.assert_allclose(G[1:, 0, 0], [1.1, 2.0, 4.0, 4.0])
-    assert m.gramian_floor(G, np.eye(1), 2) == pytest.approx(2.0)
+    assert observability.gramian_floor(G, np.eye(1), 2) == pytest.approx(2.0)
     with pytest.raises(ValueError, match="ticks"):
-        m.gramian_floor(G[:2], np.eye(1), 2)
+        observability.gramian_floor(G[:2], np.eye(1), 2)
 
 
 def test_gramian_bad_input():
@@ -298,13 +299,13 @@ def test_gramian_bad_input():
     J = np.zeros((5, 2, 2))
     F[3] = 0.0
     with pytest.raises(ValueError, match="singular"):
-        m.windowed_gramian(F, J, 3)
+        observability.windowed_gramian(F, J, 3)
     with pytest.raises(ValueError, match="N"):
-        m.windowed_gramian(F, J, 0)
+        observability.windowed_gramian(F, J, 0)
     with pytest.raises(ValueError, match="shapes"):
-        m.windowed_gramian(F, J[:4], 2)
+        observability.windowed_gramian(F, J[:4], 2)
     with pytest.raises(ValueError, match="projector"):
-        m.gramian_floor(np.zeros((10, 2, 2)), np.ones((2, 2)), 3)
+        observability.gramian_floor(np.zeros((10, 2, 2)), np.ones((2, 2)), 3)
 
 
 # ------------------------------------------------------------------------------------------ observability
@@ -313,10 +314,10 @@ def test_three_inertia_ranks(discrete):
     A, _, C = twin.matrices()
     if discrete:
         A, _, _ = twin.discretize(0.05)
-    local, collective = m.local_and_collective_ranks(A, [C[r] for r in ROWS], rtol=1e-9)
+    local, collective = observability.local_and_collective_ranks(A, [C[r] for r in ROWS], rtol=1e-9)
     assert local == [4, 3, 4, 5]
     assert collective == 5
-    ns = m.nullspace(A, C, rtol=1e-9)
+    ns = observability.nullspace(A, C, rtol=1e-9)
     assert ns.shape == (6, 1)
     np.testing.assert_allclose(np.abs(ns[:, 0]), V3 / np.linalg.norm(V3), atol=1e-8)
 
@@ -324,24 +325,24 @@ def test_three_inertia_ranks(discrete):
 def test_rank_tolerance_matters():
     A = np.diag([1.0, 2.0])
     C = np.array([[1.0, 1e-12]])  # second mode is barely visible
-    assert m.observability_rank(A, C, rtol=1e-9) == 1
-    assert m.observability_rank(A, C, rtol=1e-14) == 2
-    assert m.observability_rank(A, np.zeros((1, 2))) == 0
-    assert m.observability_rank(A, 1e-12 * np.array([[1.0, 1.0]])) == 2  # relative, not absolute, tolerance
-    np.testing.assert_allclose(np.abs(m.nullspace(A, C, rtol=1e-9)[:, 0]), [0.0, 1.0], atol=1e-9)
+    assert observability.observability_rank(A, C, rtol=1e-9) == 1
+    assert observability.observability_rank(A, C, rtol=1e-14) == 2
+    assert observability.observability_rank(A, np.zeros((1, 2))) == 0
+    assert observability.observability_rank(A, 1e-12 * np.array([[1.0, 1.0]])) == 2  # relative, not absolute, tolerance
+    np.testing.assert_allclose(np.abs(observability.nullspace(A, C, rtol=1e-9)[:, 0]), [0.0, 1.0], atol=1e-9)
 
 
 # -------------------------------------------------------------------------------------------- consistency
 def test_nees_nis_hand():
-    assert m.nees(np.array([1.0, 2.0]), np.diag([1.0, 4.0])) == pytest.approx(2.0)
+    assert consistency.nees(np.array([1.0, 2.0]), np.diag([1.0, 4.0])) == pytest.approx(2.0)
     P = np.array([[2.0, 1.0], [1.0, 2.0]])  # P⁻¹ = [[2,-1],[-1,2]]/3
     e = np.array([1.0, 1.0])
-    assert m.nees(e, P) == pytest.approx(2.0 / 3.0)
-    assert m.nis(np.array([[3.0], [0.0]]), np.array([[[9.0]], [[1.0]]])) == pytest.approx([1.0, 0.0])
+    assert consistency.nees(e, P) == pytest.approx(2.0 / 3.0)
+    assert consistency.nis(np.array([[3.0], [0.0]]), np.array([[[9.0]], [[1.0]]])) == pytest.approx([1.0, 0.0])
     with pytest.raises(ValueError, match="positive definite"):
-        m.nees(e, np.array([[1.0, 2.0], [2.0, 1.0]]))
+        consistency.nees(e, np.array([[1.0, 2.0], [2.0, 1.0]]))
     with pytest.raises(ValueError, match="non-finite"):
-        m.nees(np.array([np.nan, 0.0]), np.eye(2))
+        consistency.nees(np.array([np.nan, 0.0]), np.eye(2))
 
 
 def test_average_nees_of_consistent_gaussian_errors():
@@ -351,7 +352,7 @@ def test_average_nees_of_consistent_gaussian_errors():
     P = A @ np.swapaxes(A, -1, -2) + 0.5 * np.eye(n)
     Lc = np.linalg.cholesky(P)
     err = (Lc @ rng.standard_normal((R, T, n, 1)))[..., 0]  # e ~ N(0, P) exactly
-    band = m.average_nees(m.nees(err, P), dof=n)
+    band = consistency.average_nees(consistency.nees(err, P), dof=n)
     assert band.mean.shape == (T,) and band.runs == R and band.dof == n
     assert band.lower < n < band.upper
     inside = (band.mean >= band.lower) & (band.mean <= band.upper)
@@ -362,12 +363,12 @@ def test_average_nees_of_consistent_gaussian_errors():
     assert band.lower == pytest.approx(chi2.ppf(0.025, R * n) / R)
     assert band.upper == pytest.approx(chi2.ppf(0.975, R * n) / R)
     # an overconfident filter (P too small by 2x) is caught
-    over = m.average_nees(m.nees(err, 0.5 * P), dof=n)
+    over = consistency.average_nees(consistency.nees(err, 0.5 * P), dof=n)
     assert ((over.mean >= over.lower) & (over.mean <= over.upper)).mean() < 0.2
 
 
 def test_scalars_per_node_per_tick():
     counts = np.array([[5, 5, 0, 2], [5, 5, 0, 2], [0, 0, 0, 0]])  # (T=3, L=4)
-    assert m.scalars_per_node_per_tick(counts) == pytest.approx(24.0 / 12.0)
+    assert communication.scalars_per_node_per_tick(counts) == pytest.approx(24.0 / 12.0)
     with pytest.raises(ValueError, match="counts"):
-        m.scalars_per_node_per_tick(np.array([[-1, 2]]))
+        communication.scalars_per_node_per_tick(np.array([[-1, 2]]))

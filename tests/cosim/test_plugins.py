@@ -16,7 +16,7 @@ import cosim_toy_plugins as toy
 from dcukf.blocks.estimators import ESTIMATORS
 from dcukf.cosim.campaign.engines import run_campaign
 from dcukf.cosim.campaign.reductions import RUN_METRICS, SUMMARY_METRICS
-from dcukf.cosim.commands.cli import main
+from dcukf.commands.cli import main
 from dcukf.cosim.core.links import LINK_MODELS
 from dcukf.cosim.errors import ScenarioError
 from dcukf.cosim.run.resolve import load_scenario

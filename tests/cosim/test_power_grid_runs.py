@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from dcukf.cosim.commands.cli import main
+from dcukf.commands.cli import main
 from dcukf.cosim.run.resolve import load_scenario
 from dcukf.logs import read
 

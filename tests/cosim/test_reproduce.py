@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dcukf.cosim.commands import reproduce as rp
-from dcukf.cosim.commands.cli import main
+from dcukf.studies import reproduce as rp
+from dcukf.commands.cli import main
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.resolve import load_scenario
 
@@ -198,7 +198,7 @@ def test_model_variant_text_sets_the_model_keys() -> None:
 # ------------------------------------------------------------------------- claim logic on synthetic numbers
 def _stats(name: str, rmse: float, diverged: int = 0, runs: int = 30, comm: float = 5.0, eig_final: float = 1e-4,
            floor: np.ndarray | None = None, nees: float = 1.8, radius: float = float("nan")) -> rp.EstimatorStats:
-    from dcukf.cosim.campaign.metrics import Interval
+    from dcukf.cosim.campaign.uncertainty import Interval
     T = 30
     eig = np.geomspace(1.0, eig_final, T) if math.isfinite(eig_final) else np.full(T, np.nan)
     return rp.EstimatorStats(name=name, kind=name, runs=runs, diverged=diverged, steady_state_rmse=rmse,
@@ -339,7 +339,7 @@ def test_paper_numbers_are_the_tex_ones() -> None:
 
 
 def test_every_criterion_kind_is_documented_and_described() -> None:
-    from dcukf.cosim.commands.reproduce.claimtext import DESCRIBE
+    from dcukf.studies.reproduce.claimtext import DESCRIBE
     header = (PACKAGE / "claims.toml").read_text(encoding="utf-8").split("ordering =")[0]
     for kind in rp.CRITERION_KINDS.kinds():
         assert kind in DESCRIBE, kind
@@ -397,7 +397,7 @@ def test_bad_claims_files_are_refused_with_the_place(tmp_path: Path, edit, messa
 
 
 def test_a_claim_on_a_missing_estimator_fails_before_running(tmp_path: Path) -> None:
-    from dcukf.cosim.commands.reproduce.pipeline import check_estimators
+    from dcukf.studies.reproduce.pipeline import check_estimators
     claims = rp.load_claims(rp.PAPER, _edited_claims(tmp_path, ('b = "wac_ukf"', 'b = "wac_ukff"')))
     with pytest.raises(CosimError, match=r"claim 'B1-2'.*unknown estimator 'wac_ukff'; did you mean 'wac_ukf'"):
         check_estimators(claims, [n for n, _ in rp.B1_ROWS])
@@ -435,7 +435,7 @@ def test_bad_paper_file_is_refused(tmp_path: Path) -> None:
 
 
 def test_criteria_are_pure_functions_of_numbers() -> None:
-    from dcukf.cosim.commands.reproduce.criteria import KINDS, Operand
+    from dcukf.studies.reproduce.criteria import KINDS, Operand
     nan = float("nan")
 
     def op(v, d=0, r=3):
@@ -459,7 +459,7 @@ def test_criteria_are_pure_functions_of_numbers() -> None:
 
 
 def test_templates_join_lists_and_name_missing_keys() -> None:
-    from dcukf.cosim.commands.reproduce.data import fill
+    from dcukf.studies.reproduce.data import fill
     ns = {"e": ["a", "b", "c"], "x": 0.5, "paper": {"t": {"v": 4}}}
     assert fill("{e} | {e:and} | {x:g} | {paper.t.v}", ns, "here") == "a, b, c | a, b and c | 0.5 | 4"
     with pytest.raises(CosimError, match=r"^here: 'paper.t.w': unknown key under paper.t 'w'"):

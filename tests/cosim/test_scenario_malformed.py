@@ -135,7 +135,7 @@ def test_fmu_with_event_indicators_is_refused_as_the_fmu_model(tmp_path):
 
 
 def test_cli_prints_a_warning_as_one_line(tmp_path, capsys):
-    from dcukf.cosim.commands.cli import main
+    from dcukf.commands.cli import main
     p = write(tmp_path, BASE + "[[network.outages]]\nnode = 4\nstart = 3.0\n")
     assert main(["check", str(p)]) == 0
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
@@ -151,7 +151,7 @@ def test_piping_into_head_ends_quietly(command):
     from pathlib import Path
     golden = Path(__file__).resolve().parents[1] / "golden" / "three_inertia_multirate" / "run0000.mcap"
     command = command.format(golden=golden)   # both print only after seconds of work: head has exited by then
-    r = subprocess.run(f"{sys.executable} -m dcukf.cosim.commands.cli {command} | head -n 1", shell=True,
+    r = subprocess.run(f"{sys.executable} -m dcukf.commands.cli {command} | head -n 1", shell=True,
                        capture_output=True, text=True, timeout=120)
     assert r.stdout.count("\n") == 1
     assert "Traceback" not in r.stderr and "BrokenPipe" not in r.stderr, r.stderr

@@ -12,12 +12,12 @@ from pathlib import Path
 import pytest
 import tomlkit
 
-from dcukf.cosim.commands.cli import main
-from dcukf.cosim.commands.study import build_points, parse_study, read_study, set_key, set_keys, study
-from dcukf.cosim.commands.study.definition import builtin_studies, parse_cli_value
-from dcukf.cosim.commands.study.keys import get_key
-from dcukf.cosim.commands.study.runner import Figures, PointResult
-from dcukf.cosim.commands.study.verdict import GRACEFUL, NOT_GRACEFUL, NOT_JUDGED, verdict
+from dcukf.commands.cli import main
+from dcukf.studies.sweep import build_points, parse_study, read_study, set_key, set_keys, study
+from dcukf.studies.sweep.definition import builtin_studies, parse_cli_value
+from dcukf.studies.sweep.keys import get_key
+from dcukf.studies.sweep.runner import Figures, PointResult
+from dcukf.studies.sweep.verdict import GRACEFUL, NOT_GRACEFUL, NOT_JUDGED, verdict
 from dcukf.cosim.errors import ScenarioError
 from dcukf.cosim.run.resolve import load_scenario
 

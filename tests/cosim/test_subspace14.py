@@ -8,10 +8,10 @@ import pytest
 
 from dcukf.cosim.campaign.reductions import reduce_batch
 from dcukf.cosim.campaign.subspace_metrics import observable_bases
-from dcukf.cosim.commands.reproduce import criteria
-from dcukf.cosim.commands.reproduce.criteria import FAILS, HOLDS, TIE, UNDECIDABLE, Operand
-from dcukf.cosim.commands.reproduce.study import S14_SPECS, scenario_for
-from dcukf.cosim.commands.reproduce.subspace14 import MODES, placement_text, placements
+from dcukf.studies.reproduce import criteria
+from dcukf.studies.reproduce.criteria import FAILS, HOLDS, TIE, UNDECIDABLE, Operand
+from dcukf.studies.reproduce.study import S14_SPECS, scenario_for
+from dcukf.studies.reproduce.subspace14 import MODES, placement_text, placements
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.resolve import load_scenario
 

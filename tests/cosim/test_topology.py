@@ -11,7 +11,7 @@ import pytest
 from dcukf.blocks import weights as bw
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators.group import NodeGroup
-from dcukf.cosim.campaign import metrics
+from dcukf.cosim.campaign import accuracy
 from dcukf.cosim.core.graph import Graph
 from dcukf.cosim.core.topology import Topology
 from dcukf.cosim.errors import ScenarioError
@@ -307,7 +307,7 @@ def test_member_rmse_ignores_absent_nodes():
     err[0, :, 0, 0] = 3.0
     err[0, :, 1, 0] = 1e9                  # garbage at an absent node
     present = np.array([[True, False], [True, True]])
-    r = metrics.member_rmse(err, present)
+    r = accuracy.member_rmse(err, present)
     assert r[0, 0] == 3.0 and r[0, 1] == pytest.approx(np.sqrt((9 + 1e18) / 2))
 
 
@@ -384,7 +384,7 @@ def test_a_given_weight_matrix_is_refused_with_switching():
 
 # -------------------------------------------------------------------------------------------------- check
 def test_check_reports_detectability_per_topology(tmp_path):
-    from dcukf.cosim.commands.check import check_scenario
+    from dcukf.studies.detectability import check_scenario
     path = tmp_path / "sched.toml"
     path.write_text(scenario_text(SCHEDULE))
     rep = check_scenario(str(path), error_map=False)

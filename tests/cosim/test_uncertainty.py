@@ -9,18 +9,20 @@ import pytest
 import scipy.linalg
 import scipy.stats
 
-from dcukf.cosim.campaign import metrics
-from dcukf.cosim.commands.reproduce import study
-from dcukf.cosim.commands.reproduce.criteria import KINDS, Operand, ratio_interval
-from dcukf.cosim.commands.reproduce.paper import load_paper
+from dcukf.cosim.campaign import observability
+from dcukf import quotient
+from dcukf.cosim.campaign import uncertainty
+from dcukf.studies.reproduce import study
+from dcukf.studies.reproduce.criteria import KINDS, Operand, ratio_interval
+from dcukf.studies.reproduce.paper import load_paper
 from dcukf.cosim.errors import CosimError
 
 
 # ----------------------------------------------------------------------------------------------- bootstrap
 def test_bca_matches_scipy_on_a_skewed_sample() -> None:
     x = np.random.default_rng(1).lognormal(sigma=1.0, size=25)
-    idx = metrics.bootstrap_indices(x.size, 40000, seed=5)
-    ours = metrics.bootstrap_interval(lambda i: x[i].mean(axis=-1), x.size, idx)
+    idx = uncertainty.bootstrap_indices(x.size, 40000, seed=5)
+    ours = uncertainty.bootstrap_interval(lambda i: x[i].mean(axis=-1), x.size, idx)
     ref = scipy.stats.bootstrap((x,), np.mean, method="BCa", n_resamples=40000,
                                 rng=np.random.default_rng(3)).confidence_interval
     assert ours.method == "BCa" and ours.estimate == pytest.approx(x.mean())
@@ -32,34 +34,34 @@ def test_bca_matches_scipy_on_a_skewed_sample() -> None:
 
 
 def test_bootstrap_is_seeded_and_covers() -> None:
-    a = metrics.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2 ** 31 - 1, 0)))
-    b = metrics.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2 ** 31 - 1, 0)))
-    c = metrics.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2 ** 31 - 1, 1)))
+    a = uncertainty.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2 ** 31 - 1, 0)))
+    b = uncertainty.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2 ** 31 - 1, 0)))
+    c = uncertainty.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2 ** 31 - 1, 1)))
     assert (a == b).all() and not (a == c).all()
     # coverage of the mean of normal samples: ~95 % of 200 intervals hold the true mean 0
     rng = np.random.default_rng(11)
-    idx = metrics.bootstrap_indices(30, 1000, seed=2)
+    idx = uncertainty.bootstrap_indices(30, 1000, seed=2)
     hits = 0
     for _ in range(200):
         x = rng.standard_normal(30)
-        hits += metrics.bootstrap_interval(lambda i: x[i].mean(axis=-1), 30, idx).contains(0.0)
+        hits += uncertainty.bootstrap_interval(lambda i: x[i].mean(axis=-1), 30, idx).contains(0.0)
     assert 0.88 <= hits / 200 <= 0.99
 
 
 def test_pooled_rmse_leaves_divergent_runs_out() -> None:
     mse = np.array([1.0, 4.0, 9.0, np.nan])
     conv = np.array([True, True, True, False])
-    stat = metrics.pooled_rmse(mse, conv)
+    stat = uncertainty.pooled_rmse(mse, conv)
     assert stat(np.arange(4)[None])[0] == pytest.approx(np.sqrt(14 / 3))
     assert np.isnan(stat(np.array([[3, 3, 3, 3]]))[0])          # a resample of divergent runs only
-    assert metrics.binomial_interval(0, 20) == pytest.approx((0.0, 0.16843347), abs=1e-6)   # 1 - 0.025^(1/20)
-    lo, hi = metrics.binomial_interval(20, 20)
+    assert uncertainty.binomial_interval(0, 20) == pytest.approx((0.0, 0.16843347), abs=1e-6)   # 1 - 0.025^(1/20)
+    lo, hi = uncertainty.binomial_interval(20, 20)
     assert hi == 1.0 and lo == pytest.approx(0.025 ** (1 / 20))
 
 
 def _operand(name: str, mse: np.ndarray, boot: np.ndarray) -> Operand:
     conv = np.isfinite(mse)
-    stat = metrics.pooled_rmse(mse, conv)
+    stat = uncertainty.pooled_rmse(mse, conv)
     return Operand(name, float(stat(np.arange(mse.size)[None])[0]), int((~conv).sum()), mse.size, (), stat, boot)
 
 
@@ -68,15 +70,15 @@ def test_paired_ratio_is_tighter_than_the_noise_and_decides() -> None:
     of the ratio is narrow (the shared noise cancels) and decides 'a < b'; the same data unpaired would not."""
     rng = np.random.default_rng(4)
     base = rng.lognormal(sigma=1.2, size=30)
-    boot = metrics.bootstrap_indices(30, 2000, seed=1)
+    boot = uncertainty.bootstrap_indices(30, 2000, seed=1)
     a = _operand("a", 0.95 ** 2 * base * rng.uniform(0.99, 1.01, 30), boot)
     b = _operand("b", base, boot)
     iv = ratio_interval(a, b)
     assert iv.upper < 1.0 and iv.lower > 0.9
     assert KINDS.get("less_than").check({"a": a, "b": b}, {}, 1.0).verdict == "holds"
     # unpaired: the per-estimator intervals overlap widely
-    ia = metrics.bootstrap_interval(a.stat, 30, boot)
-    ib = metrics.bootstrap_interval(b.stat, 30, boot)
+    ia = uncertainty.bootstrap_interval(a.stat, 30, boot)
+    ib = uncertainty.bootstrap_interval(b.stat, 30, boot)
     assert ia.upper > ib.lower
     # the same quantity: a tie; a is worse: does not hold
     assert KINDS.get("at_most").check({"a": b, "b": b}, {}, 1.0).verdict == "tie"
@@ -93,7 +95,7 @@ def test_nees_side_verdicts() -> None:
     check = KINDS.get("nees_side").check
 
     def op(lo, hi):
-        return Operand("e", (lo + hi) / 2, 0, 20, interval=metrics.Interval((lo + hi) / 2, lo, hi, "BCa", 2000),
+        return Operand("e", (lo + hi) / 2, 0, 20, interval=uncertainty.Interval((lo + hi) / 2, lo, hi, "BCa", 2000),
                        band=(1.0, 3.0))
     assert check({"a": op(4, 5)}, {"side": "above"}, 1.0).verdict == "holds"
     assert check({"a": op(2, 4)}, {"side": "above"}, 1.0).verdict == "tie"
@@ -115,9 +117,9 @@ def _kf_closed_loop(A, H, Q, R):
 def test_radius_of_a_single_node_kalman_filter() -> None:
     A = np.array([[1.0, 0.1], [-0.1, 0.98]])
     Phi = _kf_closed_loop(A, np.array([[1.0, 0.0]]), 0.01 * np.eye(2), np.array([[0.04]]))
-    q = metrics.quotient_spectral_radius(Phi, np.eye(2), nodes=1)
+    q = observability.quotient_spectral_radius(Phi, np.eye(2), nodes=1)
     assert q.per_tick == pytest.approx(max(abs(np.linalg.eigvals(Phi))), rel=1e-12) and q.invariant_dim == 0
-    q3 = metrics.quotient_spectral_radius(np.linalg.matrix_power(Phi, 3), np.eye(2), nodes=1, steps=3)
+    q3 = observability.quotient_spectral_radius(np.linalg.matrix_power(Phi, 3), np.eye(2), nodes=1, steps=3)
     assert q3.per_tick == pytest.approx(q.per_tick, rel=1e-10)
 
 
@@ -127,8 +129,8 @@ def test_radius_leaves_out_an_invisible_neutral_mode() -> None:
     Phi_o = _kf_closed_loop(np.array([[1.0, 0.1], [-0.1, 0.98]]), np.array([[1.0, 0.0]]), 0.01 * np.eye(2),
                             np.array([[0.04]]))
     Phi = scipy.linalg.block_diag(Phi_o, 1.0)
-    Pi = metrics.projector(np.array([0.0, 0.0, 1.0]), n=3)
-    q = metrics.quotient_spectral_radius(Phi, Pi, nodes=1)
+    Pi = quotient.projector(np.array([0.0, 0.0, 1.0]), n=3)
+    q = observability.quotient_spectral_radius(Phi, Pi, nodes=1)
     assert q.invariant_dim == 1 and q.per_tick == pytest.approx(max(abs(np.linalg.eigvals(Phi_o))), rel=1e-10)
 
 
@@ -136,7 +138,7 @@ def test_radius_keeps_a_visible_direction_of_a_jordan_block() -> None:
     """Common position v (invisible) and common velocity u (visible) in a Jordan block at 1: u's error is
     neutral on the quotient, so the radius is 1 although the eigenvector of 1 is invisible."""
     Phi = np.array([[1.0, 0.05], [0.0, 1.0]])
-    q = metrics.quotient_spectral_radius(Phi, metrics.projector(np.array([1.0, 0.0]), n=2), nodes=1)
+    q = observability.quotient_spectral_radius(Phi, quotient.projector(np.array([1.0, 0.0]), n=2), nodes=1)
     assert q.per_tick == pytest.approx(1.0) and q.invariant_dim == 1
 
 
@@ -151,7 +153,7 @@ def test_radius_of_a_network_sees_a_leaking_spread(leak: float, expected: float)
     Phi[np.ix_([1, 3], [1, 3])] = M
     Phi[0, 1], Phi[0, 3] = leak, -leak
     Phi[2, 1], Phi[2, 3] = -leak, leak
-    q = metrics.quotient_spectral_radius(Phi, metrics.projector(np.array([0.0, 1.0]), n=2), nodes=2)
+    q = observability.quotient_spectral_radius(Phi, quotient.projector(np.array([0.0, 1.0]), n=2), nodes=2)
     assert q.per_tick == pytest.approx(expected, rel=1e-9)
     assert q.invariant_dim == (2 if leak == 0 else 1)
 

@@ -12,8 +12,8 @@ import pytest
 from mcap.reader import make_reader
 
 from dcukf.cosim.campaign.engines import run_campaign
-from dcukf.cosim.commands.cli import main
-from dcukf.cosim.commands.layout import layout_json, source_from_scenario
+from dcukf.commands.cli import main
+from dcukf.commands.layout import layout_json, source_from_scenario
 from dcukf.cosim.config.files import list_builtin
 from dcukf.cosim.run.resolve import load_scenario
 from dcukf.logs import read

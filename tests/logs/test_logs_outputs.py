@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from matplotlib.text import Text
 
-from dcukf.cosim.commands.cli import main
+from dcukf.commands.cli import main
 from dcukf.logs.errors import LogError
 from dcukf.logs.export import export, to_table, write_csv
 from dcukf.logs.plot import estimator_figure, plot_run
@@ -26,7 +26,7 @@ INVISIBLE_TOML = SCENARIO_TOML + b"[metrics]\ninvisible = [[1.0, 0.0, 1.0, 0.0, 
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "dcukf.cosim.commands.cli", *args], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "dcukf.commands.cli", *args], cwd=cwd,
                           capture_output=True, timeout=120)
 
 
@@ -194,10 +194,10 @@ def test_without_a_declaration_the_errors_are_raw_and_a_bad_one_is_named(tmp_pat
 
 
 def test_projector_matches_the_campaign_metrics() -> None:
-    from dcukf.cosim.campaign import metrics
+    from dcukf import quotient
     W = np.array([[1.0, 0, 1, 0, 1, 0], [0, 1, 0, 2, 0, 0]]).T
     for basis in (V[:, None], W):
-        np.testing.assert_allclose(projector(basis), metrics.projector(basis), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(projector(basis), quotient.projector(basis), rtol=0, atol=1e-14)
 
 
 def test_plot_of_a_real_campaign_shows_what_the_summary_rmse_measures(tmp_path) -> None:

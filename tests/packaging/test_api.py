@@ -15,8 +15,9 @@ import pytest
 
 import dcukf
 from dcukf.cosim.campaign.engines import ScenarioSource
-from dcukf.cosim.commands import golden, reproduce
-from dcukf.cosim.commands.cli import main
+from dcukf.commands import golden
+from dcukf.studies import reproduce
+from dcukf.commands.cli import main
 from dcukf.cosim.errors import CosimError, ScenarioError
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -138,8 +138,8 @@ def test_wheel_holds_the_package_data_and_no_local_builds(installed):
     for name, _ in list_builtin():
         assert f"dcukf/scenarios/{name}.toml" in names
     for c in ("dcukf/plants/glue/glue_core.c", "dcukf/plants/glue/glue.h", "dcukf/plants/wac/model.c",
-              "dcukf/plants/three_inertia/model.c", "dcukf/cosim/commands/reproduce/paper.toml",
-              "dcukf/cosim/commands/reproduce/claims.toml"):
+              "dcukf/plants/three_inertia/model.c", "dcukf/studies/reproduce/paper.toml",
+              "dcukf/studies/reproduce/claims.toml"):
         assert c in names
     assert not [n for n in names if n.endswith(".fmu") or n.startswith(("tests/", "dcukf/tests/"))]
 
@@ -157,10 +157,10 @@ def test_installed_dcukf_is_the_wheel_outside_the_checkout(installed):
 
 def test_reproduce_reads_its_data_files_installed(installed):
     r = _run(installed, installed["python"], "-c",
-             "import dcukf.cosim.commands.reproduce as r; print(len(r.CLAIMS.specs), r.FULL.b1_runs, "
+             "import dcukf.studies.reproduce as r; print(len(r.CLAIMS.specs), r.FULL.b1_runs, "
              "r.PAPER['b2']['gramian_floor']['node'])")
     assert r.returncode == 0, r.stderr
-    import dcukf.cosim.commands.reproduce as here     # the checkout's data files
+    import dcukf.studies.reproduce as here     # the checkout's data files
     assert len(here.CLAIMS.specs) >= 15
     assert r.stdout.split() == [str(len(here.CLAIMS.specs)), "30", "4"], r.stdout
 

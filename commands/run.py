@@ -1,0 +1,145 @@
+"""``dcukf run``: load a scenario, run its campaign, write ``summary.json`` and print the summary table.
+
+Exit codes: 0 the campaign finished (runs whose filters diverged included: divergence is a result, counted in
+the summary; ``fail_on_divergence`` makes it 1); 1 runs failed or their plant FMU failed; 2 a bad scenario or
+argument (``dcukf.commands.cli``); 130 interrupted (Ctrl-C), with a partial summary.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from dcukf.cosim.campaign.engines import CampaignInterrupted, CampaignResult, run_campaign
+from dcukf.cosim.campaign.summary import strict_json
+from dcukf.cosim.run.resolve import load_scenario
+
+EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
+
+
+def format_summary(result: CampaignResult) -> str:
+    """The per-estimator summary as a text table."""
+    rows = [("estimator", "kind", "RMSE (t>%d)" % result.scenario.metrics.steady_after, "diverged",
+             "scalars/node/tick", "filter s")]
+    for name, s in result.summary().items():
+        rmse = "-" if s["steady_state_rmse"] != s["steady_state_rmse"] else f"{s['steady_state_rmse']:.4g}"
+        rows.append((name, s["kind"], rmse, f"{s['diverged']}/{s['runs']}",
+                     f"{s['scalars_per_node_per_tick']:.4g}", f"{s['wall_s']:.2f}"))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def log_sizes(result: CampaignResult) -> tuple[int, int]:
+    """(number of MCAP logs, their total bytes) of the finished runs."""
+    paths = list(result.logs.values())
+    return len(paths), sum(p.stat().st_size for p in paths)
+
+
+def write_summary(result: CampaignResult, path: Path) -> None:
+    """``summary.json``: the campaign's identity, finished / failed / retried runs, events and the
+    per-estimator summary (strict JSON: a value that does not exist, e.g. the RMSE of an estimator that
+    diverged in every run, is null). ``interrupted``: Ctrl-C stopped the campaign after ``finished_runs``."""
+    sc = result.scenario
+    n_logs, size = log_sizes(result)
+    doc = {"scenario": sc.name, "scenario_sha256": sc.hash, "seed": sc.seed, "runs": sc.runs,
+           "finished_runs": len(result.records), "interrupted": result.interrupted,
+           "ticks": sc.grid.ticks, "base_period": str(sc.delta), "wall_s": result.wall,
+           "failed_runs": {str(k): v for k, v in sorted(result.failed.items())},
+           "retried_runs": {str(k): v for k, v in sorted(result.retried.items())},
+           "plant_failed_runs": result.plant_failed,
+           "events": {str(k): v for k, v in result.events.items()},
+           "log_level": str(sc.log), "log_files": n_logs, "log_bytes": size,
+           "log_bytes_per_run": size / n_logs if n_logs else 0,
+           "estimators": result.summary()}
+    path.write_text(json.dumps(strict_json(doc), indent=2, allow_nan=False))
+
+
+def _runs_text(runs: list[int]) -> str:
+    return str(runs) if len(runs) <= 12 else f"{runs[:10]} and {len(runs) - 10} more"
+
+
+def run_command(scenario: str, *, runs: int | None = None, seed: int | None = None, out: str | None = None,
+                estimators: list[str] | None = None, log: str | None = None, workers: int | None = None,
+                dask: str | None = None, resume: bool = False, force: bool = False, duration: str | None = None,
+                batch: int | None = None, fail_on_divergence: bool = False, engine: str | None = None,
+                federates: int | None = None, broker: str | None = None, timeout: float | None = None,
+                live: int | None = None, live_wait: float = 0.0) -> int:
+    """Run a campaign from the command line; returns the exit code (module docstring). ``live``: serve the
+    running batch to Foxglove on that port (the campaign then runs in this process)."""
+    from contextlib import nullcontext
+
+    from tqdm import tqdm
+
+    try:
+        sc = load_scenario(scenario)
+        overrides = {k: v for k, v in dict(runs=runs, seed=seed, estimators=estimators, duration=duration,
+                                           log=log).items() if v is not None}
+        sc = sc.with_overrides(**overrides)
+        out_dir = Path(out) if out else Path("runs") / sc.name
+        total = sc.runs * sc.grid.ticks
+        server = None
+        if live is not None:
+            from dcukf.cosim.errors import CosimError
+            from dcukf.cosim.run.live import LiveServer
+            if dask is not None or (workers or 1) > 1:
+                raise CosimError("--live runs the campaign in this process: leave out --workers and --dask")
+            workers = 1
+            server = LiveServer(port=live, wait=live_wait, announce=lambda url: print(
+                f"live view on {url}: in Foxglove, Open connection → Foxglove WebSocket → {url}", file=sys.stderr))
+        with tqdm(total=total, unit="tick", desc=f"{sc.name} ({sc.runs} runs)", file=sys.stderr,
+                  disable=None) as bar, (server if server is not None else nullcontext()):
+            try:
+                if (engine or sc.engine.kind) == "helics":   # federates in separate processes (cosim.distributed)
+                    from dcukf.commands.helics import run_helics_campaign
+                    result = run_helics_campaign(scenario, overrides=overrides, out=out_dir, federates=federates,
+                                                 broker=broker, timeout=timeout, progress=bar.update)
+                else:
+                    result = run_campaign(scenario, overrides=overrides, out=out_dir, workers=workers, dask=dask,
+                                          batch=batch, resume=resume, force=force, progress=bar.update,
+                                          observers=None if server is None else server.observers)
+            except CampaignInterrupted as stop:
+                result = stop.result
+    except KeyboardInterrupt:   # before the campaign started: nothing ran, nothing to keep
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    write_summary(result, out_dir / "summary.json")
+    if result.interrupted:
+        print(f"interrupted: {len(result.records)} of {sc.runs} runs finished; their records and logs are kept "
+              f"in {out_dir}, partial summary in {out_dir / 'summary.json'}; rerun with --resume to finish",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(format_summary(result))
+    n_logs, size = log_sizes(result)
+    logs = "no logs (log level none)"
+    if n_logs:
+        from dcukf.commands.layout import write_layout
+        layout = write_layout(result.scenario, out_dir / "layout.json")
+        logs = (f"logs in {result.log_dir} ({n_logs} files, {size / 1e6:.1f} MB, {size / n_logs / 1e6:.2f} MB per "
+                f"run at log level {result.scenario.log}), Foxglove layout {layout}")
+    print(f"\n{len(result.records)} runs in {result.wall:.1f} s; {logs}, summary in {out_dir / 'summary.json'}")
+    if result.retried:
+        retried = sorted(result.retried)
+        print(f"note: a worker process died; runs {_runs_text(retried)} were rerun (listed under retried_runs in "
+              f"summary.json)", file=sys.stderr)
+    for k, why in sorted(result.failed.items()):
+        print(f"run {k} failed: {why}", file=sys.stderr)
+    events = result.events
+    for k in result.plant_failed:
+        why = [e for e in events.get(k, []) if e.startswith("FMU ")]
+        print(f"run {k} stopped: {why[0] if why else 'the plant FMU failed'} (its log is kept)", file=sys.stderr)
+    summary = result.summary()
+    diverged = sum(int(s["diverged"]) for s in summary.values())
+    if diverged:
+        m = result.scenario.metrics
+        every = [n for n, s in summary.items() if s["runs"] and s["diverged"] == s["runs"]]
+        print(f"note: {diverged} (run, estimator) pairs diverged (error above {m.diverge_threshold:g} after step "
+              f"{m.steady_after}, non-finite, or a covariance failure); they are left out of the RMSE"
+              + (f" ('-': {', '.join(every)} diverged in every run)" if every else ""), file=sys.stderr)
+    if result.failed or result.plant_failed:
+        return EXIT_FAILED
+    if fail_on_divergence and diverged:
+        return EXIT_FAILED
+    return EXIT_OK

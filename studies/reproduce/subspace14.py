@@ -1,0 +1,305 @@
+"""The paper's third check (section 5, after Corollary alg2err): Algorithm 2 on a 14-bus network with its
+diffusion step disabled, as stated (full-coordinate diffusion) and restricted to the commonly observable
+coordinates (the paper's future work), on OUR reconstruction: the IEEE 14-bus swing-equation plant of
+``power_grid_14`` with the sensor placements of ``placements.toml`` (the paper gives none).
+
+- ``placements()``: the placement table; ``placement_text(base, name)``: the scenario text with its placement
+  block replaced.
+- ``reduce_s14(results, plan)``: per placement, local rank and mode (estimator ``subspace_<mode>``) a ``Cell``
+  over the runs: the observable-subspace error band (each run's RMSE of U_l^T (x̂_l - x) over the steady window,
+  pooled over the nodes of that rank: min-max over runs and the 95 % BCa interval of the pooled RMSE),
+  λmax(P^ob) (each run's max over ticks and those nodes: min-max and the BCa interval of the mean), the
+  injection runs (observable-coordinate error above ``metrics.diverge_threshold`` after the steady start, at a
+  node of that rank) with their exact binomial interval, and the runs with a covariance failure. The claims of
+  campaign ``s14`` read the pooled per-mode ``ModeStats`` (one operand per mode).
+- ``render_s14(...)``: the report section; ``s14_notes``: the closing note's 14-bus line.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dcukf.cosim.campaign import uncertainty
+from dcukf.cosim.campaign.engines import CampaignResult
+from dcukf.cosim.errors import CosimError
+from dcukf.errors import unknown
+
+from dcukf.studies.reproduce.data import read_toml
+
+__all__ = ["MODES", "S14_SCENARIO", "placements", "placement_text", "Cell", "ModeStats", "S14", "reduce_s14",
+           "render_s14", "s14_notes"]
+
+S14_SCENARIO = "power_grid_14_subspace"
+#: diffusion mode -> the scenario's estimator
+MODES = {"none": "subspace_none", "full": "subspace_full", "common": "subspace_common"}
+_OPEN = re.compile(r"^# <placement [a-z_0-9]+>\n", re.M)
+_CLOSE = "# </placement>\n"
+#: spawn-key offset of the S14 bootstrap streams (after the SPECS campaign indices)
+_BOOT_INDEX = 100
+
+
+def placements(path=None) -> dict[str, dict[str, str]]:
+    """name -> {label, sensors} of ``placements.toml`` (checked: each a table with two strings)."""
+    f = read_toml(path, "placements.toml")
+    table = f.data.get("placements")
+    if not isinstance(table, Mapping) or not table:
+        raise CosimError(f"{f.name}: needs a [placements.<name>] table per placement")
+    out = {}
+    for name, p in table.items():
+        if not isinstance(p, Mapping) or set(p) != {"label", "sensors"} or not all(isinstance(v, str) for v in p.values()):
+            raise CosimError(f"{f.name}: placements.{name} must hold exactly the strings 'label' and 'sensors'")
+        out[name] = {"label": p["label"], "sensors": p["sensors"].lstrip("\n")}
+    return out
+
+
+def placement_text(base: str, name: str, table: Mapping[str, Mapping[str, str]] | None = None) -> str:
+    """The scenario TOML ``base`` with the block between its placement markers replaced by placement
+    ``name``'s sensor groups (CosimError when the markers are not there once, or the name is unknown)."""
+    table = placements() if table is None else table
+    if name not in table:
+        raise CosimError(f"reproduce: {unknown(name, list(table), 'placement')}")
+    opens = list(_OPEN.finditer(base))
+    if len(opens) != 1 or base.count(_CLOSE) != 1 or base.index(_CLOSE) < opens[0].end():
+        raise CosimError(f"reproduce: scenario {S14_SCENARIO}: expected one '# <placement ...>' ... "
+                         f"'{_CLOSE.strip()}' block")
+    a, b = opens[0].start(), base.index(_CLOSE) + len(_CLOSE)
+    return base[:a] + f"# <placement {name}>\n" + table[name]["sensors"] + _CLOSE + base[b:]
+
+
+# ---------------------------------------------------------------------------------------------- reduce
+@dataclass
+class Cell:
+    """One (placement, rank, mode): ``nodes`` of that rank; per run (R,): ``rmse`` (pooled over the nodes),
+    ``lam`` (max over ticks and nodes of λmax(P^ob)), ``injected`` (bool), ``flagged`` (a covariance failure);
+    ``rmse_ci`` / ``lam_ci`` 95 % BCa intervals (pooled RMSE, mean λ) over the usable runs; ``injection_ci``
+    the exact 95 % interval of the injected share."""
+
+    placement: str
+    rank: int
+    mode: str
+    nodes: list[int]
+    rmse: np.ndarray
+    lam: np.ndarray
+    injected: np.ndarray
+    flagged: np.ndarray
+    rmse_ci: uncertainty.Interval
+    lam_ci: uncertainty.Interval
+    injection_ci: tuple[float, float]
+
+    @property
+    def runs(self) -> int:
+        return int(self.rmse.shape[0])
+
+    @property
+    def usable(self) -> np.ndarray:
+        """Runs counted in the error band: finite, no covariance failure, not an injection run."""
+        return np.isfinite(self.rmse) & ~self.flagged & ~self.injected
+
+
+@dataclass
+class ModeStats:
+    """One mode pooled over the placements, as the claims of campaign ``s14`` read it: ``diverged`` holds the
+    injection runs (a run of one placement counts once), ``runs`` all runs; ``ob_rmse`` / ``ob_lam`` (C, 3) the
+    (estimate, lower, upper) of each cell's interval."""
+
+    name: str
+    runs: int
+    diverged: int
+    ob_rmse: np.ndarray
+    ob_lam: np.ndarray
+    cells: list[str] = field(default_factory=list)
+    nodes: list[int] = field(default_factory=list)
+    kind: str = "subspace"
+
+    def statistic(self, quantity: str):
+        return None
+
+
+@dataclass
+class S14:
+    """The reduced study: ``cells`` in (placement, rank descending, mode) order, ``ranks`` placement ->
+    node -> r_l, ``modes`` mode estimator -> ``ModeStats``, ``threshold`` of the injection test, ``window``
+    text, ``labels`` placement -> label, ``runs``/``duration_s`` per placement."""
+
+    cells: list[Cell]
+    ranks: dict[str, dict[int, int]]
+    modes: dict[str, ModeStats]
+    threshold: float
+    window: str
+    labels: dict[str, str]
+    runs: dict[str, int]
+    duration_s: dict[str, float]
+
+
+def _ci(stat, R: int, boot: np.ndarray, ok: np.ndarray) -> uncertainty.Interval:
+    if ok.sum() < 2:
+        return uncertainty.Interval(float("nan"), float("nan"), float("nan"), "BCa", 0)
+    return uncertainty.bootstrap_interval(stat, R, boot)
+
+
+def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resamples: int, boot_key: int) -> S14:
+    """Reduce the S14 campaigns ``keys`` ("s14.<placement>") of ``results`` (see the module docstring).
+    ``resamples``, ``boot_key``: the study's bootstrap size and stream key (``stats.RESAMPLES``,
+    ``stats.BOOTSTRAP_KEY``)."""
+    table = placements()
+    cells: list[Cell] = []
+    ranks: dict[str, dict[int, int]] = {}
+    pooled: dict[str, dict[str, Any]] = {m: {"runs": 0, "inj": 0, "rmse": [], "lam": [], "cells": []} for m in MODES}
+    thr, window, runs, dur = float("nan"), "", {}, {}
+    for ki, key in enumerate(keys):
+        if key not in results:
+            continue
+        place = key.split(".", 1)[1]
+        res = results[key]
+        sc = res.scenario
+        thr = float(sc.metrics.diverge_threshold)
+        window = f"t > {sc.metrics.steady_after} (ticks {sc.metrics.steady_after + 1}..{sc.grid.ticks - 1})"
+        runs[place], dur[place] = len(res.records), float(sc.grid.ticks - 1) * float(sc.delta)
+        recs = sorted(res.records, key=lambda r: r.run)
+        R = len(recs)
+        if R == 0:
+            raise CosimError(f"reproduce: campaign '{key}' finished no run (failed: {dict(res.failed)})")
+        boot = uncertainty.bootstrap_indices(max(R, 1), resamples,
+                                         np.random.SeedSequence(sc.seed, spawn_key=(boot_key, _BOOT_INDEX + ki)))
+        for mode, est in MODES.items():
+            if est not in recs[0].data:
+                raise CosimError(f"reproduce: scenario {S14_SCENARIO} lacks the estimator '{est}' (mode {mode})")
+            d = {k: np.stack([r.data[est][k] for r in recs]) for k in ("ob_rank", "ob_rmse", "ob_peak", "ob_lam")}
+            flagged = np.array([bool(r.data[est]["flagged"]) for r in recs])
+            nodes = list(recs[0].nodes[est])
+            rk = d["ob_rank"][0]
+            ranks[place] = {int(v): int(r) for v, r in zip(nodes, rk)}
+            inj_run = (d["ob_peak"] > thr).any(axis=1)
+            pooled[mode]["runs"] += R
+            pooled[mode]["inj"] += int(inj_run.sum())
+            for r in sorted(set(rk.tolist()), reverse=True):
+                sel = rk == r
+                mse = np.mean(d["ob_rmse"][:, sel] ** 2, axis=1)
+                rmse = np.sqrt(mse)
+                lam = np.max(d["ob_lam"][:, sel], axis=1)
+                injected = (d["ob_peak"][:, sel] > thr).any(axis=1)
+                ok = np.isfinite(mse) & ~flagged & ~injected
+                lam_ok = np.isfinite(lam) & ~flagged
+                cell = Cell(place, int(r), mode, [v for v, s in zip(nodes, sel) if s], rmse, lam, injected, flagged,
+                            _ci(uncertainty.pooled_rmse(np.where(ok, mse, 0.0), ok), R, boot, ok),
+                            _ci(uncertainty.pooled_mean(np.where(lam_ok, lam, 0.0), lam_ok), R, boot, lam_ok),
+                            uncertainty.binomial_interval(int(injected.sum()), R))
+                cells.append(cell)
+                pooled[mode]["cells"].append(f"{place} r={r}")
+                pooled[mode]["rmse"].append((cell.rmse_ci.estimate, cell.rmse_ci.lower, cell.rmse_ci.upper))
+                pooled[mode]["lam"].append((cell.lam_ci.estimate, cell.lam_ci.lower, cell.lam_ci.upper))
+    modes = {est: ModeStats(est, p["runs"], p["inj"], np.array(p["rmse"], dtype=np.float64).reshape(-1, 3),
+                            np.array(p["lam"], dtype=np.float64).reshape(-1, 3), p["cells"])
+             for (mode, est), p in zip(MODES.items(), pooled.values())}
+    cells.sort(key=lambda c: (list(runs).index(c.placement), -c.rank, list(MODES).index(c.mode)))
+    return S14(cells, ranks, modes, thr, window, {p: table[p]["label"] for p in runs}, runs, dur)
+
+
+# ---------------------------------------------------------------------------------------------- report
+def _g(x: float) -> str:
+    return f"{x:.3g}" if np.isfinite(x) else "-"
+
+
+def _band(v: np.ndarray, ok: np.ndarray) -> str:
+    v = v[ok & np.isfinite(v)]
+    return f"{v.min():.3g}-{v.max():.3g}" if v.size else "-"
+
+
+def _iv(iv: uncertainty.Interval) -> str:
+    return f"{_g(iv.estimate)} [{_g(iv.lower)}, {_g(iv.upper)}]" if np.isfinite(iv.estimate) else "-"
+
+
+def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> list[str]:
+    """The report section of the 14-bus study (markdown lines)."""
+    p = paper["s14"]
+    L: list[str] = []
+    w = L.append
+    w("## S14: the 14-bus check of Algorithm 2 (Corollary alg2err; reconstructed)")
+    w("")
+    w("> **Our reconstruction.** The paper checks Algorithm 2 \"on a 14-bus test network\" without giving the "
+      "network, its sensors or its settings. We run the subspace filter on the IEEE 14-bus swing-equation plant of "
+      "`power_grid_14` (itself reconstructed from ANDES data, docs/benchmarks.md) with the sensor placements of "
+      "`studies/reproduce/placements.toml`, which are ours. Mode `none` disables Step 5 (`diffuse = "
+      "\"none\"`), `full` is Algorithm 2 as stated, `common` diffuses only the coordinates observable at both ends "
+      "of a link (the paper's future work; our definition, docs/benchmarks.md).")
+    w("")
+    w(f"Observable-subspace error z = U_l^T (x̂_l - x) (rad and rad/s mixed, as the paper's z̃^ob), steady window "
+      f"{s14.window}; per run its RMSE over the window, pooled over the nodes of that rank; λmax(P^ob) is each "
+      f"run's maximum over ticks and those nodes. Injection run: ||z|| > {s14.threshold:g} at a node of that rank "
+      f"after the steady start. Band: min-max over the runs without a covariance failure or injection; intervals "
+      f"95 % BCa over runs (pooled RMSE, mean λ), exact binomial for the injection share.")
+    w("")
+    w("| placement | runs x s | local ranks (node: r) |")
+    w("|---|---|---|")
+    for place, rk in s14.ranks.items():
+        w(f"| {place}: {s14.labels[place]} | {s14.runs[place]} x {s14.duration_s[place]:g} | "
+          + ", ".join(f"{v}: {r}" for v, r in rk.items()) + " |")
+    w("")
+    w(f"| placement | rank | nodes | mode | error band (rad) | RMSE [95 %] | λmax(P^ob) range | mean λmax(P^ob) "
+      f"[95 %] | injection runs [95 %] | covariance failures |")
+    w("|---|---|---|---|---|---|---|---|---|---|")
+    for c in s14.cells:
+        inj = int(c.injected.sum())
+        lam_ok = np.isfinite(c.lam) & ~c.flagged
+        w(f"| {c.placement} | {c.rank} | {', '.join(map(str, c.nodes))} | {c.mode} | {_band(c.rmse, c.usable)} | "
+          f"{_iv(c.rmse_ci)} | {_band(c.lam, lam_ok)} | {_iv(c.lam_ci)} | {inj}/{c.runs} "
+          f"[{c.injection_ci[0]:.2g}, {c.injection_ci[1]:.2g}] | {int(c.flagged.sum())} |")
+    w("")
+    w("| mode | paper | ours (all placements and ranks) |")
+    w("|---|---|---|")
+    for mode, est in MODES.items():
+        m = s14.modes.get(est)
+        if m is None:
+            continue
+        cells = [c for c in s14.cells if c.mode == mode]
+        ok_r = np.concatenate([c.rmse[c.usable] for c in cells]) if cells else np.zeros(0)
+        lam = np.concatenate([c.lam[np.isfinite(c.lam) & ~c.flagged] for c in cells]) if cells else np.zeros(0)
+        ours = (f"error band {ok_r.min():.3g}-{ok_r.max():.3g} rad, " if ok_r.size else "no usable run, ") + \
+               (f"λmax(P^ob) {lam.min():.3g}-{lam.max():.3g}, " if lam.size else "") + \
+               f"injection runs {m.diverged}/{m.runs}"
+        w(f"| {mode} | {p['paper'][mode]} | {ours} |")
+    w("")
+    mine = [c for c in claims if getattr(c, "study", "") == "S14"]
+    if mine:
+        w("Verdicts (criteria in the claims section): " + "; ".join(f"{c.id} {c.verdict}" for c in mine) + ".")
+        w("")
+    return L
+
+
+def s14_notes(s14: S14, paper: Mapping[str, Any]) -> list[str]:
+    """The closing note's line(s) on the 14-bus figures beside the paper's."""
+    p = paper["s14"]
+    out = []
+    for mode, est in MODES.items():
+        cells = [c for c in s14.cells if c.mode == mode]
+        m = s14.modes.get(est)
+        if not cells or m is None:
+            continue
+        r = np.concatenate([c.rmse[c.usable] for c in cells])
+        lam = np.concatenate([c.lam[np.isfinite(c.lam) & ~c.flagged] for c in cells])
+        out.append(f"14-bus subspace check, mode {mode} (ours, reconstructed placements): error band "
+                   + (f"{r.min():.3g}-{r.max():.3g} rad" if r.size else "none")
+                   + (f", λmax(P^ob) {lam.min():.3g}-{lam.max():.3g}" if lam.size else "")
+                   + f", {m.diverged}/{m.runs} injection runs; paper: {p['paper'][mode]}.")
+    return out
+
+
+def s14_json(s14: S14) -> dict[str, Any]:
+    """results.json ``s14``: ranks, the window, the injection threshold and every cell's per-run numbers with
+    their intervals (NaN as null by the writer)."""
+    return {
+        "reconstruction": "placements and prior are ours (the paper gives none): studies/reproduce/"
+                          "placements.toml, scenario power_grid_14_subspace",
+        "window": s14.window, "injection_threshold": s14.threshold, "ranks": s14.ranks,
+        "runs": s14.runs, "duration_s": s14.duration_s,
+        "cells": [{"placement": c.placement, "rank": c.rank, "mode": c.mode, "nodes": c.nodes,
+                   "rmse_per_run": c.rmse, "lambda_max_per_run": c.lam, "injected_per_run": c.injected,
+                   "flagged_per_run": c.flagged, "rmse_ci": c.rmse_ci._asdict(), "lambda_ci": c.lam_ci._asdict(),
+                   "injection_ci": list(c.injection_ci)} for c in s14.cells],
+        "modes": {m.name: {"runs": m.runs, "injection_runs": m.diverged} for m in s14.modes.values()},
+    }
