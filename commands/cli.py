@@ -40,7 +40,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 def _cmd_estimators(args: argparse.Namespace) -> int:
     from dcukf.commands.estimators import estimators_command
-    return estimators_command(args.kinds, markdown=args.markdown)
+    return estimators_command(args.kinds, markdown=args.markdown, plugins=args.plugin)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -190,9 +190,13 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
     s.set_defaults(func=_cmd_scenarios)
 
-    es = sub.add_parser("estimators", help="list the estimator kinds (doc, capabilities, options) and link models")
-    es.add_argument("kinds", nargs="*", help="only these kinds (default: all, and the link models)")
+    es = sub.add_parser("estimators", help="list the estimator kinds (doc, capabilities, options), fusion rules, "
+                                           "process models and link models, plugins included")
+    es.add_argument("kinds", nargs="*", help="only these kinds (default: all, and the other registries)")
     es.add_argument("--markdown", action="store_true", help="print the tables of docs/scenarios.md")
+    es.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                    help="import this plugin module first (the working directory searched first; repeatable); "
+                         "installed plugins (entry-point group dcukf.plugins) are always loaded")
     es.set_defaults(func=_cmd_estimators)
 
     r = sub.add_parser("run", help="run a scenario (built-in name or TOML path)", epilog=RUN_EPILOG)

@@ -154,9 +154,18 @@ def markdown_text() -> str:
     return "\n\n".join(f"{BEGIN.format(name)}\n{body}\n{END}" for name, body in markdown_sections().items())
 
 
-def estimators_command(kinds: Sequence[str] = (), markdown: bool = False) -> int:
-    """Print the estimator kinds (all, or those named), then the fusion rules, process models and link models;
-    ``markdown``: the doc tables."""
+def estimators_command(kinds: Sequence[str] = (), markdown: bool = False, plugins: Sequence[str] = ()) -> int:
+    """Print the estimator kinds (all, or those named), then the fusion rules, process models and link models,
+    the installed plugins' (entry-point group ``dcukf.plugins``) and those of the modules ``plugins``
+    (imported, the working directory searched first) included; ``markdown``: the doc tables of the built-in
+    ones."""
+    if not markdown:
+        from pathlib import Path
+
+        from dcukf.cosim.run.entry_points import import_scenario_module, load_installed_plugins
+        load_installed_plugins()
+        for i, name in enumerate(plugins):
+            import_scenario_module(name, Path.cwd(), f"--plugin[{i}]")
     if markdown:
         print(markdown_text())
         return 0

@@ -1,16 +1,41 @@
 """Python entry points named in a scenario (``package.module:function``): imported with the scenario's
-folder searched first. Importing runs the module's code: scenarios are code, run only those you trust."""
+folder searched first; and the installed plugins (the entry-point group ``dcukf.plugins``). Importing runs the
+module's code: scenarios and plugins are code, run only those you trust."""
 
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
 from dcukf.errors import unknown
-from dcukf.cosim.errors import ScenarioError
+from dcukf.cosim.errors import CosimError, ScenarioError
+
+#: the entry-point group of installed plugins: each entry names a module (imported) or a ``module:function``
+#: (imported and called with no arguments) that registers estimator kinds, process models, link models, ...
+PLUGIN_GROUP = "dcukf.plugins"
+_LOADED: dict[str, str] = {}   # entry-point name -> value, of those loaded in this process
+
+
+def load_installed_plugins() -> tuple[str, ...]:
+    """Load every entry point of the group ``dcukf.plugins`` not loaded yet in this process (what
+    ``resolve`` and ``dcukf estimators`` call first); returns the names of all loaded so far. A plugin that
+    fails to import or register raises ``CosimError`` naming it."""
+    for ep in importlib.metadata.entry_points(group=PLUGIN_GROUP):
+        if _LOADED.get(ep.name) == ep.value:
+            continue
+        try:
+            obj = ep.load()
+            if callable(obj) and not isinstance(obj, ModuleType):
+                obj()
+        except Exception as exc:
+            raise CosimError(f"plugin '{ep.name}' = '{ep.value}' (entry-point group {PLUGIN_GROUP}) failed to "
+                             f"load: {type(exc).__name__}: {exc}") from None
+        _LOADED[ep.name] = ep.value
+    return tuple(_LOADED)
 
 
 def import_scenario_module(mod_name: str, base_dir: Path | None, key: str) -> ModuleType:

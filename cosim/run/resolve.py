@@ -27,7 +27,7 @@ from dcukf.cosim.config.schema import ModelSpec, Scenario, frozen
 from dcukf.errors import unknown
 from dcukf.cosim.core.links import LINK_MODELS, link_model
 from dcukf.cosim.errors import ScenarioError, warn_scenario
-from dcukf.cosim.run.entry_points import import_scenario_module, resolve_entry_point
+from dcukf.cosim.run.entry_points import import_scenario_module, load_installed_plugins, resolve_entry_point
 from dcukf.cosim.run.process_noise import process_noise
 from dcukf.cosim.run.wiring import combination_weights, switching_rule
 from dcukf.declare import ParamError, Registry, check_params
@@ -112,9 +112,11 @@ def check_model(scenario: Scenario) -> ModelSpec:
 
 
 def import_plugins(scenario: Scenario) -> None:
-    """Import the scenario's ``plugins`` (the scenario's folder searched first), which register their
-    estimator kinds, link models or metrics; every process that resolves the scenario (each campaign
-    worker too) imports them."""
+    """Load the installed plugins (entry-point group ``dcukf.plugins``), then import the scenario's
+    ``plugins`` (the scenario's folder searched first), which register their estimator kinds, process
+    models, link models or metrics; every process that resolves the scenario (each campaign worker too)
+    imports them."""
+    load_installed_plugins()
     base_dir = Path(scenario.path).resolve().parent if scenario.path is not None else Path.cwd()
     for i, name in enumerate(scenario.plugins):
         key = f"plugins[{i}]"
