@@ -20,7 +20,7 @@ EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
 
 def format_summary(result: CampaignResult) -> str:
     """The per-estimator summary as a text table."""
-    rows = [("estimator", "kind", "RMSE (t>%d)" % result.scenario.metrics.steady_after, "diverged",
+    rows = [("estimator", "kind", f"RMSE (t>{result.scenario.metrics.steady_after})", "diverged",
              "scalars/node/tick", "filter s")]
     for name, s in result.summary().items():
         rmse = "-" if s["steady_state_rmse"] != s["steady_state_rmse"] else f"{s['steady_state_rmse']:.4g}"

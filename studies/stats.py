@@ -101,7 +101,7 @@ class EstimatorStats:
     def statistic(self, quantity: str):
         """The bootstrap statistic of ``quantity`` (idx (K, R) -> (K,)), or None for a quantity without
         run-to-run variation here (communication, covariances, Gramian floors)."""
-        if self.run_mse is None:
+        if self.run_mse is None or self.converged is None:
             return None
         if quantity == "steady_state_rmse":
             return uncertainty.pooled_rmse(self.run_mse, self.converged)

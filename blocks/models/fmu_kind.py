@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from dcukf.blocks.models.base import ProcessModel
-from dcukf.blocks.models.registry import (ContextError, ModelInputs, ProcessModelKind, need,
-                                          register_process_model)
+from dcukf.blocks.errors import BlockError
+from dcukf.blocks.models.registry import ContextError, ModelInputs, ProcessModelKind, register_process_model
 from dcukf.declare import ParamError
 
 
@@ -36,7 +36,8 @@ class FMUKind(ProcessModelKind):
 
     def build(self, inputs: ModelInputs) -> ProcessModel:
         from dcukf.blocks.models.fmu import FMUModel
-        need("fmu", "the FMU file", inputs.fmu is not None)
+        if inputs.fmu is None:
+            raise BlockError("process model 'fmu' needs the FMU file")
         if inputs.plant is not None:   # a built-in plant: only the parameters its model declares
             params = {k: v for k, v in inputs.parameters.items() if k in inputs.plant.default_params()}
         else:                          # an FMU file: its parameter values, the plant's, then the model's own

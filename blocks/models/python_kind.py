@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from dcukf.blocks.models.base import ProcessModel
-from dcukf.blocks.models.registry import ModelInputs, ProcessModelKind, need, register_process_model
+from dcukf.blocks.errors import BlockError
+from dcukf.blocks.models.registry import ModelInputs, ProcessModelKind, register_process_model
 from dcukf.declare import REQUIRED, Param, ParamError
 
 
@@ -30,8 +31,9 @@ class PythonKind(ProcessModelKind):
 
     def build(self, inputs: ModelInputs) -> ProcessModel:
         from dcukf.blocks.models.twin import TwinModel
-        need("python", "the vector field f", inputs.f is not None)
         f, params = inputs.f, dict(inputs.parameters)
+        if f is None:
+            raise BlockError("process model 'python' needs the vector field f")
         return TwinModel(lambda x, u: f(x, u, None, params), len(inputs.state_names), inputs.dt, inputs.Q,
                          m=inputs.substeps, n_u=len(inputs.input_names), state_names=inputs.state_names,
                          name=inputs.name or "python", comminution=inputs.comminution)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 import platform
 from collections.abc import Mapping
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from typing import Any
 
 from dcukf.cosim.campaign.engines import CampaignResult
@@ -23,7 +23,7 @@ def run_context(plan: Plan, results: Mapping[str, CampaignResult], workers: int 
     from dcukf.cosim.run.assembly import versions
     from dcukf.plants.build import checkout_root
     return {
-        "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S"), "plan": plan.label,
+        "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"), "plan": plan.label,
         "b1_runs": plan.b1_runs, "b2_runs": plan.b2_runs, "b2_duration_s": plan.b2_duration_s,
         "b2_long_s": plan.b2_long_s, "b2_p0_small_s": plan.duration_s("b2.p0_small"), "b2_long_window_s": plan.b2_long_window_s, "radius_wall_s": None,
         "b2_ticks": results["b2"].scenario.grid.ticks,

@@ -196,7 +196,7 @@ def model_variant_text(text: str, substeps: int, comminution: str, where: str) -
     """The scenario TOML ``text`` with ``[model]`` ``substeps`` and ``comminution`` set (each line replaced, or
     added after ``kind``). ``where`` names the scenario in messages (CosimError without a ``[model]`` table)."""
     lines = text.splitlines(keepends=True)
-    table, start, kind_at = None, None, None
+    table, start = None, None
     found: dict[str, int] = {}
     for i, ln in enumerate(lines):
         head = re.match(r"\s*\[([^\]]+)\]", ln)

@@ -240,8 +240,8 @@ def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> lis
         w(f"| {place}: {s14.labels[place]} | {s14.runs[place]} x {s14.duration_s[place]:g} | "
           + ", ".join(f"{v}: {r}" for v, r in rk.items()) + " |")
     w("")
-    w(f"| placement | rank | nodes | mode | error band (rad) | RMSE [95 %] | λmax(P^ob) range | mean λmax(P^ob) "
-      f"[95 %] | injection runs [95 %] | covariance failures |")
+    w("| placement | rank | nodes | mode | error band (rad) | RMSE [95 %] | λmax(P^ob) range | mean λmax(P^ob) "
+      "[95 %] | injection runs [95 %] | covariance failures |")
     w("|---|---|---|---|---|---|---|---|---|---|")
     for c in s14.cells:
         inj = int(c.injected.sum())

@@ -8,7 +8,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from pathlib import Path
 from typing import Any
 
@@ -79,7 +79,7 @@ def study(name: str | Path, scenarios: Sequence[str] | None = None, *, runs: int
     from dcukf import __version__
     from dcukf.studies.provenance import git_commit
     from dcukf.plants.build import checkout_root
-    ctx = {"plan": plan, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
+    ctx = {"plan": plan, "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"),
            "wall_s": time.perf_counter() - t0, "version": __version__, "git": git_commit(checkout_root()),
            "workers": workers if workers is not None else f"{os.cpu_count()} (default: one per core)"}
     (out / "results.json").write_text(json.dumps(results_document(sd, ctx, done), indent=2, allow_nan=False))

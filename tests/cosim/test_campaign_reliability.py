@@ -19,7 +19,6 @@ import types
 import zipfile
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from dcukf.cosim.campaign import memory

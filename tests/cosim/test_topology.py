@@ -13,7 +13,7 @@ from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators.group import NodeGroup
 from dcukf.cosim.campaign import accuracy
 from dcukf.cosim.core.graph import Graph
-from dcukf.cosim.core.topology import Topology
+from dcukf.cosim.core.topology import Topology, TopologyState
 from dcukf.cosim.errors import ScenarioError
 from dcukf.cosim.run.assembly import assemble
 from dcukf.cosim.run.master import SOURCE_TOPOLOGY, run_batch, run_streams
@@ -55,7 +55,7 @@ def graph() -> Graph:
     return Graph.from_edges([1, 2, 3, 4], EDGES)
 
 
-def states(topo: Topology, runs) -> "TopologyState":
+def states(topo: Topology, runs) -> TopologyState:
     return topo.start([run_streams(7, k, SOURCE_TOPOLOGY) for k in runs])
 
 
