@@ -219,7 +219,7 @@ def test_base_scenario_loads(tmp_path):
 
 
 def test_documented_example_loads(tmp_path):
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "scenarios.md").read_text()
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "scenarios.md").read_text()
     block = re.search(r"## A complete annotated example.*?```toml\n(.*?)```", doc, re.S).group(1)
     s = load_scenario(write(tmp_path, block))
     assert s.network.links == "bernoulli" and dict(s.network.link_values) == {"p": 0.1}

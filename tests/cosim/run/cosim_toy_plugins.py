@@ -1,4 +1,4 @@
-"""Toy plugins for tests/cosim/test_plugins.py: an estimator kind, a link model and two metrics defined
+"""Toy plugins for tests/cosim/run/test_plugins.py: an estimator kind, a link model and two metrics defined
 outside dcukf, registered through the public registries only (``register()``; ``unregister()`` undoes it).
 
 - ``toy_predict``: every node only predicts (it never assimilates a measurement), starting from its prior

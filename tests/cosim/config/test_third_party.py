@@ -26,7 +26,7 @@ from dcukf.cosim.config.files import list_builtin
 from dcukf.cosim.run.resolve import load_scenario
 from dcukf.plants.build import build_fmu
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 OMEGA, ZETA, D, FORCE = 2.0, 0.1, 1.0, 0.5        # oscillator.toml's plant values
 
 

@@ -64,7 +64,7 @@ def test_resume_skips_finished_runs(tmp_path, serial):
         run_campaign("wac_multirate", overrides=SHORT, workers=1, out=out, log_level="estimates", resume=True)
 
 
-# a crashed worker: tests/cosim/test_campaign_reliability.py::test_a_crashed_worker_is_reported_as_a_retry
+# a crashed worker: tests/cosim/campaign/test_campaign_reliability.py::test_a_crashed_worker_is_reported_as_a_retry
 
 
 def test_cli_run_writes_summary(tmp_path, capsys):

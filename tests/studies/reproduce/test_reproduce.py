@@ -265,7 +265,7 @@ def test_bad_arguments(tmp_path: Path) -> None:
 # ------------------------------------------------------------------------------------------ the data files
 PACKAGE = Path(rp.__file__).parent
 #: the paper beside the checkout (`../shared/paper/`, as on the developers' machines and in CI)
-PAPER_TEX = Path(os.environ.get("DCUKF_PAPER_TEX", Path(__file__).resolve().parents[3] / "shared" / "paper" /
+PAPER_TEX = Path(os.environ.get("DCUKF_PAPER_TEX", Path(__file__).resolve().parents[4] / "shared" / "paper" /
                                 "multirate-dukf.tex"))
 
 

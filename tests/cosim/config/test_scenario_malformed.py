@@ -149,7 +149,7 @@ def test_piping_into_head_ends_quietly(command):
     import subprocess
     import sys
     from pathlib import Path
-    golden = Path(__file__).resolve().parents[1] / "golden" / "three_inertia_multirate" / "run0000.mcap"
+    golden = Path(__file__).resolve().parents[2] / "golden" / "three_inertia_multirate" / "run0000.mcap"
     command = command.format(golden=golden)   # both print only after seconds of work: head has exited by then
     r = subprocess.run(f"{sys.executable} -m dcukf.commands.cli {command} | head -n 1", shell=True,
                        capture_output=True, text=True, timeout=120)

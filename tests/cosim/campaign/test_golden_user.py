@@ -27,7 +27,7 @@ from dcukf.commands.cli import main
 from dcukf.cosim.run.resolve import load_scenario
 from dcukf.plants.build import build_fmu
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 STD_OLD, STD_NEW = "std = 0.02", "std = 0.04"          # the 'range' sensor of node 2 (first sample at tick 1)
 
 

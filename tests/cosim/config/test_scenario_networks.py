@@ -94,7 +94,7 @@ def test_weight_matrix_on_a_generated_graph(tmp_path):
 
 def test_generator_table_in_the_docs_is_the_declarations():
     from pathlib import Path
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "scenarios.md").read_text()
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "scenarios.md").read_text()
     assert graph_kinds_markdown() in doc
     assert list(GRAPH_KINDS) == ["ring", "grid", "random_geometric", "small_world", "complete"]
 

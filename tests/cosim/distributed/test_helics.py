@@ -27,7 +27,7 @@ from dcukf.cosim.run.resolve import load_scenario, parse_scenario
 from dcukf.logs import read
 from dcukf.logs.diff import diff
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 BUILTIN = ROOT / "scenarios" / "three_inertia_multirate.toml"
 SHORT = {"runs": 2, "duration": "1.5"}          # 31 ticks: 3 s of wall time on the embedded master at most
 FAULT = Path(__file__).parent / "helics_fault"  # its sitecustomize makes one filter federate die or raise
