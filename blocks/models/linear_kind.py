@@ -30,6 +30,9 @@ class LinearKind(ProcessModelKind):
     )
 
     def check(self, values, ctx):
+        """The matrices checked against the state, inputs, noise inputs and measured outputs; without A, the
+        built-in plant's A, B, C. The result also holds ``from_plant`` (whether they came from the plant),
+        which :meth:`noise` reads."""
         n = ctx.n
         A, B, C, G = (values[k] for k in ("A", "B", "C", "G"))
         if A is None:

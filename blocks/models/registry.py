@@ -68,7 +68,8 @@ class ModelContext:
     measured output (key: where the scenario names it); ``plant`` the built-in ``PlantSpec`` or None;
     ``label`` the plant in messages; ``model_exchange`` whether the FMU has that interface;
     ``event_indicators`` its count; ``continuous_states`` the FMU's continuous states; ``parameters`` the
-    model's parameter values; ``substeps`` and ``comminution`` the shared keys; ``entry_point(ref, key)`` imports a ``module:function`` named at ``key``.
+    model's parameter values; ``substeps`` and ``comminution`` the shared keys; ``entry_point(ref, key)``
+    imports a ``module:function`` named at the model key ``key``.
     """
 
     n: int

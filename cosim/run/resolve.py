@@ -18,6 +18,8 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+import numpy as np
+
 
 from dcukf.blocks.estimators import ESTIMATORS
 from dcukf.blocks.models.registry import PROCESS_MODELS, ContextError, ModelContext, check_model_values
@@ -101,7 +103,7 @@ def check_model(scenario: Scenario) -> ModelSpec:
         raise ScenarioError(exc.detail, key=exc.key) from None
     except ParamError as exc:
         raise ScenarioError(exc.detail, key=f"model.{exc.key}" if exc.key else "model") from None
-    model = dataclasses.replace(model, values=MappingProxyType(values))
+    model = dataclasses.replace(model, values=_frozen(values))
     Q, source = process_noise(model, scenario.plant, scenario.grid, ctx)
     if model.Q is None and not scenario.plant.noise:
         warn_scenario(f"{scenario.plant.label} has no process-noise inputs in plant.noise, so the filter's Q is zero "
@@ -109,6 +111,17 @@ def check_model(scenario: Scenario) -> ModelSpec:
                       f"model.Q, or name the noise inputs in [plant.noise]", file=scenario.path or "<scenario>",
                       key="model.Q")
     return dataclasses.replace(model, Q=frozen(Q), Q_source=source)
+
+
+def _frozen(values: Mapping[str, Any]) -> Mapping[str, Any]:
+    """A read-only copy of validated values: arrays frozen, tables (e.g. a linear model's C rows) too."""
+    def freeze(v: Any) -> Any:
+        if isinstance(v, np.ndarray):
+            return frozen(v)
+        if isinstance(v, Mapping):
+            return MappingProxyType({k: freeze(x) for k, x in v.items()})
+        return v
+    return MappingProxyType({k: freeze(v) for k, v in values.items()})
 
 
 def import_plugins(scenario: Scenario) -> None:
