@@ -14,8 +14,7 @@ import os
 import sys
 from pathlib import Path
 
-from dcukf.cosim.campaign.golden import (ATOL, RTOL, CheckResult, GoldenError, as_scenario, check,
-                                         record)
+from dcukf.cosim.campaign.golden import ATOL, RTOL, CheckResult, GoldenError, as_scenario, check, record
 from dcukf.cosim.config.files import list_builtin
 from dcukf.cosim.errors import CosimError
 from dcukf.errors import DcukfError, unknown

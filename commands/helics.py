@@ -69,8 +69,8 @@ def federate_command(scenario: str, *, nodes: str | None, plant: bool, broker: s
 def _plant(setup, address: str, timeout: float, out: Path) -> int:
     import time
 
-    from dcukf.cosim.campaign.engines import CampaignResult, _reduce
     from dcukf.commands.run import format_summary, write_summary
+    from dcukf.cosim.campaign.engines import CampaignResult, _reduce
     from dcukf.cosim.distributed.launch import save_records
     from dcukf.cosim.distributed.plant import run_plant_federate
     sc = setup.scenario

@@ -23,11 +23,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dcukf import quotient
 from dcukf.blocks.estimators import ESTIMATORS
 from dcukf.blocks.estimators.assumptions import NominalBounds
 from dcukf.blocks.ports import Delivery, NodeBlock
 from dcukf.cosim.campaign import observability
-from dcukf import quotient
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.assembly import EstimatorSetup, RunSetup, assemble
 from dcukf.cosim.run.resolve import load_scenario

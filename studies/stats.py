@@ -23,8 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dcukf.cosim.campaign import consistency
-from dcukf.cosim.campaign import uncertainty
+from dcukf.cosim.campaign import consistency, uncertainty
 from dcukf.cosim.campaign.engines import CampaignResult
 from dcukf.cosim.errors import CosimError
 

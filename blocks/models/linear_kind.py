@@ -7,8 +7,15 @@ from collections.abc import Mapping
 import numpy as np
 
 from dcukf.blocks.models.base import ProcessModel
-from dcukf.blocks.models.registry import (ContextError, ModelInputs, ProcessModelKind, matrix_shape, need,
-                                          plant_functions, register_process_model)
+from dcukf.blocks.models.registry import (
+    ContextError,
+    ModelInputs,
+    ProcessModelKind,
+    matrix_shape,
+    need,
+    plant_functions,
+    register_process_model,
+)
 from dcukf.declare import Param, ParamError
 from dcukf.errors import unknown
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from dcukf.blocks.models.base import ProcessModel
 from dcukf.blocks.errors import BlockError
+from dcukf.blocks.models.base import ProcessModel
 from dcukf.blocks.models.registry import ModelInputs, ProcessModelKind, register_process_model
 from dcukf.declare import REQUIRED, Param, ParamError
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 
 
-
 def as_array(name: str, a: object, min_ndim: int) -> np.ndarray:
     """``a`` as a float64 array with at least ``min_ndim`` axes; ``ValueError`` naming ``name`` otherwise."""
     arr = np.asarray(a, dtype=np.float64)

@@ -11,8 +11,8 @@ from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
-from dcukf.errors import unknown
 from dcukf.cosim.errors import CosimError, ScenarioError
+from dcukf.errors import unknown
 
 #: the entry-point group of installed plugins: each entry names a module (imported) or a ``module:function``
 #: (imported and called with no arguments) that registers estimator kinds, process models, link models, ...

@@ -20,19 +20,18 @@ from typing import Any
 
 import numpy as np
 
-
 from dcukf.blocks.estimators import ESTIMATORS
 from dcukf.blocks.models.registry import PROCESS_MODELS, ContextError, ModelContext, check_model_values
 from dcukf.cosim.config.files import read_scenario
 from dcukf.cosim.config.parse import parse_text
 from dcukf.cosim.config.schema import ModelSpec, Scenario, frozen
-from dcukf.errors import unknown
 from dcukf.cosim.core.links import LINK_MODELS, link_model
 from dcukf.cosim.errors import ScenarioError, warn_scenario
 from dcukf.cosim.run.entry_points import import_scenario_module, load_installed_plugins, resolve_entry_point
 from dcukf.cosim.run.process_noise import process_noise
 from dcukf.cosim.run.wiring import combination_weights, switching_rule
 from dcukf.declare import ParamError, Registry, check_params
+from dcukf.errors import unknown
 
 
 def load_scenario(path_or_name: str | Path) -> Scenario:

@@ -31,14 +31,14 @@ report section), ``pipeline`` (``reproduce()``, wiring them).
 
 from __future__ import annotations
 
-from dcukf.studies.reproduce.claims import Claim, ClaimSpec, Claims, check_claims, load_claims
+from dcukf.studies.provenance import git_commit as _git_commit  # noqa: F401 (the name tests/packaging/test_api.py uses)
+from dcukf.studies.reproduce.claims import Claim, Claims, ClaimSpec, check_claims, load_claims
 from dcukf.studies.reproduce.criteria import KINDS as CRITERION_KINDS
 from dcukf.studies.reproduce.paper import load_paper, table2_rows
 from dcukf.studies.reproduce.pipeline import reproduce
-from dcukf.studies.provenance import git_commit as _git_commit  # noqa: F401 (the name tests/packaging/test_api.py uses)
 from dcukf.studies.reproduce.reduce import Campaign, Reduction
-from dcukf.studies.stats import EstimatorStats
 from dcukf.studies.reproduce.study import B1_SCENARIOS, B2_SCENARIO, CAMPAIGNS, SPECS, Plan, plans
+from dcukf.studies.stats import EstimatorStats
 
 __all__ = ["reproduce", "Plan", "FULL", "QUICK", "PAPER", "CLAIMS", "CRITERIA", "B1_ROWS", "B1_SCENARIOS",
            "B2_SCENARIO", "CAMPAIGNS", "SPECS", "Claim", "ClaimSpec", "Claims", "Campaign", "EstimatorStats", "Reduction",

@@ -19,7 +19,6 @@ import numpy as np
 from dcukf.cosim.errors import CosimError
 from dcukf.declare import ParamError, check_params
 from dcukf.errors import unknown
-
 from dcukf.studies.reproduce.claimtext import describe
 from dcukf.studies.reproduce.criteria import KINDS, UNDECIDABLE, Operand
 from dcukf.studies.reproduce.data import fill, lookup, read_toml

@@ -28,7 +28,6 @@ import numpy as np
 
 from dcukf.cosim.campaign import uncertainty
 from dcukf.declare import Param, Registry
-
 from dcukf.studies.reproduce.reduce import order_key
 from dcukf.studies.stats import finite
 

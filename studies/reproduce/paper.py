@@ -14,7 +14,6 @@ from typing import Any
 
 from dcukf.cosim.errors import CosimError
 from dcukf.errors import unknown
-
 from dcukf.studies.reproduce.data import lookup, read_toml
 
 __all__ = ["load_paper", "table2_rows"]

@@ -9,18 +9,17 @@ from pathlib import Path
 
 from dcukf.cosim.errors import CosimError
 from dcukf.errors import unknown
-
 from dcukf.studies.reproduce import plots
 from dcukf.studies.reproduce.claims import Claims, check_claims, load_claims
 from dcukf.studies.reproduce.paper import load_paper, table2_rows
 from dcukf.studies.reproduce.provenance import run_context
 from dcukf.studies.reproduce.reduce import Campaign, reduce_study
-from dcukf.studies.stats import BOOTSTRAP_KEY, RESAMPLES, Window
 from dcukf.studies.reproduce.report import render_report, study_notes
 from dcukf.studies.reproduce.results import results_document, write_results
 from dcukf.studies.reproduce.settings import settings_rows
 from dcukf.studies.reproduce.study import CAMPAIGNS, S14_KEY, S14_SPECS, plans, run_study
 from dcukf.studies.reproduce.subspace14 import reduce_s14, s14_json, s14_notes
+from dcukf.studies.stats import BOOTSTRAP_KEY, RESAMPLES, Window
 
 __all__ = ["reproduce", "check_estimators"]
 
@@ -117,8 +116,8 @@ def error_maps(result, echo: Callable[[str], None], cap: int | None = None) -> l
     """The per-tick quotient spectral radius of every estimator of the campaign's scenario when its model is
     linear (``check.error_map_radii``, capped at tick ``cap``, default the end of the campaign's horizon), else
     []."""
-    from dcukf.studies.detectability import error_map_radii
     from dcukf.cosim.run.assembly import assemble
+    from dcukf.studies.detectability import error_map_radii
     sc = result.scenario
     if sc.model.kind != "linear":
         return []

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dcukf.cosim.campaign import accuracy
 from dcukf import quotient
+from dcukf.cosim.campaign import accuracy
 from dcukf.cosim.campaign.engines import CampaignResult
 from dcukf.cosim.errors import CosimError
 from dcukf.studies.reproduce.study import B2_SCENARIO, SPECS, Plan, spec

@@ -11,12 +11,11 @@ from typing import Any
 import numpy as np
 
 from dcukf.cosim.campaign.engines import CampaignResult
-
 from dcukf.studies.reproduce.claims import Claim
 from dcukf.studies.reproduce.paper import table2_rows
 from dcukf.studies.reproduce.reduce import Reduction
-from dcukf.studies.stats import RESAMPLES, EstimatorStats, finite
 from dcukf.studies.reproduce.study import B1_SUBSTEPS, B2_SCENARIO, spec
+from dcukf.studies.stats import RESAMPLES, EstimatorStats, finite
 
 __all__ = ["render_report", "study_notes"]
 

@@ -12,11 +12,10 @@ from typing import Any
 import numpy as np
 
 from dcukf.cosim.campaign.engines import CampaignResult
-
 from dcukf.studies.reproduce.claims import Claim
 from dcukf.studies.reproduce.reduce import Reduction
-from dcukf.studies.stats import RESAMPLES, EstimatorStats
 from dcukf.studies.reproduce.study import B1_SCENARIOS, B2_SCENARIO, Plan
+from dcukf.studies.stats import RESAMPLES, EstimatorStats
 
 __all__ = ["results_document", "write_results", "jsonable"]
 

@@ -10,7 +10,6 @@ from typing import Any
 import numpy as np
 
 from dcukf.cosim.campaign.engines import CampaignResult
-
 from dcukf.studies.reproduce.reduce import Reduction
 from dcukf.studies.reproduce.study import S14_SPECS, SPECS, Plan
 

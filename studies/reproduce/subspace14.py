@@ -28,7 +28,6 @@ from dcukf.cosim.campaign import uncertainty
 from dcukf.cosim.campaign.engines import CampaignResult
 from dcukf.cosim.errors import CosimError
 from dcukf.errors import unknown
-
 from dcukf.studies.reproduce.data import read_toml
 
 __all__ = ["MODES", "S14_SCENARIO", "placements", "placement_text", "Cell", "ModeStats", "S14", "reduce_s14",

@@ -15,7 +15,8 @@ reducing the points), ``verdict`` (graceful degradation or not), ``plots``, ``re
 from __future__ import annotations
 
 from dcukf.studies.sweep.definition import StudyDef, builtin_studies, parse_study, read_study
-from dcukf.studies.sweep.keys import apply as set_keys, set_key
+from dcukf.studies.sweep.keys import apply as set_keys
+from dcukf.studies.sweep.keys import set_key
 from dcukf.studies.sweep.pipeline import study
 from dcukf.studies.sweep.points import build_points, refusals
 

@@ -18,7 +18,8 @@ from collections.abc import Iterable
 from typing import Any
 
 import tomlkit
-from tomlkit.items import AoT, InlineTable, Table as TkTable
+from tomlkit.items import AoT, InlineTable
+from tomlkit.items import Table as TkTable
 from tomlkit.toml_document import TOMLDocument
 
 from dcukf.cosim.errors import ScenarioError

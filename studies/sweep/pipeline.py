@@ -8,12 +8,11 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from datetime import datetime, UTC
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from dcukf.cosim.errors import CosimError
-
 from dcukf.studies.sweep.definition import StudyDef, read_study
 from dcukf.studies.sweep.plots import plot_scenario
 from dcukf.studies.sweep.points import build_points
@@ -77,8 +76,8 @@ def study(name: str | Path, scenarios: Sequence[str] | None = None, *, runs: int
         plot_scenario(out / plot, sp.name, sd.label, sd.values, sd.numeric, points, sp.estimators)
         done.append({"settings": scenario_settings(sp), "points": points, "verdicts": verdicts, "plot": plot})
     from dcukf import __version__
-    from dcukf.studies.provenance import git_commit
     from dcukf.plants.build import checkout_root
+    from dcukf.studies.provenance import git_commit
     ctx = {"plan": plan, "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"),
            "wall_s": time.perf_counter() - t0, "version": __version__, "git": git_commit(checkout_root()),
            "workers": workers if workers is not None else f"{os.cpu_count()} (default: one per core)"}

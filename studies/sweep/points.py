@@ -19,7 +19,6 @@ import tomlkit
 
 from dcukf.cosim.config.files import read_scenario
 from dcukf.cosim.errors import ScenarioError, ScenarioWarning
-
 from dcukf.studies.sweep.definition import StudyDef
 from dcukf.studies.sweep.keys import apply, get_key, parse_path
 

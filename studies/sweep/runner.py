@@ -18,10 +18,8 @@ from typing import Any
 
 import numpy as np
 
-
 from dcukf.cosim.campaign.engines import CampaignResult, run_campaign
 from dcukf.studies.stats import campaign_resamples, estimator_stats
-
 from dcukf.studies.sweep.points import Point, ScenarioPoints
 
 __all__ = ["Figures", "PointResult", "run_point", "reduce_point", "scenario_settings"]
