@@ -139,8 +139,12 @@ def test_wheel_holds_the_package_data_and_no_local_builds(installed):
         assert f"dcukf/scenarios/{name}.toml" in names
     for c in ("dcukf/plants/glue/glue_core.c", "dcukf/plants/glue/glue.h", "dcukf/plants/wac/model.c",
               "dcukf/plants/three_inertia/model.c", "dcukf/studies/reproduce/paper.toml",
-              "dcukf/studies/reproduce/claims.toml"):
+              "dcukf/studies/reproduce/claims.toml", "dcukf/studies/stats.py", "dcukf/studies/sweep/runner.py",
+              "dcukf/commands/cli.py", "dcukf/blocks/models/linear_kind.py", "dcukf/cosim/campaign/uncertainty.py"):
         assert c in names
+    # the console script is the CLI layer on top (dcukf.commands), not a module inside cosim
+    (eps,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
+    assert "dcukf = dcukf.commands.cli:main" in zipfile.ZipFile(installed["wheel"]).read(eps).decode()
     assert not [n for n in names if n.endswith(".fmu") or n.startswith(("tests/", "dcukf/tests/"))]
 
 
