@@ -108,16 +108,22 @@ def predict(propagate: Map, Q: np.ndarray, rule: SigmaRule, x: np.ndarray, fac: 
 
 
 def predict_substeps(step: Map, Q_s: np.ndarray, m: int, rule: SigmaRule, x: np.ndarray, fac: Factor,
-                     diagnostics: bool = True, deviations: DeviationMap | None = None) -> Prediction:
+                     diagnostics: bool = True, deviations: DeviationMap | None = None,
+                     starts: list | None = None) -> Prediction:
     """One CUKF prediction over a base period in the ``per_substep`` reading (Appendix A): m times, sigma
     points from the current (x, P), one sub-step ``step`` (points (B, N, n) -> (B, N, n)), recombine,
     P <- P_f^sigma + Q_s (Q_s (n, n) the sub-step noise). Between sub-steps P is factorized; a run whose
     intermediate P is not positive definite (or x not finite) gets a NaN P^-, so committing it fails.
-    F, Sigma_f (diagnostics) over the whole period as in the module docstring."""
+    F, Sigma_f (diagnostics) over the whole period as in the module docstring. ``starts``, when given, gets
+    the covariance (B, n, n) each of the m sub-steps started from appended (a caller tracking a side block)."""
+    if starts is not None:
+        starts.append(fac.P)
     pr = predict(step, Q_s, rule, x, fac, diagnostics, deviations)
     F, Sig = pr.F, pr.Sigma_f
     bad = None
     for _ in range(1, m):
+        if starts is not None:
+            starts.append(pr.P)
         L, ok = cholesky(pr.P)
         ok &= np.isfinite(pr.x).all(axis=-1)
         bad = ~ok if bad is None else bad | ~ok

@@ -10,7 +10,12 @@ at x_lin. Online, with z_ob = U^T x and z_uo = W^T x:
   parts plus U^T Q U; z_uo is propagated by prediction only (sigma-weighted mean of the W^T parts). A model
   with ``deviations`` (linear) propagates the mean state and the deviations U dZ apart, and the update hands
   U dZ to the sensors' deviation form, so a large estimate does not cancel the points' spread
-  (docs/comminution.md);
+  (docs/comminution.md). In the model's ``per_substep`` reading with m > 1 (Appendix A in reduced
+  coordinates) this is done m times per base period with one sub-step each (``model.step``): fresh reduced
+  sigma points from the current (z_ob, P_ob), z_uo the previous sub-step's, P_ob <- P_f^sigma + U^T Q_s U;
+  where the reduction is the identity (Theta = I) it is the full-state per_substep prediction
+  (:func:`blocks.cukf.predict_substeps`); in ``per_period`` the points are carried through the whole period
+  and U^T Q U is added once;
 - update: the reduced CUKF update of (z_ob, P_ob) with h(U z_ob + W z_uo); z_uo is not updated;
 - reconstruction psi = U z_ob + W z_uo and state diffusion x <- sum_j c_jl psi_j (n scalars per tick, plus
   what the state fusion-weight rule ``fusion_weights`` needs, computed from the full P below);
@@ -39,7 +44,9 @@ Option ``diffuse`` (Step 5 of Algorithm 2):
 The reduced covariance P_ob is the filter's covariance (Prop. 1 bounds it). For the ``estimate`` port the
 unobservable block gets a prediction-only covariance P_uu <- F_uo P_ob F_uo^T + F_uu P_uu F_uu^T + W^T Q W with
 the fixed blocks of Theta F Theta^T (exact for linear models; the cross-covariance between the blocks is not
-tracked), and P = U P_ob U^T + W P_uu W^T. Diagnostics F, H, J, Sigma_f are those of the reduced filter
+tracked; in ``per_substep`` once per sub-step with the blocks of the sub-step Jacobian
+(``model.linearize_substep``), W^T Q_s W and the P_ob each sub-step started from), and
+P = U P_ob U^T + W P_uu W^T. Diagnostics F, H, J, Sigma_f are those of the reduced filter
 (shapes with r = rank instead of n); ``P_ob`` (B, r, r) is added.
 
 Vectorized form (``SubspaceGroup``): the nodes are grouped by their rank r; each rank group holds its nodes'
@@ -108,7 +115,8 @@ def _rows(x: np.ndarray, M: np.ndarray) -> np.ndarray:
 @dataclass
 class _Rank:
     """The nodes ``idx`` of one rank r: bases, fixed blocks of Theta F Theta^T, noise blocks, and the reduced
-    covariances (``ob``: factor of P_ob over B*L_r matrices; ``P_uu`` (B, L_r, n-r, n-r))."""
+    covariances (``ob``: factor of P_ob over B*L_r matrices; ``P_uu`` (B, L_r, n-r, n-r)); ``sub`` the same
+    blocks of one sub-step (``per_substep`` reading)."""
 
     r: int
     idx: np.ndarray
@@ -120,6 +128,9 @@ class _Rank:
     Q_uu: np.ndarray
     ob: Factor
     P_uu: np.ndarray
+    #: the ``per_substep`` reading's sub-step blocks: F_uo, F_uu of Theta F_s Theta^T (F_s the sub-step
+    #: Jacobian at x_lin) and U^T Q_s U, W^T Q_s W; None in the per-period reading
+    sub: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 class SubspaceGroup(NodeGroup):
@@ -159,8 +170,15 @@ class SubspaceGroup(NodeGroup):
             dec = decompose(F, H, dt=self.model.dt, A_c=getattr(self.model, "A_c", None), tol=rank_tol)
             self.decompositions.append(dec)
             self._F_lin = getattr(self, "_F_lin", []) + [F]
+            self._lin = getattr(self, "_lin", []) + [x_lin]
         self.ranks = np.array([d.rank for d in self.decompositions], dtype=np.int64)
         Q = self.model.Q
+        #: the Appendix A reading (fresh reduced sigma points every sub-step, U^T Q_s U per sub-step)
+        self.per_substep = int(getattr(self.model, "m", 1)) > 1 and \
+            getattr(self.model, "comminution", "per_period") == "per_substep"
+        if self.per_substep:
+            Q_s = self.model.Q_substep
+            F_sub = [np.asarray(self.model.linearize_substep(self._lin[l]), dtype=np.float64) for l in range(L)]
         P0 = self.P_full0 = self._fac.P.reshape(B, L, n, n)
         self._groups: list[_Rank] = []
         self._where = np.zeros(L, dtype=np.int64)    # rank group of each node
@@ -176,8 +194,13 @@ class SubspaceGroup(NodeGroup):
             P_ob = sym(_T(U)[None] @ P0[:, idx] @ U[None])
             Lc, ok = cholesky(P_ob.reshape(B * len(idx), r, r))
             P_uu = sym(_T(W)[None] @ P0[:, idx] @ W[None])
+            sub = None
+            if self.per_substep:
+                Fs = np.stack([self.decompositions[l].Theta @ F_sub[l] @ self.decompositions[l].Theta.T
+                               for l in idx])
+                sub = (Fs[:, r:, :r], Fs[:, r:, r:], sym(_T(U) @ Q_s @ U), sym(_T(W) @ Q_s @ W))
             self._groups.append(_Rank(r, idx, U, W, Fz[:, r:, :r], Fz[:, r:, r:], Q_ob, Q_uu,
-                                      Factor(P_ob.reshape(B * len(idx), r, r), Lc), P_uu))
+                                      Factor(P_ob.reshape(B * len(idx), r, r), Lc), P_uu, sub))
 
         self.common: np.ndarray | None = None
         if self.diffuse == "common":
@@ -290,46 +313,72 @@ class SubspaceGroup(NodeGroup):
             uu = self._node_inputs(u, g.idx)
             x = self._x[:, g.idx]
             z_uo = _rows(x, g.W)
-            P_uu = sym(g.F_uo[None] @ self._P_ob(g) @ _T(g.F_uo)[None] + g.F_uu[None] @ g.P_uu @ _T(g.F_uu)[None]) \
-                + g.Q_uu[None]
             whole = None if m == self.L else g.idx
             if r == 0:
                 xp = self.model.propagate(x.reshape(B * m, 1, n), uu)[:, 0].reshape(B, m, n)
-                self._commit_reduced(tick, g, xp, None, P_uu, "pred")
+                ms = int(self.model.m) if self.per_substep else 1
+                self._commit_reduced(tick, g, xp, None, self._uu_prior(g, [self._P_ob(g)] * ms), "pred")
                 self._diag(whole, P_ob=self._P_ob(g))
                 continue
-            base = _rows(z_uo, _T(g.W))[:, :, None, :]
-            held = {}
-
+            # the map of the reduced points z -> U^T phi(U z + W z_uo) over a period (per_period) or one
+            # sub-step (per_substep); z_uo (held["uo"]) is the sigma-weighted mean of the images' W^T parts,
+            # and each call starts from the z_uo the previous one left (the sub-steps of the period)
+            held = {"uo": z_uo}
             lay = self.rule.layout(r)
+            fwd, fwd_dev = ((self.model.step, self.model.step_deviations) if self.per_substep else
+                            (self.model.propagate, self.model.propagate_deviations))
 
-            def prop(Z, g=g, base=base, uu=uu, m=m):
+            def prop(Z, g=g, uu=uu, m=m, fwd=fwd):
                 N = Z.shape[-2]
+                base = _rows(held["uo"], _T(g.W))[:, :, None, :]
                 X = (Z.reshape(B, m, N, g.r) @ _T(g.U)[None] + base).reshape(B * m, N, n)
-                Xp = self.model.propagate(X, uu).reshape(B, m, N, n)
+                Xp = fwd(X, uu).reshape(B, m, N, n)
                 held["uo"] = np.matmul(lay.Wm, Xp @ g.W[None])
                 return (Xp @ g.U[None]).reshape(B * m, N, g.r)
 
-            def deviations(z, dZ, g=g, base=base, uu=uu, m=m):
+            def deviations(z, dZ, g=g, uu=uu, m=m, fwd_dev=fwd_dev):
                 # x = U z + W z_uo and its deviations U dZ, propagated apart (a linear model: A_d x + B_d u and
                 # A_d U dZ), so that a large x (a diverging run) does not cancel the points' small spread
                 N = dZ.shape[-2]
+                base = _rows(held["uo"], _T(g.W))[:, :, None, :]
                 x0 = (z.reshape(B, m, 1, g.r) @ _T(g.U)[None] + base).reshape(B * m, n)
                 dX = (dZ.reshape(B, m, N, g.r) @ _T(g.U)[None]).reshape(B * m, N, n)
-                xp0, D = self.model.propagate_deviations(x0, dX, uu)
+                xp0, D = fwd_dev(x0, dX, uu)
                 xp0, D = xp0.reshape(B, m, 1, n), np.reshape(D, (B, m, N, n))
                 held["uo"] = (xp0 @ g.W[None])[:, :, 0] + np.matmul(lay.Wm, D @ g.W[None])
                 return (xp0 @ g.U[None]).reshape(B * m, g.r), (D @ g.U[None]).reshape(B * m, N, g.r)
 
-            Q_ob = np.broadcast_to(g.Q_ob[None], (B, m, r, r)).reshape(B * m, r, r)
-            pr = cukf.predict(prop, Q_ob, self.rule, _rows(x, g.U).reshape(B * m, r), g.ob, self.with_diagnostics,
-                              deviations if getattr(self.model, "deviations", False) else None)
+            dev = deviations if getattr(self.model, "deviations", False) else None
+            z0 = _rows(x, g.U).reshape(B * m, r)
+            starts = [g.ob.P]
+            if self.per_substep:
+                Q_s = np.broadcast_to(g.sub[2][None], (B, m, r, r)).reshape(B * m, r, r)
+                starts = []
+                pr = cukf.predict_substeps(prop, Q_s, int(self.model.m), self.rule, z0, g.ob, self.with_diagnostics,
+                                           dev, starts=starts)
+            else:
+                Q_ob = np.broadcast_to(g.Q_ob[None], (B, m, r, r)).reshape(B * m, r, r)
+                pr = cukf.predict(prop, Q_ob, self.rule, z0, g.ob, self.with_diagnostics, dev)
+            P_uu = self._uu_prior(g, [P.reshape(B, m, r, r) for P in starts])
             z_uo_p = held["uo"]
             if pr.F is not None:
                 self._diag(whole, F=pr.F.reshape(B, m, r, r), Sigma_f=pr.Sigma_f.reshape(B, m, r, r))
             self._commit_reduced(tick, g, _rows(pr.x.reshape(B, m, r), _T(g.U)) + _rows(z_uo_p, _T(g.W)), pr.P,
                                  P_uu, "pred")
             self._diag(whole, P_ob=self._P_ob(g))
+
+    def _uu_prior(self, g: _Rank, starts: list[np.ndarray]) -> np.ndarray:
+        """The prediction-only P_uu (B, L_r, n-r, n-r) over one period: P_uu <- F_uo P_ob F_uo^T + F_uu P_uu
+        F_uu^T + W^T Q W once (per_period), or with the sub-step blocks and W^T Q_s W once per sub-step, P_ob
+        the reduced covariance (B, L_r, r, r) that sub-step started from (``starts``; per_substep)."""
+        if g.sub is None:
+            F_uo, F_uu, Q_uu = g.F_uo, g.F_uu, g.Q_uu
+        else:
+            F_uo, F_uu, _, Q_uu = g.sub
+        P_uu = g.P_uu
+        for P_ob in starts:
+            P_uu = sym(F_uo[None] @ P_ob @ _T(F_uo)[None] + F_uu[None] @ P_uu @ _T(F_uu)[None]) + Q_uu[None]
+        return P_uu
 
     def update(self, tick: int, samples) -> None:
         self._check_tick(tick, "update")

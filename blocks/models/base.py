@@ -110,13 +110,18 @@ class ProcessModel(ABC):
     def linearize(self, x: np.ndarray) -> np.ndarray:
         """Discrete one-period Jacobian d phi / dx at x (..., n) -> (..., n, n) (central differences here;
         exact for linear models)."""
+        return central_jacobian(self.propagate, x)
+
+    def linearize_substep(self, x: np.ndarray) -> np.ndarray:
+        """Jacobian (..., n, n) of one sub-step (:meth:`step`) at x (..., n): the sub-step transition A_s where
+        the model has one (exact), else central differences of :meth:`step`; :meth:`linearize` at m = 1."""
+        if self.m == 1:
+            return self.linearize(x)
+        A_s = self.substep_transition
         x = np.asarray(x, dtype=np.float64)
-        n = self.n
-        step = 1e-6 * np.maximum(1.0, np.abs(x))
-        E = np.eye(n) * step[..., None, :]
-        Xp = self.propagate(np.concatenate([x[..., None, :] + E, x[..., None, :] - E], axis=-2))
-        d = (Xp[..., :n, :] - Xp[..., n:, :]) / (2.0 * step[..., :, None])  # row i: d phi / d x_i
-        return np.swapaxes(d, -1, -2)
+        if A_s is not None:
+            return np.broadcast_to(A_s, x.shape[:-1] + A_s.shape).copy()
+        return central_jacobian(self.step, x)
 
     def _check_u(self, u):
         if u is None:
@@ -126,3 +131,15 @@ class ProcessModel(ABC):
             raise BlockError(f"process model: input u has {u.shape[-1]} entries per run, the model takes "
                              f"n_u = {self.n_u}")
         return u
+
+
+def central_jacobian(fn, x: np.ndarray) -> np.ndarray:
+    """d fn / dx at x (..., n) -> (..., n, n) by central differences (relative step 1e-6, at least 1e-6), for
+    a map fn of states (..., N, n) -> (..., N, n)."""
+    x = np.asarray(x, dtype=np.float64)
+    n = x.shape[-1]
+    step = 1e-6 * np.maximum(1.0, np.abs(x))
+    E = np.eye(n) * step[..., None, :]
+    Xp = fn(np.concatenate([x[..., None, :] + E, x[..., None, :] - E], axis=-2))
+    d = (Xp[..., :n, :] - Xp[..., n:, :]) / (2.0 * step[..., :, None])  # row i: d fn / d x_i
+    return np.swapaxes(d, -1, -2)

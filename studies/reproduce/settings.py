@@ -16,9 +16,20 @@ from dcukf.studies.reproduce.study import S14_SPECS, SPECS, Plan
 __all__ = ["settings_rows", "comminution_reading", "sigma_rule_text", "p0_text"]
 
 
-def comminution_reading(model) -> str:
+def comminution_reading(model, estimator_kinds=()) -> str:
     """How the filter's prediction uses m (``scenario.model``): the model kind's sub-step and the reading
-    (``model.comminution``, docs/comminution.md)."""
+    (``model.comminution``, docs/comminution.md); with ``subspace`` among ``estimator_kinds``, how it reads m
+    in its reduced coordinates."""
+    text = _reading(model)
+    if "subspace" in estimator_kinds and model.substeps > 1:
+        per = getattr(model, "comminution", "per_substep") == "per_substep"
+        text += ("; subspace: the same in its reduced coordinates (fresh reduced sigma points every sub-step, "
+                 "U^T Q_s U added)" if per else
+                 "; subspace: reduced points carried through the period, U^T Q U once")
+    return text
+
+
+def _reading(model) -> str:
     m = model.substeps
     reading = getattr(model, "comminution", "per_substep")
     step = "the exact ZOH transition" if model.kind == "linear" else "RK4"
@@ -80,7 +91,7 @@ def settings_rows(results: Mapping[str, CampaignResult], plan: Plan, red: Reduct
             "campaign": spec.key, "label": spec.label, "scenario": spec.scenario,
             "estimators": [e.name for e in sc.estimators],
             "model": sc.model.kind, "substeps": int(sc.model.substeps),
-            "comminution": comminution_reading(sc.model),
+            "comminution": comminution_reading(sc.model, {e.kind for e in sc.estimators}),
             "sigma_rule": sigma_rule_text(rules, sc.n), "P0": p0_text(sc),
             "Q": f"λ in [{np.linalg.eigvalsh(Q)[0]:.3g}, {np.linalg.eigvalsh(Q)[-1]:.3g}], {sc.model.Q_source}",
             "base_period_s": float(sc.delta), "horizon_s": float(sc.grid.ticks - 1) * float(sc.delta),

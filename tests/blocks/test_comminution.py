@@ -216,3 +216,125 @@ def test_model_options_are_checked():
     with pytest.raises(BlockError, match="continuous matrix A"):
         LinearModel(np.eye(2), np.eye(2), 0.1, m=2)
     LinearModel(np.eye(2), np.eye(2), 0.1, m=2, comminution="per_period")   # m not used: fine
+
+
+def _reduced_kalman(model, C, R, U, W, x0, P0, T, samples, name, U_in, sub_blocks):
+    """The subspace filter's algebra on a linear model, one run at a time (plain loops): the observable
+    coordinates z = U^T x by the exact Kalman filter of the pair (U^T A_d U, C U) with U^T Q U; z_uo = W^T x by
+    prediction only; P_uu by the fixed blocks of Theta A Theta^T, over the period (per_period) or over each of
+    the m sub-steps with the sub-step blocks and W^T Q_s W (per_substep, ``sub_blocks``). Returns x (T, B, n)
+    and P = U P_ob U^T + W P_uu W^T (T, B, n, n)."""
+    A, Bd, Q = model.A_d, model.B_d, model.Q
+    A_oo, Q_ob = U.T @ A @ U, U.T @ Q @ U
+    steps = sub_blocks if sub_blocks is not None else [(W.T @ A @ U, W.T @ A @ W, W.T @ Q @ W)]
+    B, n = x0.shape
+    xs, Ps = np.zeros((T, B, n)), np.zeros((T, B, n, n))
+    for b in range(B):
+        x, P_ob, P_uu = x0[b].copy(), U.T @ P0[b] @ U, W.T @ P0[b] @ W
+        for k in range(T):
+            if k > 0:
+                x = A @ x + Bd @ U_in[k][b]
+                Pk = P_ob
+                for F_uo, F_uu, Q_uu in steps:
+                    P_uu = F_uo @ Pk @ F_uo.T + F_uu @ P_uu @ F_uu.T + Q_uu
+                    if sub_blocks is not None:   # the reduced covariance at the next sub-step's start
+                        A_s_oo = U.T @ model.A_s @ U
+                        Pk = A_s_oo @ Pk @ A_s_oo.T + U.T @ model.Q_substep @ U
+                P_ob = A_oo @ P_ob @ A_oo.T + Q_ob
+            s = samples(k)
+            if name in s:
+                Co = C @ U
+                S = Co @ P_ob @ Co.T + R
+                K = np.linalg.solve(S, Co @ P_ob).T
+                x = x + U @ (K @ (s[name][b] - C @ x))
+                P_ob = P_ob - K @ S @ K.T
+            xs[k, b] = x
+            Ps[k, b] = U @ P_ob @ U.T + W @ P_uu @ W.T
+    return xs, Ps
+
+
+@pytest.mark.parametrize("comminution", COMMINUTIONS)
+def test_subspace_with_substeps_equals_reduced_kalman_filter(comminution):
+    """``subspace`` at m = 4 in both readings (per_substep: fresh reduced sigma points and U^T Q_s U every
+    sub-step, Appendix A in reduced coordinates) on the three-inertia plant, node 1 alone with sensor s1 (rank 4
+    of 6): the estimate is the exact Kalman filter of the observable coordinates plus prediction of the
+    unobservable ones, P_ob the exact reduced Riccati recursion, P_uu the readings' fixed-block recursion."""
+    from blocks_test_networks import three_inertia
+    from dcukf.plants.three_inertia.twin import matrices
+    rng = np.random.default_rng(6)
+    A_c, Bu, _ = matrices()
+    base, sensors, _, _ = three_inertia()
+    model = LinearModel.from_continuous(A_c, base.dt, sigma_w=0.02, B=Bu, m=4, comminution=comminution)
+    B, T = 2, 40
+    U_in = 0.3 * rng.standard_normal((T, B, model.n_u))
+    truth = simulate(lambda x: model.propagate(x), rng.standard_normal((B, 6)), T, model.Q, rng)
+    samples = measurements(truth, sensors, {"s1": 2}, rng)
+    nodes = configs({1: ("s1",)}, edges=())
+    x0, P0 = priors(nodes, np.zeros(6), np.eye(6), B)
+    blk = build_estimator("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={})
+    dec = blk[0].decomposition
+    assert dec.rank == 4
+    U, W = dec.U, dec.W
+    h = run(blk, T, samples, u=lambda k: U_in[k])
+    sub = None
+    if comminution == "per_substep":
+        A_s = model.A_s
+        sub = [(W.T @ A_s @ U, W.T @ A_s @ W, W.T @ model.Q_substep @ W)] * 4
+    C = sensors["s1"].jacobian(np.zeros(6))
+    xk, Pk = _reduced_kalman(model, C, sensors["s1"].R, U, W, x0[1], P0[1], T, samples, "s1", U_in, sub)
+    np.testing.assert_allclose(h.x[1], xk, rtol=0, atol=1e-10 * max(1.0, np.abs(xk).max()))
+    np.testing.assert_allclose(h.P[1], Pk, rtol=0, atol=1e-10)
+    assert np.abs(h.x[1][-1] - h.x[1][0]).max() > 1e-2     # the filter moved
+
+
+@pytest.mark.parametrize("comminution", COMMINUTIONS)
+def test_subspace_with_full_rank_is_the_full_state_reading(comminution):
+    """Where the reduction is the identity (a fully observable node: Theta = I), ``subspace`` at m = 4 is the
+    full-state CUKF in the same reading: on a linear model the exact Kalman filter (both readings), and on the
+    nonlinear WAC twin (m = 2) the isolated node's per_substep/per_period prediction to rounding."""
+    rng = np.random.default_rng(3)
+    model = _random_linear(rng, n=3, m=4, comminution=comminution, n_u=1)
+    C = rng.standard_normal((2, 3))
+    sensors = {"y": SensorModel.linear("y", C, 0.05 * np.eye(2))}
+    B, T = 3, 40
+    U = 0.3 * rng.standard_normal((T, B, 1))
+    truth = simulate(lambda x: model.propagate(x), rng.standard_normal((B, 3)), T, model.Q, rng)
+    samples = measurements(truth, sensors, {"y": 2}, rng)
+    nodes = configs({1: ("y",)}, edges=())
+    x0, P0 = priors(nodes, np.zeros(3), np.eye(3), B)
+    blk = build_estimator("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={})
+    np.testing.assert_array_equal(blk[0].decomposition.Theta, np.eye(3))
+    h = run(blk, T, samples, u=lambda k: U[k])
+    xk, Pk = kalman(model, sensors, ("y",), x0[1], P0[1], T, samples, u=lambda k: U[k])
+    np.testing.assert_allclose(h.x[1], xk, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(h.P[1], Pk, rtol=0, atol=1e-10)
+
+    # nonlinear: the WAC twin at m = 2, where the readings differ, against the isolated node in the same reading
+    from blocks_test_networks import wac
+    tw, tsens, _, _ = wac(m=2)
+    tw.comminution = comminution
+    nodes = configs({1: ("h2", "h3")}, edges=())
+    truth = simulate(lambda x: tw.propagate(x), np.tile([1.0, 0.0], (B, 1)), T, tw.Q, rng)
+    samples = measurements(truth, tsens, {"h2": 2, "h3": 3}, rng)
+    x0, P0 = priors(nodes, [0.5, 0.5], np.eye(2), B)
+    ref = run(build_estimator("isolated", nodes=nodes, model=tw, sensors=tsens, x0=x0, P0=P0), T, samples)
+    got = run(build_estimator("subspace", nodes=nodes, model=tw, sensors=tsens, x0=x0, P0=P0), T, samples)
+    np.testing.assert_allclose(got.x[1], ref.x[1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.P[1], ref.P[1], rtol=0, atol=1e-12)
+
+
+def test_subspace_readings_differ_on_a_nonlinear_model():
+    """Control: the two readings are not the same computation at m = 2 on the WAC twin, in ``subspace`` as in
+    the full-state filter (the per_substep reading is not ignored)."""
+    from blocks_test_networks import wac
+    out = {}
+    for c in COMMINUTIONS:
+        tw, tsens, _, _ = wac(m=2)
+        tw.comminution = c
+        nodes = configs({1: ("h2", "h3")}, edges=())
+        rng = np.random.default_rng(12)
+        truth = simulate(lambda x: tw.propagate(x), np.tile([1.0, 0.0], (2, 1)), 20, tw.Q, rng)
+        samples = measurements(truth, tsens, {"h2": 2, "h3": 3}, rng)
+        x0, P0 = priors(nodes, [0.5, 0.5], np.eye(2), 2)
+        out[c] = run(build_estimator("subspace", nodes=nodes, model=tw, sensors=tsens, x0=x0, P0=P0), 20, samples)
+    assert np.abs(out["per_substep"].P[1] - out["per_period"].P[1]).max() > 1e-8

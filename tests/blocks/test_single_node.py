@@ -30,8 +30,6 @@ def _wac_single(B=3, T=40):
 ])
 def test_single_node_reduces_to_isolated(kind, opts, tol):
     model, sensors, nodes, x0, P0, samples, T = _wac_single()
-    if kind == "subspace":   # subspace predicts its reduced coordinates over whole periods (per-period reading)
-        model.comminution = "per_period"
     rule = {"rule": opts["rule"]} if "rule" in opts else {}
     ref = run(build_estimator("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=rule),
               T, samples)

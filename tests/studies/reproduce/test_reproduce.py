@@ -182,6 +182,21 @@ def test_b1_comminution_rows(quick: Path) -> None:
         assert re.search(rf"^\| `{name}` \| [^|]*div\.\) \|( [^|]*div\.\) \|){{5}}$", text, re.M), name
 
 
+def test_settings_state_the_subspace_reading() -> None:
+    """The Settings row of a campaign with ``subspace`` at m > 1 says which reading it ran in its reduced
+    coordinates (issue 22: it ran per period whatever the scenario said, and the row claimed Appendix A)."""
+    from types import SimpleNamespace
+    from dcukf.studies.reproduce.settings import comminution_reading
+    for reading, says in (("per_substep", "fresh reduced sigma points every sub-step"),
+                          ("per_period", "reduced points carried through the period")):
+        model = SimpleNamespace(substeps=2, comminution=reading, kind="fmu")
+        text = comminution_reading(model, {"subspace", "isolated"})
+        assert text.startswith(f"m = 2, {reading}") and "; subspace: " in text and says in text
+        assert "subspace" not in comminution_reading(model, {"isolated"})
+    assert "subspace" not in comminution_reading(SimpleNamespace(substeps=1, comminution="per_substep",
+                                                                 kind="fmu"), {"subspace"})
+
+
 def test_model_variant_text_sets_the_model_keys() -> None:
     text = load_scenario("wac_multirate").text
     var = rp.study.model_variant_text(text, 4, "per_period", "wac_multirate")
