@@ -28,6 +28,7 @@ from dcukf.blocks.estimators import ESTIMATORS
 from dcukf.blocks.estimators.assumptions import NominalBounds
 from dcukf.blocks.ports import Delivery, NodeBlock
 from dcukf.cosim.campaign import observability
+from dcukf.cosim.campaign.arrays import range_basis
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.assembly import EstimatorSetup, RunSetup, assemble
 from dcukf.cosim.run.resolve import load_scenario
@@ -52,6 +53,13 @@ class CheckReport:
     radii_note: str = ""
     topologies: list["TopologyFloor"] = field(default_factory=list)
     topology_note: str = ""
+    floor_scale: dict[int, float] = field(default_factory=dict)   # largest projected eigenvalue over n >= N
+    longer: "LongerWindows | None" = None   # the floors of longer windows where one is numerically zero
+
+    def numerically_zero(self) -> list[int]:
+        """Nodes whose projected floor is zero to working precision relative to the Gramian's scale
+        (``floor_is_zero``): collective detectability is not shown over this window."""
+        return [v for v in self.nodes if v in self.floor_scale and floor_is_zero(self.floor[v], self.floor_scale[v])]
 
     def format(self) -> str:
         lines = [f"scenario {self.scenario}: n = {self.n}",
@@ -63,8 +71,19 @@ class CheckReport:
             for col in self.invisible.T:
                 lines.append(f"  invisible direction: [{', '.join(f'{c:.4g}' for c in col)}]")
         lines.append(f"nominal windowed collective-detectability Gramian, N = {self.window}, floor over n >= N:")
+        zero = set(self.numerically_zero())
         for v in self.nodes:
-            lines.append(f"  node {v}: projected floor {self.floor[v]:.4g}   (full space: {self.floor_full[v]:.3g})")
+            rel = (f", {self.floor[v] / self.floor_scale[v]:.2g} of the largest eigenvalue {self.floor_scale[v]:.3g}"
+                   if self.floor_scale.get(v, 0) > 0 else "")
+            flag = "   NOT SHOWN over this window (numerically zero)" if v in zero else ""
+            lines.append(f"  node {v}: projected floor {self.floor[v]:.4g}{rel}   (full space: "
+                         f"{self.floor_full[v]:.3g}){flag}")
+        if zero:
+            lines.append(f"  {len(zero)} of {len(self.nodes)} nodes: the floor is zero to working precision "
+                         f"(<= {ZERO_REL:g} of the Gramian's largest projected eigenvalue): collective "
+                         f"detectability is not shown over N = {self.window}.")
+            if self.longer is not None:
+                lines.extend("  " + t for t in self.longer.lines(sorted(zero)))
         if self.topologies:
             lines.append(f"time-varying graph: {self.topology_note}")
             lines.append(f"  collective detectability (projected Gramian floor, N = {self.window}) per topology:")
@@ -93,6 +112,78 @@ class CheckReport:
 
 #: a projected Gramian floor at or below this counts as "not collectively detectable" in the topology report
 DETECTABLE_TOL = 1e-9
+#: a projected floor at or below ZERO_REL times the Gramian's largest projected eigenvalue is zero to working
+#: precision: the nominal F of a nonlinear model comes from central differences (relative error ~1e-10 of its
+#: entries at step 1e-6), carried through up to N inverse products, so smaller eigenvalues are not resolved
+ZERO_REL = 1e-8
+
+
+def floor_is_zero(floor: float, scale: float, rel: float = ZERO_REL) -> bool:
+    """True when the projected floor is zero to working precision relative to ``scale`` (the Gramian's largest
+    projected eigenvalue over the same ticks): floor <= rel * scale (a negative floor always is)."""
+    return not (floor > rel * abs(scale))
+
+
+@dataclass(frozen=True)
+class LongerWindows:
+    """Projected floors and scales of the nominal Gramian at longer windows (``windows``, ticks), per node,
+    up to ``bound`` ticks (the scenario's horizon); ``shown[v]`` the shortest window whose floor at node v is not
+    numerically zero (None: none within the bound)."""
+
+    windows: tuple[int, ...]
+    floor: dict[int, tuple[float, ...]]
+    scale: dict[int, tuple[float, ...]]
+    bound: int
+    delta: float
+
+    def shown(self, v: int) -> int | None:
+        for N, f, s in zip(self.windows, self.floor[v], self.scale[v]):
+            if not floor_is_zero(f, s):
+                return N
+        return None
+
+    def lines(self, nodes: list[int]) -> list[str]:
+        out = []
+        for v in nodes:
+            N = self.shown(v)
+            if N is None:
+                out.append(f"node {v}: not shown by any window up to {self.windows[-1] if self.windows else 0} ticks "
+                           f"(the horizon bound is {self.bound} ticks)")
+            else:
+                i = self.windows.index(N)
+                out.append(f"node {v}: shown over N = {N} ticks ({N * self.delta:g} s): floor {self.floor[v][i]:.4g}, "
+                           f"{self.floor[v][i] / self.scale[v][i]:.2g} of the largest eigenvalue")
+        need = [self.shown(v) for v in nodes]
+        if need and all(n is not None for n in need):
+            out.append(f"suggested window: dcukf check --window {max(need)} (every node above shows it)")
+        return out
+
+
+def phase_gramians(F: np.ndarray, Jcol: np.ndarray, N: int) -> np.ndarray:
+    """The windowed collective Gramian (eq. gramian, as ``observability.windowed_gramian``) of a constant F
+    (n, n) and a periodic schedule, at each phase of the period: Jcol (L, c, n, n) the collective increments
+    of one period (tick t at index t mod c); returns G (L, c, n, n), G[:, p] the Gramian over the N ticks
+    ending at a tick t = p mod c: sum_{j<N} F^-jᵀ Jcol[(p - j) mod c] F^-j. Built by doubling
+    (G_2N(p) = G_N(p) + F^-Nᵀ G_N(p - N) F^-N) from the window's binary digits: O(log N) congruences per phase."""
+    n = F.shape[-1]
+    c = Jcol.shape[1]
+    Finv = np.linalg.solve(F, np.eye(n))
+    # accumulate: G_acc over `done` ticks; block B_k of 2^k ticks with its map M_k = F^-(2^k)
+    G_acc, done = np.zeros_like(Jcol), 0
+    Bk, Mk, size = Jcol.copy(), Finv, 1
+    while True:
+        if N & size:
+            # G over done + size ticks ending at p: the newest `done` ticks, then the block shifted back by done
+            shift = np.roll(Bk, done, axis=1)        # Bk at phase p - done
+            Md = np.linalg.matrix_power(Finv, done)
+            G_acc = G_acc + np.swapaxes(Md, -1, -2) @ shift @ Md
+            done += size
+        if 2 * size > N:
+            break
+        Bk = Bk + np.swapaxes(Mk, -1, -2) @ np.roll(Bk, size, axis=1) @ Mk
+        Mk = Mk @ Mk
+        size *= 2
+    return 0.5 * (G_acc + np.swapaxes(G_acc, -1, -2))
 
 
 @dataclass(frozen=True)
@@ -205,6 +296,9 @@ def check_scenario(source: str, window: int = 8, error_map: bool = True) -> Chec
         report = CheckReport(sc.name, nodes, dict(zip(nodes, ranks)), coll, sc.n, null, window,
                              dict(zip(nodes, map(float, floor))), dict(zip(nodes, map(float, floor_full))),
                              sc.estimates[0].mean)
+        report.floor_scale = dict(zip(nodes, map(float, _scale(G[:, window:], Pi))))
+        if report.numerically_zero():
+            report.longer = longer_windows(sc, J, F, Pi, window, bound=sc.grid.ticks - 1)
         report.topologies, report.topology_note = topology_floors(sc, Jt, F, window, Pi)
         for e in sc.estimators:   # the assumptions of each estimator kind's own (hinf: Assumption 2)
             bounds = nominal_bounds(setup, F, C, float(min(floor_full)), window, e.name)
@@ -220,6 +314,47 @@ def check_scenario(source: str, window: int = 8, error_map: bool = True) -> Chec
         return report
     finally:
         setup.close()
+
+
+def _scale(G: np.ndarray, Pi: np.ndarray) -> np.ndarray:
+    """Largest eigenvalue of UᵀGU (U a basis of range Π) over the ticks of G (L, T, n, n) -> (L,)."""
+    U = range_basis(Pi)
+    M = U.T @ G @ U
+    return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, -1, -2)))[..., -1].max(axis=-1)
+
+
+def longer_windows(sc, J: dict[str, np.ndarray], F: np.ndarray, Pi: np.ndarray, window: int, bound: int
+                   ) -> LongerWindows:
+    """Projected floors and scales of the nominal Gramian (``phase_gramians``) at windows 2, 4, 8, ... times
+    ``window``, up to ``bound`` ticks, per node; stops once every node's floor is not numerically zero."""
+    nodes = list(sc.nodes)
+    c = math.lcm(*[s.every for s in sc.sensors]) if sc.sensors else 1
+    t0 = c * math.ceil(max((s.offset for s in sc.sensors), default=0) / c)   # periodic from here on
+    Jt = np.zeros((c, len(nodes), sc.n, sc.n))
+    for i, v in enumerate(nodes):
+        for s in sc.sensors_of(v):
+            for k in range(c):
+                if s.samples_at(t0 + k):
+                    Jt[k, i] += J[s.name]
+    graph = sc.network.graph
+    Jcol = np.moveaxis(observability.collective_information(Jt, [[graph.index(j) for j in graph.neighbours(v)]
+                                                                for v in nodes]), 1, 0)    # (L, c, n, n)
+    U = range_basis(Pi)
+    wins, floors, scales = [], [], []
+    N = 2 * window
+    while N <= bound:
+        M = U.T @ phase_gramians(F, Jcol, N) @ U
+        lam = np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, -1, -2)))     # (L, c, r)
+        wins.append(N)
+        floors.append(lam[..., 0].min(axis=1))
+        scales.append(lam[..., -1].max(axis=1))
+        if not any(floor_is_zero(f, s) for f, s in zip(floors[-1], scales[-1])):
+            break
+        N *= 2
+    fl = np.array(floors).reshape(len(wins), len(nodes))
+    sl = np.array(scales).reshape(len(wins), len(nodes))
+    return LongerWindows(tuple(wins), {v: tuple(map(float, fl[:, i])) for i, v in enumerate(nodes)},
+                         {v: tuple(map(float, sl[:, i])) for i, v in enumerate(nodes)}, bound, float(sc.delta))
 
 
 def nominal_bounds(setup: RunSetup, F: np.ndarray, C: dict[int, np.ndarray], beta: float, window: int,

@@ -87,6 +87,11 @@ class EstimatorStats:
     nees_ci: uncertainty.Interval = NO_INTERVAL     # mean NEES over converged runs, window ticks and nodes
     nees_band: tuple[float, float] = (NAN, NAN)  # per-tick 95 % band of the run-averaged NEES (R_c runs)
     nees_share: tuple[float, float, float] = (NAN, NAN, NAN)   # shares of window ticks below / in / above
+    nees_mean_band: tuple[float, float] = (NAN, NAN)  # 95 % band of the grand mean (R_c T N samples)
+    nees_run_band: tuple[float, float] = (NAN, NAN)   # 95 % band of one run's mean (T N samples)
+    nees_runs_share: tuple[float, float, float] = (NAN, NAN, NAN)   # shares of used runs whose mean lies
+    #                                                                 below / in / above nees_run_band
+    nees_reading: str = "no converged run"           # ``nees_reading`` of the numbers above
     eig_final_range: tuple[float, float] = (NAN, NAN)          # min, max over runs of λ at the last tick
     eig_runs: int = 0                            # runs with a finite covariance throughout
     error_map_radius: float = float("nan")       # per-tick spectral radius of the error map on the quotient
@@ -210,10 +215,15 @@ def estimator_stats(result: CampaignResult, name: str, window: Window | None = N
     return st
 
 
+def _shares(v: np.ndarray, lo: float, hi: float) -> tuple[float, float, float]:
+    return float(np.mean(v < lo)), float(np.mean((v >= lo) & (v <= hi))), float(np.mean(v > hi))
+
+
 def _consistency(st: EstimatorStats, sc, nees: np.ndarray, used: np.ndarray, boot: np.ndarray) -> None:
     """Mean NEES over the used runs and window ticks (network average over nodes, on the quotient coordinates:
-    dof m = n - dim V), its bootstrap interval, and the per-tick chi-square band of an R_used-run average with
-    the shares of window ticks below, inside and above it."""
+    dof m = n - dim V), its bootstrap interval and the band of that grand mean (R_used T N samples); the
+    per-tick chi-square band of an R_used-run average with the shares of window ticks below, inside and above
+    it; each run's mean against the band of one run's mean (T N samples); and the reading (``nees_reading``)."""
     V = sc.metrics.invisible
     st.nees_dof = sc.n - (0 if V is None else int(np.linalg.matrix_rank(np.atleast_2d(V))))
     ok = used & np.isfinite(nees).all(axis=1)
@@ -223,8 +233,46 @@ def _consistency(st: EstimatorStats, sc, nees: np.ndarray, used: np.ndarray, boo
     st.nees_ci = uncertainty.bootstrap_interval(uncertainty.pooled_mean(per_run, ok), len(per_run), boot)
     band = consistency.average_nees(nees[ok], st.nees_dof)
     st.nees_band = (band.lower, band.upper)
-    m = band.mean
-    st.nees_share = (float(np.mean(m < band.lower)), float(np.mean((m >= band.lower) & (m <= band.upper))),
-                     float(np.mean(m > band.upper)))
+    st.nees_share = _shares(band.mean, band.lower, band.upper)
+    T, N = nees.shape[1], max(1, len(st.nodes))
+    st.nees_mean_band = consistency.mean_band(st.nees_dof, int(ok.sum()) * T * N)
+    st.nees_run_band = consistency.mean_band(st.nees_dof, T * N)
+    st.nees_runs_share = _shares(per_run[ok], *st.nees_run_band)
+    st.nees_reading = nees_reading(st.nees_ci, st.nees_mean_band, st.nees_share)
+
+
+#: share of window ticks outside the per-tick band (on one side) above which that side decides the reading
+NEES_MAJORITY = 0.5
+
+
+def nees_reading(interval: uncertainty.Interval, mean_band: tuple[float, float],
+                 tick_share: tuple[float, float, float], majority: float = NEES_MAJORITY) -> str:
+    """What the NEES says about the filter's covariance, from the grand mean's interval, the band of that mean
+    and the shares (below, in, above) of window ticks against the per-tick band:
+
+    - more than ``majority`` of the ticks above the per-tick band: "overconfident", whatever the interval of
+      the mean does (a heavy tail of a few runs widens that interval until it reaches any band); below:
+      "conservative";
+    - otherwise the interval of the mean against the band of the mean: above "overconfident", below
+      "conservative", overlapping it "consistent";
+    - unless fewer than half of the ticks lie in the per-tick band: "inconsistent (ticks on both sides)".
+    """
+    below, inside, above = tick_share
+    if not (math.isfinite(interval.estimate) and all(math.isfinite(x) for x in tick_share)):
+        return "no converged run"
+    if above > majority:
+        return "overconfident"
+    if below > majority:
+        return "conservative"
+    if inside < 0.5:
+        return "inconsistent (ticks on both sides of the band)"
+    lo, hi = mean_band
+    iv_lo = interval.lower if math.isfinite(interval.lower) else interval.estimate
+    iv_hi = interval.upper if math.isfinite(interval.upper) else interval.estimate
+    if iv_lo > hi:
+        return "overconfident"
+    if iv_hi < lo:
+        return "conservative"
+    return "consistent"
 
 

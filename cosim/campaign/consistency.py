@@ -73,7 +73,20 @@ def average_nees(values: np.ndarray, dof: int, confidence: float = 0.95) -> Cons
     R = v.shape[0]
     if R < 1:
         raise ValueError("values: needs at least one run")
-    k = R * int(dof)
-    lo = float(scipy.stats.chi2.ppf(0.5 * (1.0 - confidence), k)) / R
-    hi = float(scipy.stats.chi2.ppf(0.5 * (1.0 + confidence), k)) / R
+    lo, hi = mean_band(dof, R, confidence)
     return ConsistencyBand(np.mean(v, axis=0), lo, hi, int(R), int(dof))
+
+
+def mean_band(dof: int, samples: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Two-sided chi-square interval of a mean of ``samples`` independent NEES (or NIS) values of ``dof``
+    degrees of freedom each: [chi2.ppf((1-c)/2, k) / samples, chi2.ppf((1+c)/2, k) / samples], k = samples *
+    dof. The band of a per-tick run average is samples = R; of a grand mean over R runs, T ticks and N nodes
+    samples = R T N (independence across ticks and nodes assumed: the narrowest band a consistent filter's
+    mean can be held to)."""
+    if int(dof) != dof or dof < 1:
+        raise ValueError(f"dof: must be an integer >= 1 (n for NEES, p for NIS), got {dof}")
+    if int(samples) != samples or samples < 1:
+        raise ValueError(f"samples: must be an integer >= 1, got {samples}")
+    k = int(samples) * int(dof)
+    return (float(scipy.stats.chi2.ppf(0.5 * (1.0 - confidence), k)) / samples,
+            float(scipy.stats.chi2.ppf(0.5 * (1.0 + confidence), k)) / samples)

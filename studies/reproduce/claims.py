@@ -208,7 +208,7 @@ def _operand(camp: Campaign, est: str, quantity: str | None) -> Operand | None:
     extra: dict[str, Any] = {}
     if quantity == "mean_nees":
         value = s.nees_ci.estimate
-        extra = {"interval": s.nees_ci, "band": s.nees_band}
+        extra = {"interval": s.nees_ci, "band": s.nees_mean_band, "share": s.nees_share}
     elif quantity is not None:
         value = getattr(s, quantity)
         if value is None:

@@ -155,8 +155,9 @@ def _nees_side(ops, params, prior, out, label):
     iv, band = a.interval, a.band
     if iv is None or not finite(iv.estimate):
         return f"{label(a.name)}: no mean NEES (no converged run) [{a.diverged}/{a.runs} divergent]"
-    return (f"{label(a.name)}: mean NEES {iv.estimate:.3g}{_iv(iv.lower, iv.upper)}, chi-square 95 % band "
-            f"[{band[0]:.3g}, {band[1]:.3g}] ({out.derived['place'] or 'no band'})")
+    ticks = "" if a.share is None else f", {a.share[2]:.0%} of the ticks above the per-tick band"
+    return (f"{label(a.name)}: mean NEES {iv.estimate:.3g}{_iv(iv.lower, iv.upper)}, chi-square 95 % band of the "
+            f"mean [{band[0]:.4g}, {band[1]:.4g}]{ticks} ({out.derived['place'] or 'no band'})")
 
 
 @_kind("radius_not_below")

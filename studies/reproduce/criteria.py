@@ -29,7 +29,7 @@ import numpy as np
 from dcukf.cosim.campaign import uncertainty
 from dcukf.declare import Param, Registry
 from dcukf.studies.reproduce.reduce import order_key
-from dcukf.studies.stats import finite
+from dcukf.studies.stats import NEES_MAJORITY, finite
 
 __all__ = ["Operand", "Outcome", "Criterion", "KINDS", "SCALAR_QUANTITIES", "NODE_QUANTITIES", "orders_below",
            "ratio_interval", "HOLDS", "FAILS", "TIE", "UNDECIDABLE", "VERDICTS"]
@@ -55,7 +55,8 @@ class Operand:
     """One estimator's numbers in one campaign: ``value`` the claim's quantity (float, or (L,) per node; NaN
     when it does not exist), ``diverged`` of ``runs`` runs, the graph ``nodes``; for a quantity that varies
     from run to run ``stat`` (bootstrap statistic idx (K, R) -> (K,)) and ``boot`` (B, R) the campaign's
-    resamples; for ``mean_nees`` ``interval`` (its bootstrap interval) and ``band`` (the chi-square band)."""
+    resamples; for ``mean_nees`` ``interval`` (its bootstrap interval), ``band`` (the chi-square band of the grand mean) and
+    ``share`` (the shares of window ticks below / in / above the per-tick band)."""
 
     name: str
     value: Any
@@ -66,6 +67,7 @@ class Operand:
     boot: np.ndarray | None = None
     interval: uncertainty.Interval | None = None
     band: tuple[float, float] | None = None
+    share: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -289,7 +291,8 @@ def argmin_node(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
 SIDES = ("above", "below", "not_above", "not_below", "within")
 
 
-@_register("nees_side", "the mean NEES of a (95 % interval) lies on `side` of its chi-square band",
+@_register("nees_side", "the mean NEES of a (95 % interval) lies on `side` of the chi-square band of the mean, "
+           "or most window ticks lie on that side of the per-tick band",
            (("a", False),), (Param("side", "string", doc="above (overconfident), below (conservative), not_above, "
                                                           "not_below or within the band", choices=SIDES),),
            NEES_QUANTITIES)
@@ -301,13 +304,21 @@ def nees_side(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     lo, hi = band
     place = ("above" if iv.lower > hi else "below" if iv.upper < lo else
              "within" if (iv.lower >= lo and iv.upper <= hi) else "straddles")
+    share = a.share
+    if share is not None and all(finite(x) for x in share):
+        # most ticks on one side of the per-tick band decide, whatever a heavy tail does to the interval
+        if share[2] > NEES_MAJORITY:
+            place = "above (most ticks)"
+        elif share[0] > NEES_MAJORITY:
+            place = "below (most ticks)"
+    place_side = place.split(" ")[0]
     side = params["side"]
     if side in ("above", "below", "within"):
-        verdict = HOLDS if place == side else (TIE if place == "straddles" else FAILS)
+        verdict = HOLDS if place_side == side else (TIE if place == "straddles" else FAILS)
     else:
         bad = "above" if side == "not_above" else "below"
         straddle_bad = (iv.upper > hi) if bad == "above" else (iv.lower < lo)
-        verdict = FAILS if place == bad else (TIE if (place == "straddles" and straddle_bad) else HOLDS)
+        verdict = FAILS if place_side == bad else (TIE if (place == "straddles" and straddle_bad) else HOLDS)
     return Outcome(verdict, {"place": place})
 
 

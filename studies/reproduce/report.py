@@ -46,19 +46,22 @@ def _div_share(s: EstimatorStats) -> str:
 
 
 def _nees_rows(stats: Mapping[str, EstimatorStats]) -> list[str]:
-    out = ["| estimator | runs used | mean NEES [95 %] | dof | χ² 95 % band (per tick) | ticks below / in / above "
-           "band | reading |", "|---|---|---|---|---|---|---|"]
+    out = ["| estimator | runs used | mean NEES [95 %] | dof | χ² 95 % band of the mean | χ² 95 % band per tick | "
+           "ticks below / in / above | runs below / in / above (band of a run's mean) | reading |",
+           "|---|---|---|---|---|---|---|---|---|"]
     for name, s in stats.items():
         iv = s.nees_ci
         if not finite(iv.estimate):
-            out.append(f"| `{name}` | {s.runs - s.diverged} | — | {s.nees_dof} | — | — | no converged run |")
+            out.append(f"| `{name}` | {s.runs - s.diverged} | — | {s.nees_dof} | — | — | — | — | no converged run |")
             continue
         lo, hi = s.nees_band
+        mlo, mhi = s.nees_mean_band
+        rlo, rhi = s.nees_run_band
         b, i, a = s.nees_share
-        reading = ("overconfident" if iv.lower > hi else "conservative" if iv.upper < lo else
-                   "consistent" if (iv.lower >= lo and iv.upper <= hi) else "at the band edge")
+        rb, ri, ra = s.nees_runs_share
         out.append(f"| `{name}` | {s.runs - s.diverged} | {iv.estimate:.3g}{_ci(iv)} | {s.nees_dof} | "
-                   f"[{lo:.3g}, {hi:.3g}] | {b:.0%} / {i:.0%} / {a:.0%} | {reading} |")
+                   f"[{mlo:.4g}, {mhi:.4g}] | [{lo:.3g}, {hi:.3g}] | {b:.0%} / {i:.0%} / {a:.0%} | "
+                   f"{rb:.0%} / {ri:.0%} / {ra:.0%} [{rlo:.3g}, {rhi:.3g}] | {s.nees_reading} |")
     return out
 
 
@@ -243,10 +246,14 @@ def render_report(ctx: Mapping[str, Any], red: Reduction, claims: Sequence[Claim
         w(f"| `{name}` | {_median(sr)} | {_median(mr)} | {_div_share(sr)} / {_div_share(mr)} |")
     w("")
     for regime, title in (("single_rate", "single-rate"), ("multirate", "multi-rate 3:2")):
-        w(f"Consistency, {title}: mean NEES over converged runs, ticks t > {ctx['steady_after']} and nodes "
-          "(network average), against the per-tick χ² 95 % band of a run average (dof = n); above the band: "
-          "overconfident, below: conservative. The band is that of one node's NEES averaged over the runs; the "
-          "network average of a consistent filter stays inside it with room to spare.")
+        w(f"Consistency, {title}: the mean NEES over converged runs, ticks t > {ctx['steady_after']} and nodes "
+          "(network average, dof = n) with its 95 % interval over runs, and the χ² 95 % band of that grand mean "
+          "(R·T·N samples of n dof, independence assumed: the narrowest band a consistent filter's mean is held "
+          "to); the per-tick χ² band of a run average (R samples: one node's NEES averaged over the runs) with "
+          "the shares of window ticks below, in and above it; each run's mean against the band of one run's mean "
+          "(T·N samples). Reading (docs/benchmarks.md, \"NEES readings\"): overconfident (conservative) when "
+          "most ticks lie above (below) the per-tick band, whatever the interval of the mean does; otherwise "
+          "the interval of the mean against the band of the mean.")
         w("")
         for line in _nees_rows(b1[regime]):
             w(line)

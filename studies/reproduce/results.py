@@ -54,7 +54,9 @@ def _stats_json(s: EstimatorStats) -> dict:
     d.update({"steady_state_rmse_interval": _iv(s.rmse_ci), "median_run_rmse_interval": _iv(s.median_ci),
               "divergent_share_interval": list(s.divergence_ci), "mean_nees": _iv(s.nees_ci),
               "nees_dof": s.nees_dof, "nees_band": list(s.nees_band),
-              "nees_share_below_in_above": list(s.nees_share), "final_projected_eigenvalue_range": list(s.eig_final_range),
+              "nees_share_below_in_above": list(s.nees_share), "nees_mean_band": list(s.nees_mean_band),
+              "nees_run_band": list(s.nees_run_band), "nees_runs_below_in_above": list(s.nees_runs_share),
+              "nees_reading": s.nees_reading, "final_projected_eigenvalue_range": list(s.eig_final_range),
               "projected_eigenvalue_runs": s.eig_runs, "error_map_radius_per_tick": s.error_map_radius,
               "run_steady_state_mse": s.run_mse})
     if s.paper_rule_diverged is not None:

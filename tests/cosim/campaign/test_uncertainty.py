@@ -105,6 +105,13 @@ def test_nees_side_verdicts() -> None:
     assert check({"a": op(1.5, 2.5)}, {"side": "within"}, 1.0).verdict == "holds"
     nan = float("nan")
     assert check({"a": op(nan, nan)}, {"side": "above"}, 1.0).verdict == "not decidable"
+    # most ticks above the per-tick band decide, whatever a heavy tail does to the interval (issue 22)
+    wide = op(0.5, 300)
+    assert check({"a": wide}, {"side": "above"}, 1.0).verdict == "tie"
+    heavy = Operand("e", 69.4, 0, 20, interval=uncertainty.Interval(69.4, 0.5, 300, "BCa", 2000), band=(1.0, 3.0),
+                    share=(0.0, 0.0, 1.0))
+    assert check({"a": heavy}, {"side": "above"}, 1.0).verdict == "holds"
+    assert check({"a": heavy}, {"side": "not_above"}, 1.0).verdict == "does not hold"
 
 
 # ------------------------------------------------------------------------------ quotient spectral radius

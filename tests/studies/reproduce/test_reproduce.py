@@ -154,6 +154,16 @@ def test_settings_radii_and_supplementary_rows(quick: Path) -> None:
         if d["runs"] - d["diverged"] >= 2:
             lo, hi = d["nees_band"]
             assert d["nees_dof"] == 2 and 0 < lo < 2 < hi and d["mean_nees"]["estimate"] > 0
+            # the band of the grand mean (R T N samples) is narrower than the per-tick band (R samples)
+            mlo, mhi = d["nees_mean_band"]
+            assert lo < mlo < 2 < mhi < hi
+            assert sum(d["nees_runs_below_in_above"]) == pytest.approx(1.0)
+            share = d["nees_share_below_in_above"]
+            if share[2] > 0.5:
+                assert d["nees_reading"] == "overconfident"
+            assert d["nees_reading"] in ("overconfident", "conservative", "consistent") or \
+                d["nees_reading"].startswith("inconsistent")
+    assert "χ² 95 % band of the mean" in text and "at the band edge" not in text
     assert (quick / "b2_settings.png").is_file()
 
 
@@ -221,6 +231,7 @@ def _stats(name: str, rmse: float, diverged: int = 0, runs: int = 30, comm: floa
                              rmse_over_time=np.full(T, rmse), eig_median=eig, filter_wall_s=0.0,
                              gramian_floor=floor, nodes=[1, 2, 3, 4],
                              nees_ci=Interval(nees, 0.9 * nees, 1.1 * nees, "BCa", 2000), nees_band=(1.2, 2.9),
+                             nees_mean_band=(1.9, 2.1),
                              error_map_radius=radius)
 
 
@@ -266,8 +277,10 @@ def test_claim_verdicts_flip_with_the_numbers() -> None:
     assert bad["B2-9"] == "does not hold"           # radius 0.992 < 1: asymptotically stable
     none = {c.id: c.verdict for c in _synthetic(30, 0.5, 0.04)}
     assert none["B1-7"] == "not decidable"          # no multi-rate RMSE of the information mean
-    edge = {c.id: c.verdict for c in _synthetic(0, 0.5, 0.04, wac_nees=2.8)}
-    assert edge["B1-8"] == "tie"                    # [2.52, 3.08] straddles the band's upper edge 2.9
+    edge = {c.id: c.verdict for c in _synthetic(0, 0.5, 0.04, wac_nees=2.0)}
+    assert edge["B1-8"] == "tie"                    # [1.8, 2.2] straddles the upper edge 2.1 of the band of the mean
+    above = {c.id: c.verdict for c in _synthetic(0, 0.5, 0.04, wac_nees=2.8)}
+    assert above["B1-8"] == "holds"                 # [2.52, 3.08]: inside the per-tick band, above the mean's
 
 
 def test_bad_arguments(tmp_path: Path) -> None:
