@@ -113,9 +113,12 @@ class CheckReport:
 #: a projected Gramian floor at or below this counts as "not collectively detectable" in the topology report
 DETECTABLE_TOL = 1e-9
 #: a projected floor at or below ZERO_REL times the Gramian's largest projected eigenvalue is zero to working
-#: precision: the nominal F of a nonlinear model comes from central differences (relative error ~1e-10 of its
-#: entries at step 1e-6), carried through up to N inverse products, so smaller eigenvalues are not resolved
-ZERO_REL = 1e-8
+#: precision: eigvalsh resolves eigenvalues to about n eps |G| and the N congruences of the window add their
+#: rounding, so a floor below 1e-12 of the scale is within rounding of zero. Measured: power_grid_npcc's floors
+#: at N = 8 lie at -9e-17 .. 9e-15 of the scale (an unseen direction), three-inertia node 1 alone with
+#: neighbour 3 at 6e-18; a weak but real floor (three-inertia nodes 1-2 as a pair, N = 8: 3.7e-9 of the
+#: scale, 1.19 at N = 16) stays above it
+ZERO_REL = 1e-12
 
 
 def floor_is_zero(floor: float, scale: float, rel: float = ZERO_REL) -> bool:
@@ -166,7 +169,6 @@ def phase_gramians(F: np.ndarray, Jcol: np.ndarray, N: int) -> np.ndarray:
     ending at a tick t = p mod c: sum_{j<N} F^-jᵀ Jcol[(p - j) mod c] F^-j. Built by doubling
     (G_2N(p) = G_N(p) + F^-Nᵀ G_N(p - N) F^-N) from the window's binary digits: O(log N) congruences per phase."""
     n = F.shape[-1]
-    c = Jcol.shape[1]
     Finv = np.linalg.solve(F, np.eye(n))
     # accumulate: G_acc over `done` ticks; block B_k of 2^k ticks with its map M_k = F^-(2^k)
     G_acc, done = np.zeros_like(Jcol), 0

@@ -90,3 +90,68 @@ def test_state_only_error_map_is_stable_on_the_quotient():
     assert got["state_diffusion"].steps == 6 and got["state_diffusion"].settled
     assert got["state_diffusion"].per_tick == pytest.approx(0.9922, abs=5e-4)
     assert got["isolated"].per_tick == pytest.approx(1.0, abs=1e-5)
+
+
+def test_a_detectable_scenario_has_no_numerically_zero_floor():
+    rep = check_scenario("three_inertia_multirate", window=8, error_map=False)
+    assert rep.numerically_zero() == [] and rep.longer is None
+    assert all(rep.floor_scale[v] > rep.floor[v] > 0 for v in rep.nodes)
+    assert "NOT SHOWN" not in rep.format()
+
+
+def test_too_short_a_window_is_flagged_and_the_window_that_shows_it_suggested():
+    """N = 1: one tick's information has the rank of the sensors sampled then, so every projected floor is zero
+    to working precision; doubling the window finds the one that shows collective detectability, and that
+    window's floors are the ones ``check --window`` prints there."""
+    rep = check_scenario("three_inertia_multirate", window=1, error_map=False)
+    assert rep.numerically_zero() == rep.nodes
+    assert rep.longer is not None
+    shown = {v: rep.longer.shown(v) for v in rep.nodes}
+    assert all(N is not None and N <= 8 for N in shown.values())
+    text = rep.format()
+    assert "NOT SHOWN over this window (numerically zero)" in text
+    suggested = max(shown.values())
+    assert f"suggested window: dcukf check --window {suggested}" in text
+    again = check_scenario("three_inertia_multirate", window=suggested, error_map=False)
+    assert again.numerically_zero() == []
+    for v in rep.nodes:   # the doubling's floor at that window is the windowed Gramian's
+        i = rep.longer.windows.index(suggested)
+        assert rep.longer.floor[v][i] == pytest.approx(again.floor[v], rel=1e-9)
+
+
+def _edges(tmp_path, edges: str):
+    text = load_scenario("three_inertia_multirate").text.replace(
+        "edges = [[1, 2], [1, 3], [2, 3], [3, 4]]", f"edges = {edges}")
+    path = tmp_path / "variant.toml"
+    path.write_text(text)
+    return check_scenario(str(path), window=8, error_map=False)
+
+
+def test_an_undetectable_neighbourhood_is_not_shown_by_any_window(tmp_path):
+    """Node 1 with only neighbour 3 (sensors s1, s3) does not see every quotient coordinate: its floor is zero
+    to working precision (about 1e-17 of the Gramian's scale) whatever the window up to the horizon, and check
+    says so; node 2 with only neighbour 3 has a weak but real floor (about 4e-9 of the scale), not flagged."""
+    rep = _edges(tmp_path, "[[1, 3], [2, 3], [3, 4]]")
+    assert rep.numerically_zero() == [1]
+    assert abs(rep.floor[1]) < 1e-15 * rep.floor_scale[1]
+    assert 0 < rep.floor[2] < 1e-6 * rep.floor_scale[2]
+    assert rep.longer is not None and rep.longer.shown(1) is None
+    assert rep.longer.windows[-1] <= rep.longer.bound == 1200
+    assert "node 1: not shown by any window up to" in rep.format()
+    assert "suggested window" not in rep.format()
+
+
+def test_phase_gramians_equal_the_windowed_gramian():
+    from dcukf.cosim.campaign import observability
+    from dcukf.studies.detectability import phase_gramians
+    rng = np.random.default_rng(4)
+    n, L, c, N = 4, 2, 3, 11
+    F = np.eye(n) + 0.05 * rng.standard_normal((n, n))
+    H = rng.standard_normal((L, c, 1, n))
+    Jp = np.swapaxes(H, -1, -2) @ H                         # (L, c, n, n) one period, rank 1 each
+    T = N + 2 * c
+    Jt = np.stack([Jp[:, t % c] for t in range(T)], axis=1)
+    G = observability.windowed_gramian(np.broadcast_to(F, (L, T, n, n)), Jt, N)
+    Gp = phase_gramians(F, Jp, N)
+    for t in range(N - 1, T):
+        np.testing.assert_allclose(Gp[:, t % c], G[:, t], rtol=1e-10, atol=1e-12 * np.abs(G[:, t]).max())
