@@ -20,7 +20,7 @@ from dcukf.cosim.errors import CosimError
 from dcukf.declare import ParamError, check_params
 from dcukf.errors import unknown
 from dcukf.studies.reproduce.claimtext import describe
-from dcukf.studies.reproduce.criteria import KINDS, UNDECIDABLE, Operand
+from dcukf.studies.reproduce.criteria import KINDS, MIN_RUNS, RUN_FREE_QUANTITIES, TOO_FEW, UNDECIDABLE, Operand
 from dcukf.studies.reproduce.data import fill, lookup, read_toml
 from dcukf.studies.reproduce.reduce import Campaign
 from dcukf.studies.reproduce.study import CAMPAIGNS
@@ -66,7 +66,7 @@ class Claims:
 class Claim:
     """One of the paper's claims, checked on our numbers: ``verdict`` is 'holds', 'does not hold', 'tie' (the
     95 % interval contains the claim's boundary) or 'not decidable' (a number the criterion needs does not
-    exist, e.g. no converged run)."""
+    exist, e.g. no converged run) or 'too few runs to decide' (Monte Carlo numbers from fewer than MIN_RUNS runs)."""
 
     id: str
     study: str
@@ -117,7 +117,8 @@ def _resolve_number(v: object, key: str, cid: str, raw: Mapping[str, Mapping[str
                      f"{{ same_as = \"<claim id>\" }}, got {dict(v)!r}")
 
 
-def _spec(c: Mapping[str, Any], raw: Mapping[str, Mapping[str, Any]], paper: Mapping[str, Any], name: str) -> ClaimSpec:
+def _spec(c: Mapping[str, Any], raw: Mapping[str, Mapping[str, Any]], paper: Mapping[str, Any], name: str,
+          plan: Mapping[str, Any]) -> ClaimSpec:
     cid = c["id"]
     here = f"{name}: claim '{cid}'"
     for k in c:
@@ -168,16 +169,22 @@ def _spec(c: Mapping[str, Any], raw: Mapping[str, Mapping[str, Any]], paper: Map
     source = c.get("source", "")
     if not isinstance(source, str):
         raise CosimError(f"{here}: 'source' must be a string, got {source!r}")
-    ns = {**operands, **params, "paper": paper}
+    ns = {**operands, **params, "paper": paper, "plan": plan}
     text, paper_text, criterion = (fill(c[k], ns, f"{here}: {k}") for k in ("text", "paper", "criterion"))
     return ClaimSpec(id=cid, study=campaign.split(".")[0].upper(), text=text, paper=paper_text, criterion=criterion,
                      source=source, kind=crit.kind, campaign=campaign, quantity=quantity, operands=operands,
                      params=params, optional=optional, labels=dict(labels))
 
 
-def load_claims(paper: Mapping[str, Any], path: str | Path | None = None) -> Claims:
+def load_claims(paper: Mapping[str, Any], path: str | Path | None = None,
+                plan: Mapping[str, Any] | None = None) -> Claims:
     """Read and check ``claims.toml`` (the packaged file when ``path`` is None) against ``paper`` (the content
-    of ``paper.toml``, which its references name). CosimError naming the file, the claim and the key."""
+    of ``paper.toml``, which its references name). ``plan``: the numbers of the plan that runs, as templates
+    read them (``{plan.b2_long_s:g}``; ``Plan.template_numbers``; default: the paper's protocol). CosimError
+    naming the file, the claim and the key."""
+    if plan is None:
+        from dcukf.studies.reproduce.study import plans
+        plan = plans(paper)[0].template_numbers()
     f = read_toml(path, "claims.toml")
     data, name = f.data, f.name
     for k in data:
@@ -197,7 +204,7 @@ def load_claims(paper: Mapping[str, Any], path: str | Path | None = None) -> Cla
         if cid in raw:
             raise CosimError(f"{name}: claim[{i}]: the id '{cid}' is used twice")
         raw[cid] = c
-    return Claims(ordering, tuple(_spec(c, raw, paper, name) for c in raw.values()))
+    return Claims(ordering, tuple(_spec(c, raw, paper, name, plan) for c in raw.values()))
 
 
 # ---------------------------------------------------------------------------------------------- checking
@@ -221,10 +228,13 @@ def _operand(camp: Campaign, est: str, quantity: str | None) -> Operand | None:
     return Operand(name=est, value=value, diverged=s.diverged, runs=s.runs, nodes=tuple(s.nodes), **extra)
 
 
-def check_claims(claims: Claims | Sequence[ClaimSpec], campaigns: Mapping[str, Campaign]) -> list[Claim]:
+def check_claims(claims: Claims | Sequence[ClaimSpec], campaigns: Mapping[str, Campaign],
+                 runs: Mapping[str, int] | None = None) -> list[Claim]:
     """Decide every claim on the reduced campaigns (campaign key -> ``Campaign``), in file order. An optional
     claim whose estimator is not in its campaign, or whose quantity was not computed for it, is left out; for
-    any other claim that is a CosimError."""
+    any other claim that is a CosimError. A claim on Monte Carlo numbers (a quantity not in
+    ``RUN_FREE_QUANTITIES``) from fewer than ``MIN_RUNS`` runs per campaign (``runs``: campaign key -> runs of
+    the plan; else the fewest runs of its operands) gets the verdict ``TOO_FEW``, its numbers still shown."""
     specs = claims.specs if isinstance(claims, Claims) else tuple(claims)
     out: list[Claim] = []
     for spec in specs:
@@ -253,5 +263,14 @@ def check_claims(claims: Claims | Sequence[ClaimSpec], campaigns: Mapping[str, C
                              f"(scenario {CAMPAIGNS[spec.campaign]}); it is not optional in claims.toml")
         res = KINDS.get(spec.kind).check(ops, spec.params, camp.prior)
         ours = describe(spec.kind, ops, spec.params, camp.prior, res, spec.labels)
-        out.append(Claim(spec.id, spec.study, spec.text, spec.paper, ours, spec.criterion, verdict_text(res.verdict)))
+        verdict = res.verdict
+        if spec.quantity not in RUN_FREE_QUANTITIES:
+            n = runs.get(spec.campaign) if runs is not None else None
+            if n is None:
+                flat = [o for v in ops.values() for o in (v if isinstance(v, tuple) else (v,)) if o is not None]
+                n = min((o.runs for o in flat), default=0)
+            if n < MIN_RUNS:
+                verdict = TOO_FEW
+                ours += f" (from {n} runs; a verdict needs at least {MIN_RUNS})"
+        out.append(Claim(spec.id, spec.study, spec.text, spec.paper, ours, spec.criterion, verdict_text(verdict)))
     return out

@@ -32,10 +32,21 @@ from dcukf.studies.reproduce.reduce import order_key
 from dcukf.studies.stats import NEES_MAJORITY, finite
 
 __all__ = ["Operand", "Outcome", "Criterion", "KINDS", "SCALAR_QUANTITIES", "NODE_QUANTITIES", "orders_below",
-           "ratio_interval", "HOLDS", "FAILS", "TIE", "UNDECIDABLE", "VERDICTS"]
+           "ratio_interval", "HOLDS", "FAILS", "TIE", "UNDECIDABLE", "TOO_FEW", "VERDICTS", "MIN_RUNS",
+           "RUN_FREE_QUANTITIES"]
 
 HOLDS, FAILS, TIE, UNDECIDABLE = "holds", "does not hold", "tie", "not decidable"
-VERDICTS = (HOLDS, FAILS, TIE, UNDECIDABLE)
+#: the verdict of a claim on Monte Carlo numbers from fewer than ``MIN_RUNS`` runs (its numbers are printed)
+TOO_FEW = "too few runs to decide"
+VERDICTS = (HOLDS, FAILS, TIE, UNDECIDABLE, TOO_FEW)
+#: fewest runs a verdict on Monte Carlo numbers is given from: R runs have at most C(2R-1, R) distinct bootstrap
+#: resamples (R = 3: 10; R = 10: 92378), so below ~10 the BCa endpoints sit on the sample's extremes (a
+#: 3-run interval such as "0.0941 [0.0698, 0.0941]") and a verdict on them means nothing
+MIN_RUNS = 10
+#: quantities that do not vary from run to run here (communication, covariance-only and noise-free figures):
+#: decided whatever the number of runs
+RUN_FREE_QUANTITIES = ("scalars_per_node_per_tick", "final_projected_eigenvalue", "gramian_floor",
+                       "gramian_floor_median", "error_map_radius")
 
 #: per-estimator numbers a scalar criterion may compare (attributes of ``studies.stats.EstimatorStats``)
 SCALAR_QUANTITIES = ("steady_state_rmse", "median_run_rmse", "scalars_per_node_per_tick",

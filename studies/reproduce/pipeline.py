@@ -61,11 +61,11 @@ def reproduce(out: Path, quick: bool = False, workers: int | None = None, log: s
         raise CosimError(f"reproduce: workers must be >= 1, got {workers}")
     echo = echo or (lambda s: print(s, file=sys.stderr))
     paper = load_paper()
-    claims = load_claims(paper)
-    rows = table2_rows(paper)
-    check_estimators(claims, [n for n, _ in rows])
     full, quick_plan = plans(paper, runs)
     plan = quick_plan if quick else full
+    claims = load_claims(paper, plan=plan.template_numbers())   # the criterion texts of the plan that runs
+    rows = table2_rows(paper)
+    check_estimators(claims, [n for n, _ in rows])
     window = paper["b2"]["gramian_floor"]["window"]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -89,7 +89,8 @@ def reproduce(out: Path, quick: bool = False, workers: int | None = None, log: s
             red.campaigns[s.key] = Campaign({}, float("nan"),
                                             Window(after + 1, T - 1, "paper", f"t > {after} (ticks {after + 1}..{T - 1})"))
     red.campaigns[S14_KEY] = Campaign(dict(s14.modes), float("nan"))
-    checked = check_claims(claims, red.campaigns)
+    checked = check_claims(claims, red.campaigns,
+                           {k: (plan.s14_runs if k == S14_KEY else plan.runs(k)) for k in red.campaigns})
 
     names = ["b1_rmse.png", "b2_three_inertia.png"]
     plots.plot_b1(out / "b1_rmse.png", red.b1, rows)

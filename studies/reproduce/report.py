@@ -12,6 +12,7 @@ import numpy as np
 
 from dcukf.cosim.campaign.engines import CampaignResult
 from dcukf.studies.reproduce.claims import Claim
+from dcukf.studies.reproduce.criteria import MIN_RUNS, TOO_FEW, VERDICTS
 from dcukf.studies.reproduce.paper import table2_rows
 from dcukf.studies.reproduce.reduce import Reduction
 from dcukf.studies.reproduce.study import B1_SUBSTEPS, B2_SCENARIO, spec
@@ -342,9 +343,11 @@ def render_report(ctx: Mapping[str, Any], red: Reduction, claims: Sequence[Claim
         w(f"- {_sentence(c)}  ")
         w(f"  criterion: {c.criterion}")
     w("")
-    counts = {v: sum(c.verdict == v for c in claims) for v in ("holds", "does not hold", "tie", "not decidable")}
+    counts = {v: sum(c.verdict == v for c in claims) for v in VERDICTS}
     w(f"{counts['holds']} of {len(claims)} claims hold on our reconstructions, {counts['does not hold']} do not "
-      f"hold, {counts['tie']} are ties and {counts['not decidable']} are not decidable. {ordering}")
+      f"hold, {counts['tie']} are ties and {counts['not decidable']} are not decidable"
+      + (f"; {counts[TOO_FEW]} rest on Monte Carlo numbers from fewer than {MIN_RUNS} runs: too few runs to "
+         f"decide (their numbers are shown)" if counts[TOO_FEW] else "") + f". {ordering}")
     w("")
     w("| claim | verdict |")
     w("|---|---|")

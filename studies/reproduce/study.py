@@ -131,6 +131,13 @@ class Plan:
     s14_runs: int = 20
     s14_duration_s: float = 10.0
 
+    def template_numbers(self) -> dict[str, Any]:
+        """The plan's numbers as claims.toml templates read them (``{plan.b2_long_s:g}``)."""
+        return {"label": self.label, "b1_runs": self.b1_runs, "b1_s": self.b1_duration_s, "b2_runs": self.b2_runs,
+                "b2_s": self.b2_duration_s, "b2_long_s": self.b2_long_s, "b2_long_window_s": self.b2_long_window_s,
+                "b2_p0_small_s": self.b2_p0_small_s if self.b2_p0_small_s is not None else self.b2_duration_s,
+                "s14_runs": self.s14_runs, "s14_s": self.s14_duration_s, "error_map_cap_s": self.error_map_cap_s}
+
     def runs(self, key: str) -> int:
         """Runs of campaign ``key``."""
         if key.startswith("s14."):

@@ -120,9 +120,18 @@ def test_claims_follow_the_numbers(quick: Path) -> None:
     doc = json.loads((quick / "results.json").read_text())
     claims = {c["id"]: c for c in doc["claims"]}
     assert set(claims) >= {"B1-1", "B1-5", "B1-6", "B1-7", "B2-1", "B2-4", "B2-6"}
-    assert all(c["verdict"] in ("holds", "does not hold", "tie", "not decidable") for c in claims.values())
-    im = doc["b1"]["multirate"]["estimators"]["info_diffusion_im"]
-    assert claims["B1-6"]["verdict"] == ("holds" if im["diverged"] == 0 else "does not hold")
+    assert all(c["verdict"] in rp.criteria.VERDICTS for c in claims.values())
+    # 3 runs per campaign: no verdict on Monte Carlo numbers (their numbers are still shown), the run-free
+    # quantities (communication, error-map radii, Gramian floors, covariances) are decided
+    assert claims["B1-6"]["verdict"] == "too few runs to decide" and "(from 3 runs; a verdict needs at least 10)" \
+        in claims["B1-6"]["ours"]
+    spec = {c.id: c for c in rp.CLAIMS.specs}
+    for cid, c in claims.items():
+        run_free = spec[cid].quantity in rp.criteria.RUN_FREE_QUANTITIES
+        assert (c["verdict"] == "too few runs to decide") == (not run_free), cid
+    # the criterion texts follow the plan that ran (15 s, its last 5 s), not the paper's 300 s
+    assert "last 5 s of 15 s" in claims["B2-1l"]["criterion"] and "300 s" not in claims["B2-8"]["criterion"]
+    assert "is the smallest of isolated, state_diffusion and state_diffusion_ci" in claims["B2-8"]["criterion"]
     text = (quick / "report.md").read_text()
     for c in claims.values():
         assert f"**{c['id']}**" in text and f"**{c['verdict']}**" in text
@@ -525,7 +534,7 @@ def test_the_14_bus_subspace_section(quick: Path) -> None:
     assert "0.035-0.092 rad across all ranks and seeds" in sec and "λmax(P^ob) = 1.08" in sec
     assert re.search(r"\| \d+/3 \[0, 0\.\d+\] \|", sec)                     # injection runs with their interval
     for cid in ("S14-1", "S14-2", "S14-3", "S14-4", "S14-5", "S14-6"):
-        assert re.search(rf"^\| {cid} \| (holds|does not hold|tie|not decidable) \|$", report, re.M), cid
+        assert re.search(rf"^\| {cid} \| too few runs to decide \|$", report, re.M), cid   # 3 runs
     notes = report[report.index("## Notes"):]
     assert "14-bus subspace check, mode none" in notes and "paper: 0.035-0.092 rad" in notes
     res = json.loads((quick / "results.json").read_text(), parse_constant=_no_nan)
