@@ -231,6 +231,11 @@ class SubspaceGroup(NodeGroup):
         return self.decompositions[0]
 
     @property
+    def linearizations(self) -> list[np.ndarray]:
+        """F (n, n) of every node, the one-period Jacobian at its x_lin that its decomposition was built from."""
+        return list(self._F_lin)
+
+    @property
     def r(self) -> int:
         return int(self.ranks[0])
 

@@ -12,6 +12,11 @@ coordinates (the paper's future work), on OUR reconstruction: the IEEE 14-bus sw
   injection runs (observable-coordinate error above ``metrics.diverge_threshold`` after the steady start, at a
   node of that rank) with their exact binomial interval, and the runs with a covariance failure. The claims of
   campaign ``s14`` read the pooled per-mode ``ModeStats`` (one operand per mode).
+- The corollary's quantities (issue 22), per cell and run: span-compatibility of every listened-to pair
+  (span U_l ⊆ span U_j for each neighbour j of l; ``span_compatible``), κ₂ = p̄₂ / p̲₂ from the run's reduced
+  covariances (p̲₂ = 1 / max_t λmax(P^ob), p̄₂ = 1 / min_t λmin(P^ob), worst node of the cell), the contraction
+  estimate ρ̂ (``subspace_metrics.window_contraction``, worst node) and κ₂ ρ̂; the hypotheses of part (ii) hold in
+  a run when every node of the cell is span-compatible and κ₂ ρ̂ < 1 there.
 - ``render_s14(...)``: the report section; ``s14_notes``: the closing note's 14-bus line.
 """
 
@@ -25,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from dcukf.cosim.campaign import uncertainty
+from dcukf.cosim.campaign.subspace_metrics import observable_bases
 from dcukf.cosim.campaign.engines import CampaignResult
 from dcukf.cosim.errors import CosimError
 from dcukf.errors import unknown
@@ -71,6 +77,32 @@ def placement_text(base: str, name: str, table: Mapping[str, Mapping[str, str]] 
 
 
 # ---------------------------------------------------------------------------------------------- reduce
+#: largest sine of a principal angle between span U_l and span U_j that still counts as span U_l ⊆ span U_j
+SPAN_TOL = 1e-6
+
+
+def span_compatible(U_l: np.ndarray, U_j: np.ndarray, tol: float = SPAN_TOL) -> bool:
+    """span U_l ⊆ span U_j for orthonormal bases U_l (n, r_l), U_j (n, r_j): ||(I - U_j U_jᵀ) U_l||_2 <= tol
+    (Corollary alg2err (ii): node l listens only to neighbours observing at least its directions)."""
+    if U_l.shape[1] == 0:
+        return True
+    if U_j.shape[1] < U_l.shape[1]:
+        return False
+    return bool(np.linalg.norm(U_l - U_j @ (U_j.T @ U_l), 2) <= tol)
+
+
+def listened_pairs(scenario, Us: Sequence[np.ndarray]) -> dict[int, tuple[int, int]]:
+    """Per node l: (span-compatible neighbours, neighbours l listens to) over the scenario's graph (every graph
+    neighbour has c_jl > 0 under the scenario's combination weights)."""
+    graph = scenario.network.graph
+    nodes = list(graph.nodes)
+    out = {}
+    for i, v in enumerate(nodes):
+        nb = [graph.index(j) for j in graph.neighbours(v) if j != v]
+        out[int(v)] = (sum(span_compatible(Us[i], Us[k]) for k in nb), len(nb))
+    return out
+
+
 @dataclass
 class Cell:
     """One (placement, rank, mode): ``nodes`` of that rank; per run (R,): ``rmse`` (pooled over the nodes),
@@ -89,6 +121,18 @@ class Cell:
     rmse_ci: uncertainty.Interval
     lam_ci: uncertainty.Interval
     injection_ci: tuple[float, float]
+    compatible: tuple[int, int] = (0, 0)                 # (span-compatible, listened-to) pairs of the cell's nodes
+    kappa: np.ndarray | None = None                      # (R,) κ₂ = p̄₂ / p̲₂, worst node
+    rho: np.ndarray | None = None                        # (R,) contraction estimate ρ̂, worst node
+    kappa_rho: np.ndarray | None = None                  # (R,) max over the cell's nodes of κ₂ ρ̂
+
+    @property
+    def hypotheses(self) -> np.ndarray:
+        """(R,) bool: both hypotheses of Corollary alg2err (ii) hold in the run (every listened-to pair of the
+        cell's nodes span-compatible, κ₂ ρ̂ < 1 at each of them)."""
+        ok = self.compatible[0] == self.compatible[1]
+        kr = self.kappa_rho if self.kappa_rho is not None else np.full(self.runs, np.nan)
+        return ok & (kr < 1.0)
 
     @property
     def runs(self) -> int:
@@ -168,9 +212,14 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
         for mode, est in MODES.items():
             if est not in recs[0].data:
                 raise CosimError(f"reproduce: scenario {S14_SCENARIO} lacks the estimator '{est}' (mode {mode})")
-            d = {k: np.stack([r.data[est][k] for r in recs]) for k in ("ob_rank", "ob_rmse", "ob_peak", "ob_lam")}
+            d = {k: np.stack([r.data[est][k] for r in recs]) for k in ("ob_rank", "ob_rmse", "ob_peak", "ob_lam",
+                                                                         "ob_lam_min", "ob_rho")}
             flagged = np.array([bool(r.data[est]["flagged"]) for r in recs])
             nodes = list(recs[0].nodes[est])
+            pairs = listened_pairs(sc, observable_bases(sc, est))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                kap = d["ob_lam"] / d["ob_lam_min"]                 # (R, L) κ₂ = p̄₂ / p̲₂ per node
+            kr_all = kap * d["ob_rho"]
             rk = d["ob_rank"][0]
             ranks[place] = {int(v): int(r) for v, r in zip(nodes, rk)}
             inj_run = (d["ob_peak"] > thr).any(axis=1)
@@ -187,7 +236,11 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
                 cell = Cell(place, int(r), mode, [v for v, s in zip(nodes, sel) if s], rmse, lam, injected, flagged,
                             _ci(uncertainty.pooled_rmse(np.where(ok, mse, 0.0), ok), R, boot, ok),
                             _ci(uncertainty.pooled_mean(np.where(lam_ok, lam, 0.0), lam_ok), R, boot, lam_ok),
-                            uncertainty.binomial_interval(int(injected.sum()), R))
+                            uncertainty.binomial_interval(int(injected.sum()), R),
+                            (sum(pairs[v][0] for v, s_ in zip(nodes, sel) if s_),
+                             sum(pairs[v][1] for v, s_ in zip(nodes, sel) if s_)),
+                            np.max(kap[:, sel], axis=1), np.max(d["ob_rho"][:, sel], axis=1),
+                            np.max(kr_all[:, sel], axis=1))
                 cells.append(cell)
                 pooled[mode]["cells"].append(f"{place} r={r}")
                 pooled[mode]["rmse"].append((cell.rmse_ci.estimate, cell.rmse_ci.lower, cell.rmse_ci.upper))
@@ -249,6 +302,26 @@ def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> lis
           f"{_iv(c.rmse_ci)} | {_band(c.lam, lam_ok)} | {_iv(c.lam_ci)} | {inj}/{c.runs} "
           f"[{c.injection_ci[0]:.2g}, {c.injection_ci[1]:.2g}] | {int(c.flagged.sum())} |")
     w("")
+    w("The hypotheses of Corollary alg2err (ii), per cell and run: span-compatibility of the pairs the cell's "
+      "nodes listen to (span U_l ⊆ span U_j, principal-angle sine <= 1e-6), κ₂ = p̄₂/p̲₂ from each run's reduced "
+      "covariances (p̲₂ = 1/max_t λmax(P^ob), p̄₂ = 1/min_t λmin(P^ob); worst node of the cell), ρ̂ the effective "
+      "per-tick contraction of the noise-free reduced error over the steady window in the metric of P^ob (the "
+      "error map ∏ P_n (P⁻_n)⁻¹ UᵀFU with P⁻_n rebuilt from the logged P^ob and the linearized reduced model: an "
+      "estimate of ρ_loc⁽²⁾, not the paper's sufficient-condition constant, and above 1 where the logged "
+      "covariances do not follow the linearized recursion), and the runs in which both hypotheses hold. Ranges "
+      "are min-max over runs.")
+    w("")
+    w("| placement | rank | mode | span-compatible pairs | κ₂ range | ρ̂ range | κ₂ρ̂ range | runs with (ii)'s "
+      "hypotheses | injection runs |")
+    w("|---|---|---|---|---|---|---|---|---|")
+    for c in s14.cells:
+        if c.kappa is None:
+            continue
+        ok = np.isfinite(c.kappa_rho)
+        w(f"| {c.placement} | {c.rank} | {c.mode} | {c.compatible[0]}/{c.compatible[1]} | {_band(c.kappa, ok)} | "
+          f"{_band(c.rho, ok)} | {_band(c.kappa_rho, ok)} | {int(c.hypotheses.sum())}/{c.runs} | "
+          f"{int(c.injected.sum())}/{c.runs} |")
+    w("")
     w("| mode | paper | ours (all placements and ranks) |")
     w("|---|---|---|")
     for mode, est in MODES.items():
@@ -299,6 +372,8 @@ def s14_json(s14: S14) -> dict[str, Any]:
         "cells": [{"placement": c.placement, "rank": c.rank, "mode": c.mode, "nodes": c.nodes,
                    "rmse_per_run": c.rmse, "lambda_max_per_run": c.lam, "injected_per_run": c.injected,
                    "flagged_per_run": c.flagged, "rmse_ci": c.rmse_ci._asdict(), "lambda_ci": c.lam_ci._asdict(),
-                   "injection_ci": list(c.injection_ci)} for c in s14.cells],
+                   "injection_ci": list(c.injection_ci), "span_compatible_pairs": list(c.compatible),
+                   "kappa2_per_run": c.kappa, "rho_hat_per_run": c.rho, "kappa2_rho_per_run": c.kappa_rho,
+                   "corollary_ii_hypotheses_per_run": c.hypotheses} for c in s14.cells],
         "modes": {m.name: {"runs": m.runs, "injection_runs": m.diverged} for m in s14.modes.values()},
     }

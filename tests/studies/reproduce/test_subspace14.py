@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dcukf.cosim.campaign import uncertainty
 from dcukf.cosim.campaign.reductions import reduce_batch
 from dcukf.cosim.campaign.subspace_metrics import observable_bases
 from dcukf.studies.reproduce import criteria
@@ -61,8 +62,12 @@ def test_ob_metrics_are_the_observable_subspace_error_and_covariance():
             z = err[:, after + 1:, l] @ U
             np.testing.assert_allclose(v["ob_rmse"][:, l], np.sqrt(np.mean(np.sum(z ** 2, -1), axis=1)), rtol=1e-12)
             np.testing.assert_allclose(v["ob_peak"][:, l], np.linalg.norm(z, axis=-1).max(axis=1), rtol=1e-12)
-            lam = np.linalg.eigvalsh(U.T @ st["P"][:, :, l] @ U)[..., -1].max(axis=1)
+            ev = np.linalg.eigvalsh(U.T @ st["P"][:, :, l] @ U)
+            lam = ev[..., -1].max(axis=1)
             np.testing.assert_allclose(v["ob_lam"][:, l], lam, rtol=1e-10)
+            np.testing.assert_allclose(v["ob_lam_min"][:, l], ev[..., 0].min(axis=1), rtol=1e-8)
+            # the window contraction from the logged P^ob and the linearized reduced model
+            assert np.all(np.isfinite(v["ob_rho"][:, l]) & (v["ob_rho"][:, l] > 0))   # an estimate: may exceed 1
         assert (v["ob_peak"] >= v["ob_rmse"]).all()
         assert (v["ob_rank"] == RANKS["mixed"]).all()
 
@@ -91,3 +96,49 @@ def test_injection_kinds_count_runs():
     assert none({"estimators": (_op("a", injected=1),)}, {}, 1.0).verdict == FAILS
     assert least({"estimators": (_op("a", injected=1),)}, {"count": 1}, 1.0).verdict == HOLDS
     assert least({"estimators": (_op("a", injected=0),)}, {"count": 1}, 1.0).verdict == FAILS
+
+
+def test_span_compatibility_of_observable_bases():
+    from dcukf.studies.reproduce.subspace14 import span_compatible
+    e = np.eye(4)
+    assert span_compatible(e[:, :2], e[:, :3]) and not span_compatible(e[:, :3], e[:, :2])
+    assert not span_compatible(e[:, [0, 3]], e[:, :3])
+    R = np.linalg.qr(np.random.default_rng(0).standard_normal((3, 3)))[0]
+    assert span_compatible(e[:, :3] @ R[:, :2], e[:, :3])          # any basis of a subspace of span U_j
+    assert span_compatible(np.zeros((4, 0)), e[:, :1])
+
+
+def test_corollary_hypotheses_per_run():
+    from dcukf.studies.reproduce.subspace14 import Cell
+    iv = uncertainty.Interval(1.0, 0.9, 1.1, "BCa", 2000)
+    R = 4
+    c = Cell("p", 2, "full", [1, 2], np.ones(R), np.ones(R), np.zeros(R, bool), np.zeros(R, bool), iv, iv, (0, 1),
+             (3, 3), np.array([2.0, 5.0, 1.5, np.nan]), np.full(R, 0.5), np.array([1.0, 2.5, 0.75, np.nan]))
+    np.testing.assert_array_equal(c.hypotheses, [False, False, True, False])   # κ₂ρ̂ < 1 strictly, NaN fails
+    c.compatible = (2, 3)                                                        # one pair not compatible
+    assert not c.hypotheses.any()
+
+
+def test_window_contraction_is_the_kalman_error_map():
+    """On a linear reduced model the window contraction is the exact error map of the Kalman filter: the
+    noise-free error after T - 1 ticks satisfies V_T <= rho^(T-1) V_0 with equality for the worst start."""
+    from dcukf.cosim.campaign.subspace_metrics import window_contraction
+    rng = np.random.default_rng(3)
+    r, T = 3, 30
+    F = np.eye(r) + 0.05 * rng.standard_normal((r, r))
+    Q, H, R = 0.01 * np.eye(r), rng.standard_normal((1, r)), np.array([[0.1]])
+    P = [np.eye(r)]
+    Phi = np.eye(r)
+    for _ in range(1, T):
+        Pm = F @ P[-1] @ F.T + Q
+        K = Pm @ H.T @ np.linalg.inv(H @ Pm @ H.T + R)
+        P.append((np.eye(r) - K @ H) @ Pm)
+        Phi = (np.eye(r) - K @ H) @ F @ Phi
+    P = np.array(P)[None]
+    rho = window_contraction(P, F, Q)[0]
+    L0, L1 = np.linalg.cholesky(P[0, 0]), np.linalg.cholesky(P[0, -1])
+    w, V = np.linalg.eigh((np.linalg.solve(L1, Phi @ L0)).T @ np.linalg.solve(L1, Phi @ L0))
+    z0 = L0 @ V[:, -1]                                             # the worst start, V_0 = 1
+    zT = Phi @ z0
+    VT = zT @ np.linalg.solve(P[0, -1], zT)
+    assert rho == pytest.approx(VT ** (1 / (T - 1)), rel=1e-9) and 0 < rho < 1
