@@ -175,6 +175,15 @@ def _band_within(ops, params, prior, out, label):
                                                                   for name, e, lo, hi in cells)
 
 
+@_kind("runs_within")
+def _runs_within(ops, params, prior, out, label):
+    cells = out.derived.get("cells", [])
+    if not cells:
+        return "no cell"
+    return "per cell, in the order of the S14 table, min-max over its runs: " + "; ".join(
+        f"{label(name)} {_g(mn)}-{_g(mx)}" for name, mn, mx in cells)
+
+
 def _injections(ops, params, prior, out, label):
     from dcukf.cosim.campaign import uncertainty
     parts = []

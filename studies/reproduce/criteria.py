@@ -379,6 +379,33 @@ def band_within(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     return Outcome(_combine(verdicts), {"cells": cells, "verdicts": verdicts})
 
 
+#: per-run numbers of the S14 modes: (C, 2) rows (min over runs, max over runs) of each cell
+S14_RUN_QUANTITIES = ("ob_lam_runs",)
+
+
+@_register("runs_within", "every run of every cell lies inside [lo, hi] (S14 cells of each estimator; the "
+           "paper speaks per run)", (("estimators", True),),
+           (Param("lo", "number", doc="lower edge of the band"), Param("hi", "number", doc="upper edge of the band")),
+           S14_RUN_QUANTITIES)
+def runs_within(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
+    lo, hi = float(params["lo"]), float(params["hi"])
+    cells, verdicts = [], []
+    for o in ops["estimators"]:
+        v = np.asarray(o.value, dtype=np.float64).reshape(-1, 2)
+        if not len(v):
+            verdicts.append(UNDECIDABLE)
+        for mn, mx in v:
+            verdicts.append(UNDECIDABLE if not (finite(mn) and finite(mx)) else _v(lo <= mn and mx <= hi))
+            cells.append((o.name, mn, mx))
+    if FAILS in verdicts:
+        verdict = FAILS
+    elif UNDECIDABLE in verdicts:
+        verdict = UNDECIDABLE
+    else:
+        verdict = HOLDS
+    return Outcome(verdict, {"cells": cells})
+
+
 @_register("none_injected", "no run of any estimator is an injection run (S14)", (("estimators", True),), (), ())
 def none_injected(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     return Outcome(_v(all(o.diverged == 0 for o in ops["estimators"])))

@@ -77,8 +77,11 @@ def placement_text(base: str, name: str, table: Mapping[str, Mapping[str, str]] 
 
 
 # ---------------------------------------------------------------------------------------------- reduce
-#: largest sine of a principal angle between span U_l and span U_j that still counts as span U_l ⊆ span U_j
-SPAN_TOL = 1e-6
+#: largest sine of a principal angle between span U_l and span U_j that still counts as span U_l ⊆ span U_j. The
+#: bases are only determined to about the relative size of the smallest retained singular value of the
+#: observability matrix (1e-6 on power_grid_14): measured sines on the S14 placements are <= 1.3e-6 between
+#: equal spans (no_speed) and 1.0 between different ones (mixed, rank 9 listening to rank 8)
+SPAN_TOL = 1e-4
 
 
 def span_compatible(U_l: np.ndarray, U_j: np.ndarray, tol: float = SPAN_TOL) -> bool:
@@ -156,6 +159,7 @@ class ModeStats:
     ob_rmse: np.ndarray
     ob_lam: np.ndarray
     cells: list[str] = field(default_factory=list)
+    ob_lam_runs: np.ndarray | None = None      # (C, 2) min and max over each cell's runs of max_t λmax(P^ob)
     nodes: list[int] = field(default_factory=list)
     kind: str = "subspace"
 
@@ -192,7 +196,8 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
     table = placements()
     cells: list[Cell] = []
     ranks: dict[str, dict[int, int]] = {}
-    pooled: dict[str, dict[str, Any]] = {m: {"runs": 0, "inj": 0, "rmse": [], "lam": [], "cells": []} for m in MODES}
+    pooled: dict[str, dict[str, Any]] = {m: {"runs": 0, "inj": 0, "rmse": [], "lam": [], "cells": [], "lam_runs": []}
+                                         for m in MODES}
     thr, window, runs, dur = float("nan"), "", {}, {}
     for ki, key in enumerate(keys):
         if key not in results:
@@ -245,8 +250,12 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
                 pooled[mode]["cells"].append(f"{place} r={r}")
                 pooled[mode]["rmse"].append((cell.rmse_ci.estimate, cell.rmse_ci.lower, cell.rmse_ci.upper))
                 pooled[mode]["lam"].append((cell.lam_ci.estimate, cell.lam_ci.lower, cell.lam_ci.upper))
+                lam_runs = lam[lam_ok]     # every run without a covariance failure, injection runs included
+                pooled[mode]["lam_runs"].append((lam_runs.min(), lam_runs.max()) if lam_runs.size
+                                                else (np.nan, np.nan))
     modes = {est: ModeStats(est, p["runs"], p["inj"], np.array(p["rmse"], dtype=np.float64).reshape(-1, 3),
-                            np.array(p["lam"], dtype=np.float64).reshape(-1, 3), p["cells"])
+                            np.array(p["lam"], dtype=np.float64).reshape(-1, 3), p["cells"],
+                            np.array(p["lam_runs"], dtype=np.float64).reshape(-1, 2))
              for (mode, est), p in zip(MODES.items(), pooled.values())}
     cells.sort(key=lambda c: (list(runs).index(c.placement), -c.rank, list(MODES).index(c.mode)))
     return S14(cells, ranks, modes, thr, window, {p: table[p]["label"] for p in runs}, runs, dur)
@@ -303,7 +312,7 @@ def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> lis
           f"[{c.injection_ci[0]:.2g}, {c.injection_ci[1]:.2g}] | {int(c.flagged.sum())} |")
     w("")
     w("The hypotheses of Corollary alg2err (ii), per cell and run: span-compatibility of the pairs the cell's "
-      "nodes listen to (span U_l ⊆ span U_j, principal-angle sine <= 1e-6), κ₂ = p̄₂/p̲₂ from each run's reduced "
+      "nodes listen to (span U_l ⊆ span U_j, principal-angle sine <= 1e-4), κ₂ = p̄₂/p̲₂ from each run's reduced "
       "covariances (p̲₂ = 1/max_t λmax(P^ob), p̄₂ = 1/min_t λmin(P^ob); worst node of the cell), ρ̂ the effective "
       "per-tick contraction of the noise-free reduced error over the steady window in the metric of P^ob (the "
       "error map ∏ P_n (P⁻_n)⁻¹ UᵀFU with P⁻_n rebuilt from the logged P^ob and the linearized reduced model: an "
@@ -311,7 +320,7 @@ def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> lis
       "covariances do not follow the linearized recursion), and the runs in which both hypotheses hold. Ranges "
       "are min-max over runs.")
     w("")
-    w("| placement | rank | mode | span-compatible pairs | κ₂ range | ρ̂ range | κ₂ρ̂ range | runs with (ii)'s "
+    w("| placement | rank | mode | span-compatible pairs | κ₂ range | 1 - ρ̂ range | κ₂ρ̂ range | runs with (ii)'s "
       "hypotheses | injection runs |")
     w("|---|---|---|---|---|---|---|---|---|")
     for c in s14.cells:
@@ -319,7 +328,7 @@ def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> lis
             continue
         ok = np.isfinite(c.kappa_rho)
         w(f"| {c.placement} | {c.rank} | {c.mode} | {c.compatible[0]}/{c.compatible[1]} | {_band(c.kappa, ok)} | "
-          f"{_band(c.rho, ok)} | {_band(c.kappa_rho, ok)} | {int(c.hypotheses.sum())}/{c.runs} | "
+          f"{_band(1.0 - c.rho, ok)} | {_band(c.kappa_rho, ok)} | {int(c.hypotheses.sum())}/{c.runs} | "
           f"{int(c.injected.sum())}/{c.runs} |")
     w("")
     w("| mode | paper | ours (all placements and ranks) |")

@@ -535,11 +535,24 @@ def test_the_14_bus_subspace_section(quick: Path) -> None:
     assert re.search(r"\| \d+/3 \[0, 0\.\d+\] \|", sec)                     # injection runs with their interval
     for cid in ("S14-1", "S14-2", "S14-3", "S14-4", "S14-5", "S14-6"):
         assert re.search(rf"^\| {cid} \| too few runs to decide \|$", report, re.M), cid   # 3 runs
+    # the corollary's quantities per cell: span-compatible pairs, kappa_2, 1 - rho, kappa_2 rho, runs with (ii)
+    assert "| placement | rank | mode | span-compatible pairs | κ₂ range | 1 - ρ̂ range | κ₂ρ̂ range |" in sec
+    comp = dict(((p, r, m), (int(a), int(b))) for p, r, m, a, b in re.findall(
+        r"^\| (mixed|speed|no_speed) \| (\d) \| (none|full|common) \| (\d+)/(\d+) \| ", sec, re.M))
+    assert len(comp) == len(rows)
+    assert comp["speed", "9", "full"][0] == comp["speed", "9", "full"][1]             # equal spans
+    assert comp["no_speed", "8", "full"][0] == comp["no_speed", "8", "full"][1]
+    assert comp["mixed", "9", "full"][0] < comp["mixed", "9", "full"][1]             # rank 9 listens to rank 8
     notes = report[report.index("## Notes"):]
     assert "14-bus subspace check, mode none" in notes and "paper: 0.035-0.092 rad" in notes
     res = json.loads((quick / "results.json").read_text(), parse_constant=_no_nan)
     cells = res["s14"]["cells"]
     assert len(cells) == len(rows) and all(len(c["rmse_per_run"]) == 3 for c in cells)
+    for c in cells:
+        kr = np.array(c["kappa2_rho_per_run"], dtype=float)
+        bound = np.array(c["kappa2_per_run"], dtype=float) * np.array(c["rho_hat_per_run"], dtype=float)
+        assert np.all((kr > 0) & (kr <= bound * (1 + 1e-12)))   # max of the products <= product of the maxima
+        assert len(c["corollary_ii_hypotheses_per_run"]) == 3
     assert res["s14"]["ranks"]["speed"] == {str(v): 9 for v in range(1, 9)}
     keys = [r["campaign"] for r in res["settings"]]
     assert {"s14.mixed", "s14.speed", "s14.no_speed"} <= set(keys)
