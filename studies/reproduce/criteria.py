@@ -362,20 +362,27 @@ def _cell_verdict(lo_iv: float, hi_iv: float, lo: float, hi: float) -> str:
     return TIE
 
 
+def _per_cell(ops: Ops, width: int, decide) -> tuple[list[str], list[tuple]]:
+    """(verdicts, cells) over every estimator's (C, width) cell rows: ``decide(row)`` per row, UNDECIDABLE for
+    an estimator without a cell; cells (name, *row)."""
+    verdicts, cells = [], []
+    for o in ops["estimators"]:
+        v = np.asarray(o.value, dtype=np.float64).reshape(-1, width)
+        if not len(v):
+            verdicts.append(UNDECIDABLE)
+        for row in v:
+            verdicts.append(decide(row))
+            cells.append((o.name, *row))
+    return verdicts, cells
+
+
 @_register("band_within", "every cell's 95 % interval lies inside [lo, hi] (S14 cells of each estimator)",
            (("estimators", True),),
            (Param("lo", "number", doc="lower edge of the band"), Param("hi", "number", doc="upper edge of the band")),
            S14_QUANTITIES)
 def band_within(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     lo, hi = float(params["lo"]), float(params["hi"])
-    verdicts, cells = [], []
-    for o in ops["estimators"]:
-        v = np.asarray(o.value, dtype=np.float64).reshape(-1, 3)
-        if not len(v):
-            verdicts.append(UNDECIDABLE)
-        for row in v:
-            verdicts.append(_cell_verdict(row[1], row[2], lo, hi))
-            cells.append((o.name, *row))
+    verdicts, cells = _per_cell(ops, 3, lambda row: _cell_verdict(row[1], row[2], lo, hi))
     return Outcome(_combine(verdicts), {"cells": cells, "verdicts": verdicts})
 
 
@@ -389,14 +396,8 @@ S14_RUN_QUANTITIES = ("ob_lam_runs",)
            S14_RUN_QUANTITIES)
 def runs_within(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     lo, hi = float(params["lo"]), float(params["hi"])
-    cells, verdicts = [], []
-    for o in ops["estimators"]:
-        v = np.asarray(o.value, dtype=np.float64).reshape(-1, 2)
-        if not len(v):
-            verdicts.append(UNDECIDABLE)
-        for mn, mx in v:
-            verdicts.append(UNDECIDABLE if not (finite(mn) and finite(mx)) else _v(lo <= mn and mx <= hi))
-            cells.append((o.name, mn, mx))
+    verdicts, cells = _per_cell(ops, 2, lambda row: UNDECIDABLE if not (finite(row[0]) and finite(row[1]))
+                                else _v(lo <= row[0] and row[1] <= hi))
     if FAILS in verdicts:
         verdict = FAILS
     elif UNDECIDABLE in verdicts:

@@ -142,3 +142,16 @@ def test_window_contraction_is_the_kalman_error_map():
     zT = Phi @ z0
     VT = zT @ np.linalg.solve(P[0, -1], zT)
     assert rho == pytest.approx(VT ** (1 / (T - 1)), rel=1e-9) and 0 < rho < 1
+
+
+def test_runs_within_judges_every_run():
+    """S14-2 / S14-5: one run outside the band is enough to fail (the paper speaks per run), not a mean."""
+    check = criteria.KINDS.get("runs_within").check
+    p = {"lo": 0.9, "hi": 1.1}
+
+    def op(rows):
+        return Operand(name="a", value=np.array(rows, dtype=float), diverged=0, runs=20)
+    assert check({"estimators": (op([[0.95, 1.05], [0.92, 1.08]]),)}, p, 1.0).verdict == HOLDS
+    assert check({"estimators": (op([[0.95, 1.05], [0.92, 4.54]]),)}, p, 1.0).verdict == FAILS
+    assert check({"estimators": (op([[0.53, 0.58]]),)}, p, 1.0).verdict == FAILS
+    assert check({"estimators": (op([[float("nan"), float("nan")]]),)}, p, 1.0).verdict == UNDECIDABLE
