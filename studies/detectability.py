@@ -157,8 +157,9 @@ class LongerWindows:
                 out.append(f"node {v}: shown over N = {N} ticks ({N * self.delta:g} s): floor {self.floor[v][i]:.4g}, "
                            f"{self.floor[v][i] / self.scale[v][i]:.2g} of the largest eigenvalue")
         need = [self.shown(v) for v in nodes]
-        if need and all(n is not None for n in need):
-            out.append(f"suggested window: dcukf check --window {max(need)} (every node above shows it)")
+        got = [n for n in need if n is not None]
+        if got and len(got) == len(need):
+            out.append(f"suggested window: dcukf check --window {max(got)} (every node above shows it)")
         return out
 
 
