@@ -48,7 +48,7 @@ def case(workers: int, log: str, quick: bool) -> dict:
 def profile_batch(log: str, runs: int, duration: str) -> None:
     """cProfile of one lockstep batch of B2 (the dominant cost), grouped by where the time is spent."""
     from dcukf.cosim.run.assembly import assemble
-    from dcukf.cosim.campaign.engines import _reduce
+    from dcukf.cosim.campaign.engines import batch_records
     from dcukf.cosim.run.master import run_batch
     from dcukf.cosim.run.resolve import load_scenario
     sc = load_scenario(B2_SCENARIO).with_overrides(runs=runs, duration=duration)
@@ -59,7 +59,7 @@ def profile_batch(log: str, runs: int, duration: str) -> None:
         prof.enable()
         res = run_batch(setup, list(range(runs)), log_dir=Path(tmp), log_level=log, keep=("F", "J"))
         t1 = time.perf_counter()
-        _reduce(sc, res, 8)
+        batch_records(sc, res, 8)
         prof.disable()
         t2 = time.perf_counter()
     tm = getattr(res, "timing", None) or {}

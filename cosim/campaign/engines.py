@@ -38,7 +38,7 @@ from dcukf.cosim.config.schema import Scenario
 from dcukf.cosim.run.resolve import load_scenario, parse_scenario
 
 
-def _reduce(scenario: Scenario, result, gramian_window: int | None) -> list[RunRecord]:
+def batch_records(scenario: Scenario, result, gramian_window: int | None) -> list[RunRecord]:
     """Per-run records of a ``BatchResult`` (in the worker: only reductions travel back), holding every
     registered run metric (``cosim.campaign.reductions``)."""
     values = reduce_batch(scenario, result, gramian_window)
@@ -87,7 +87,7 @@ def run_batch_task(source: ScenarioSource, runs: Sequence[int], log_dir: str | N
                        keep=("F", "J") if gramian_window else (),
                        progress=None if progress is None else (lambda k: progress(k * len(runs))),
                        observers=list(observers(setup, list(runs))) if observers is not None else ())
-    return _reduce(scenario, result, gramian_window)
+    return batch_records(scenario, result, gramian_window)
 
 
 _setup_cache: dict[str, object] = {}

@@ -4,7 +4,7 @@ Two registries, each metric one decorated function with a name and a one-line do
 
 - ``RUN_METRICS``: ``@run_metric(name)`` functions ``f(batch: EstimatorBatch) -> per-run values`` (an
   array (B, ...) or any sequence of B values; None: the metric does not apply to this estimator). The
-  campaign reduction (``engines._reduce``, in the worker) stores ``values[b]`` as ``record.data[estimator]
+  campaign reduction (``engines.batch_records``, in the worker) stores ``values[b]`` as ``record.data[estimator]
   [name]`` of run b, so a run's record file holds every registered metric.
 - ``SUMMARY_METRICS``: ``@summary_metric(name)`` functions ``f(runs: EstimatorRecords) -> value`` over one
   estimator's finished records; ``CampaignResult.summary()`` reports each under its name, in registration

@@ -69,7 +69,7 @@ def federate_command(scenario: str, *, nodes: str | None, plant: bool, broker: s
 def _plant(setup, address: str, timeout: float, out: Path) -> int:
     import time
 
-    from dcukf.cosim.campaign.engines import CampaignResult, _reduce
+    from dcukf.cosim.campaign.engines import CampaignResult, batch_records
     from dcukf.cosim.commands.run import format_summary, write_summary
     from dcukf.cosim.distributed.launch import save_records
     from dcukf.cosim.distributed.plant import run_plant_federate
@@ -78,7 +78,7 @@ def _plant(setup, address: str, timeout: float, out: Path) -> int:
     log_dir = out / "logs" if sc.log != "none" else None
     out.mkdir(parents=True, exist_ok=True)
     batch, stats = run_plant_federate(setup, range(sc.runs), address, timeout=timeout, log_dir=log_dir)
-    records = _reduce(sc, batch, None)
+    records = batch_records(sc, batch, None)
     save_records(out, records)
     result = CampaignResult(scenario=sc, records=records, failed={}, wall=time.perf_counter() - t0, out=out,
                             log_dir=log_dir)

@@ -9,7 +9,7 @@ are members of the network.
 - ``Membership``: nodes that join and/or leave at given ticks; a node is present at ticks n with
   join <= n < leave, and every edge of an absent node is down.
 
-Draws are made per run from its own Generator (``master.SOURCE_TOPOLOGY``): at each tick run k draws one
+Draws are made per run from its own Generator (``cosim.run.streams.SOURCE_TOPOLOGY``): at each tick run k draws one
 uniform per undirected edge (``Graph.edges`` order) from its stream only, so its realization does not depend
 on the batch size. ``bernoulli`` draws at every tick from 0; ``markov`` starts up at tick 0 and draws for the
 transitions of ticks 1, 2, ... ``TopologyState.edges_up(tick)`` must be asked in tick order.

@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from dcukf.cosim.campaign.engines import CampaignResult, RunRecord, _reduce
+from dcukf.cosim.campaign.engines import CampaignResult, RunRecord, batch_records
 from dcukf.cosim.campaign.records import record_path
 from dcukf.cosim.config.schema import Scenario
 from dcukf.cosim.distributed.plan import federate_name, split_nodes
@@ -194,7 +194,7 @@ def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None =
         if tmp is not None:
             tmp.cleanup()
         setup.close()
-    records = _reduce(sc, batch, None)
+    records = batch_records(sc, batch, None)
     if out is not None:
         save_records(out, records)
     camp = CampaignResult(scenario=sc, records=sorted(records, key=lambda r: r.run), failed={},

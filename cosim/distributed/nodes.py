@@ -8,8 +8,9 @@ drops or delays a message does so for every estimator alike, as the embedded mas
 A node's own message is delivered locally.
 
 Link models: the scenario's ``[network.links]`` model and outages are applied by the receiver (each run's
-mask drawn from the run's own stream, exactly as ``cosim.run.master``), so the same seed gives the same
-losses as the embedded master. HELICS filters (``[engine] filters``) act on the messages themselves: a
+mask drawn from the run's own stream, ``cosim.run.streams``, and gathered to each block's neighbour slots by
+``cosim.run.exchange``, exactly as the embedded master), so the same seed gives the same losses as the
+embedded master. HELICS filters (``[engine] filters``) act on the messages themselves: a
 dropped message is missing for every run of the batch, and a delayed one is fused at the first stage of
 its round after it arrives (the newest per sender when several are waiting).
 
@@ -32,7 +33,7 @@ from dcukf.cosim.distributed.plan import (CENTRAL_NODE, REPORT_ENDPOINT, Timelin
                                           sensor_key)
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.assembly import RunSetup
-from dcukf.cosim.run.master import SOURCE_LINKS, run_streams
+from dcukf.cosim.run.exchange import gather, slot_links
 
 
 def rounds_of(setup: RunSetup) -> int:
@@ -63,7 +64,12 @@ class FilterFederate:
                         if any(s.name in b.sensors for bl in self.blocks.values() for b in bl)}
         self.full = sc.log == "full"
         self.u = setup.known_inputs(B)
-        self.links = setup.network.start(B, [run_streams(sc.seed, k, SOURCE_LINKS) for k in self.runs])
+        self.links = setup.network.start(B, setup.streams(self.runs).links)
+        index = {lk: i for i, lk in enumerate(self.links.links)}
+        self._index = index
+        #: per (estimator, node) the link row of each neighbour slot of the block (blocks that exchange)
+        self.slots = {(name, b.node): slot_links(index, b.node, b.neighbours)
+                      for name, bl in self.blocks.items() for b in bl if b.rounds}
         self._seen = {(name, b.node): 0 for name, bl in self.blocks.items() for b in bl}
         self._pending: dict[tuple[int, int], dict[int, tuple[int, dict]]] = {}
 
@@ -114,8 +120,7 @@ class FilterFederate:
                     blk.predict(n, self.u)
                 blk.update(n, {s: samples[s] for s in blk.sensors if s in samples})
             walls[name] += clock() - t0
-        masks = self.links.masks(n)
-        state = {"masks": masks,
+        state = {"mask": self.links.mask_array(n),
                  "scalars": {name: np.zeros(len(bl)) for name, bl in self.blocks.items()},
                  "delivered": {}, "lost": {}, "sent": {}, "ages": {}, "own": {}}
         self._send(n, 0, state, walls)
@@ -158,7 +163,7 @@ class FilterFederate:
                     slot[j] = (tick, msg)
 
     def _fuse(self, n: int, r: int, state: dict, walls: dict[str, float]) -> None:
-        masks, own = state["masks"], state["own"]
+        mask_array, own = state["mask"], state["own"]
         arrived = {v: self._pending.pop((v, r), {}) for v in self.nodes}
         clock = time.perf_counter
         for name, blocks in self.blocks.items():
@@ -171,7 +176,7 @@ class FilterFederate:
                     if m is None:
                         continue
                     box[j] = Message(j, r, m["fields"], frozenset(m["symmetric"]))
-                    mask = masks[(j, v)]
+                    mask = mask_array[self._index[(j, v)]]
                     key = f"{name}|{j}|{v}"
                     state["delivered"][key] = state["delivered"].get(key, 0) + mask.astype(np.int64)
                     state["lost"][key] = state["lost"].get(key, 0) + (~mask).astype(np.int64)
@@ -182,13 +187,14 @@ class FilterFederate:
                     continue
                 box = inboxes.get(blk.node, {})
                 mine = own.get(blk.node, {}).get(name)
+                delivered = gather(mask_array, self.slots[(name, blk.node)], True)    # (K, B)
                 inbox = []
-                for j in blk.neighbours:
+                for k, j in enumerate(blk.neighbours):
                     if j == blk.node:
                         if mine is not None:
-                            inbox.append(Delivery(mine, masks[(j, j)]))
+                            inbox.append(Delivery(mine, delivered[k]))
                     elif j in box:
-                        inbox.append(Delivery(box[j], masks[(j, blk.node)]))
+                        inbox.append(Delivery(box[j], delivered[k]))
                 blk.receive(n, r, inbox)
             walls[name] += clock() - t0
 

@@ -3,10 +3,11 @@ sampling ticks, and the federation's observer: it receives every filter federate
 hands the tick to the same observers as the embedded master (``ResultStore``, ``LogWriter``, any other),
 so the logs are the same MCAP files, written by one process (no merge step).
 
-It draws the noise of run k with ``cosim.run.master._draw_noise`` (the same SeedSequence per run and
-source), decides divergence by the error with the master's ``_Threshold`` and calls the observers in the
-master's order per tick: plant-failure events, truth, sensors, then each estimator (in the scenario's
-order) with its divergence and numerical-failure events. A tick is handed over once every report of it has
+It is built from the embedded master's parts: the run's streams (``cosim.run.streams``: the same
+SeedSequence per run and source), the sampling (``cosim.run.sampling``), the divergence watch
+(``cosim.run.divergence``) and the observers (``cosim.run.observers``), called in the master's order per
+tick: plant-failure events, truth, sensors, then each estimator (in the scenario's order) with its
+divergence and numerical-failure events. A tick is handed over once every report of it has
 arrived, at the plant's grant of the next tick's time.
 """
 
@@ -24,8 +25,9 @@ from dcukf.cosim.distributed import codec
 from dcukf.cosim.distributed.plan import PLANT_FEDERATE, REPORT_ENDPOINT, Timeline, sensor_key
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.assembly import RunSetup
-from dcukf.cosim.run.master import _draw_noise, _Threshold
-from dcukf.cosim.run.observers import BatchResult, EstimatorTick, Observer, ResultStore
+from dcukf.cosim.run.divergence import DivergenceWatch, announce
+from dcukf.cosim.run.observers import BatchResult, EstimatorTick, Observer, Observers, ResultStore
+from dcukf.cosim.run.sampling import Sampling
 
 
 @dataclass
@@ -61,7 +63,8 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
     runs = list(runs)
     B, T, n = len(runs), sc.grid.ticks, sc.n
     level = log_level or sc.log
-    x0, w, v, _ = _draw_noise(setup, runs)
+    streams = setup.streams(runs)
+    sampling = Sampling(setup.sensors, T)
     order = {spec.name: [b.node for b in spec.build_blocks(1)] for spec in setup.estimators}
     rounds = max((b.rounds for spec in setup.estimators for b in spec.build_blocks(1)), default=0)
     tl = Timeline(sc.grid.delta_ns, rounds, T)
@@ -69,8 +72,8 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
     result = store.result
     result.wall = {spec.name: 0.0 for spec in setup.estimators}
     writer = LogWriter(setup, runs, log_dir, level) if (log_dir is not None and level != "none") else None
-    watchers: list[Observer] = [store, *([writer] if writer else []), *observers]
-    watch = _Threshold(sc, B, {name: len(nodes) for name, nodes in order.items()})
+    obs = Observers([store, *([writer] if writer else []), *observers])
+    watch = DivergenceWatch(setup.metrics, B, {name: len(nodes) for name, nodes in order.items()})
     stats = FederationStats(ages={name: {} for name in order})
     links = setup.network.directed_links()
     timing = result.timing = {"plant": 0.0, "messaging": 0.0, "logging": 0.0, "wait": 0.0, "startup": 0.0,
@@ -81,19 +84,14 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
     plant = None
     fed = None
 
-    def event(b: int, t: int, text: str, kind: str, **fields: object) -> None:
-        for o in watchers:
-            o.event(b, t, text, kind, **fields)
-
     def hand_over(seen: _Tick, reports: Mapping[str, dict]) -> None:
         """Give tick ``seen.tick`` to the observers, in the embedded master's order."""
         t = seen.tick
         for b, text in seen.events:
-            event(b, t, text, "error")
+            obs.event(b, t, text, "error")
         t0 = clock()
-        for o in watchers:
-            o.truth(t, seen.x, seen.w, u)
-            o.sensors(t, seen.samples, seen.clean)
+        obs.truth(t, seen.x, seen.w, u)
+        obs.sensors(t, seen.samples, seen.clean)
         timing["logging"] += clock() - t0
         for name, nodes in order.items():
             t0 = clock()
@@ -137,15 +135,8 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
                                  counter=counter)
             t1 = clock()
             timing["messaging"] += t1 - t0
-            for o in watchers:
-                o.estimator(t, step)
-            for b, li, text in watch.new_events(name, t, step.nodes):
-                event(b, t, text, "divergence", estimator=name, node=step.nodes[li])
-            failures.sort(key=lambda f: index[f[0]])
-            for node, ft, run, matrix, detail in failures:
-                text = (f"{name}: node {node} diverged at tick {ft}: covariance '{matrix}' is not positive "
-                        f"definite {detail}".rstrip())
-                event(int(run), int(ft), text, "divergence", estimator=name, node=int(node))
+            obs.estimator(t, step)
+            announce(obs, watch, t, step, sorted(failures, key=lambda f: index[f[0]]))
             timing["logging"] += clock() - t1
         if progress is not None:
             progress(B)
@@ -168,7 +159,7 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
         fed = hx.Federate(PLANT_FEDERATE, broker, timeout)
         report_ep = fed.endpoint(REPORT_ENDPOINT)
         pubs = {s.name: fed.publication(sensor_key(s.name)) for s in setup.sensors}
-        plant.reset(x0)
+        plant.reset(streams.x0)
         u = setup.known_inputs(B)
         t0 = clock()
         fed.enter(check)
@@ -184,35 +175,26 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
                 hand_over(held, reports_of(tick - 1, inbox))
             t0 = clock()
             if tick > 0:
-                plant.step(tick, w[:, tick - 1])
+                plant.step(tick, streams.process(tick - 1))
             timing["plant"] += clock() - t0
             events = [(f.run, f.message(plant.name)) for f in plant.failures]
             plant.failures.clear()
-            alive = ~plant.failed
-            samples: dict[str, np.ndarray] = {}
-            clean: dict[str, np.ndarray] = {}
-            for i, s in enumerate(setup.sensors):
-                if s.samples_at(tick):
-                    yc = plant.y[:, s.columns]
-                    clean[s.name] = yc
-                    y = np.where(alive[:, None], yc + v[i][:, tick], 0.0)
-                    samples[s.name] = y
-                    fed.publish(pubs[s.name], y.ravel())
-            held = _Tick(tick, events, plant.x.copy(), w[:, tick], samples, clean)
+            samples, clean = sampling.frames(tick, plant.y, streams.sensor(tick), ~plant.failed)
+            for name in samples:
+                fed.publish(pubs[name], samples[name].ravel())
+            held = _Tick(tick, events, plant.x.copy(), streams.process(tick), samples, clean)
         t0 = clock()
         fed.request(tl.end, f"the end: waiting for the reports of tick {T - 1}", check)
         timing["wait"] += clock() - t0
         hand_over(held, reports_of(T - 1, inbox))
     except KeyboardInterrupt:
-        for o in watchers:
-            o.stopped(f"interrupted by the user (Ctrl-C) at tick {tick}", tick)
+        obs.stopped(f"interrupted by the user (Ctrl-C) at tick {tick}", tick)
         if fed is not None:
             fed.error(f"the plant federate was interrupted (Ctrl-C) at tick {tick}")
         raise
     except BaseException as exc:
         text = str(exc) if isinstance(exc, CosimError) else f"{type(exc).__name__}: {exc}"
-        for o in watchers:
-            o.stopped(f"stopped at tick {tick}: {text}", tick)
+        obs.stopped(f"stopped at tick {tick}: {text}", tick)
         if fed is not None:
             fed.error(f"the plant federate stopped at tick {tick}: {text}")
         raise
@@ -223,8 +205,7 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
             result.plant_failed = plant.failed.copy()
         else:
             result.plant_failed = np.zeros(B, dtype=bool)
-        for o in watchers:
-            o.close()
+        obs.close()
         result.logs = writer.paths if writer else []
         if fed is not None:
             fed.close()

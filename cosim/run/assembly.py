@@ -265,6 +265,52 @@ class RunSetup:
         """A factor of the true initial-state covariance (``Gaussian.chol``), computed once."""
         return self.scenario.initial.chol
 
+    # --- what the tick loop needs (it reads no scenario key itself) ------------------------------------
+    @property
+    def ticks(self) -> int:
+        """T: the base ticks of a run (tick 0 is the initial state)."""
+        return self.scenario.grid.ticks
+
+    @property
+    def n(self) -> int:
+        """The state dimension."""
+        return self.scenario.n
+
+    @property
+    def log_level(self) -> str:
+        """The scenario's log level (``full``, ``estimates``, ``none``, or ``level/K``)."""
+        return self.scenario.log
+
+    @property
+    def metrics(self):
+        """The scenario's ``[metrics]`` (divergence threshold, steady-state start, invisible subspace)."""
+        return self.scenario.metrics
+
+    @property
+    def priors(self) -> Mapping[int, object]:
+        """Node id -> its initial estimate (``Gaussian``; key 0: the default)."""
+        return self.scenario.estimates
+
+    def streams(self, runs, chunk: int | None = None):
+        """The random streams of a batch of ``runs`` (``cosim.run.streams.RunStreams``): initial states, process
+        and sensor noise drawn ``chunk`` ticks at a time, link and topology generators."""
+        from dcukf.cosim.run.streams import CHUNK, RunStreams
+        sc = self.scenario
+        return RunStreams(sc.seed, runs, self.ticks, x0_mean=np.asarray(sc.initial.mean, dtype=np.float64),
+                          x0_chol=self.x0_chol, process_std=sc.plant.noise_std,
+                          sensor_std=[s.std for s in self.sensors], chunk=CHUNK if chunk is None else chunk)
+
+    def manipulators(self, streams, estimators, tables):
+        """The manipulators of a batch (``cosim.run.manipulators``): the time-varying graph, if any, over the
+        (spec, group) ``estimators`` and their neighbour ``tables`` (name -> ``NeighbourTable``)."""
+        from dcukf.cosim.run.manipulators import Manipulators
+        parts = []
+        if self.network.topology is not None:
+            from dcukf.cosim.run.topology_schedule import TopologySchedule
+            parts.append(TopologySchedule(self.network.topology, streams.topology, estimators, tables, self.priors,
+                                          self.ticks))
+        return Manipulators(parts)
+
     def known_inputs(self, batch: int) -> np.ndarray:
         """Known inputs u (B, n_u), constant over the run (the filter's input port)."""
         u = np.array(list(self.scenario.plant.inputs.values()), dtype=np.float64)

@@ -19,54 +19,51 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import MutableMapping
 
 import numpy as np
 
 from dcukf.cosim.core.links import LinkState, MessageCounter
+from dcukf.cosim.run.capabilities import supports
+from dcukf.cosim.run.exchange import Exchange, NeighbourTable
 
 
-class DelayedExchange:
-    """The delayed exchange of one estimator's group over one batch: ``route`` is its ``master._Delivery``
-    (slot -> link row, link -> sender position)."""
+class DelayedExchange(Exchange):
+    """The delayed exchange of one estimator's group over one batch (``Exchange``; never on a time-varying
+    graph, refused when the scenario is resolved)."""
 
-    def __init__(self, group, route, links: LinkState):
-        self.group, self.route, self.links = group, route, links
+    def __init__(self, group, table: NeighbourTable, links: LinkState, timing: MutableMapping[str, float]):
+        super().__init__(group, table, links, timing)
         self.horizon = int(getattr(group, "horizon", 0))
-        if hasattr(group, "limit_history"):
+        if supports(group, "history"):
             group.limit_history(links.max_delay)
         self.W = links.max_delay + 1
         n_links, B = len(links.links), links.batch
         self.pending = np.zeros((self.W, n_links, B), dtype=np.int64)   # messages arriving at ticks = slot mod W
         self.sent = deque(maxlen=self.horizon + 1)   # per past tick (newest first): messages per link (n_links,)
 
-    def run(self, tick: int, scalars: np.ndarray, counter: MessageCounter, timing: dict[str, float]) -> None:
-        """Every exchange round of the group at ``tick``; adds the scalars broadcast to ``scalars`` (L,) and the
-        accounting to ``counter``."""
+    def rounds(self, tick: int, up: np.ndarray | None, scalars: np.ndarray, counter: MessageCounter) -> None:
         clock = time.perf_counter
-        group, route = self.group, self.route
-        if not group.rounds:
-            return
+        group, table = self.group, self.table
         t0 = clock()
-        up = self.links.mask_array(tick)
+        mask = self.links.mask_array(tick)
         delay = self.links.delay_array(tick)
         age = self.links.age_array(tick)
         use = np.where((age >= 0) & (age <= self.horizon), age, -1)
-        B = up.shape[1]
-        ext = np.concatenate([use, np.zeros((1, B), dtype=np.int64)])    # self and padding: this tick's own
-        ages = np.swapaxes(ext[route.table], 1, 2)                       # (K, B, L)
+        ages = table.gather(use, 0)                 # (K, B, L); self and padding: this tick's own
         delivered = ages >= 0
-        timing["messaging"] += clock() - t0
-        per_link = np.zeros(len(route.sender), dtype=np.int64)
+        self.timing["messaging"] += clock() - t0
+        per_link = np.zeros(table.n_links, dtype=np.int64)
         for r in range(group.rounds):
             sent, sc = group.exchange(tick, r, delivered, ages)
             t0 = clock()
             scalars += np.where(sent, sc, 0)
-            per_link += np.append(sent, False)[route.sender]
-            timing["messaging"] += clock() - t0
+            per_link += table.sent_per_link(sent)
+            self.timing["messaging"] += clock() - t0
         t0 = clock()
         self.sent.appendleft(per_link)
-        self._account(tick, up, delay, use, per_link, counter)
-        timing["messaging"] += clock() - t0
+        self._account(tick, mask, delay, use, per_link, counter)
+        self.timing["messaging"] += clock() - t0
 
     def _account(self, tick: int, up: np.ndarray, delay: np.ndarray, use: np.ndarray, per_link: np.ndarray,
                  counter: MessageCounter) -> None:

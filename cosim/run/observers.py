@@ -24,7 +24,8 @@ class EstimatorTick:
     ``metrics.diverge_threshold`` after ``steady_after`` (sticky; decided by the master against the truth);
     ``scalars`` (L,) scalars each node broadcast; ``diagnostics`` one mapping per node (key -> (B, ...));
     ``counter`` messages delivered / lost per directed link and run; ``links_up`` (n_links, B) whether each
-    directed link's edge is up (a time-varying graph; None on a static graph)."""
+    directed link's edge is up and ``members`` (L,) which nodes are members (a time-varying graph; None on a
+    static graph)."""
 
     name: str
     nodes: list[int]
@@ -36,6 +37,7 @@ class EstimatorTick:
     diagnostics: Sequence[Mapping[str, np.ndarray]]
     counter: MessageCounter
     links_up: np.ndarray | None = None   # (n_links, B) the link's edge is up (time-varying graphs; None: static)
+    members: np.ndarray | None = None    # (L,) the node is a member (time-varying graphs; None: static)
 
 
 class Observer:
@@ -60,6 +62,37 @@ class Observer:
 
     def close(self) -> None:
         """The batch is over (also after ``stopped``)."""
+
+
+class Observers(Observer):
+    """Several observers as one: each hook calls every observer, in order."""
+
+    def __init__(self, parts: Sequence[Observer]):
+        self.parts = list(parts)
+
+    def truth(self, tick: int, x: np.ndarray, w: np.ndarray, u: np.ndarray) -> None:
+        for o in self.parts:
+            o.truth(tick, x, w, u)
+
+    def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray]) -> None:
+        for o in self.parts:
+            o.sensors(tick, samples, clean)
+
+    def estimator(self, tick: int, step: EstimatorTick) -> None:
+        for o in self.parts:
+            o.estimator(tick, step)
+
+    def event(self, b: int, tick: int, text: str, kind: str, **fields: object) -> None:
+        for o in self.parts:
+            o.event(b, tick, text, kind, **fields)
+
+    def stopped(self, text: str, tick: int) -> None:
+        for o in self.parts:
+            o.stopped(text, tick)
+
+    def close(self) -> None:
+        for o in self.parts:
+            o.close()
 
 
 @dataclass
@@ -141,6 +174,8 @@ class ResultStore(Observer):
         store["scalars"][tick] = step.scalars
         self._messages(store, tick, step.counter)
         B, T, L = store["diverged"].shape
+        if step.members is not None:
+            self.result.present.setdefault(step.name, np.ones((T, L), dtype=bool))[tick] = step.members
         skipped = self._skipped[step.name]
         stacked = getattr(step.diagnostics, "stacked", None)   # a node group's (B, L, ...) view, no node loop
         for key in self.keep:

@@ -128,10 +128,10 @@ def test_logs_roundtrip_with_schemas(tmp_path, wac_short):
 
 def test_interrupted_run_leaves_valid_log(tmp_path, wac_short, monkeypatch):
     """Ctrl-C in the middle of a run still leaves a finalized, readable MCAP file saying so."""
-    from dcukf.cosim.run import master
+    from dcukf.cosim.run.exchange import ImmediateExchange
 
     calls = {"n": 0}
-    original = master._exchange
+    original = ImmediateExchange.rounds
 
     def interrupt(*args, **kwargs):
         calls["n"] += 1
@@ -139,7 +139,7 @@ def test_interrupted_run_leaves_valid_log(tmp_path, wac_short, monkeypatch):
             raise KeyboardInterrupt
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(master, "_exchange", interrupt)
+    monkeypatch.setattr(ImmediateExchange, "rounds", interrupt)
     with pytest.raises(KeyboardInterrupt):
         run_batch(wac_short, [0], log_dir=tmp_path, log_level="full")
     path = tmp_path / "run0000.mcap"

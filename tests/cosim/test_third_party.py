@@ -21,7 +21,7 @@ import scipy.linalg
 from dcukf import logs
 from dcukf.cosim.run.assembly import assemble
 from dcukf.cosim.commands.cli import main
-from dcukf.cosim.run.master import SOURCE_PROCESS, SOURCE_SENSOR, SOURCE_X0, run_streams
+from dcukf.cosim.run.streams import SOURCE_PROCESS, SOURCE_SENSOR, SOURCE_X0, run_streams
 from dcukf.cosim.config.files import list_builtin
 from dcukf.cosim.run.resolve import load_scenario
 from dcukf.plants.build import build_fmu

@@ -16,7 +16,8 @@ from dcukf.cosim.core.graph import Graph
 from dcukf.cosim.core.topology import Topology
 from dcukf.cosim.errors import ScenarioError
 from dcukf.cosim.run.assembly import assemble
-from dcukf.cosim.run.master import SOURCE_TOPOLOGY, run_batch, run_streams
+from dcukf.cosim.run.master import run_batch
+from dcukf.cosim.run.streams import SOURCE_TOPOLOGY, run_streams
 from dcukf.cosim.run.resolve import parse_scenario
 from dcukf.cosim.run.wiring import topology_for
 
