@@ -19,6 +19,9 @@ Run: ``.venv/bin/python benchmarks/scale.py [--quick] [--json out.json] [--plot 
   (the same for every N: no Python loop over nodes in the tick path) and the top functions.
   ``--profile-master N``: the same for the whole co-simulation master (``run_batch``) on an N-node
   three-inertia scenario (FMU plant, sensors, links, the estimator, the result store).
+- ``--memory N``: the resident memory of one campaign run (``run_campaign``, ``--log none``, in this process)
+  of the N-node three-inertia scenario, 60 s simulated, read at 5, 30 and 60 s of simulated time and after the
+  run's metrics (issue 19: at most 500 MB for N = 1,000 and flat after the first ticks).
 
 Targets (issue 11): n = 6, B = 1: N = 64 at most 15 us per node-step, N = 1,000 at most 10 us; N = 4,
 B = 1,000: at most 2 us.
@@ -209,6 +212,43 @@ def profile_master(N: int) -> None:
     pstats.Stats(last).sort_stats("tottime").print_stats(10)
 
 
+def _rss_mb() -> float:
+    """This process's resident memory [MB] (Linux /proc; the peak from getrusage elsewhere)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1e3
+    except OSError:
+        pass
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
+
+
+def memory_run(N: int, marks: tuple[float, ...] = (5.0, 30.0, 60.0)) -> dict[float, float]:
+    """Resident memory [MB] of a ``--log none`` campaign run of the N-node three-inertia scenario, read when the
+    run reaches each simulated time of ``marks`` [s] (the last one is the run's length), and after its
+    metrics (key ``inf``)."""
+    import tempfile
+    from dcukf.cosim.campaign.engines import run_campaign
+    from dcukf.cosim.run.observers import Observer
+    seen: dict[float, float] = {}
+    ticks = {round(t / DT): t for t in marks}
+
+    class Rss(Observer):
+        def truth(self, tick, x, w, u):
+            if tick in ticks:
+                seen[ticks[tick]] = _rss_mb()
+                print(f"  {ticks[tick]:>5g} s simulated: resident {seen[ticks[tick]]:7.0f} MB", flush=True)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"scale_{N}.toml"
+        path.write_text(master_scenario(N, max(marks)))
+        run_campaign(path, workers=1, log_level="none", observers=lambda setup, runs: [Rss()])
+    seen[float("inf")] = _rss_mb()
+    print(f"  after the run's metrics: resident {seen[float('inf')]:7.0f} MB")
+    return seen
+
+
 def _ticks(N: int, B: int, quick: bool) -> int:
     """About 2 * 10^4 node-run-ticks per measurement (at least 3 ticks, at most 200)."""
     target = 2000 if quick else 20000
@@ -224,6 +264,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--markdown", type=Path, help="print the tables of a --json file as markdown and stop")
     ap.add_argument("--profile-master", type=int, metavar="N",
                     help="profile the co-simulation master on an N-node three-inertia scenario and stop")
+    ap.add_argument("--memory", type=int, metavar="N",
+                    help="resident memory of an N-node three-inertia run (--log none) at 5, 30, 60 s simulated, and stop")
     ap.add_argument("--sizes", type=int, nargs="*", default=[4, 16, 64, 256, 1024])
     ap.add_argument("--dims", type=int, nargs="*", default=[2, 6, 20, 96])
     ap.add_argument("--dims-nodes", type=int, default=16, help="N of the sweep over n (default 16)")
@@ -234,6 +276,10 @@ def main(argv: list[str] | None = None) -> dict:
     if args.profile_master:
         profile_master(args.profile_master)
         return {}
+    if args.memory:
+        print(f"resident memory, N = {args.memory} three-inertia nodes, info_diffusion (information mean), B = 1, "
+              f"--log none (load average {os.getloadavg()[0]:.2f})")
+        return {"memory_mb": memory_run(args.memory)}
     if args.markdown:
         print(markdown(json.loads(args.markdown.read_text()), args.dims_nodes))
         return {}

@@ -18,7 +18,7 @@ import os
 import time
 import warnings
 from array import array
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,10 +38,12 @@ from dcukf.cosim.config.schema import Scenario
 from dcukf.cosim.run.resolve import load_scenario, parse_scenario
 
 
-def batch_records(scenario: Scenario, result, gramian_window: int | None) -> list[RunRecord]:
+def batch_records(scenario: Scenario, result, gramian_window: int | None,
+                  ticked: Mapping | None = None) -> list[RunRecord]:
     """Per-run records of a ``BatchResult`` (in the worker: only reductions travel back), holding every
-    registered run metric (``cosim.campaign.reductions``)."""
-    values = reduce_batch(scenario, result, gramian_window)
+    registered run metric (``cosim.campaign.reductions``); ``ticked``: the per-tick metrics of the estimators
+    whose states the store did not keep (``TickMetrics.ticked``)."""
+    values = reduce_batch(scenario, result, gramian_window, ticked)
     records = []
     for b, k in enumerate(result.runs):
         rec = RunRecord(run=k, seed=scenario.seed, scenario_hash=scenario.hash, data={}, nodes=dict(result.nodes),
@@ -80,14 +82,18 @@ def run_batch_task(source: ScenarioSource, runs: Sequence[int], log_dir: str | N
                    progress: Callable[[int], None] | None = None, observers: Callable | None = None) -> list[RunRecord]:
     """One task: a lockstep batch of ``runs`` of the scenario (re-built in the worker from ``source``).
     Writes the MCAP logs and returns the run records. ``observers(setup, runs)``: more observers of the batch."""
+    from dcukf.cosim.campaign.tick_metrics import TickMetrics, stateless_estimators
     from dcukf.cosim.run.master import run_batch
     scenario = source.load()
     setup = _setup_for(scenario, source.overrides)
+    stateless = stateless_estimators(scenario)   # their per-tick metrics are computed as the run goes
+    ticked = TickMetrics(scenario, runs, setup.ticks, stateless)
+    more = list(observers(setup, list(runs))) if observers is not None else []
     result = run_batch(setup, runs, log_dir=Path(log_dir) if log_dir else None, log_level=log_level,
                        keep=("F", "J") if gramian_window else (),
                        progress=None if progress is None else (lambda k: progress(k * len(runs))),
-                       observers=list(observers(setup, list(runs))) if observers is not None else ())
-    return batch_records(scenario, result, gramian_window)
+                       observers=[ticked, *more], states=[e.name for e in setup.estimators if e.name not in stateless])
+    return batch_records(scenario, result, gramian_window, ticked.ticked)
 
 
 _setup_cache: dict[str, object] = {}

@@ -5,7 +5,11 @@ Two registries, each metric one decorated function with a name and a one-line do
 - ``RUN_METRICS``: ``@run_metric(name)`` functions ``f(batch: EstimatorBatch) -> per-run values`` (an
   array (B, ...) or any sequence of B values; None: the metric does not apply to this estimator). The
   campaign reduction (``engines.batch_records``, in the worker) stores ``values[b]`` as ``record.data[estimator]
-  [name]`` of run b, so a run's record file holds every registered metric.
+  [name]`` of run b, so a run's record file holds every registered metric. A run metric declares whether it
+  reads every tick's estimates and covariances (``states``: the result store then keeps x (B, T, L, n) and
+  P (B, T, L, n, n) of that estimator) and whether it is a per-tick value (``per_tick``) that
+  ``cosim.campaign.tick_metrics.TickMetrics`` computes tick by tick as the run goes, so that the memory of a
+  run does not grow with its length by its states (``docs/architecture.md``, "Memory").
 - ``SUMMARY_METRICS``: ``@summary_metric(name)`` functions ``f(runs: EstimatorRecords) -> value`` over one
   estimator's finished records; ``CampaignResult.summary()`` reports each under its name, in registration
   order (what ``dcukf run`` prints and writes to ``summary.json``). A summary metric may also have a
@@ -18,7 +22,7 @@ which of them make up a record and a summary.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from functools import cached_property
@@ -54,23 +58,40 @@ class Metric:
     doc: str
     compute: Callable[[Any], Any]
     fold: Fold | None = None
+    #: run metrics: None, or computed on one tick at a time: 'tick' (each tick on its own) or 'usable' (NaN for
+    #: a run whose covariances were not all finite and unflagged, or whose value failed at any usable tick)
+    per_tick: str | None = None
+    #: run metrics: whether it reads the whole run's x and P (bool, or a test f(scenario, estimator name))
+    states: bool | Callable[[Scenario, str], bool] = True
+
+    def needs_states(self, scenario: Scenario, name: str) -> bool:
+        """Whether this run metric reads every tick's estimates and covariances of estimator ``name``."""
+        return self.states(scenario, name) if callable(self.states) else bool(self.states)
 
 
 RUN_METRICS: Registry[Metric] = Registry("run metric")
 SUMMARY_METRICS: Registry[Metric] = Registry("summary metric")
 
 
-def _register(registry: Registry[Metric], name: str, doc: str, replace: bool):
+def _register(registry: Registry[Metric], name: str, doc: str, replace: bool, **how: Any):
     def deco(fn: Callable) -> Callable:
         text = doc or (fn.__doc__ or "").strip().split("\n")[0]
-        registry.add(name, Metric(name, text, fn), replace=replace)
+        registry.add(name, Metric(name, text, fn, **how), replace=replace)
         return fn
     return deco
 
 
-def run_metric(name: str, doc: str = "", *, replace: bool = False):
-    """Register ``f(batch: EstimatorBatch) -> per-run values`` as the record metric ``name``."""
-    return _register(RUN_METRICS, name, doc, replace)
+def run_metric(name: str, doc: str = "", *, replace: bool = False, per_tick: str | None = None,
+               states: bool | Callable[[Scenario, str], bool] = True):
+    """Register ``f(batch: EstimatorBatch) -> per-run values`` as the record metric ``name``.
+
+    ``per_tick``: the values are (B, T), one per tick, and the function gives the same value for a tick when
+    the batch holds that tick alone: 'tick', or 'usable' (the whole run's value is NaN when its covariances
+    were not finite and unflagged at every tick, or the value failed at a usable tick). ``states``: whether it
+    reads ``batch.store['x']`` / ``['P']`` over the whole run (True for a metric that does not say)."""
+    if per_tick not in (None, "tick", "usable"):
+        raise ValueError(f"run metric '{name}': per_tick = {per_tick!r}; valid: None, 'tick', 'usable'")
+    return _register(RUN_METRICS, name, doc, replace, per_tick=per_tick, states=states)
 
 
 def summary_metric(name: str, doc: str = "", *, replace: bool = False):
@@ -92,10 +113,12 @@ class BatchContext:
     projector Π onto V^⊥ (identity without a declared invisible subspace) with an orthonormal basis U
     (n, m) of its range."""
 
-    def __init__(self, scenario: Scenario, result, gramian_window: int | None = None):
+    def __init__(self, scenario: Scenario, result, gramian_window: int | None = None,
+                 ticked: Mapping[str, Any] | None = None):
         self.scenario = scenario
         self.result = result
         self.gramian_window = gramian_window
+        self.ticked = dict(ticked or {})
         self.Pi = metrics.projector(scenario.metrics.invisible, n=scenario.n)
         w, vecs = np.linalg.eigh(self.Pi)
         self.U = vecs[:, w > 0.5]
@@ -114,6 +137,8 @@ class EstimatorBatch:
         self.nodes = ctx.result.nodes[name]
         self.scenario = ctx.scenario
         self.batch = len(ctx.result.runs)
+        #: the per-tick metrics computed as the run went (``TickMetrics``), when the store has no x and P
+        self.ticked = None if "x" in self.store else ctx.ticked[name]
 
     @cached_property
     def present(self) -> np.ndarray | None:
@@ -134,58 +159,62 @@ class EstimatorBatch:
 
     @cached_property
     def diverged(self) -> np.ndarray:
+        if self.ticked is not None:
+            return self.ticked.diverged | self.flagged
         m = self.scenario.metrics
         return metrics.divergence(self.err, after=m.steady_after, threshold=m.diverge_threshold) | self.flagged
 
     @cached_property
     def rmse(self) -> np.ndarray:
+        if self.ticked is not None:
+            return self.ticked.values["rmse"]
         if self.present is not None:
             return metrics.member_rmse(self.err, self.present)
         return metrics.network_rmse(self.err)
 
     @cached_property
     def usable(self) -> np.ndarray:
-        finite = np.isfinite(self.store["P"]).all(axis=(1, 2, 3, 4))
+        finite = self.ticked.finite if self.ticked is not None else np.isfinite(self.store["P"]).all(axis=(1, 2, 3, 4))
         return np.flatnonzero(finite & ~self.flagged)
 
 
-@run_metric("rmse")
+@run_metric("rmse", per_tick="tick", states=False)
 def _rmse(b: EstimatorBatch) -> np.ndarray:
     """(T,) network-average RMSE per tick (on the quotient when metrics.invisible is declared)."""
     return b.rmse
 
 
-@run_metric("diverged")
+@run_metric("diverged", states=False)
 def _diverged(b: EstimatorBatch) -> np.ndarray:
     """bool: the error exceeded metrics.diverge_threshold after steady_after, or a node reported a failure."""
     return b.diverged
 
 
-@run_metric("flagged")
+@run_metric("flagged", states=False)
 def _flagged(b: EstimatorBatch) -> np.ndarray:
     """bool: a node reported a covariance failure (not positive definite) during the run."""
     return b.flagged
 
 
-@run_metric("scalars")
+@run_metric("scalars", states=False)
 def _scalars(b: EstimatorBatch) -> Sequence[np.ndarray]:
     """(T, L) scalars each node broadcast per tick (the same in every run)."""
     return [b.store["scalars"]] * b.batch
 
 
-@run_metric("messages")
+@run_metric("messages", states=False)
 def _messages(b: EstimatorBatch) -> np.ndarray:
     """(T, 4) messages per tick summed over the directed links: delivered, lost, in flight, dropped."""
     return b.store["messages"]
 
 
-@run_metric("message_age")
+@run_metric("message_age", states=False)
 def _message_age(b: EstimatorBatch) -> np.ndarray:
     """(T,) mean age (ticks) of the messages delivered per tick over the directed links (NaN: none)."""
     return b.store["age"]
 
 
-@run_metric("max_proj_eig")
+@run_metric("max_proj_eig", per_tick="usable", states=False)
 def _max_proj_eig(b: EstimatorBatch) -> np.ndarray:
     """(T,) max over nodes of λmax(Π P Π) (NaN for a flagged run or non-finite P)."""
     lam = np.full(b.rmse.shape, np.nan)
@@ -195,7 +224,7 @@ def _max_proj_eig(b: EstimatorBatch) -> np.ndarray:
     return lam
 
 
-@run_metric("nees")
+@run_metric("nees", per_tick="usable", states=False)
 def _nees(b: EstimatorBatch) -> np.ndarray:
     """(T,) network-average NEES on the quotient coordinates Uᵀx (NaN for a flagged run or non-finite P)."""
     nees = np.full(b.rmse.shape, np.nan)
@@ -214,7 +243,7 @@ def _nees(b: EstimatorBatch) -> np.ndarray:
     return nees
 
 
-@run_metric("gramian_floor")
+@run_metric("gramian_floor", states=False)
 def _gramian_floor(b: EstimatorBatch) -> np.ndarray | None:
     """(L,) projected floor of the windowed collective-detectability Gramian per node (eq. gramian); only
     with a Gramian window, kept F and one block per graph node (not for a centralized estimator)."""
@@ -245,16 +274,18 @@ def gramian_floors(scenario: Scenario, st: dict, Pi: np.ndarray, N: int) -> np.n
     return out
 
 
-def reduce_batch(scenario: Scenario, result, gramian_window: int | None = None) -> dict[str, dict[str, Any]]:
+def reduce_batch(scenario: Scenario, result, gramian_window: int | None = None,
+                 ticked: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
     """Every registered run metric of every estimator of a ``BatchResult``: {estimator: {metric: values}}
-    with values indexable by the batch position of a run (metrics that do not apply are left out)."""
-    ctx = BatchContext(scenario, result, gramian_window)
+    with values indexable by the batch position of a run (metrics that do not apply are left out).
+    ``ticked``: per estimator whose store kept no x and P, its ``TickMetrics`` entry (the per-tick metrics)."""
+    ctx = BatchContext(scenario, result, gramian_window, ticked)
     out: dict[str, dict[str, Any]] = {}
     for name in result.estimates:
         b = EstimatorBatch(ctx, name)
         vals = {}
         for m in RUN_METRICS:
-            v = m.compute(b)
+            v = b.ticked.finished(m.name, b.usable) if (b.ticked is not None and m.per_tick) else m.compute(b)
             if v is not None:
                 if len(v) != b.batch:
                     raise ValueError(f"run metric '{m.name}' returned {len(v)} values for a batch of {b.batch} runs")

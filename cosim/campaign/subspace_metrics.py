@@ -41,8 +41,12 @@ def observable_bases(scenario, name: str) -> list[np.ndarray]:
     return _BASES[key]
 
 
+def _kind_of(scenario, name: str) -> str | None:
+    return next((e.kind for e in scenario.estimators if e.name == name), None)
+
+
 def _kind(b: EstimatorBatch) -> str | None:
-    return next((e.kind for e in b.scenario.estimators if e.name == b.name), None)
+    return _kind_of(b.scenario, b.name)
 
 
 def _ob(b: EstimatorBatch) -> dict[str, np.ndarray] | None:
@@ -88,4 +92,4 @@ for _key, _doc in (("ob_rank", "(L,) local observable rank r_l of each node (sub
                    ("ob_rmse", "(L,) steady-state RMSE of the observable-subspace error U_l^T (x̂_l - x) (subspace only)"),
                    ("ob_peak", "(L,) max over t > steady_after of ||U_l^T (x̂_l - x)|| (subspace only)"),
                    ("ob_lam", "(L,) max over the ticks of λmax(U_l^T P_l U_l) (subspace only)")):
-    run_metric(_key, _doc)(_metric(_key))
+    run_metric(_key, _doc, states=lambda sc, name: _kind_of(sc, name) == "subspace")(_metric(_key))

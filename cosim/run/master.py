@@ -22,7 +22,7 @@ identical whatever the batch size. The HELICS engine (``cosim.distributed``) is 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator, MutableMapping, Sequence
+from collections.abc import Callable, Collection, Iterator, MutableMapping, Sequence
 from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 
@@ -36,19 +36,21 @@ from dcukf.cosim.run.sampling import Sampling
 
 def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = None,
               log_level: str | None = None, keep: Sequence[str] = (),
-              progress: Callable[[int], None] | None = None, observers: Sequence[Observer] = ()) -> BatchResult:
+              progress: Callable[[int], None] | None = None, observers: Sequence[Observer] = (),
+              states: Collection[str] | None = None) -> BatchResult:
     """Simulate runs ``runs`` in lockstep and return their results; write one MCAP file per run to
     ``log_dir`` (unless the log level is ``none``). Every log is finalized whatever happens.
 
     ``keep``: diagnostics keys (e.g. ``F``, ``J``) stored for every tick (``ResultStore``). ``observers``:
     more observers of the loop (e.g. a live viewer), called after the result store and the log writer.
+    ``states``: the estimators whose x and P the result store keeps for every tick (None: all).
     Each estimator is one node group (``blocks.estimators.group``): no Python loop over nodes in the tick."""
     from dcukf.cosim.run.log_writer import LogWriter  # logging stays behind one seam
     runs = list(runs)
     B, T, level = len(runs), setup.ticks, log_level or setup.log_level
     streams = setup.streams(runs)
     groups = [(spec, spec.build(B)) for spec in setup.estimators]
-    store = ResultStore(runs, T, setup.n, {spec.name: list(g.nodes) for spec, g in groups}, keep)
+    store = ResultStore(runs, T, setup.n, {spec.name: list(g.nodes) for spec, g in groups}, keep, states)
     result = store.result
     writer = LogWriter(setup, runs, log_dir, level) if (log_dir is not None and level != "none") else None
     obs = Observers([store, *([writer] if writer else []), *observers])

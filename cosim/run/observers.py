@@ -8,7 +8,7 @@ axis B (runs in batch order); ``b`` indexes a run in the batch.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -99,7 +99,8 @@ class Observers(Observer):
 class BatchResult:
     """What a batch leaves for the metrics (E estimators, B runs, T ticks, L_e nodes, n states).
 
-    ``x_true`` (B, T, n); per estimator name: ``x`` (B, T, L, n), ``P`` (B, T, L, n, n), ``diverged``
+    ``x_true`` (B, T, n); per estimator name: ``x`` (B, T, L, n), ``P`` (B, T, L, n, n) (only for the
+    estimators the store keeps states for, ``ResultStore``), ``diverged``
     (B, T, L) bool (numerical failure reported by the node), ``exceeded`` (B, T, L) bool (error threshold
     passed), ``scalars`` (T, L) scalars sent per node per tick, ``messages`` (B, T, 4) the messages delivered,
     lost, in flight and dropped (summed over the directed links and rounds) and ``age`` (B, T) the mean age
@@ -123,14 +124,22 @@ class BatchResult:
 
 
 class ResultStore(Observer):
-    """Keeps every tick of a batch in a ``BatchResult`` for the metrics.
+    """Keeps what the metrics read of a batch, tick by tick, in a ``BatchResult``.
+
+    Per tick it keeps: the true state x (B, n) (every metric is an error against it); per estimator the
+    divergence flags ``diverged`` and ``exceeded`` (B, L) bool (whether and when a node failed), the scalars
+    broadcast (L,) (communication cost) and the message totals (B, 4) and mean age (B,). These grow with the
+    run by about 10 bytes per node and run per tick. The estimates x (B, L, n) and covariances P (B, L, n, n)
+    are kept only for the estimators in ``states`` (None: every estimator): the campaign asks for them only
+    where a run metric reads the whole run's states, and computes the others' per-tick metrics as the run
+    goes (``cosim.campaign.tick_metrics``), so a long run's memory stays flat.
 
     ``keep``: diagnostics keys (e.g. ``F``, ``J``) stored for every tick as (B, T, L, ...) arrays, NaN where a
     node did not compute them; left out for an estimator whose nodes report the key with different shapes
     (``subspace`` reports F, J in each node's reduced coordinates)."""
 
     def __init__(self, runs: Sequence[int], ticks: int, n: int, estimators: Mapping[str, list[int]],
-                 keep: Sequence[str] = ()):
+                 keep: Sequence[str] = (), states: Collection[str] | None = None):
         B, T = len(runs), ticks
         self.result = BatchResult(runs=list(runs), ticks=T, x_true=np.full((B, T, n), np.nan))
         self.result.events = {k: [] for k in runs}
@@ -139,10 +148,11 @@ class ResultStore(Observer):
         for name, nodes in estimators.items():
             L = len(nodes)
             self.result.estimates[name] = {
-                "x": np.full((B, T, L, n), np.nan), "P": np.full((B, T, L, n, n), np.nan),
                 "diverged": np.zeros((B, T, L), dtype=bool), "exceeded": np.zeros((B, T, L), dtype=bool),
                 "scalars": np.zeros((T, L)), "messages": np.zeros((B, T, 4), dtype=np.int64),
                 "age": np.full((B, T), np.nan)}
+            if states is None or name in states:
+                self.result.estimates[name].update(x=np.full((B, T, L, n), np.nan), P=np.full((B, T, L, n, n), np.nan))
             self.result.nodes[name] = list(nodes)
             self._skipped[name] = set()
 
@@ -167,8 +177,9 @@ class ResultStore(Observer):
 
     def estimator(self, tick: int, step: EstimatorTick) -> None:
         store = self.result.estimates[step.name]
-        store["x"][:, tick] = step.x
-        store["P"][:, tick] = step.P
+        if "x" in store:
+            store["x"][:, tick] = step.x
+            store["P"][:, tick] = step.P
         store["diverged"][:, tick] = step.diverged
         store["exceeded"][:, tick] = step.exceeded
         store["scalars"][tick] = step.scalars

@@ -39,6 +39,16 @@ def test_golden_trace_reproduces(name, tmp_path):
     assert (tmp_path / "logs" / "run0000.mcap").is_file()   # the new run was kept where asked
 
 
+@pytest.mark.parametrize("name", ["three_inertia_multirate", "power_grid_14"])
+def test_golden_traces_hold_with_the_noise_drawn_in_small_chunks(name, tmp_path, monkeypatch):
+    """The noise is drawn from each run's streams a chunk of ticks at a time (``cosim.run.streams``); numpy's
+    Generator gives the same numbers in chunks of 7 ticks as in one chunk, so the fixtures hold unchanged."""
+    import dcukf.cosim.run.streams as streams
+    monkeypatch.setattr(streams, "CHUNK", 7)
+    result = compare_golden(name, tmp_path)
+    assert result.ok, result.format(verbose=True)
+
+
 def _openblas_in_numpy() -> bool:
     import numpy as np
     try:
