@@ -90,10 +90,15 @@ EVENTS = Kind(
             "type": "object",
             "properties": {"t": _T, "tick": _TICK,
                            "text": {"type": "string", "description": "human-readable description"},
-                           "kind": {"type": "string", "description": "e.g. divergence, error, interruption, info"},
+                           "kind": {"type": "string",
+                                    "description": "e.g. divergence, error, interruption, scenario, info"},
                            "estimator": {"type": "string", "description": "estimator concerned, if any"},
                            "node": {"type": "integer", "description": "node concerned, if any"},
-                           "run": {"type": "integer", "description": "run index, if any"}},
+                           "run": {"type": "integer", "description": "run index, if any"},
+                           "variable": {"type": "string",
+                                        "description": "FMU variable a timed scenario event changes, if any"},
+                           "value": {"type": "number", "description": "that variable's value from this tick on"},
+                           "event": {"type": "string", "description": "the scenario event's key, e.g. events[0]"}},
             "required": ["t", "text"], "additionalProperties": True},
 )
 

@@ -26,6 +26,7 @@ from dcukf.cosim.config.schema import (COMMINUTIONS, MAX_RUNS, MODEL_KINDS, WEIG
                                        Metrics, Model, Network, OutageSpec, Plant, Scenario, Sensor, check_ticks,
                                        default_steady_after, frozen)
 from dcukf.cosim.config.engine import ENGINE_KEYS, engine_table
+from dcukf.cosim.config.events import EVENT_KEYS, events_tables
 from dcukf.cosim.config.sensor_groups import GROUP_KEYS, expand_groups, group_periods
 from dcukf.cosim.config.topology import membership_tables, topology_table
 from dcukf.cosim.config.values import (Table, as_bool, as_choice, as_cov, as_float, as_int, as_list, as_matrix,
@@ -35,7 +36,7 @@ from dcukf.cosim.core.grid import Grid, base_period, positive_fraction, ticks_of
 from dcukf.cosim.errors import ScenarioError, warn_scenario
 
 _TOP = ("name", "description", "duration", "runs", "seed", "log", "base_period", "plugins", "plant", "model",
-        "initial", "estimate", "sensors", "sensor_groups", "network", "estimators", "metrics", "engine")
+        "initial", "estimate", "sensors", "sensor_groups", "network", "estimators", "metrics", "engine", "events")
 _PLANT = ("builtin", "fmu", "fmi_version", "parameters", "inputs", "noise", "state", "initial_state")
 _MODEL = ("kind", "substeps", "comminution", "Q", "parameters", "A", "B", "C", "G", "discrete", "f", "h")
 _SENSOR = ("name", "node", "outputs", "std", "period", "offset")
@@ -522,6 +523,7 @@ def _build(data: dict, text: str, path: Path | None, base_dir: Path, notes: list
     estimators = _estimators(top.tables("estimators", _ESTIMATOR, required=True))
     metrics = _metrics(top.sub("metrics", _METRICS), n, grid.steps)
     engine = engine_table(top.sub("engine", ENGINE_KEYS))
+    events = events_tables(top.tables("events", EVENT_KEYS), cat, plant, grid)
     if metrics.steady_after >= grid.steps:
         raise ScenarioError(f"the run has {grid.steps} steps (duration / base period), so no tick is after "
                             f"steady_after = {metrics.steady_after}: the steady-state window would be empty; "
@@ -530,4 +532,4 @@ def _build(data: dict, text: str, path: Path | None, base_dir: Path, notes: list
                     hash=hashlib.sha256(text.encode("utf-8")).hexdigest(), plant=plant, model=model, initial=initial,
                     estimates=MappingProxyType(estimates), sensors=sensors, network=network, estimators=estimators,
                     grid=grid, runs=runs, seed=seed, log=log, metrics=metrics, overrides=MappingProxyType({}),
-                    plugins=plugins, engine=engine)
+                    plugins=plugins, engine=engine, events=events)

@@ -195,6 +195,27 @@ class OutageSpec:
     node: int | None = None
 
 
+EVENT_KINDS = ("set", "step", "ramp")
+
+
+@dataclass(frozen=True)
+class EventSpec:
+    """One ``[[events]]`` entry as written (``cosim.config.events``): a timed change of the truth FMU's
+    ``variable`` (a known input or a tunable parameter). ``kind`` 'set' (to ``value``), 'step' (by ``value``
+    added to what it was) or 'ramp' (linearly from what it was at ``start`` to ``value`` at ``stop``, held
+    after); ``start`` and ``stop`` ticks (set / step with a ``stop``: the change lasts until ``stop``, a
+    pulse; None: to the end); ``initial`` the variable's value before any event (the scenario's or the FMU's
+    start value); ``key`` where it was written (``events[i]``)."""
+
+    variable: str
+    kind: str
+    start: int
+    value: float
+    initial: float
+    stop: int | None = None
+    key: str = ""
+
+
 @dataclass(frozen=True)
 class TopologySpec:
     """``[network.topology]`` as written (``cosim.config.topology``): ``model`` 'static' (default), 'schedule'
@@ -295,6 +316,7 @@ class Scenario:
     overrides: Mapping[str, Any] = field(default_factory=dict)
     plugins: tuple[str, ...] = ()
     engine: EngineSpec = field(default_factory=EngineSpec)   # the [engine] table (cosim.config.engine)
+    events: tuple[EventSpec, ...] = ()   # the [[events]] entries, in file order (cosim.config.events)
 
     @property
     def n(self) -> int:

@@ -82,6 +82,7 @@ class FmuPlant:
             self.close()
             raise
         self._vals = np.full((self.batch, self._read.n), np.nan)
+        self._refs: dict[tuple[str, ...], object] = {}
         self.failed = np.zeros(self.batch, dtype=bool)
         self.failures: list[PlantFailure] = []
         self.x = np.full((self.batch, len(self.state_names)), np.nan)
@@ -125,6 +126,22 @@ class FmuPlant:
             except FmiCallError as exc:
                 self._fail(b, 0, "initialization", exc.reason)
         self._publish(0)
+
+    def set_values(self, tick: int, values: Mapping[str, float]) -> None:
+        """Set known inputs or tunable parameters {name: value} on every live run's instance at ``tick`` (before
+        its step from tickΔ; a timed scenario event). A failing instance stops its run."""
+        refs = self._refs.get(tuple(values))
+        if refs is None:
+            refs = self._refs[tuple(values)] = self._file.refs(tuple(values), "event variable(s)")
+        vals = np.array(list(values.values()), dtype=np.float64)
+        set_ = "setFloat64" if self._file.catalogue.major == 3 else "setReal"
+        for b, inst in enumerate(self._instances):
+            if self.failed[b]:
+                continue
+            try:
+                inst.set_reals(refs, vals)
+            except FmiCallError as exc:
+                self._fail(b, tick, set_, exc.reason)
 
     def step(self, tick: int, w: np.ndarray | None) -> None:
         """Advance every live run from (tick-1)Δ to tickΔ with noise inputs w (B, n_w) held over the period."""

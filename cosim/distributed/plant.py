@@ -7,7 +7,8 @@ It is built from the embedded master's parts: the run's streams (``cosim.run.str
 SeedSequence per run and source), the sampling (``cosim.run.sampling``), the divergence watch
 (``cosim.run.divergence``) and the observers (``cosim.run.observers``), called in the master's order per
 tick: plant-failure events, truth, sensors, then each estimator (in the scenario's order) with its
-divergence and numerical-failure events. A tick is handed over once every report of it has
+divergence and numerical-failure events; the timed scenario events (``cosim.run.events``) are set on the FMU
+and announced before each step, as in the master. A tick is handed over once every report of it has
 arrived, at the plant's grant of the next tick's time.
 """
 
@@ -65,6 +66,7 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
     level = log_level or sc.log
     streams = setup.streams(runs)
     sampling = Sampling(setup.sensors, T)
+    events_of_scenario = setup.scenario_events()
     order = {spec.name: [b.node for b in spec.build_blocks(1)] for spec in setup.estimators}
     rounds = max((b.rounds for spec in setup.estimators for b in spec.build_blocks(1)), default=0)
     tl = Timeline(sc.grid.delta_ns, rounds, T)
@@ -175,6 +177,8 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
                 hand_over(held, reports_of(tick - 1, inbox))
             t0 = clock()
             if tick > 0:
+                for text, fields in events_of_scenario.step_commencing(tick - 1, plant):   # as the master does
+                    obs.event_in_every_run(B, tick - 1, text, "scenario", **fields)
                 plant.step(tick, streams.process(tick - 1))
             timing["plant"] += clock() - t0
             events = [(f.run, f.message(plant.name)) for f in plant.failures]

@@ -300,11 +300,17 @@ class RunSetup:
                           x0_chol=self.x0_chol, process_std=sc.plant.noise_std,
                           sensor_std=[s.std for s in self.sensors], chunk=CHUNK if chunk is None else chunk)
 
+    def scenario_events(self):
+        """The scenario's timed ``[[events]]`` as a manipulator (``cosim.run.events.ScenarioEvents``)."""
+        from dcukf.cosim.run.events import ScenarioEvents
+        return ScenarioEvents(self.scenario.events, self.scenario.delta, self.ticks)
+
     def manipulators(self, streams, estimators, tables):
-        """The manipulators of a batch (``cosim.run.manipulators``): the time-varying graph, if any, over the
-        (spec, group) ``estimators`` and their neighbour ``tables`` (name -> ``NeighbourTable``)."""
+        """The manipulators of a batch (``cosim.run.manipulators``): the timed events, and the time-varying
+        graph, if any, over the (spec, group) ``estimators`` and their neighbour ``tables`` (name ->
+        ``NeighbourTable``)."""
         from dcukf.cosim.run.manipulators import Manipulators
-        parts = []
+        parts = [self.scenario_events()]
         if self.network.topology is not None:
             from dcukf.cosim.run.topology_schedule import TopologySchedule
             parts.append(TopologySchedule(self.network.topology, streams.topology, estimators, tables, self.priors,

@@ -2,7 +2,8 @@
 what the loop does at a tick: the plant's inputs, which links are up, an estimator's graph (weights, joining
 nodes). Every hook is a no-op; the loop calls them in this order per tick n:
 
-1. ``step_commencing(n - 1, plant)`` before the plant steps (n-1)Δ -> nΔ (n > 0): set inputs held over it;
+1. ``step_commencing(n - 1, plant)`` before the plant steps (n-1)Δ -> nΔ (n > 0): set inputs held over it,
+   returning what to announce on ``/events`` at tick n - 1 (every run);
 2. ``links_up(n)``: (n_links, B) the directed links whose edge is up, or None (all);
 3. per estimator, ``before_update(n, name, group, up)`` after its predict, before its update;
 4. per estimator, ``members(n, name)``: (L,) which of its nodes are members at n, or None (all).
@@ -20,8 +21,10 @@ import numpy as np
 class Manipulator:
     """Base of the manipulators: every hook does nothing."""
 
-    def step_commencing(self, tick: int, plant) -> None:
-        """The plant is about to step tickΔ -> (tick+1)Δ (``cosim.core.plant_driver.FmuPlant``)."""
+    def step_commencing(self, tick: int, plant) -> list[tuple[str, dict]]:
+        """The plant is about to step tickΔ -> (tick+1)Δ (``cosim.core.plant_driver.FmuPlant``); returns the
+        events to announce, (text, fields) each."""
+        return []
 
     def links_up(self, tick: int) -> np.ndarray | None:
         """(n_links, B) bool: the directed links whose edge is up at ``tick`` (None: every link)."""
@@ -41,9 +44,8 @@ class Manipulators(Manipulator):
     def __init__(self, parts: Sequence[Manipulator]):
         self.parts = list(parts)
 
-    def step_commencing(self, tick: int, plant) -> None:
-        for m in self.parts:
-            m.step_commencing(tick, plant)
+    def step_commencing(self, tick: int, plant) -> list[tuple[str, dict]]:
+        return [ev for m in self.parts for ev in m.step_commencing(tick, plant)]
 
     def links_up(self, tick: int) -> np.ndarray | None:
         return _all([m.links_up(tick) for m in self.parts])

@@ -67,7 +67,8 @@ def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = No
         for tick in range(T):
             with timed("plant"):
                 if tick > 0:
-                    manipulator.step_commencing(tick - 1, plant)
+                    for text, fields in manipulator.step_commencing(tick - 1, plant):   # e.g. a timed event
+                        obs.event_in_every_run(B, tick - 1, text, "scenario", **fields)
                     plant.step(tick, streams.process(tick - 1))
             for f in plant.failures:  # that run stops here: its log is finalized before this tick
                 obs.event(f.run, f.tick, f.message(plant.name), "error")

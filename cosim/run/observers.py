@@ -86,6 +86,11 @@ class Observers(Observer):
         for o in self.parts:
             o.event(b, tick, text, kind, **fields)
 
+    def event_in_every_run(self, batch: int, tick: int, text: str, kind: str, **fields: object) -> None:
+        """The same event in each of the ``batch`` runs (e.g. a timed scenario event)."""
+        for b in range(batch):
+            self.event(b, tick, text, kind, **fields)
+
     def stopped(self, text: str, tick: int) -> None:
         for o in self.parts:
             o.stopped(text, tick)
