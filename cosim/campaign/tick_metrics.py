@@ -4,7 +4,7 @@ result store need not keep every estimate and covariance and the memory of a run
 For each estimator whose run metrics read no whole-run states (``Metric.needs_states``), ``TickMetrics`` hands
 every tick to the registered run metrics marked ``per_tick`` as a batch of that one tick
 (``reductions.EstimatorBatch``: the same code as for a whole run, so the same numbers), and folds over the
-ticks what the other metrics need: whether a run's error diverged (``metrics.divergence``) and whether its
+ticks what the other metrics need: whether a run's error diverged (``accuracy.divergence``) and whether its
 covariances stayed finite. ``reductions.reduce_batch`` then reads these instead of the states.
 """
 
@@ -14,7 +14,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from dcukf.cosim.campaign import metrics
+from dcukf.cosim.campaign import accuracy
 from dcukf.cosim.campaign.reductions import RUN_METRICS, BatchContext, EstimatorBatch
 from dcukf.cosim.config.schema import Scenario
 from dcukf.cosim.run.observers import BatchResult, EstimatorTick, Observer
@@ -27,7 +27,7 @@ def stateless_estimators(scenario: Scenario) -> list[str]:
 
 class TickedEstimator:
     """One estimator's per-tick metrics over a batch: ``values`` metric -> (B, T), ``diverged`` (B,) its error
-    diverged (``metrics.divergence``), ``finite`` (B,) every covariance was finite, ``lost`` metric -> (B,) a
+    diverged (``accuracy.divergence``), ``finite`` (B,) every covariance was finite, ``lost`` metric -> (B,) a
     'usable' metric failed (NaN) at a tick where the run was usable."""
 
     def __init__(self, batch: int, ticks: int):
@@ -83,8 +83,8 @@ class TickMetrics(Observer):
             if m.name in te.lost:
                 te.lost[m.name] |= usable & np.isnan(col)
         te.finite &= np.isfinite(step.P).all(axis=(1, 2, 3))
-        # metrics.divergence over this tick alone, after a zero tick 0: the threshold counts at index 1 only
+        # accuracy.divergence over this tick alone, after a zero tick 0: the threshold counts at index 1 only
         # when this tick is past steady_after; a non-finite error counts at any tick
         m = self.scenario.metrics
         two = np.stack([np.zeros_like(b.err[:, 0]), b.err[:, 0]], axis=1)
-        te.diverged |= metrics.divergence(two, after=0 if tick > m.steady_after else 1, threshold=m.diverge_threshold)
+        te.diverged |= accuracy.divergence(two, after=0 if tick > m.steady_after else 1, threshold=m.diverge_threshold)

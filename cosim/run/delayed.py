@@ -24,18 +24,19 @@ from collections.abc import MutableMapping
 import numpy as np
 
 from dcukf.cosim.core.links import LinkState, MessageCounter
-from dcukf.cosim.run.capabilities import supports
 from dcukf.cosim.run.exchange import Exchange, NeighbourTable
 
 
 class DelayedExchange(Exchange):
     """The delayed exchange of one estimator's group over one batch (``Exchange``; never on a time-varying
-    graph, refused when the scenario is resolved)."""
+    graph, refused when the scenario is resolved). ``stale``: the kind's ``supports_delays`` flag (a group
+    without it gets only the messages of the current tick: horizon 0)."""
 
-    def __init__(self, group, table: NeighbourTable, links: LinkState, timing: MutableMapping[str, float]):
+    def __init__(self, group, table: NeighbourTable, links: LinkState, timing: MutableMapping[str, float],
+                 stale: bool = False):
         super().__init__(group, table, links, timing)
-        self.horizon = int(getattr(group, "horizon", 0))
-        if supports(group, "history"):
+        self.horizon = int(group.horizon) if stale else 0
+        if stale:
             group.limit_history(links.max_delay)
         self.W = links.max_delay + 1
         n_links, B = len(links.links), links.batch

@@ -107,10 +107,13 @@ class ImmediateExchange(Exchange):
             self.timing["messaging"] += clock() - t0
 
 
-def exchange_for(group, links: Sequence[Link], state: LinkState, timing: MutableMapping[str, float]) -> Exchange:
-    """The exchange of ``group`` over a batch's link ``state``: delayed when the link model delays messages."""
+def exchange_for(group, kind: str, links: Sequence[Link], state: LinkState,
+                 timing: MutableMapping[str, float]) -> Exchange:
+    """The exchange of ``group`` (of estimator ``kind``) over a batch's link ``state``: delayed when the link
+    model delays messages (late messages kept where the kind ``supports`` delays)."""
     table = NeighbourTable(group, links)
     if state.max_delay > 0:
+        from dcukf.cosim.run.capabilities import supports
         from dcukf.cosim.run.delayed import DelayedExchange
-        return DelayedExchange(group, table, state, timing)
+        return DelayedExchange(group, table, state, timing, supports(kind, "delays"))
     return ImmediateExchange(group, table, state, timing)

@@ -56,8 +56,8 @@ def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = No
     obs = Observers([store, *([writer] if writer else []), *observers])
     timing = result.timing = {"plant": 0.0, "messaging": 0.0, "logging": 0.0, "total": 0.0}
     links = setup.network.start(B, streams.links)
-    estimators = [EstimatorRun(spec.name, g, exchange_for(g, setup.network.directed_links(), links, timing))
-                  for spec, g in groups]
+    estimators = [EstimatorRun(spec.name, g, exchange_for(g, spec.kind, setup.network.directed_links(), links,
+                                                          timing)) for spec, g in groups]
     manipulator = setup.manipulators(streams, groups, {e.name: e.exchange.table for e in estimators})
     watch = DivergenceWatch(setup.metrics, B, {e.name: len(e.nodes) for e in estimators})
     sampling, plant, u = Sampling(setup.sensors, T), setup.plant(B), setup.known_inputs(B)

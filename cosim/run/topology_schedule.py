@@ -23,14 +23,17 @@ class TopologySchedule(Manipulator):
 
     def __init__(self, topology: Topology, rngs: Sequence[np.random.Generator], estimators: Sequence[tuple],
                  tables: Mapping[str, NeighbourTable], priors: Mapping[int, object], ticks: int):
+        self.restarts = {spec.name: supports(spec.kind, "restart") for spec, _ in estimators}
         for spec, g in estimators:
-            weights_ok = not g.rounds or supports(g, "weights")
-            if not weights_ok or (topology.presence and not supports(g, "restart")):
-                raise CosimError(f"estimator '{spec.name}' ({spec.kind}) is written node by node and cannot "
-                                 f"recompute its weights or restart a joining node on a time-varying graph "
-                                 f"(network.topology / network.membership); use a static graph with it")
+            weights_ok = not g.rounds or supports(spec.kind, "weights")
+            if not weights_ok or (topology.presence and not self.restarts[spec.name]):
+                raise CosimError(f"estimator '{spec.name}' ({spec.kind}) cannot recompute its weights or restart a "
+                                 f"joining node on a time-varying graph (network.topology / network.membership): "
+                                 f"its kind lacks supports_weights / supports_restart (a kind written node by "
+                                 f"node has neither); use a static graph with it")
         self.topology, self.tables, self.priors = topology, tables, priors
-        self.state = topology.start(list(rngs) if topology.random else [None] * len(rngs))
+        streams: list = list(rngs) if topology.random else [None] * len(rngs)   # drawn from on a random graph only
+        self.state = topology.start(streams)
         self.batch = len(rngs)
         self.rules = {spec.name: spec.switch_rule for spec, _ in estimators}
         graph = topology.graph
@@ -44,7 +47,8 @@ class TopologySchedule(Manipulator):
         return self.state.links_up(tick)
 
     def before_update(self, tick: int, name: str, group, up: np.ndarray | None) -> None:
-        self._join(group, tick)
+        if self.restarts[name]:
+            self._join(group, tick)
         if group.rounds and up is not None:
             slot_up = self.tables[name].gather(up, False)    # (K, B, L); own slot and padding False
             group.set_current_weights(current_weights(self.rules[name], slot_up, self.tables[name].pos))
@@ -55,7 +59,7 @@ class TopologySchedule(Manipulator):
     def _join(self, group, tick: int) -> None:
         """Restart the nodes of ``group`` that join at ``tick`` from their initial estimate."""
         joining = self.topology.joining(tick)
-        if not joining or not supports(group, "restart"):
+        if not joining:
             return
         nodes = list(group.nodes)
         idx = [nodes.index(v) for v in joining if v in nodes]
