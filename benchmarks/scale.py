@@ -19,9 +19,9 @@ Run: ``.venv/bin/python benchmarks/scale.py [--quick] [--json out.json] [--plot 
   (the same for every N: no Python loop over nodes in the tick path) and the top functions.
   ``--profile-master N``: the same for the whole co-simulation master (``run_batch``) on an N-node
   three-inertia scenario (FMU plant, sensors, links, the estimator, the result store).
-- ``--memory N``: the resident memory of one campaign run (``run_campaign``, ``--log none``, in this process)
-  of the N-node three-inertia scenario, 60 s simulated, read at 5, 30 and 60 s of simulated time and after the
-  run's metrics (issue 19: at most 500 MB for N = 1,000 and flat after the first ticks).
+- ``--memory N``: the resident memory of campaign runs (``run_campaign``, ``--log none``, each in a fresh
+  process) of the N-node three-inertia scenario lasting 5, 30 and 60 s simulated: at the last tick and the
+  process's peak, metrics included (issue 19: at most 500 MB for N = 1,000 and flat in the run length).
 
 Targets (issue 11): n = 6, B = 1: N = 64 at most 15 us per node-step, N = 1,000 at most 10 us; N = 4,
 B = 1,000: at most 2 us.
@@ -224,29 +224,47 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
 
 
-def memory_run(N: int, marks: tuple[float, ...] = (5.0, 30.0, 60.0)) -> dict[float, float]:
-    """Resident memory [MB] of a ``--log none`` campaign run of the N-node three-inertia scenario, read when the
-    run reaches each simulated time of ``marks`` [s] (the last one is the run's length), and after its
-    metrics (key ``inf``)."""
+def _peak_rss_mb() -> float:
+    """This process's peak resident memory [MB] (getrusage; kB on Linux)."""
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
+
+
+def memory_one(N: int, duration: float) -> dict[str, float]:
+    """One ``--log none`` campaign run (in this process) of the N-node three-inertia scenario lasting
+    ``duration`` s: the resident memory [MB] at its last tick and the process's peak (metrics included)."""
     import tempfile
     from dcukf.cosim.campaign.engines import run_campaign
     from dcukf.cosim.run.observers import Observer
-    seen: dict[float, float] = {}
-    ticks = {round(t / DT): t for t in marks}
+    seen: dict[str, float] = {}
+    last = round(duration / DT)
 
     class Rss(Observer):
         def truth(self, tick, x, w, u):
-            if tick in ticks:
-                seen[ticks[tick]] = _rss_mb()
-                print(f"  {ticks[tick]:>5g} s simulated: resident {seen[ticks[tick]]:7.0f} MB", flush=True)
+            if tick == last:
+                seen["last_tick"] = _rss_mb()
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"scale_{N}.toml"
-        path.write_text(master_scenario(N, max(marks)))
+        path.write_text(master_scenario(N, duration))
         run_campaign(path, workers=1, log_level="none", observers=lambda setup, runs: [Rss()])
-    seen[float("inf")] = _rss_mb()
-    print(f"  after the run's metrics: resident {seen[float('inf')]:7.0f} MB")
+    seen["peak"] = _peak_rss_mb()
     return seen
+
+
+def memory_run(N: int, durations: tuple[float, ...] = (5.0, 30.0, 60.0)) -> dict[float, dict[str, float]]:
+    """Resident memory [MB] of ``--log none`` runs of the N-node three-inertia scenario lasting each of
+    ``durations`` [s], each in a fresh process (``memory_one``): at the run's last tick and the peak."""
+    import subprocess
+    out = {}
+    for d in durations:
+        code = (f"import sys, json; sys.path.insert(0, {str(Path(__file__).parent)!r}); import scale; "
+                f"print(json.dumps(scale.memory_one({N}, {d})))")
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        out[d] = json.loads(p.stdout.strip().splitlines()[-1])
+        print(f"  {d:>5g} s simulated: resident {out[d]['last_tick']:7.0f} MB at the last tick, peak "
+              f"{out[d]['peak']:7.0f} MB", flush=True)
+    return out
 
 
 def _ticks(N: int, B: int, quick: bool) -> int:
