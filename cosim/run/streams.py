@@ -3,7 +3,7 @@
 Run k draws everything from ``SeedSequence(seed, spawn_key=(k, source))``: one stream per source, so a run's
 numbers do not depend on the batch it is in. ``RunStreams`` holds a batch's streams and hands out its noise
 tick by tick, drawing it in chunks of ``chunk`` ticks: numpy's ``Generator`` gives the same numbers drawn in
-chunks as drawn all at once (``tests/cosim/run/test_streams.py``), so the memory of the noise does not grow
+chunks as drawn all at once (``tests/cosim/run/test_loop_parts.py``), so the memory of the noise does not grow
 with the run length.
 """
 
