@@ -77,8 +77,12 @@ def window_contraction(P: np.ndarray, F: np.ndarray, Q: np.ndarray) -> np.ndarra
     return out
 
 
+def _kind_of(scenario, name: str) -> str | None:
+    return next((e.kind for e in scenario.estimators if e.name == name), None)
+
+
 def _kind(b: EstimatorBatch) -> str | None:
-    return next((e.kind for e in b.scenario.estimators if e.name == b.name), None)
+    return _kind_of(b.scenario, b.name)
 
 
 def _ob(b: EstimatorBatch) -> dict[str, np.ndarray] | None:
@@ -131,4 +135,4 @@ for _key, _doc in (("ob_rank", "(L,) local observable rank r_l of each node (sub
                    ("ob_lam_min", "(L,) min over the ticks of λmin(U_l^T P_l U_l) (subspace only)"),
                    ("ob_rho", "(L,) effective per-tick contraction of the reduced filter's noise-free error over "
                               "the steady window, in the metric of P^ob (subspace only)")):
-    run_metric(_key, _doc)(_metric(_key))
+    run_metric(_key, _doc, states=lambda sc, name: _kind_of(sc, name) == "subspace")(_metric(_key))
