@@ -53,6 +53,9 @@ CASE_DIR = Path(__file__).resolve().parent / "cases"
 #: built-in plant name -> case file stem
 CASES = {"power_grid_14": "ieee14", "power_grid_39": "ieee39", "power_grid_npcc": "npcc"}
 GENERATED_HEADER = "power_grid_case.h"
+#: how ``SwingEquations`` evaluates: "auto" the numba kernels of ``compiled.py`` where numba imports, "numpy" the
+#: reference; the environment variable ``DCUKF_KERNEL=numpy`` selects the reference everywhere (``compiled.ENV``)
+KERNELS = ("auto", "numpy")
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,15 +122,33 @@ class SwingEquations:
 
     ``params`` holds ``M<i>``, ``D<i>``, ``Pm<i>`` (missing names take the case's values); the arrays made from
     it are cached for the last mapping seen (compared by content), so a filter calling f with the same
-    parameters at every RK4 stage does not rebuild them.
+    parameters at every RK4 stage does not rebuild them. ``kernel``: "auto" evaluates f and P_e with the numba
+    kernels of :mod:`plants.power_grid.compiled` where they are available (equal to the numpy code to 1e-12, and
+    like it the same to the last bit whatever batch a point is in), "numpy" always with the numpy reference.
     """
 
-    def __init__(self, case: Case):
+    def __init__(self, case: Case, kernel: str = "auto"):
+        if kernel not in KERNELS:
+            raise PlantError(f"swing equations of case '{case.name}': kernel = {kernel!r}; valid: "
+                             f"{', '.join(repr(k) for k in KERNELS)}")
         self.case = case
+        self.kernel = kernel
         m = case.m
         self.param_names = tuple(f"{k}{i + 1}" for k in ("M", "D", "Pm") for i in range(m))
         self._defaults = np.concatenate([case.M, case.D, case.Pm])
         self._cache: tuple[tuple, np.ndarray] = ((), self._defaults)
+        # writable contiguous copies: the kernels are compiled (and cached) for one array type only
+        self._E = np.array(case.E)
+        self._GT = np.array(case.G.T, order="C")
+        self._BT = np.array(case.B.T, order="C")
+
+    def compiled(self):
+        """The numba kernels (``plants.power_grid.compiled``) this instance runs, or None: the numpy reference
+        (``kernel = "numpy"``, ``DCUKF_KERNEL=numpy``, or numba not importable)."""
+        if self.kernel == "numpy":
+            return None
+        from dcukf.plants.power_grid import compiled
+        return compiled.load()
 
     def parameters(self, params: Mapping[str, float] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(M, D, Pm), each (m,), from ``params`` (case values where a name is missing)."""
@@ -150,6 +171,16 @@ class SwingEquations:
         the matrix shape), which keeps run k of a campaign identical for every batch size.
         """
         x = np.asarray(x, dtype=np.float64)
+        k = self.compiled()
+        if k is not None:
+            X = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
+            out = k.electrical_power(X, self._E, self._GT, self._BT, np.empty((X.shape[0], self.case.m)))
+            return out.reshape(x.shape[:-1] + (self.case.m,))
+        return self.electrical_power_numpy(x)
+
+    def electrical_power_numpy(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`electrical_power` in numpy (the reference of the compiled kernel)."""
+        x = np.asarray(x, dtype=np.float64)
         delta = x[..., 0::2]
         c = self.case.E * np.cos(delta)
         s = self.case.E * np.sin(delta)
@@ -165,6 +196,12 @@ class SwingEquations:
         """dx/dt (..., n) at x (..., n); ``u`` is unused (no known inputs), ``w`` (..., n) is added."""
         x = np.asarray(x, dtype=np.float64)
         M, D, Pm = self.parameters(params)
+        k = self.compiled()
+        if k is not None:
+            X = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
+            dx = k.field(X, self._E, self._GT, self._BT, self.case.omega_s, M, D, Pm,
+                         np.empty((X.shape[0], self.case.m)), np.empty_like(X)).reshape(x.shape)
+            return dx if w is None else dx + w
         omega = x[..., 1::2]
         dx = np.empty_like(x)
         dx[..., 0::2] = omega

@@ -132,6 +132,30 @@ def test_a_point_gives_the_same_bits_in_any_batch(name):
 
 
 @pytest.mark.parametrize("name", GRID_PLANTS)
+def test_compiled_kernel_equals_the_numpy_reference(name):
+    """The numba swing equations (plants/power_grid/compiled.py) against the numpy code to 1e-12 relative, at
+    points far from the equilibrium, with and without noise w and with changed parameters; the same bits in any
+    batch is test_a_point_gives_the_same_bits_in_any_batch (run on the compiled path where numba imports)."""
+    pytest.importorskip("numba")
+    spec = get_plant(name)
+    assert spec.f.kernel == "auto" and spec.f.compiled() is not None
+    ref = pg.SwingEquations(spec.f.case, kernel="numpy")
+    assert ref.compiled() is None
+    rng = np.random.default_rng(11)
+    X = x_eq(name) + rng.normal(scale=1.0, size=(3, 41, spec.n))
+    W = rng.normal(size=X.shape)
+    p = {**spec.default_params(), "M2": 7.0, "D1": 0.3, "Pm3": 1.1}
+    for args in ((X,), (X, None, W), (X, None, None, p), (X[0, 0],)):
+        got, want = spec.f(*args), ref(*args)
+        assert got.shape == want.shape
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    np.testing.assert_allclose(spec.f.electrical_power(X), ref.electrical_power(X), rtol=1e-12,
+                               atol=1e-12 * np.abs(ref.electrical_power(X)).max())
+    with pytest.raises(pg.PlantError, match="kernel = 'fast'.*valid: 'auto', 'numpy'"):
+        pg.SwingEquations(spec.f.case, kernel="fast")
+
+
+@pytest.mark.parametrize("name", GRID_PLANTS)
 def test_jacobian_and_modes_at_the_equilibrium(name):
     spec = get_plant(name)
     x0 = x_eq(name)
