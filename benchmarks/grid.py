@@ -2,7 +2,8 @@
 nodes, with the sensors vectorized over nodes (declared rows and the electrical-power family) and, for
 comparison, evaluated node by node (every sensor a plain function, as before issue 19).
 
-Run: ``.venv/bin/python benchmarks/grid.py [--nodes 1000] [--power 0.25] [--plain] [--ticks 10] [--repeats 3]``.
+Run: ``.venv/bin/python benchmarks/grid.py [--nodes 1000] [--power 0.25] [--plain] [--ticks 10] [--repeats 3]``,
+and the NPCC targets: ``.venv/bin/python benchmarks/grid.py --npcc [--duration 60]`` (see below).
 
 - Plant model: power_grid_14's numpy twin (IEEE 14-bus, 5 machines, n = 10), RK4 with 2 sub-steps of 0.01 s
   per base period of 0.02 s, as in ``scenarios/power_grid_14.toml``.
@@ -20,6 +21,15 @@ Run: ``.venv/bin/python benchmarks/grid.py [--nodes 1000] [--power 0.25] [--plai
 
 Target (issue 19): N = 1,000, information mean, B = 1: at most 10 us per node-step (850 before the sensors
 were vectorized over nodes).
+
+``--npcc``: the issue's NPCC targets on the built-in scenario ``power_grid_npcc`` (48 machines, n = 96, 12 PMU
+nodes), ``--duration`` s simulated (default 60), one run (B = 1), ``--log none``, in this process
+(``run_campaign(workers=1)``, so one BLAS thread: ``cosim/campaign/threads.py``): first the information mean
+alone (``--estimators info_diffusion``), then all seven estimators. For each campaign: wall and CPU time, the
+real-time factor (wall / simulated time) against the target (information mean alone: <= 1, i.e. 60 s for 60 s;
+all seven: <= 5, 5 minutes), and per estimator its filter seconds (the summary's ``wall_s``: predict, update,
+exchange, estimate of its group) and their real-time factor. A short ``--duration`` (2 s) checks the script; the
+figures to report are the 60 s ones on a quiet machine.
 """
 
 from __future__ import annotations
@@ -44,6 +54,8 @@ from scale import graph  # noqa: E402
 
 DT = 0.02
 TARGET_US = 10.0
+#: NPCC targets (issue 19): real-time factor of the whole campaign (wall / simulated time)
+NPCC_TARGETS = {"information mean alone": 1.0, "all seven estimators": 5.0}
 
 
 def pmu_network(N: int, power: float = 0.0, plain: bool = False):
@@ -112,6 +124,33 @@ def stage_times(group, frame, delivered, ticks: int) -> dict[str, float]:
     return {k: v / per * 1e6 for k, v in spent.items()}
 
 
+def npcc(duration: float) -> dict:
+    """The NPCC targets (module docstring): {campaign label: {wall, cpu, rtf, target, estimators: {name:
+    {filter_s, rtf}}}}, printed as they finish."""
+    import tempfile
+
+    from dcukf.cosim.campaign.engines import run_campaign
+
+    out: dict = {}
+    for label, only in (("information mean alone", "info_diffusion"), ("all seven estimators", None)):
+        over = {"runs": 1, "duration": str(duration), "log": "none", **({"estimators": [only]} if only else {})}
+        with tempfile.TemporaryDirectory(prefix="grid_npcc_") as tmp:
+            w0, c0 = time.perf_counter(), time.process_time()
+            result = run_campaign("power_grid_npcc", overrides=over, out=Path(tmp) / "out", workers=1,
+                                  log_level="none")
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+            summary = result.summary()
+        target = NPCC_TARGETS[label]
+        rtf = wall / duration
+        per = {name: {"filter_s": e["wall_s"], "rtf": e["wall_s"] / duration} for name, e in summary.items()}
+        out[label] = {"wall": wall, "cpu": cpu, "rtf": rtf, "target": target, "estimators": per}
+        print(f"  {label}: {wall:.1f} s wall ({cpu:.1f} s CPU) for {duration:g} s simulated: real-time factor "
+              f"{rtf:.2f} (target <= {target:g}: {'met' if rtf <= target else 'NOT met'})")
+        for name, e in per.items():
+            print(f"{'':>6}{name:<16} filter {e['filter_s']:8.2f} s   real-time factor {e['rtf']:6.2f}")
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--nodes", type=int, nargs="*", default=[1000], help="network sizes N (default 1000)")
@@ -122,7 +161,21 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--mean", default="information", help="info_diffusion's mean option")
     ap.add_argument("--ticks", type=int, default=10)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--npcc", action="store_true", help="run the NPCC targets instead (power_grid_npcc, B = 1, "
+                    "--log none: the information mean alone, then all seven estimators)")
+    ap.add_argument("--duration", type=float, default=60.0, help="--npcc: simulated seconds (default 60; 2 to "
+                    "check the script)")
     args = ap.parse_args(argv)
+    if args.npcc:
+        if not args.duration > 0:
+            ap.error(f"--duration must be > 0 s, got {args.duration:g}")
+        load0 = os.getloadavg()[0]
+        print(f"power_grid_npcc (n = 96, 12 PMU nodes), B = 1, --log none, {args.duration:g} s simulated; load "
+              f"average at start {load0:.2f} on {os.cpu_count()} cores")
+        out = {"load_start": load0, "npcc": npcc(args.duration)}
+        out["load_end"] = os.getloadavg()[0]
+        print(f"(load average at end {out['load_end']:.2f})")
+        return out
     opts = {"mean": args.mean} if args.kind == "info_diffusion" else {}
     load0 = os.getloadavg()[0]
     print(f"power_grid_14 PMU networks, {args.kind} {opts or ''}, B = 1, power fraction {args.power:g}: wall (CPU) "

@@ -124,6 +124,9 @@ class EstimatorKind:
         if self.fusion:
             out.append(f"fuses {'information pairs' if self.fusion == 'information' else 'states'}: fusion_weights "
                        f"= {' | '.join(self.fusion_rules())}")
+        flags = {"supports_weights": self.supports_weights, "supports_restart": self.supports_restart,
+                 "supports_delays": self.supports_delays}
+        out.append("node group: " + ", ".join(f"{k} = {'yes' if v else 'no'}" for k, v in flags.items()))
         return out
 
     def options(self, given: Mapping[str, Any] | None) -> dict[str, Any]:

@@ -34,6 +34,10 @@ def test_tables_list_every_kind_option_and_link_key():
     assert "| `hinf` | `theta` | number | required | a number > 0 (inf allowed) |" in est
     assert "| `wac_ukf` | `rounds` | integer | 5 | an integer >= 1 |" in est
     assert "| all | `rule` | string | 'scaled' |" in est
+    for e in ESTIMATORS:   # the node group's capability flags of the registry entry
+        flags = ", ".join(f"{k} = {'yes' if getattr(e, k) else 'no'}"
+                          for k in ("supports_weights", "supports_restart", "supports_delays"))
+        assert f"node group: {flags}" in est.split(f"| `{e.kind}` |", 1)[1].split("\n", 1)[0]
     for cls in LINK_MODELS:
         assert f"| `{cls.kind}` |" in links
     assert "| `p` | number | required | a number in [0, 1] |" in links
