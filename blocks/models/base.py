@@ -30,12 +30,26 @@ def check_Q(Q, n: int, who: str) -> np.ndarray:
 def rk4(f: VectorField, x: np.ndarray, u: np.ndarray | None, dt: float, m: int) -> np.ndarray:
     """Integrate dx/dt = f(x, u) over dt with m classical RK4 steps of dt/m; u held constant. x (..., n)."""
     h = dt / m
+    x = np.asarray(x, dtype=np.float64)
+    # the textbook expression x + h/6 (k1 + 2 k2 + 2 k3 + k4), same operations in the same order (so the same
+    # bits), evaluated into two reused buffers: at n = 96 with thousands of sigma points every fresh temporary is
+    # megabytes of newly mapped memory, which cost as much as the vector field itself
+    stage = np.empty(x.shape)
+    acc = np.empty_like(stage)
     for _ in range(m):
-        k1 = f(x, u)
-        k2 = f(x + (0.5 * h) * k1, u)
-        k3 = f(x + (0.5 * h) * k2, u)
-        k4 = f(x + h * k3, u)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        k = f(x, u)
+        np.copyto(acc, k)
+        for c, w in ((0.5 * h, 2.0), (0.5 * h, 2.0), (h, 1.0)):
+            np.multiply(k, c, out=stage)
+            np.add(x, stage, out=stage)
+            k = f(stage, u)
+            if w == 1.0:
+                acc += k
+            else:
+                np.multiply(k, w, out=stage)
+                acc += stage
+        acc *= h / 6.0
+        x = x + acc
     return x
 
 
