@@ -196,7 +196,10 @@ def _declared(spec, names: tuple[str, ...], params: Mapping[str, float] | None) 
 
 
 def stack(sensors: Sequence[SensorModel]) -> SensorModel:
-    """One model stacking several independent sensors: h concatenated, R block-diagonal."""
+    """One model stacking several independent sensors: h concatenated, R block-diagonal, and what they declare
+    kept: linear sensors stack their C; sensors that are shared outputs of one function (same ``shared.key``)
+    or linear stay one shared sensor (columns concatenated, linear outputs as column -1 with their rows), so a
+    stacked PMU sensor is still evaluated with its family. Any other mix is a plain h."""
     if len(sensors) == 1:
         return sensors[0]
     hs = tuple(s.h for s in sensors)
@@ -205,6 +208,25 @@ def stack(sensors: Sequence[SensorModel]) -> SensorModel:
         return np.concatenate([np.reshape(f(x), np.shape(x)[:-1] + (-1,)) for f in hs], axis=-1)
 
     jacs = tuple(s.jacobian for s in sensors)
-    C = np.concatenate([s.C for s in sensors]) if all(s.is_linear for s in sensors) else None
-    return SensorModel("+".join(s.name for s in sensors), h, block_diag([s.R for s in sensors]),
-                       jac=lambda x: np.concatenate([j(x) for j in jacs], axis=-2), C=C)
+    name, R = "+".join(s.name for s in sensors), block_diag([s.R for s in sensors])
+    jac = lambda x: np.concatenate([j(x) for j in jacs], axis=-2)   # noqa: E731
+    if all(s.is_linear for s in sensors):
+        return SensorModel(name, h, R, jac=jac, C=np.concatenate([s.C for s in sensors]))
+    keys = {s.shared.key for s in sensors if s.is_shared}
+    if len(keys) == 1 and all(s.is_shared or s.is_linear for s in sensors):
+        shared = next(s.shared for s in sensors if s.is_shared)
+        widths = [s.C.shape[1] for s in sensors if s.is_linear] + [s.rows.shape[1] for s in sensors
+                                                                   if s.rows is not None]
+        n = widths[0] if widths else 0   # the rows are used only when some output is linear
+        cols: list[int] = []
+        rows: list[np.ndarray] = []
+        for s in sensors:
+            if s.is_linear:
+                cols += [-1] * s.p
+                rows += list(s.C)
+            else:
+                cols += list(s.columns)
+                rows += list(s.rows) if s.rows is not None else [np.zeros(n)] * s.p
+        return SensorModel(name, h, R, jac=jac, shared=shared, columns=tuple(cols),
+                           rows=np.array(rows) if min(cols) < 0 else None)
+    return SensorModel(name, h, R, jac=jac)

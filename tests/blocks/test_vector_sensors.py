@@ -124,6 +124,36 @@ def test_pmu_channels_declare_rows_and_one_power_family():
         assert got.shape == ref.shape
 
 
+def test_stack_keeps_the_declarations():
+    """sensors.stack of PMU sensors: linear ones stay linear (C stacked); linear and power sensors of the one
+    family stay one shared sensor (columns and rows concatenated), equal to the stacked h; sensors of two
+    different shared functions are a plain h."""
+    from dcukf.blocks.sensors import stack
+    spec = grid_spec("power_grid_14")
+    speed = SensorModel.from_plant(spec, "h_omega3", 1.0)
+    angle = SensorModel.from_plant(spec, "h_delta4_1", 2.0)
+    power = SensorModel.from_plant(spec, ("h_pe2", "h_pe5"), np.eye(2))
+    mixed = SensorModel.from_plant(spec, ("h_delta2_1", "h_pe2"), np.eye(2))
+    X = load_case("ieee14").x0 + 0.3 * np.random.default_rng(1).standard_normal((3, 7, 10))
+    lin = stack([speed, angle])
+    assert lin.is_linear
+    np.testing.assert_array_equal(lin.C, np.concatenate([speed.C, angle.C]))
+    both = stack([speed, power, mixed, angle])
+    assert both.is_shared and both.shared.key == power.shared.key
+    assert both.columns == (-1, 1, 4, -1, 1, -1)
+    np.testing.assert_array_equal(both.R, np.diag([1.0, 1, 1, 1, 1, 2]))
+    np.testing.assert_array_equal(_declared_h(both, X), both.h(X))
+    np.testing.assert_array_equal(both.h(X), np.concatenate([speed.h(X), power.h(X), mixed.h(X), angle.h(X)], -1))
+    only_power = stack([power, SensorModel.from_plant(spec, "h_pe1", 1.0)])
+    assert only_power.is_shared and only_power.rows is None and only_power.columns == (1, 4, 0)
+    np.testing.assert_array_equal(_declared_h(only_power, X), only_power.h(X))
+    foreign = SensorModel("foreign", lambda x: x[..., :1] ** 2, 1.0,
+                          shared=SharedOutputs("another function", lambda x: x[..., :1] ** 2, 1), columns=(0,))
+    plain = stack([power, foreign])
+    assert not plain.is_shared and not plain.is_linear
+    np.testing.assert_array_equal(plain.h(X), np.concatenate([power.h(X), X[..., :1] ** 2], -1))
+
+
 def _names(sm):
     return sm.name.split("+")
 
