@@ -6,7 +6,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib.metadata as md
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -15,7 +15,7 @@ import numpy as np
 
 from dcukf.blocks.estimators import build_estimator, build_group
 from dcukf.blocks.models.base import ProcessModel
-from dcukf.blocks.sensors import SensorModel
+from dcukf.blocks.sensors import SensorModel, SharedOutputs
 from dcukf.cosim.errors import ScenarioError
 from dcukf.cosim.core.links import LinkState, NetworkLinks
 from dcukf.cosim.core.topology import Topology
@@ -123,6 +123,32 @@ def _python_h(scenario: Scenario, sensor: Sensor) -> Callable[[np.ndarray], np.n
     return hs
 
 
+def _python_family(scenario: Scenario, outputs: Sequence[str]) -> dict:
+    """The python model's h as one family: every sensor of the model reads columns of one vectorized function
+    (``blocks.sensors.SharedOutputs``, all outputs h returns, in name order), so a node group evaluates it once
+    for all the nodes of a signature group instead of once per sensor. h declares it is vectorized by its
+    contract (``h(x (..., n), params) -> {name: (...,)}``) and by returning, at two points, an array with that
+    leading shape for every output; otherwise (or with names that are not strings) {}: h is called per sensor.
+    """
+    m = scenario.model
+    h, params = model_h(m), dict(m.parameters)
+    x = np.repeat(_probe_point(scenario)[0], 2, axis=0)
+    try:
+        vals = h(x, params)
+        names = tuple(sorted(vals))
+        if not all(isinstance(k, str) and np.shape(vals[k]) == (2,) for k in names):
+            return {}
+    except Exception:   # _python_h reports a failing h at one point; a plain h here
+        return {}
+
+    def every(x: np.ndarray, names=names) -> np.ndarray:
+        vals = h(x, params)
+        return np.stack([np.asarray(vals[k], dtype=np.float64) for k in names], axis=-1)
+
+    key = ("python model h", m.h, str(m.base_dir), tuple(sorted(params.items())))
+    return {"shared": SharedOutputs(key, every, len(names)), "columns": tuple(names.index(o) for o in outputs)}
+
+
 def fmu_output_model(scenario: Scenario, fmu_path: Path, model: ProcessModel):
     """The Model Exchange FMU that evaluates the sensors' h on an FMU file, or None when no sensor needs it.
 
@@ -156,7 +182,8 @@ def sensor_model(scenario: Scenario, sensor: Sensor, fmu=None) -> SensorModel:
     if m.kind == "linear" and m.C is not None:
         return SensorModel.linear(sensor.name, np.stack([m.C[o] for o in sensor.outputs]), sensor.R)
     if m.kind == "python" and m.h is not None:
-        return SensorModel(sensor.name, _python_h(scenario, sensor), sensor.R)
+        return SensorModel(sensor.name, _python_h(scenario, sensor), sensor.R,
+                           **_python_family(scenario, sensor.outputs))
     if plant.spec is not None:
         return SensorModel.from_plant(plant.spec, sensor.outputs, sensor.R, name=sensor.name, params=m.parameters)
     if fmu is not None:

@@ -9,8 +9,10 @@ included). Our own FMI 3.0 build is also brought in by path, as a user would. Ev
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import re
+import sys
 import zipfile
 from pathlib import Path
 
@@ -19,7 +21,7 @@ import pytest
 import scipy.linalg
 
 from dcukf import logs
-from dcukf.cosim.run.assembly import assemble
+from dcukf.cosim.run.assembly import assemble, sensor_model
 from dcukf.cosim.commands.cli import main
 from dcukf.cosim.run.master import SOURCE_PROCESS, SOURCE_SENSOR, SOURCE_X0, run_streams
 from dcukf.cosim.config.files import list_builtin
@@ -417,3 +419,28 @@ def test_fmu_model_outputs_match_the_twins(version):
                 m.outputs(X, ["nope"])
         finally:
             m.close()
+
+
+def test_python_model_sensors_are_one_family(example_dir):
+    """The sensors of a python model (h vectorized, returning every output) are columns of one shared function
+    (cosim.run.assembly: one call per signature group instead of one per sensor), with the values of h; an h
+    that returns a scalar for some output (not vectorized) keeps one h per sensor."""
+    sc = load_scenario(example_dir / "oscillator.toml")
+    models = [sensor_model(sc, s) for s in sc.sensors]
+    assert all(m.is_shared for m in models)
+    assert len({m.shared.key for m in models}) == 1 and models[0].shared.k == 3   # dist, p, v
+    assert {m.name: m.columns for m in models} == {"pos": (1,), "range": (0,), "vel": (2,)}
+    X = np.random.default_rng(0).normal(size=(4, 5, 2))
+    for m in models:
+        np.testing.assert_array_equal(m.shared(X)[..., list(m.columns)], m.h(X))
+    model_py = example_dir / "oscillator_model.py"
+    text = model_py.read_text()
+    try:
+        model_py.write_text(text.replace('"dist": np.hypot(p, params["d"])', '"dist": 1.0'))
+        sys.modules.pop("oscillator_model", None)
+        importlib.invalidate_caches()
+        plain = [sensor_model(load_scenario(example_dir / "oscillator.toml"), s) for s in sc.sensors]
+        assert not any(m.is_shared for m in plain)
+    finally:
+        model_py.write_text(text)
+        sys.modules.pop("oscillator_model", None)
