@@ -24,7 +24,7 @@ were vectorized over nodes).
 
 ``--npcc``: the issue's NPCC targets on the built-in scenario ``power_grid_npcc`` (48 machines, n = 96, 12 PMU
 nodes), ``--duration`` s simulated (default 60), one run (B = 1), ``--log none``, in this process
-(``run_campaign(workers=1)``, so one BLAS thread: ``cosim/campaign/threads.py``): first the information mean
+(``run_campaign(workers=1)``, so one BLAS thread: ``cosim/run/threads.py``): first the information mean
 alone (``--estimators info_diffusion``), then all seven estimators. For each campaign: wall and CPU time, the
 real-time factor (wall / simulated time) against the target (information mean alone: <= 1, i.e. 60 s for 60 s;
 all seven: <= 5, 5 minutes), and per estimator its filter seconds (the summary's ``wall_s``: predict, update,

@@ -33,7 +33,7 @@ from dcukf.cosim.campaign.processes import run_on_processes, sequence_batches
 from dcukf.cosim.campaign.records import RecordList, RunRecord, record_path
 from dcukf.cosim.campaign.reductions import reduce_batch
 from dcukf.cosim.campaign.summary import SummaryAccumulator
-from dcukf.cosim.campaign.threads import blas_limited
+from dcukf.cosim.run.threads import blas_limited
 from dcukf.cosim.errors import CosimError, ScenarioWarning
 from dcukf.cosim.config.schema import Scenario
 from dcukf.cosim.run.resolve import load_scenario, parse_scenario
@@ -76,7 +76,7 @@ class ScenarioSource:
             return sc.with_overrides(**self.overrides) if self.overrides else sc
 
 
-@blas_limited   # one BLAS thread per batch process by default, in every engine (cosim/campaign/threads.py)
+@blas_limited   # one BLAS thread per batch process by default, in every engine (cosim/run/threads.py)
 def run_batch_task(source: ScenarioSource, runs: Sequence[int], log_dir: str | None, log_level: str,
                    gramian_window: int | None = None,
                    progress: Callable[[int], None] | None = None, observers: Callable | None = None) -> list[RunRecord]:

@@ -20,6 +20,7 @@ from dcukf.cosim.errors import ScenarioError
 from dcukf.cosim.core.links import LinkState, NetworkLinks
 from dcukf.cosim.core.topology import Topology
 from dcukf.cosim.run.resolve import model_f, model_h
+from dcukf.cosim.run.threads import blas_limited
 from dcukf.cosim.run.wiring import link_model_for, node_configs_for, switching_rule, topology_for
 from dcukf.cosim.config.schema import Scenario, Sensor
 
@@ -377,6 +378,7 @@ def assemble(scenario: Scenario) -> RunSetup:
     return setup
 
 
+@blas_limited   # the builds factorize n x n matrices (subspace: SVDs); in the campaign's process too
 def check_options(setup: RunSetup) -> None:
     """Build every estimator once for B = 1 so option errors surface before anything runs."""
     for e in setup.estimators:

@@ -1,4 +1,4 @@
-"""BLAS threads of a batch (cosim/campaign/threads.py): one per batch process by default, in every engine, the
+"""BLAS threads of a batch (cosim/run/threads.py): one per batch process by default, in every engine, the
 libraries' setting restored after; the user's own variables and DCUKF_BLAS_THREADS are honoured."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np  # noqa: F401  (loads the BLAS library threadpoolctl limits)
 import pytest
 from threadpoolctl import threadpool_info
 
-from dcukf.cosim.campaign import threads
+from dcukf.cosim.run import threads
 from dcukf.cosim.campaign.engines import ScenarioSource, run_batch_task
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.resolve import load_scenario

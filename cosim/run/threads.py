@@ -4,8 +4,12 @@ A campaign's parallelism is its worker processes (one batch each); the BLAS call
 (n x n with n <= 96, sigma-point blocks of at most a few thousand rows), too small for OpenBLAS's threads to
 pay, and with its default of one thread per core, K workers on K cores start K x K threads that contend (the
 issue-19 NPCC run under load took 213 s of CPU where the quiet run took 52). So every batch runs inside
-:func:`blas_threads` (the batch task is decorated with :func:`blas_limited`), which limits the BLAS libraries numpy and scipy loaded (``threadpoolctl``) for the batch
-and restores them after, in the master process (``workers = 1``), in a local worker and in a Dask worker alike.
+:func:`blas_threads`, which limits the BLAS libraries numpy and scipy loaded (``threadpoolctl``) and restores
+them after, in the master process (``workers = 1``), in a local worker and in a Dask worker alike: the batch
+task ``cosim.campaign.engines.run_batch_task`` and the campaign's option check ``cosim.run.assembly
+.check_options`` (it builds every node group once) are decorated with :func:`blas_limited`. Seen on
+power_grid_npcc under load (cProfile): the option check took 12.3 s with OpenBLAS's default threads, mostly the
+subspace filter's SVDs, the same seven builds inside the limited batch 0.8 s (part of that gap is first calls).
 
 - ``DCUKF_BLAS_THREADS=N`` sets the limit (``0``: leave the BLAS libraries alone);
 - a user who set ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` or ``MKL_NUM_THREADS`` is left alone too (their
