@@ -57,7 +57,8 @@ def decompose(F: np.ndarray, H: np.ndarray, dt: float | None = None, A_c: np.nda
         return Decomposition(np.eye(n), np.zeros((n, 0)), np.eye(n), 0, np.zeros(0))
     norms = np.linalg.norm(O, axis=1)
     O = O[norms > 0] / norms[norms > 0, None]
-    _, s, Vt = np.linalg.svd(O)
+    # U of O (n p x n p) is never used: with at least n rows the thin SVD has every right singular vector
+    _, s, Vt = np.linalg.svd(O, full_matrices=O.shape[0] < n)
     r = int(np.sum(s > tol * s[0]))
     if r == n:
         return Decomposition(np.eye(n), np.eye(n), np.zeros((n, 0)), n, s)
