@@ -16,7 +16,7 @@ numba is optional here: :func:`load` returns None (with the reason in :func:`una
 be imported or ``DCUKF_KERNEL=numpy`` asks for the reference, and the twin then runs its numpy code. The kernels are
 cached by numba (``cache=True``) in ``$NUMBA_CACHE_DIR``, by default the per-user cache folder that
 ``dcukf.blocks.kernels`` uses too (``platformdirs.user_cache_dir("dcukf")/numba``), so a read-only install
-works; the first compile (about 1 to 2 s, docs/benchmarks.md) prints one line on stderr.
+works; the first compile (about 3 s under load, docs/benchmarks.md) prints one line on stderr.
 This module imports nothing of dcukf (plants/ stays below every other layer).
 """
 
@@ -109,6 +109,7 @@ def load() -> SimpleNamespace | None:
     X = np.zeros((1, 2))
     one = np.ones(1)
     k.field(X, one, np.zeros((1, 1)), np.zeros((1, 1)), 1.0, one, one, one, np.empty((1, 1)), np.empty((1, 2)))
+    k.electrical_power(X, one, np.zeros((1, 1)), np.zeros((1, 1)), np.empty((1, 1)))
     spent = time.perf_counter() - t0
     if any(sum(d.stats.cache_misses.values()) for d in (electrical_power, field)):   # not from numba's cache
         print(f"dcukf: compiled the power-grid swing-equation kernel in {spent:.1f} s (numba caches it)",

@@ -5,6 +5,9 @@ data, the twin's equations (equilibrium, matrix form, Jacobian, the invisible co
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
 import zipfile
 
 import numpy as np
@@ -153,6 +156,15 @@ def test_compiled_kernel_equals_the_numpy_reference(name):
                                atol=1e-12 * np.abs(ref.electrical_power(X)).max())
     with pytest.raises(pg.PlantError, match="kernel = 'fast'.*valid: 'auto', 'numpy'"):
         pg.SwingEquations(spec.f.case, kernel="fast")
+
+
+def test_environment_selects_the_numpy_reference():
+    """DCUKF_KERNEL=numpy: the twin runs its numpy code."""
+    code = ("import sys; from dcukf.plants.power_grid import twin, compiled; f = twin.spec('power_grid_14').f; "
+            "f(f.case.x0); print(f.compiled() is None, compiled.unavailable_reason())")
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "DCUKF_KERNEL": "numpy"},
+                         capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "True DCUKF_KERNEL=numpy selects the numpy reference"
 
 
 @pytest.mark.parametrize("name", GRID_PLANTS)
