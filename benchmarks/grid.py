@@ -17,7 +17,8 @@ and the NPCC targets: ``.venv/bin/python benchmarks/grid.py --npcc [--duration 6
   ``--ticks`` ticks / (ticks x N x B), best of ``--repeats``, with the process CPU time beside it
   (``group_timing.best_group_tick``, as ``benchmarks/scale.py``); then the CPU time of each stage on a fresh
   group (predict: the twin through RK4, the process model; update: sensor evaluation and CUKF updates, what
-  vectorizing the sensors changes; exchange, estimate and diagnostics).
+  vectorizing the sensors changes; exchange, estimate and diagnostics). BLAS threads as in a campaign's batch
+  (``cosim/run/threads.py``: one, unless OMP/OPENBLAS/MKL_NUM_THREADS or DCUKF_BLAS_THREADS say otherwise).
 
 Target (issue 19): N = 1,000, information mean, B = 1: at most 10 us per node-step (850 before the sensors
 were vectorized over nodes).
@@ -48,6 +49,7 @@ from dcukf.blocks.estimators import build_group  # noqa: E402
 from dcukf.blocks.models import TwinModel  # noqa: E402
 from dcukf.blocks.ports import NodeConfig, SampleFrame, SensorLayout  # noqa: E402
 from dcukf.blocks.sensors import SensorModel  # noqa: E402
+from dcukf.cosim.run.threads import blas_threads  # noqa: E402
 from dcukf.plants.power_grid.twin import load_case, spec as grid_spec  # noqa: E402
 from group_timing import best_group_tick, step_group  # noqa: E402
 from scale import graph  # noqa: E402
@@ -152,6 +154,12 @@ def npcc(duration: float) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
+    """Parse the arguments and run, with the BLAS threads a campaign's batch has (one unless the user chose)."""
+    with blas_threads():
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--nodes", type=int, nargs="*", default=[1000], help="network sizes N (default 1000)")
     ap.add_argument("--power", type=float, default=0.0, help="fraction of the nodes also reporting P_e")
