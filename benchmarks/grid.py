@@ -29,7 +29,7 @@ nodes), ``--duration`` s simulated (default 60), one run (B = 1), ``--log none``
 alone (``--estimators info_diffusion``), then all seven estimators. For each campaign: wall and CPU time, the
 real-time factor (wall / simulated time) against the target (information mean alone: <= 1, i.e. 60 s for 60 s;
 all seven: <= 5, 5 minutes), and per estimator its filter seconds (the summary's ``wall_s``: predict, update,
-exchange, estimate of its group) and their real-time factor. A 2-tick campaign first takes the first-call
+exchange, estimate of its group) and their real-time factor. A 15-tick campaign first takes the first-call
 costs (lazy imports, the swing-equation kernel's load) out of the timings. A short ``--duration`` (2 s) checks the script; the
 figures to report are the 60 s ones on a quiet machine.
 """
@@ -137,8 +137,8 @@ def npcc(duration: float) -> dict:
 
     out: dict = {}
     with tempfile.TemporaryDirectory(prefix="grid_npcc_") as tmp, warnings.catch_warnings():   # first calls
-        warnings.simplefilter("ignore")   # (lazy imports, kernel load); its steady-state window is empty
-        run_campaign("power_grid_npcc", overrides={"runs": 1, "duration": "0.04", "log": "none"},
+        warnings.simplefilter("ignore")   # (lazy imports, kernel load, first allocations)
+        run_campaign("power_grid_npcc", overrides={"runs": 1, "duration": "0.3", "log": "none"},
                      out=Path(tmp) / "warm", workers=1, log_level="none")
     for label, only in (("information mean alone", "info_diffusion"), ("all seven estimators", None)):
         over = {"runs": 1, "duration": str(duration), "log": "none", **({"estimators": [only]} if only else {})}
