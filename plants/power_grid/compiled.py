@@ -37,13 +37,12 @@ if "NUMBA_CACHE_DIR" not in os.environ:   # as blocks/kernels: a read-only insta
     import platformdirs
     os.environ["NUMBA_CACHE_DIR"] = os.path.join(platformdirs.user_cache_dir("dcukf", appauthor=False), "numba")
 
+_import_error: str | None = None
 try:
     import numba
 except Exception as exc:  # no wheel for this platform / Python, or a broken install
-    numba = None
+    numba = None  # type: ignore[assignment]
     _import_error = f"numba cannot be imported ({type(exc).__name__}: {exc})"
-else:
-    _import_error = None
 
 _kernels: SimpleNamespace | None = None
 _error: str | None = None
