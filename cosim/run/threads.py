@@ -44,8 +44,10 @@ def batch_blas_threads() -> int | None:
     except ValueError:
         n = -1
     if n < 0:
-        raise CosimError(f"environment variable {ENV} = {given!r}: give a whole number of BLAS threads per batch "
-                          f"process (1 is the default, 0 leaves the BLAS libraries' own setting)")
+        raise CosimError(
+            f"environment variable {ENV} = {given!r}: give a whole number of BLAS threads per batch "
+            f"process (1 is the default, 0 leaves the BLAS libraries' own setting)"
+        )
     return n or None
 
 
@@ -57,14 +59,17 @@ def blas_threads(limit: int | None = None) -> Iterator[None]:
         yield
         return
     from threadpoolctl import threadpool_limits
+
     with threadpool_limits(limits=limit, user_api="blas"):
         yield
 
 
 def blas_limited(task: Callable) -> Callable:
     """``task`` run inside :func:`blas_threads` (the limit read from the environment at each call)."""
+
     @functools.wraps(task)
     def limited(*args, **kwargs):
         with blas_threads():
             return task(*args, **kwargs)
+
     return limited

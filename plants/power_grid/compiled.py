@@ -33,8 +33,9 @@ import numpy as np
 #: the environment variable that selects the reference numpy implementation everywhere (``numpy``)
 ENV = "DCUKF_KERNEL"
 
-if "NUMBA_CACHE_DIR" not in os.environ:   # as blocks/kernels: a read-only install still caches (per user)
+if "NUMBA_CACHE_DIR" not in os.environ:  # as blocks/kernels: a read-only install still caches (per user)
     import platformdirs
+
     os.environ["NUMBA_CACHE_DIR"] = os.path.join(platformdirs.user_cache_dir("dcukf", appauthor=False), "numba")
 
 _import_error: str | None = None
@@ -110,9 +111,10 @@ def load() -> SimpleNamespace | None:
     k.field(X, one, np.zeros((1, 1)), np.zeros((1, 1)), 1.0, one, one, one, np.empty((1, 1)), np.empty((1, 2)))
     k.electrical_power(X, one, np.zeros((1, 1)), np.zeros((1, 1)), np.empty((1, 1)))
     spent = time.perf_counter() - t0
-    if any(sum(d.stats.cache_misses.values()) for d in (electrical_power, field)):   # not from numba's cache
-        print(f"dcukf: compiled the power-grid swing-equation kernel in {spent:.1f} s (numba caches it)",
-              file=sys.stderr)
+    if any(sum(d.stats.cache_misses.values()) for d in (electrical_power, field)):  # not from numba's cache
+        print(
+            f"dcukf: compiled the power-grid swing-equation kernel in {spent:.1f} s (numba caches it)", file=sys.stderr
+        )
     _kernels = k
     return k
 

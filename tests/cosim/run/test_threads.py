@@ -46,7 +46,7 @@ def test_blas_threads_limits_and_restores(no_user_choice):
     assert _blas_threads() == before
 
 
-@pytest.mark.filterwarnings("ignore::dcukf.cosim.errors.ScenarioWarning")   # a short run
+@pytest.mark.filterwarnings("ignore::dcukf.cosim.errors.ScenarioWarning")  # a short run
 def test_every_batch_runs_with_one_blas_thread(no_user_choice):
     """The batch task itself is limited (the in-process engine, local workers and Dask workers all call it):
     an observer made inside the batch sees one BLAS thread."""
