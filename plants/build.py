@@ -228,7 +228,8 @@ def _config_header(spec: PlantSpec, token: str) -> str:
     lines += [
         "",
         "/* default values */",
-        "#define X_START_VALUES {" + ", ".join(_fmt(s.default) for s in spec.states) + "}",
+        # a plant without states still initializes its array of 1 (NX_ALLOC in glue.h)
+        "#define X_START_VALUES {" + (", ".join(_fmt(s.default) for s in spec.states) or "0.0") + "}",
         "#define P_DEFAULT_VALUES {" + ", ".join(_fmt(p.default) for p in spec.params) + "}",
         f"#define MAX_STEP_DEFAULT {_fmt(DEFAULT_MAX_STEP)}",
         "", "#endif", "",
@@ -300,10 +301,13 @@ def _model_description(spec: PlantSpec, fmi_version: int, token: str, c_files: l
 
     ms = ET.SubElement(root, "ModelStructure")
     state_deps = " ".join(str(s.vr + 1 if fmi_version == 2 else s.vr) for s in states)
+    if spec.feedthrough:   # the sensor outputs depend on the states and directly on the inputs u
+        inputs_u = [v for v in variables if v.causality == "input" and v.name in {u.name for u in spec.inputs}]
+        state_deps = " ".join([*state_deps.split(), *(str(v.vr + 1 if fmi_version == 2 else v.vr) for v in inputs_u)])
     if fmi_version == 2:
         # indices are 1-based positions in ModelVariables: index = vr + 1
         outs = ET.SubElement(ms, "Outputs")
-        for v in outputs:  # states and sensors depend on the states only (no direct feedthrough of inputs)
+        for v in outputs:  # states depend on themselves, sensors on the states (and the inputs if feedthrough)
             ET.SubElement(outs, "Unknown", index=str(v.vr + 1),
                           dependencies=str(v.vr + 1) if v in states else state_deps)
         ders = ET.SubElement(ms, "Derivatives")
@@ -387,6 +391,8 @@ def _spec_fingerprint(spec: PlantSpec) -> str:
         "variables": [vars(v) for v in fmu_variables(spec)],
         "experiment": DEFAULT_EXPERIMENT.get(spec.name, _FALLBACK_EXPERIMENT),
     }
+    if spec.feedthrough:   # only then: the FMUs of the plants without feed-through keep their hashes
+        data["feedthrough"] = True
     return json.dumps(data, sort_keys=True)
 
 

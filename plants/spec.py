@@ -60,6 +60,8 @@ class PlantSpec:
     x (..., n), u (..., n_u) or None (zero), w (..., n) or None (zero) process noise added to dx/dt.
     ``generated_sources``: C files made from data (file name -> text, e.g. a case table), compiled with those
     of ``source_dir`` into the FMU (and part of its source hash); None when the plant has none.
+    ``feedthrough``: the sensor outputs depend directly on the inputs u (a component of a system whose outputs
+    are algebraic in its inputs, e.g. a shaft's torques); the model description then declares it.
     """
 
     name: str
@@ -71,6 +73,7 @@ class PlantSpec:
     source_dir: Path
     description: str = ""
     generated_sources: Callable[[], Mapping[str, str]] | None = None
+    feedthrough: bool = False
 
     @property
     def n(self) -> int:

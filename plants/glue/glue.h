@@ -21,6 +21,9 @@
 #include "plant_config.h"
 
 #define NU_ALLOC ((NU) > 0 ? (NU) : 1)
+/* a component without states (NX 0, e.g. a massless shaft) or without outputs (NY 0) still gets arrays of 1 */
+#define NX_ALLOC ((NX) > 0 ? (NX) : 1)
+#define NY_ALLOC ((NY) > 0 ? (NY) : 1)
 
 /* internal functions are never exported, even when a foreign build system uses default visibility */
 #if defined(__GNUC__) && __GNUC__ >= 4 && !defined(_WIN32)
@@ -61,11 +64,11 @@ typedef enum {
  * (where the importer is in the FMI call sequence) is not part of it: restoring a state keeps the mode. */
 typedef struct {
     double time;
-    double x[NX];
+    double x[NX_ALLOC];
     double p[NP];
     double max_step;
     double u[NU_ALLOC];
-    double w[NX];
+    double w[NX_ALLOC];
 } GlueValues;
 
 struct GlueInstance;

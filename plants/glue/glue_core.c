@@ -20,7 +20,7 @@ typedef struct {
     GlueValues v;
 } GlueSavedState;
 
-static const double X_START[NX] = X_START_VALUES;
+static const double X_START[NX_ALLOC] = X_START_VALUES;
 static const double P_DEFAULT[NP] = P_DEFAULT_VALUES;
 
 static const char *mode_name(GlueMode mode) {
@@ -126,8 +126,8 @@ static void evaluate_f(const GlueValues *v, const double x[], double dx[]) {
 
 GlueStatus glue_get_real(GlueInstance *inst, const unsigned int vr[], size_t n, double values[]) {
     size_t k;
-    double y[NY];
-    double dx[NX];
+    double y[NY_ALLOC];
+    double dx[NX_ALLOC];
     int have_y = 0, have_dx = 0;
     if (n > 0 && (!vr || !values)) {
         glue_log(inst, GLUE_ERROR, "get: NULL value-reference or value array.");
@@ -264,7 +264,7 @@ GlueStatus glue_do_step(GlueInstance *inst, double t, double h) {
     long m, k;
     int i;
     double *x = inst->v.x;
-    double k1[NX], k2[NX], k3[NX], k4[NX], tmp[NX];
+    double k1[NX_ALLOC], k2[NX_ALLOC], k3[NX_ALLOC], k4[NX_ALLOC], tmp[NX_ALLOC];
 
     if (fabs(t - inst->v.time) > tolerance) {
         glue_log(inst, GLUE_ERROR,
