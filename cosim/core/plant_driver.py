@@ -34,7 +34,7 @@ class PlantFailure:
         return f"FMU '{fmu}', run {self.run}: {self.call} failed at tick {self.tick}: {self.detail}"
 
 
-def _short(call: str) -> str:
+def short_call(call: str) -> str:
     """fmi2DoStep -> doStep, fmi3GetFloat64 -> getFloat64 (the FMU's name tells the FMI version)."""
     name = call[4:] if call.startswith(("fmi2", "fmi3")) else call
     return name[:1].lower() + name[1:]
@@ -140,7 +140,7 @@ class FmuPlant:
                 inst.do_step(t0, h)
                 inst.get_reals(read, out=vals[b])
             except FmiCallError as exc:
-                self._fail(b, tick, _short(exc.call), exc.reason)
+                self._fail(b, tick, short_call(exc.call), exc.reason)
         self._publish(tick)
 
     def close(self) -> None:
