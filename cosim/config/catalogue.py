@@ -135,3 +135,22 @@ def fmu_catalogue(path: Path, key: str) -> Catalogue:
         parameters=fmu.names("parameter"), states=fmu.states, noise=inputs, known_inputs=inputs,
         model_exchange=fmu.model_exchange is not None, fmi_version=fmu.major, builtin=False,
         event_indicators=fmu.n_event_indicators)
+
+
+def system_catalogue(system, key: str) -> Catalogue:
+    """An SSP system's catalogue (``plants.ssp.System``): every component variable as ``component.variable``;
+    the inputs no connection drives are its known and noise inputs; the states are the components' continuous
+    states (``System.states``). No Model Exchange process model of a system yet (``model_exchange`` False)."""
+    var: dict[str, Var] = {}
+    for c in system.components:
+        for n, v in c.catalogue.variables.items():
+            var[f"{c.name}.{n}"] = Var(v.causality, v.variability, v.type, v.start, v.state)
+    driven = {f"{c.end[0]}.{c.end[1]}" for c in system.connections}
+    inputs = tuple(n for n, v in var.items() if v.causality == "input")
+    free = tuple(n for n in inputs if n not in driven)
+    return Catalogue(
+        label=f"SSP system {system.path.name}", variables=var,
+        outputs=tuple(n for n, v in var.items() if v.causality == "output"), inputs=inputs,
+        parameters=tuple(n for n, v in var.items() if v.causality == "parameter"), states=system.states,
+        noise=free, known_inputs=free, model_exchange=False,
+        fmi_version=min(c.catalogue.major for c in system.components), builtin=False)

@@ -36,7 +36,9 @@ from dcukf.cosim.errors import ScenarioError, warn_scenario
 
 _TOP = ("name", "description", "duration", "runs", "seed", "log", "base_period", "plugins", "plant", "model",
         "initial", "estimate", "sensors", "sensor_groups", "network", "estimators", "metrics", "engine")
-_PLANT = ("builtin", "fmu", "fmi_version", "parameters", "inputs", "noise", "state", "initial_state")
+_PLANT = ("builtin", "fmu", "ssp", "fmi_version", "parameters", "inputs", "noise", "state", "initial_state",
+          "coupling", "order", "steps")
+_SYSTEM_ONLY = ("coupling", "order", "steps")
 #: the keys of [model] every process-model kind shares (blocks.models.registry.SHARED_KEYS; the kinds declare the rest)
 _MODEL_SHARED = ("kind", "substeps", "comminution", "Q", "parameters")
 _SENSOR = ("name", "node", "outputs", "std", "period", "offset")
@@ -47,14 +49,61 @@ _ESTIMATOR = ("name", "kind", "options")
 _METRICS = ("invisible", "steady_after", "diverge_threshold")
 
 
+def _system(t: Table, base_dir: Path):
+    """The SSP system of ``[plant] ssp``: a built-in system's name (its archive built on first use) or a path
+    (``.ssp`` / ``.ssd``, relative to the scenario file); with its catalogue and its checked coupling keys."""
+    from dcukf.cosim.config.catalogue import system_catalogue
+    from dcukf.cosim.core.coupling import COUPLINGS, plan_coupling
+    from dcukf.cosim.errors import CosimError
+    from dcukf.plants.drive.system import BUILTIN_SYSTEMS, build_system
+    from dcukf.plants.errors import PlantError
+    from dcukf.plants.ssp import read_system
+    given = as_str(t.get("ssp"), t.path("ssp"))
+    try:
+        if given in BUILTIN_SYSTEMS:
+            path = build_system(given)
+        elif given.lower().endswith((".ssp", ".ssd")):
+            path = (base_dir / given).resolve()
+        else:
+            raise ScenarioError(f"'{given}' is neither a built-in SSP system ({', '.join(BUILTIN_SYSTEMS)}) nor "
+                                f"an .ssp / .ssd file", key=t.path("ssp"))
+        system = read_system(path)
+    except PlantError as exc:
+        raise ScenarioError(str(exc), key=t.path("ssp")) from None
+    coupling = as_choice(t.get("coupling", "gauss_seidel"), t.path("coupling"), list(COUPLINGS))
+    order = tuple(str_list(t.get("order"), t.path("order"))) if t.has("order") else None
+    steps_t = t.get("steps", {})
+    if not isinstance(steps_t, dict):
+        raise ScenarioError(f"expected a table of component = multiple of the base period, got "
+                            f"{type_name(steps_t)}", key=t.path("steps"))
+    steps = {nm: as_int(v, f"{t.path('steps')}.{nm}", lo=1) for nm, v in steps_t.items()}
+    try:   # algebraic loops, orders and steps are refused here, when the scenario loads
+        plan_coupling(system, coupling, order, steps)
+    except CosimError as exc:
+        raise ScenarioError(str(exc), key=t.path("order" if "order" in str(exc) else "ssp")) from None
+    return path, system, system_catalogue(system, t.path("ssp")), coupling, order, steps
+
+
 def _plant(t: Table, base_dir: Path) -> tuple[Plant, Catalogue]:
-    has_b, has_f = t.has("builtin"), t.has("fmu")
+    has_b, has_f, has_s = t.has("builtin"), t.has("fmu"), t.has("ssp")
     from dcukf.plants.registry import builtin_plants
-    if has_b == has_f:
+    if has_b + has_f + has_s != 1:
         raise ScenarioError(f"name the plant with exactly one of builtin = "
-                            f"{' | '.join(repr(nm) for nm in sorted(builtin_plants()))} or fmu = 'path/to/model.fmu'",
-                            key="plant")
-    if has_b:
+                            f"{' | '.join(repr(nm) for nm in sorted(builtin_plants()))}, fmu = 'path/to/model.fmu' "
+                            f"or ssp = 'path/to/system.ssp'", key="plant")
+    if not has_s:
+        for k in _SYSTEM_ONLY:
+            if t.has(k):
+                raise ScenarioError(f"'{k}' is only for SSP systems (plant.ssp): it says how their components "
+                                    f"are coupled", key=t.path(k))
+    ssp_path, system, coupling, order, steps = None, None, "gauss_seidel", None, {}
+    if has_s:
+        if t.has("fmi_version"):
+            raise ScenarioError("fmi_version is only for built-in plants; an SSP system's FMUs carry their own",
+                                key=t.path("fmi_version"))
+        ssp_path, system, cat, coupling, order, steps = _system(t, base_dir)
+        name, fmu_path, version = None, None, cat.fmi_version
+    elif has_b:
         name = as_choice(t.get("builtin"), t.path("builtin"), sorted(builtin_plants()))
         version = as_int(t.get("fmi_version", 2), t.path("fmi_version"))
         if version not in (2, 3):
@@ -98,10 +147,10 @@ def _plant(t: Table, base_dir: Path) -> tuple[Plant, Catalogue]:
                                     key=t.path("state"))
         state = cat.states
     else:
-        if not t.has("state"):
+        if not t.has("state") and system is None:
             raise ScenarioError("missing required key 'state': the FMU variables that form the true state x",
                                 key="plant")
-        given = str_list(t.get("state"), t.path("state"))
+        given = str_list(t.get("state"), t.path("state")) if t.has("state") else list(system.states)
         state = tuple(cat.check(nm, "state", f"{t.path('state')}[{i}]") for i, nm in enumerate(given))
     if t.has("initial_state"):
         if has_b:
@@ -129,8 +178,9 @@ def _plant(t: Table, base_dir: Path) -> tuple[Plant, Catalogue]:
     plant = Plant(builtin=name, fmu=fmu_path, fmi_version=version, parameters=MappingProxyType(params),
                   inputs=MappingProxyType(inputs), noise=MappingProxyType(noise), state=tuple(state),
                   initial_state=tuple(init), outputs=cat.outputs, model_exchange=cat.model_exchange,
-                  continuous_states=tuple(cat.states), event_indicators=cat.event_indicators)
-    return plant, cat
+                  continuous_states=tuple(cat.states), event_indicators=cat.event_indicators, ssp=ssp_path,
+                  coupling=coupling, order=order, steps=MappingProxyType(steps))
+    return plant, cat, (system.stop_time if system is not None else None)
 
 
 def _model_spec(top: Table, plant: Plant, cat: Catalogue, base_dir: Path) -> ModelSpec:
@@ -417,9 +467,11 @@ def _build(data: dict, text: str, path: Path | None, base_dir: Path, notes: list
     runs = as_int(top.get("runs", 1), "runs", lo=1, hi=MAX_RUNS)
     seed = as_int(top.get("seed", 0), "seed", lo=0)
     log = as_log_level(top.get("log", "full"), "log")
-    duration = positive_fraction(top.get("duration"), "duration")
     plugins = tuple(str_list(top.get("plugins", []), "plugins", nonempty=False))  # imported by cosim.run.resolve
-    plant, cat = _plant(top.sub("plant", _PLANT, required=True), base_dir)
+    plant, cat, stop_time = _plant(top.sub("plant", _PLANT, required=True), base_dir)
+    # an SSP system's default experiment gives the duration where the scenario is silent
+    duration = positive_fraction(top.get("duration") if stop_time is None or top.has("duration") else stop_time,
+                                 "duration")
     n = plant.n
     net_t = top.sub("network", _NETWORK, required=True)
     sensor_t = top.tables("sensors", _SENSOR)

@@ -57,7 +57,8 @@ def frozen(a: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Plant:
-    """The truth. Exactly one of ``builtin`` (plant name) and ``fmu`` (absolute path) is set.
+    """The truth. Exactly one of ``builtin`` (plant name), ``fmu`` (absolute path) and ``ssp`` (absolute path of
+    an SSP system: an ``.ssp`` archive or an ``.ssd`` beside its FMUs) is set.
 
     ``parameters``: values set on the FMU (only those the scenario gives). ``inputs``: known constant inputs
     u. ``noise``: process-noise input -> std (ordered; empty: no process noise). ``state``: the variables
@@ -65,6 +66,9 @@ class Plant:
     state variables themselves unless the scenario names others, e.g. parameters of an FMU whose states have
     no start value). ``outputs``: every output variable a sensor may read. ``continuous_states``: the FMU's
     continuous states (a built-in plant's states); ``event_indicators``: its count of state-event indicators.
+    An SSP system names every variable ``component.variable``; ``coupling`` (``gauss_seidel`` | ``jacobi``),
+    ``order`` (the declared Gauss-Seidel order, or None: derived) and ``steps`` ({component: communication step
+    as a multiple of the base period}, 1 where not given) say how it is co-simulated (``cosim.core.coupling``).
     """
 
     builtin: str | None
@@ -79,6 +83,10 @@ class Plant:
     model_exchange: bool
     continuous_states: tuple[str, ...] = ()
     event_indicators: int = 0
+    ssp: Path | None = None
+    coupling: str = "gauss_seidel"
+    order: tuple[str, ...] | None = None
+    steps: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))
 
     @property
     def n(self) -> int:
@@ -86,6 +94,8 @@ class Plant:
 
     @property
     def label(self) -> str:
+        if self.ssp is not None:
+            return f"SSP system '{self.ssp.name}'"
         return f"built-in plant '{self.builtin}'" if self.builtin else f"FMU '{self.fmu}'"
 
     @property

@@ -42,12 +42,27 @@ def sha256_file(path: Path) -> str:
 
 
 def truth_fmu(scenario: Scenario) -> Path:
-    """The Co-Simulation FMU of the truth: a built-in plant (built on first use) or the scenario's file."""
+    """The Co-Simulation FMU of the truth: a built-in plant (built on first use) or the scenario's file; for an
+    SSP system its ``.ssp`` / ``.ssd`` file (the run's provenance names it and its hash)."""
     plant = scenario.plant
+    if plant.ssp is not None:
+        return Path(plant.ssp)
     if plant.builtin is not None:
         from dcukf.plants.build import build_fmu
         return build_fmu(plant.builtin, fmi_version=plant.fmi_version)
     return Path(plant.fmu)
+
+
+def system_plant(scenario: Scenario, batch: int, outputs: tuple[str, ...]):
+    """The truth of an SSP-system plant: B runs of its components coupled as ``[plant]`` says
+    (``cosim.core.coupling``)."""
+    from dcukf.cosim.core.coupling import SystemPlant, plan_coupling
+    from dcukf.plants.ssp import read_system
+    pl = scenario.plant
+    system = read_system(pl.ssp)
+    plan = plan_coupling(system, pl.coupling, pl.order, dict(pl.steps))
+    return SystemPlant(system, plan, batch, scenario.delta, states=pl.state, initial=pl.initial_state,
+                       noise=pl.noise_names, inputs=dict(pl.inputs), outputs=outputs, parameters=dict(pl.parameters))
 
 
 def process_model(scenario: Scenario, fmu_path: Path) -> ProcessModel:
@@ -227,6 +242,9 @@ class RunSetup:
         from dcukf.cosim.core.plant_driver import FmuPlant
         if batch not in self._plants:
             pl = self.scenario.plant
+            if pl.ssp is not None:
+                self._plants[batch] = system_plant(self.scenario, batch, self.output_names)
+                return self._plants[batch]
             self._plants[batch] = FmuPlant(self.fmu_path, batch, self.scenario.delta, states=pl.state,
                                            initial=pl.initial_state, noise=pl.noise_names, inputs=dict(pl.inputs),
                                            outputs=self.output_names, parameters=dict(pl.parameters))
