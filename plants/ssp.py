@@ -235,26 +235,30 @@ def unit_conversion(units, start: str, end: str, where, el) -> tuple[float, floa
 
 # ---------------------------------------------------------------------------------------------- parameters
 
-def _parameter_set(el: ET.Element, where, prefix: str) -> dict[str, float]:
+def _parameter_set(el: ET.Element, where, prefix: str) -> dict[str, tuple[float, str, str]]:
+    """{prefixed name: (value, unit or '', the element for errors)} of an ssv:ParameterSet."""
     out = {}
     for p in el.findall("ssv:Parameters/ssv:Parameter", NS):
         real = p.find("ssv:Real", NS)
         if real is None:
             kind = next((t for t in _TYPES if p.find(f"ssv:{t}", NS) is not None), "unknown")
             raise where(p, f"unsupported SSP feature: {kind} parameter (dcukf sets Real parameters only)")
-        out[prefix + p.get("name")] = float(real.get("value"))
+        out[prefix + p.get("name")] = (float(real.get("value")), real.get("unit") or "", _describe(p))
     return out
 
 
-def _bindings(el: ET.Element, where, folder: Path) -> dict[str, float]:
-    """The parameter values of ``el``'s ssd:ParameterBindings (in order: later bindings win)."""
-    values: dict[str, float] = {}
+def _bindings(el: ET.Element, where, folder: Path) -> dict[str, tuple[float, str, str]]:
+    """The parameter values of ``el``'s ssd:ParameterBindings (in order: later bindings win), as
+    :func:`_parameter_set` gives them."""
+    values: dict[str, tuple[float, str, str]] = {}
     for b in el.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS):
         if b.find("ssd:ParameterMapping", NS) is not None:
             raise where(b, "unsupported SSP feature: ssd:ParameterMapping (give the parameters by their names)")
         btype = b.get("type", "application/x-ssp-parameter-set")
         if btype != "application/x-ssp-parameter-set":
             raise where(b, f"unsupported SSP feature: parameter binding of type '{btype}'")
+        if b.get("sourceBase", "SSD") != "SSD":
+            raise where(b, "unsupported SSP feature: sourceBase 'component' (give sources relative to the SSD)")
         prefix = b.get("prefix", "")
         inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
         if inline is not None:
@@ -316,7 +320,8 @@ _KINDS = {"input": ("input",), "output": ("output",), "parameter": ("parameter",
           "calculatedParameter": ("calculatedParameter",), "inout": ()}
 
 
-def _component(el: ET.Element, where, folder: Path, container: str, system_params: dict[str, float]) -> Component:
+def _component(el: ET.Element, where, folder: Path, container: str,
+               system_params: dict[str, tuple[float, str, str]]) -> Component:
     name = el.get("name")
     ctype = el.get("type", FMU_TYPE)
     if ctype != FMU_TYPE:
@@ -357,11 +362,17 @@ def _component(el: ET.Element, where, folder: Path, container: str, system_param
         connectors.append(Connector(c.get("name"), kind, unit or var.unit))
     params = {**_bindings(el, where, folder)}
     params.update({k.partition(".")[2]: v for k, v in system_params.items() if k.partition(".")[0] == name})
-    for p in params:
+    for p, (_, unit, elem) in params.items():
         v = cat.variables.get(p)
         if v is None or v.causality not in ("parameter", "input") and not v.state:
             raise where(el, f"parameter binding of '{p}': the FMU '{source}' has no such parameter")
-    return Component(name, source, fmu, tuple(connectors), params, output_dependencies(fmu, cat), cat)
+        if not v.real:
+            raise where(elem, f"type mismatch: the FMU variable '{p}' of '{name}' is {v.type}, the value Real")
+        if unit and v.unit and unit != v.unit:
+            raise where(elem, f"unit mismatch: the value of '{name}.{p}' is in '{unit}', the FMU variable in "
+                              f"'{v.unit}'")
+    values = {p: value for p, (value, _, _) in params.items()}
+    return Component(name, source, fmu, tuple(connectors), values, output_dependencies(fmu, cat), cat)
 
 
 def _refuse_unsupported(system: ET.Element, where) -> None:

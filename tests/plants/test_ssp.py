@@ -121,6 +121,8 @@ def test_unit_conversion_between_defined_units():
      ("no such parameter", "Jx", 'name="inertia2"')),
     ('<ssd:System name="drive"', '<ssd:System name="drive" speed="1"', ("not a valid SSP 1.0", "speed")),
     ('<ssd:Elements>', '<ssd:Elementz>', ("not well-formed XML",)),
+    ('<ssv:Parameter name="J"><ssv:Real value="2.0"/>', '<ssv:Parameter name="J"><ssv:Real value="2.0" unit="g"/>',
+     ("unit mismatch", "'g'", "kg.m2", 'ssv:Parameter name="J"')),
 ])
 def test_bad_input_is_one_line_naming_file_and_element(folder, old, new, needles):
     assert old in TEXT
