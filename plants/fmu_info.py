@@ -1,4 +1,5 @@
-"""Human-readable summary of any FMU (ours or third-party): FMI version, interfaces, variables, parameters."""
+"""Human-readable summary of any FMU (ours or third-party): FMI version, interfaces, variables, parameters; and of
+an SSP system (``.ssp`` / ``.ssd``): its components, connections and parameter values."""
 
 from __future__ import annotations
 
@@ -24,6 +25,8 @@ def describe(path: str | os.PathLike) -> str:
     variability, start, unit, description) and the parameters. Raises PlantError for a missing file or one
     that is not an FMU (from ``plants.fmi.read_catalogue``).
     """
+    if str(path).lower().endswith((".ssp", ".ssd")):
+        return describe_system(path)
     cat = read_catalogue(path)
     lines = [f"FMU: {cat.path}", f"FMI version: {cat.fmi_version}", f"Model name: {cat.model_name}"]
     if cat.description:
@@ -59,4 +62,26 @@ def describe(path: str | os.PathLike) -> str:
               for v in variables if v.causality in _PARAMETER_CAUSALITIES]
     lines += ["", f"Parameters ({len(params)}):"]
     lines += _table(("name", "start", "unit", "variability", "description"), params) if params else ["  (none)"]
+    return "\n".join(lines) + "\n"
+
+
+def describe_system(path: str | os.PathLike) -> str:
+    """A multi-line description of the SSP system at ``path`` (``plants.ssp.read_system``): its components
+    (FMU, FMI version, states, direct feed-through), connections (with the factor and offset that apply and
+    the unit) and the parameter values bound to each component. Raises PlantError as the reader does."""
+    from dcukf.plants.ssp import read_system
+    system = read_system(path)
+    lines = [f"SSP system: {system.path}", f"Name: {system.name}",
+             f"Default experiment: stop {system.stop_time}" if system.stop_time is not None else
+             "Default experiment: none", "", f"Components ({len(system.components)}):"]
+    rows = [(c.name, c.source, c.catalogue.fmi_version, ", ".join(c.states) or "-",
+             ", ".join(o for o, ins in c.feedthrough.items() if ins) or "-") for c in system.components]
+    lines += _table(("name", "source", "FMI", "states", "feed-through outputs"), rows)
+    rows = [(c.label, f"{c.factor:g}", f"{c.offset:g}", c.unit) for c in system.connections]
+    lines += ["", f"Connections ({len(rows)}):"]
+    lines += _table(("start -> end", "factor", "offset", "unit"), rows) if rows else ["  (none)"]
+    rows = [(f"{c.name}.{p}", f"{v:g}", c.catalogue.variables[p].unit) for c in system.components
+            for p, v in c.parameters.items()]
+    lines += ["", f"Parameters ({len(rows)}):"]
+    lines += _table(("name", "value", "unit"), rows) if rows else ["  (none)"]
     return "\n".join(lines) + "\n"

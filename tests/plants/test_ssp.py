@@ -144,3 +144,13 @@ def test_not_an_ssp(tmp_path):
     one_line_error(p, "not an SSP archive")
     shutil.copy(SSD_FILE, tmp_path / "y.ssd")   # FMUs not beside it
     one_line_error(tmp_path / "y.ssd", "missing FMU", "the folder")
+
+
+def test_fmu_info_describes_a_system(archive, capsys):
+    from dcukf.commands.cli import main
+    assert main(["fmu", "info", str(archive)]) == 0
+    out = capsys.readouterr().out
+    assert "Components (5):" in out and "Connections (12):" in out and "Parameters (7):" in out
+    assert "shaft1.tau_b -> inertia2.tau_l" in out and "inertia2.J" in out
+    shaft = next(line for line in out.splitlines() if line.strip().startswith("shaft1 "))
+    assert "tau_a, tau_b, twist" in shaft   # its feed-through outputs
