@@ -477,3 +477,27 @@ def read_system(path: str | Path) -> System:
             if _local(t.tag) not in _GRAPHICAL:
                 raise where(t, f"unsupported SSP feature: ssd:{_local(t.tag)} in the default experiment")
     return System(path, root.get("name") or path.stem, tuple(components), tuple(connections), stop)
+
+
+def connection_order(system: System) -> tuple[Connection, ...]:
+    """The connections sorted so that one feeding an input a direct-feed-through output depends on comes
+    before the connections that read that output (stable: SSD order among independent ones). Meaningful for
+    a system without algebraic loops (cycles of direct feed-through), which its users refuse first."""
+    feeds = {c.end: c for c in system.connections}
+    comps = {c.name: c for c in system.components}
+    done: list[Connection] = []
+    seen: set[int] = set()
+
+    def place(c: Connection) -> None:
+        if id(c) in seen:
+            return
+        seen.add(id(c))
+        for i in comps[c.start[0]].feedthrough.get(c.start[1], ()):
+            up = feeds.get((c.start[0], i))
+            if up is not None:
+                place(up)
+        done.append(c)
+
+    for c in system.connections:
+        place(c)
+    return tuple(done)

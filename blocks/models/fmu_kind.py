@@ -1,4 +1,5 @@
-"""Process-model kind ``fmu``: the plant FMU's Model Exchange interface integrated by RK4 (needs fmpy)."""
+"""Process-model kind ``fmu``: the plant FMU's Model Exchange interface integrated by RK4 (needs fmpy); for an
+SSP-system plant, the composed system of its components' Model Exchange FMUs (``blocks.models.system``)."""
 
 from __future__ import annotations
 
@@ -38,6 +39,11 @@ class FMUKind(ProcessModelKind):
         from dcukf.blocks.models.fmu import FMUModel
         if inputs.fmu is None:
             raise BlockError("process model 'fmu' needs the FMU file")
+        if str(inputs.fmu).lower().endswith((".ssp", ".ssd")):   # an SSP system: the composed model
+            from dcukf.blocks.models.system import SystemModel
+            return SystemModel(inputs.fmu, inputs.dt, inputs.Q, m=inputs.substeps, states=inputs.state_names,
+                               inputs=inputs.input_names, params=dict(inputs.parameters),
+                               comminution=inputs.comminution)
         if inputs.plant is not None:   # a built-in plant: only the parameters its model declares
             params = {k: v for k, v in inputs.parameters.items() if k in inputs.plant.default_params()}
         else:                          # an FMU file: its parameter values, the plant's, then the model's own

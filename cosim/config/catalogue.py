@@ -140,11 +140,13 @@ def fmu_catalogue(path: Path, key: str) -> Catalogue:
 def system_catalogue(system, key: str) -> Catalogue:
     """An SSP system's catalogue (``plants.ssp.System``): every component variable as ``component.variable``;
     the inputs no connection drives are its known and noise inputs; the states are the components' continuous
-    states (``System.states``). No Model Exchange process model of a system yet (``model_exchange`` False)."""
+    states (``System.states``); ``model_exchange`` when every component has a Model Exchange interface (the
+    ``fmu`` process model is then the composed system, ``blocks.models.system``)."""
     var: dict[str, Var] = {}
     for c in system.components:
-        for n, v in c.catalogue.variables.items():
-            var[f"{c.name}.{n}"] = Var(v.causality, v.variability, v.type, v.start, v.state)
+        for n, v in c.catalogue.variables.items():   # a bound parameter starts at its bound value
+            start = repr(c.parameters[n]) if n in c.parameters else v.start
+            var[f"{c.name}.{n}"] = Var(v.causality, v.variability, v.type, start, v.state)
     driven = {f"{c.end[0]}.{c.end[1]}" for c in system.connections}
     inputs = tuple(n for n, v in var.items() if v.causality == "input")
     free = tuple(n for n in inputs if n not in driven)
@@ -152,5 +154,6 @@ def system_catalogue(system, key: str) -> Catalogue:
         label=f"SSP system {system.path.name}", variables=var,
         outputs=tuple(n for n, v in var.items() if v.causality == "output"), inputs=inputs,
         parameters=tuple(n for n, v in var.items() if v.causality == "parameter"), states=system.states,
-        noise=free, known_inputs=free, model_exchange=False,
+        noise=free, known_inputs=free,
+        model_exchange=all(c.catalogue.model_exchange is not None for c in system.components),
         fmi_version=min(c.catalogue.major for c in system.components), builtin=False)

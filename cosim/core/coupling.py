@@ -40,7 +40,7 @@ from dcukf.cosim.core.plant_driver import PlantFailure, short_call
 from dcukf.cosim.errors import CosimError
 from dcukf.plants.errors import FmiCallError
 from dcukf.plants.fmi import FmuFile, FmuInstance, open_fmu
-from dcukf.plants.ssp import Connection, System
+from dcukf.plants.ssp import Connection, System, connection_order
 
 COUPLINGS = ("gauss_seidel", "jacobi")
 
@@ -98,29 +98,6 @@ def algebraic_loop(system: System) -> list[str] | None:
     return None
 
 
-def _connection_order(system: System) -> tuple[Connection, ...]:
-    """Connections sorted so that one feeding an input a direct-feed-through output depends on comes before
-    the connections that read that output (stable: SSD order among independent ones)."""
-    feeds = {c.end: c for c in system.connections}
-    comps = {c.name: c for c in system.components}
-    done: list[Connection] = []
-    seen: set[int] = set()
-
-    def place(c: Connection) -> None:
-        if id(c) in seen:
-            return
-        seen.add(id(c))
-        for i in comps[c.start[0]].feedthrough.get(c.start[1], ()):
-            up = feeds.get((c.start[0], i))
-            if up is not None:
-                place(up)
-        done.append(c)
-
-    for c in system.connections:
-        place(c)
-    return tuple(done)
-
-
 def _derived_order(system: System) -> tuple[str, ...]:
     """Topological order of the component graph whose edges lead into direct-feed-through inputs (a component
     after those whose values its algebraic outputs need), ties in SSD order; other edges do not constrain."""
@@ -164,7 +141,7 @@ def plan_coupling(system: System, algorithm: str = "gauss_seidel", order: Sequen
             raise CosimError(f"{label}: the communication step of '{nm}' is {m!r}; give a positive integer "
                              f"multiple of the base period")
     return CouplingPlan(algorithm, order if order is not None else _derived_order(system),
-                        {nm: steps.get(nm, 1) for nm in names}, _connection_order(system))
+                        {nm: steps.get(nm, 1) for nm in names}, connection_order(system))
 
 
 def _split(names: Sequence[str], system: System, what: str) -> list[tuple[str, str]]:

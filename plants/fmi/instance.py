@@ -417,7 +417,7 @@ class FmuInstance:
             raise PlantError(f"FMU '{self.file.name}': states have shape {X.shape}; this FMU has n = {n} "
                              f"continuous states (..., {n})")
         lead = X.shape[:-1]
-        Xf = X.reshape(-1, n)
+        Xf = X.reshape(int(np.prod(lead, dtype=np.int64)), n)   # not -1: a component without states has n = 0
         points = Xf.shape[0]
         p = n if read is None else read.n
         out = np.empty((points, p))
