@@ -47,6 +47,9 @@ def build_system(name: str = "three_inertia_drive", fmi_version: int = 2, cache_
                 info.external_attr = 0o644 << 16
                 zf.writestr(info, content)
         os.replace(tmp, target)
+        for old in cache.glob(f"{name}-fmi{fmi_version}-*.ssp"):   # older builds of this system
+            if old != target:
+                old.unlink(missing_ok=True)
     except BaseException as exc:
         tmp.unlink(missing_ok=True)
         if isinstance(exc, OSError):

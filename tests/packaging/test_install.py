@@ -140,7 +140,9 @@ def test_wheel_holds_the_package_data_and_no_local_builds(installed):
     for c in ("dcukf/plants/glue/glue_core.c", "dcukf/plants/glue/glue.h", "dcukf/plants/wac/model.c",
               "dcukf/plants/three_inertia/model.c", "dcukf/studies/reproduce/paper.toml",
               "dcukf/studies/reproduce/claims.toml", "dcukf/studies/stats.py", "dcukf/studies/sweep/runner.py",
-              "dcukf/commands/cli.py", "dcukf/blocks/models/linear_kind.py", "dcukf/cosim/campaign/uncertainty.py"):
+              "dcukf/commands/cli.py", "dcukf/blocks/models/linear_kind.py", "dcukf/cosim/campaign/uncertainty.py",
+              "dcukf/plants/drive/three_inertia_drive.ssd", "dcukf/plants/drive/inertia/model.c",
+              "dcukf/plants/drive/shaft/model.c", "dcukf/plants/ssp.py", "dcukf/cosim/core/coupling.py"):
         assert c in names
     # the console script is the CLI layer on top (dcukf.commands), not a module inside cosim
     (eps,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
@@ -194,6 +196,17 @@ def test_run_builtin_scenario_gives_the_checkout_s_bytes(installed, tmp_path):
     from dcukf.cosim.campaign.engines import run_campaign
     ref = run_campaign("wac_single_rate", overrides={"runs": 2}, out=tmp_path / "ref", workers=1)
     assert logs[1].read_bytes() == ref.logs[1].read_bytes()
+
+
+def test_run_the_ssp_scenario_installed(installed):
+    """three_inertia_ssp from a wheel install: the component FMUs and the .ssp archive are built into the
+    per-user cache from the package data (the .ssd and the C sources)."""
+    r = _run(installed, installed["dcukf"], "run", "three_inertia_ssp", "--runs", "1", "--duration", "1")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "centralized" in r.stdout
+    cache = installed["tmp"] / "user-cache" / "dcukf"
+    assert len(list(cache.glob("three_inertia_drive-fmi2-*.ssp"))) == 1
+    assert len(list(cache.glob("inertia-fmi2-*.fmu"))) == 1 and len(list(cache.glob("shaft-fmi2-*.fmu"))) == 1
 
 
 def test_golden_needs_a_checkout(installed):
