@@ -13,7 +13,7 @@ import secrets
 import zipfile
 from pathlib import Path
 
-from dcukf.plants.build import build_spec_fmu, default_cache_dir
+from dcukf.plants.build import build_spec_fmu, default_cache_dir, user_cache_dir
 from dcukf.plants.drive.components import COMPONENTS
 from dcukf.plants.errors import PlantError
 
@@ -47,9 +47,10 @@ def build_system(name: str = "three_inertia_drive", fmi_version: int = 2, cache_
                 info.external_attr = 0o644 << 16
                 zf.writestr(info, content)
         os.replace(tmp, target)
-        for old in cache.glob(f"{name}-fmi{fmi_version}-*.ssp"):   # older builds of this system
-            if old != target:
-                old.unlink(missing_ok=True)
+        if cache.resolve() != user_cache_dir().resolve():   # that one may be shared by other dcukf versions
+            for old in cache.glob(f"{name}-fmi{fmi_version}-*.ssp"):   # older builds of this system
+                if old != target:
+                    old.unlink(missing_ok=True)
     except BaseException as exc:
         tmp.unlink(missing_ok=True)
         if isinstance(exc, OSError):
