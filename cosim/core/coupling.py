@@ -23,7 +23,7 @@ algebraic loop) is refused when the plan is made, the loop named (``component.va
 rolled back to iterate it.
 
 ``SystemPlant`` has the interface of :class:`dcukf.cosim.core.plant_driver.FmuPlant` (``reset``, ``step``,
-``x``, ``y``, ``failed``, ``failures``, ``close``), so the master drives a system exactly as one FMU. Process
+``set_values``, ``x``, ``y``, ``failed``, ``failures``, ``close``), so the master drives a system exactly as one FMU. Process
 noise inputs (``component.variable``) are set before each step of their component, with the value of the
 base period ending at that tick. State names, outputs, inputs and parameters are ``component.variable``.
 """
@@ -278,6 +278,24 @@ class SystemPlant:
                 self._fail(b, 0, "initialization", f"{exc.instance}: {exc.reason}")
                 self._vals[b] = np.nan
         self._publish(0)
+
+    def set_values(self, tick: int, values: Mapping[str, float]) -> None:
+        """Set known inputs or tunable parameters {``component.variable``: value} on every live run at ``tick``
+        (before its step from tickΔ; a timed scenario event). A failing instance stops its run."""
+        items = []
+        for (comp, var), v in zip(_split(list(values), self.system, "event variable"), values.values()):
+            ref = self._ref.get((comp, var))
+            if ref is None:
+                ref = self._ref[(comp, var)] = self._file[comp].refs([var], f"event variable of component '{comp}'")
+            items.append((comp, ref, float(v)))
+        for b, inst in enumerate(self._inst):
+            if self.failed[b]:
+                continue
+            try:
+                for comp, ref, v in items:
+                    inst[comp].set_reals(ref, [v])
+            except FmiCallError as exc:
+                self._fail(b, tick, "setReal", f"{exc.instance}: {exc.reason}")
 
     def step(self, tick: int, w: np.ndarray | None) -> None:
         """Advance every live run to tick·Δ: the components due at ``tick`` step (in ``plan.order``), with

@@ -132,3 +132,20 @@ def test_algebraic_loop_is_refused_with_the_loop_named(drive, tmp_path):
     with pytest.raises(CosimError, match=r"algebraic loop .*shaft\d\.\w+ -> shaft\d\.\w+"):
         plan_coupling(looped)
     assert algebraic_loop(drive) is None
+
+
+def test_set_values_changes_a_free_input_of_a_component(drive):
+    # a timed event's torque u on inertia1 from tick 2: omega1 then grows at u / J1 = 0.5 rad/s2 more
+    with system_plant(drive, Fraction(1, 20)) as a, system_plant(drive, Fraction(1, 20)) as b:
+        zero = np.zeros((1, 6))
+        a.reset(zero)
+        b.reset(zero)
+        for k in range(1, 5):
+            if k == 3:
+                b.set_values(2, {"inertia1.u": 0.5})
+            a.step(k, None)
+            b.step(k, None)
+        assert a.x[0, 1] == 0.0
+        assert 0.0 < b.x[0, 1] <= 0.5 * 0.1 + 1e-12
+        with pytest.raises(CosimError, match="no variable 'torque'"):
+            b.set_values(4, {"inertia1.torque": 1.0})

@@ -31,3 +31,18 @@ def test_three_inertia_ssp_runs_and_its_truth_is_the_monolithic_one_up_to_the_co
     ticks = log.get("/sensors/1", "tick")
     np.testing.assert_allclose(log.get("/sensors/1", "y_clean")[:, 0], x_ssp[ticks, 0] - x_ssp[ticks, 2],
                                rtol=0, atol=1e-12)
+
+
+def test_a_timed_event_on_a_component_parameter_reaches_the_system(tmp_path):
+    from dcukf.cosim.campaign.engines import run_campaign
+    from dcukf.cosim.config.files import read_scenario
+    text = read_scenario("three_inertia_ssp").text
+    logs = {}
+    for label, extra in (("plain", ""), ("event", '\n[[events]]\nvariable = "shaft1.k"\nkind = "set"\n'
+                                                  'time = 0.5\nvalue = 5.0\n')):
+        path = tmp_path / f"{label}.toml"
+        path.write_text(text + extra)
+        run_campaign(str(path), overrides={"runs": 1, "duration": "1.5"}, out=tmp_path / label, workers=1)
+        logs[label] = read(tmp_path / label / "logs" / "run0000.mcap").get("/truth", "x")
+    np.testing.assert_array_equal(logs["plain"][:11], logs["event"][:11])   # until t = 0.5 s: the same truth
+    assert np.abs(logs["plain"][12:] - logs["event"][12:]).max() > 1e-3     # a stiffer shaft 1 afterwards
