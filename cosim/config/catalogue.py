@@ -137,7 +137,7 @@ def fmu_catalogue(path: Path, key: str) -> Catalogue:
         event_indicators=fmu.n_event_indicators)
 
 
-def system_catalogue(system, key: str) -> Catalogue:
+def system_catalogue(system) -> Catalogue:
     """An SSP system's catalogue (``plants.ssp.System``): every component variable as ``component.variable``;
     the inputs no connection drives are its known and noise inputs; the states are the components' continuous
     states (``System.states``); ``model_exchange`` when every component has a Model Exchange interface (the

@@ -34,6 +34,7 @@ from dcukf.cosim.config.values import (Table, as_choice, as_cov, as_float, as_in
 from dcukf.cosim.core.graph import Graph
 from dcukf.cosim.core.grid import Grid, base_period, positive_fraction, ticks_of, to_fraction
 from dcukf.cosim.errors import ScenarioError, warn_scenario
+from dcukf.errors import unknown
 
 _TOP = ("name", "description", "duration", "runs", "seed", "log", "base_period", "plugins", "plant", "model",
         "initial", "estimate", "sensors", "sensor_groups", "network", "estimators", "metrics", "engine", "events")
@@ -77,12 +78,20 @@ def _system(t: Table, base_dir: Path):
     if not isinstance(steps_t, dict):
         raise ScenarioError(f"expected a table of component = multiple of the base period, got "
                             f"{type_name(steps_t)}", key=t.path("steps"))
-    steps = {nm: as_int(v, f"{t.path('steps')}.{nm}", lo=1) for nm, v in steps_t.items()}
-    try:   # algebraic loops, orders and steps are refused here, when the scenario loads
+    names = system.component_names
+    if order is not None and sorted(order) != sorted(names):
+        raise ScenarioError(f"the coupling order {list(order)} must name every component of {path.name} once: "
+                            f"{list(names)}", key=t.path("order"))
+    steps = {}
+    for nm, v in steps_t.items():
+        if nm not in names:
+            raise ScenarioError(unknown(nm, list(names), f"component of {path.name}"), key=f"{t.path('steps')}.{nm}")
+        steps[nm] = as_int(v, f"{t.path('steps')}.{nm}", lo=1)
+    try:   # algebraic loops are refused here, when the scenario loads
         plan_coupling(system, coupling, order, steps)
     except CosimError as exc:
-        raise ScenarioError(str(exc), key=t.path("order" if "order" in str(exc) else "ssp")) from None
-    return path, system, system_catalogue(system, t.path("ssp")), coupling, order, steps
+        raise ScenarioError(str(exc), key=t.path("ssp")) from None
+    return path, system, system_catalogue(system), coupling, order, steps
 
 
 def _plant(t: Table, base_dir: Path) -> tuple[Plant, Catalogue]:

@@ -38,8 +38,8 @@ def edited(old: str, new: str) -> str:
 @pytest.mark.parametrize("old, new, key, needle", [
     (r'^coupling = "gauss_seidel".*$', 'coupling = "newton"', "plant.coupling", "gauss_seidel"),
     (r'^coupling = "gauss_seidel".*$', 'coupling = "jacobi"\norder = ["inertia1"]', "plant.order",
-     "must name every component once"),
-    (r'^coupling = "gauss_seidel".*$', 'steps = { gearbox = 2 }', "plant.ssp", "not a component"),
+     "must name every component of"),
+    (r'^coupling = "gauss_seidel".*$', 'steps = { gearbox = 2 }', "plant.steps.gearbox", "shaft1"),
     (r'^coupling = "gauss_seidel".*$', 'steps = { shaft1 = 0 }', "plant.steps.shaft1", ""),
     (r'^ssp = "three_inertia_drive".*$', 'ssp = "gearbox"', "plant.ssp", "neither a built-in SSP system"),
     (r'^ssp = "three_inertia_drive".*$', 'ssp = "missing.ssp"', "plant.ssp", "SSP file not found"),
