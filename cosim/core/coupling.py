@@ -38,7 +38,7 @@ import numpy as np
 
 from dcukf.cosim.core.plant_driver import PlantFailure, short_call
 from dcukf.cosim.errors import CosimError
-from dcukf.plants.errors import FmiCallError
+from dcukf.plants.errors import FmiCallError, PlantError
 from dcukf.plants.fmi import FmuFile, FmuInstance, open_fmu
 from dcukf.plants.ssp import Connection, System, connection_order
 
@@ -149,7 +149,7 @@ def _split(names: Sequence[str], system: System, what: str) -> list[tuple[str, s
     for nm in names:
         try:
             comp, var = system.variable(nm)
-        except Exception as exc:  # PlantError: the variable named
+        except PlantError as exc:   # names the system, the component and the variable
             raise CosimError(f"{what}: {exc}") from None
         out.append((comp.name, var))
     return out
