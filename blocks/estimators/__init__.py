@@ -40,6 +40,7 @@ from dcukf.blocks.estimators.info_diffusion import InfoDiffusionNode
 from dcukf.blocks.estimators.hinf import HinfNode, hinf_constants, prefix_check
 from dcukf.blocks.estimators.wac_ukf import WACNode
 from dcukf.blocks.estimators.centralized import CentralizedNode
+from dcukf.blocks.estimators.compiled import select_kernel
 from dcukf.blocks.estimators.registry import (ESTIMATORS, EstimatorKind, accepted_fusion_rules, estimator_kind,
                                               estimator_kinds, fusion_acceptance, register_estimator,
                                               unregister_estimator)
@@ -191,15 +192,23 @@ def build_group(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mappi
     used = {s: sensors[s] for _, _, _, ss, _, _ in specs for s in ss}
     x = np.stack([sp[4] for sp in specs], axis=1)
     P = np.stack([sp[5] for sp in specs], axis=1)
-    cls = entry.cls.group_class
+    chosen = estimator_options(kind, options)["kernel"]
+    cls, kernel, note = select_kernel(kind, model, used, {**own, "kernel": chosen}, entry.cls.group_class)
     B, L = x.shape[0], x.shape[1]
     per = max(1, int(CHUNK if chunk is None else chunk) // L)
     if B <= per or not getattr(cls, "chunkable", True):
-        return cls(configs=configs, sensors=used, x0=x, P0=P, **common, **own).set_stale_policy(*stale)
-    bounds = [(a, min(B, a + per)) for a in range(0, B, per)]
-    parts = [cls(configs=configs, sensors=used, x0=x[a:b], P0=P[a:b], **common, **own).set_stale_policy(*stale)
-             for a, b in bounds]
-    return RunChunks(parts, bounds)
+        parts, bounds = [cls(configs=configs, sensors=used, x0=x, P0=P, **common, **own)], [(0, B)]
+    else:
+        bounds = [(a, min(B, a + per)) for a in range(0, B, per)]
+        parts = [cls(configs=configs, sensors=used, x0=x[a:b], P0=P[a:b], **common, **own) for a, b in bounds]
+    for g in parts:
+        g.set_stale_policy(*stale)
+        g.kernel, g.kernel_note = kernel, note
+    if len(parts) == 1:
+        return parts[0]
+    chunks = RunChunks(parts, bounds)
+    chunks.kernel, chunks.kernel_note = kernel, note
+    return chunks
 
 
 __all__ = ["build_estimator", "build_group", "NodeGroup", "BlocksGroup", "estimator_options", "estimator_kind",

@@ -45,7 +45,11 @@ STALE = Param("stale", "string", "propagate", "what a node does with a message t
               "(delayed links): 'propagate' predicts it d steps with the receiver's process model and Q first, "
               "'naive' fuses it as received", choices=STALE_POLICIES)
 HORIZON = Param("horizon", "integer", 5, "messages older than this many ticks are dropped (delayed links)", lo=0)
-COMMON = (RULE, DIAGNOSTICS)
+KERNEL = Param("kernel", "string", None, "node-group implementation: 'compiled' (numba kernels, "
+               "blocks.estimators.compiled), 'numpy' (the reference) or 'auto' (compiled where the kind, model, "
+               "sensors and fusion rule allow it, else numpy)", choices=("auto", "numpy", "compiled"),
+               derived="$DCUKF_KERNEL, else 'auto'")
+COMMON = (RULE, DIAGNOSTICS, KERNEL)
 EXCHANGE = (WEIGHTS, STALE, HORIZON)   # the options of every kind that fuses (exchanges messages)
 
 FUSION_NAMES = ("fusion_weights", "fusion_params")

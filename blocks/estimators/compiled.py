@@ -1,0 +1,306 @@
+"""Compiled node groups: the numpy groups of ``isolated``, ``state_diffusion`` and ``info_diffusion`` with
+their tick stages run by the numba kernels of :mod:`blocks.kernels` (one pass per node-run per stage).
+
+A compiled group *is* its numpy group (a subclass): the same state (x (B, L, n) and the covariance
+:class:`blocks.linalg.Factor`, here always with L^{-1} and P^{-1} known), the same failure handling (a run
+whose covariance stops being positive definite is marked diverged with the same :class:`blocks.ports.Failure`
+and keeps its last accepted estimate), the same diagnostics and ports. Only these stages are compiled:
+
+- ``predict``: a linear process model (``LinearModel``; m = 1 or the ``per_period`` reading);
+- ``update``: linear sensors (C known), any number stacked per node;
+- ``fuse`` of a fresh round (every message of this tick) with the fixed combination weights (nominal or a
+  time-varying graph's).
+
+Everything else runs the inherited numpy code on the same state, so it stays correct: a delayed (stale)
+message round, a node restart, a single node's port inbox. The numbers agree with the numpy reference to
+rounding (tests/blocks/test_compiled_kernel.py: 1e-10 relative over whole runs).
+
+Selection (:func:`select_kernel`): the estimator option ``kernel`` ('auto', 'numpy', 'compiled'), else the
+environment variable ``DCUKF_KERNEL``, else 'auto' = compiled where this module supports the kind, the model,
+the sensors and the fusion rule, numpy otherwise. Asking for 'compiled' where it is not supported is an error
+that says why (never a silent fallback); with 'auto' the group records its kernel and the reason in
+``kernel`` and ``kernel_note``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from dcukf.blocks.errors import BlockError
+from dcukf.blocks.estimators.group import GroupInbox, NodeGroup
+from dcukf.blocks.estimators.info_diffusion import InfoDiffusionGroup
+from dcukf.blocks.estimators.isolated import IsolatedGroup
+from dcukf.blocks.estimators.state_diffusion import StateDiffusionGroup
+from dcukf.blocks.linalg import Factor
+from dcukf.blocks.models.linear import LinearModel
+from dcukf.blocks.sensors import SensorModel
+
+KERNELS = ("auto", "numpy", "compiled")
+ENV = "DCUKF_KERNEL"
+_CHOL = "Cholesky factorization failed: covariance not positive definite or not finite"
+
+
+class _Plan:
+    """The linear update of one set of nodes with the same stacked output dimension p: nodes ``idx`` (Lg,),
+    C (Lg, p, n), R (Lg, p, p), the columns of each node's samples in the layout row (Lg, p), the stacked
+    sensor names (Lg,)."""
+
+    def __init__(self, idx, C, R, cols, names):
+        self.idx, self.C, self.R, self.cols, self.names = idx, C, R, cols, names
+        self.y_names = [f"y[{s}]" for s in names]
+        self.S_names = [f"S[{s}]" for s in names]
+
+
+class CompiledStages:
+    """The compiled predict / update / fuse of a numpy group (a mixin placed before the group class)."""
+
+    kernel = "compiled"
+    kernel_note = ""
+
+    def _kernel_setup(self) -> None:
+        from dcukf.blocks.kernels import unscented  # noqa: F401  (imports numba, warms the kernels)
+        from dcukf.blocks.kernels import warm_kernels
+        warm_kernels()
+        lay = self.rule.layout(self.n)
+        self._k_rule = (np.ascontiguousarray(lay.Wm), np.ascontiguousarray(lay.Wc), float(lay.s), int(lay.c))
+        self._k_plans: dict[bytes, list[_Plan]] = {}
+        self._k_ctile: np.ndarray | None = None
+        self._k_zero_drift = np.zeros((self.batch * self.L, self.n))
+
+    # ------------------------------------------------------------------------------------------ state
+    def _k_state(self):
+        """(x (M, n), P, U = L^T, L^{-1}, P^{-1} (M, n, n)) of the committed estimate, contiguous."""
+        f = self._fac
+        return (np.ascontiguousarray(self._x.reshape(-1, self.n)), f.P, np.ascontiguousarray(f.L.swapaxes(-1, -2)),
+                np.ascontiguousarray(f.Linv), np.ascontiguousarray(f.Pinv))
+
+    def _k_set(self, x, P, U, Li, Pi) -> None:
+        self._x = x.reshape(self.batch, self.L, self.n)
+        self._fac = Factor(P, U.swapaxes(-1, -2), Pinv=Pi, Linv=Li)
+
+    # ------------------------------------------------------------------------------------- prediction
+    def predict(self, tick: int, u: np.ndarray | None = None) -> None:
+        from dcukf.blocks.kernels.unscented import predict_linear
+        model = self.model
+        if type(model) is not LinearModel or (model.m > 1 and model.comminution != "per_period"):
+            return super().predict(tick, u)   # a model set after construction that the kernel cannot propagate
+        self._begin_tick(tick)
+        uu = self._input(u)
+        self._u_last = None if uu is None else np.asarray(u, dtype=np.float64)
+        B, L, n = self.batch, self.L, self.n
+        drift = self._k_zero_drift if uu is None else np.ascontiguousarray(np.matmul(uu, model.B_d.T)[:, 0, :])
+        x, P, U, Li, Pi = self._k_state()
+        M = B * L
+        out = [np.empty((M, n)), np.empty((M, n, n)), np.empty((M, n, n)), np.empty((M, n, n)), np.empty((M, n, n))]
+        diag = self.with_diagnostics
+        F = np.zeros((M, n, n) if diag else (1, n, n))
+        Sf = np.zeros_like(F)
+        code = np.empty(M, dtype=np.int8)
+        Wm, Wc, s, c = self._k_rule
+        predict_linear(x, P, U, Li, Pi, self.diverged.reshape(-1), np.ascontiguousarray(model.A_d), drift,
+                       np.ascontiguousarray(model.Q), Wm, Wc, s, c, diag,
+                       *out, F, Sf, code)
+        if code.any():
+            code = code.reshape(B, L)
+            self._fail(tick, "x_pred", code == 1, "non-finite state")
+            self._fail(tick, "P_pred", code == 2, _CHOL)
+        if diag:
+            self._diag(None, F=F.reshape(B, L, n, n), Sigma_f=Sf.reshape(B, L, n, n))
+        self._k_set(*out)
+
+    # ----------------------------------------------------------------------------------------- update
+    def _k_plan(self, sampled: np.ndarray) -> list[_Plan]:
+        key = sampled.tobytes()
+        plans = self._k_plans.get(key)
+        if plans is not None:
+            return plans
+        lay = self.layout
+        by_p: dict[int, list] = {}
+        for l in range(self.L):
+            sens = [int(j) for j in self.slot[l] if j >= 0 and sampled[j]]
+            if not sens:
+                continue
+            Cl = np.concatenate([self._models[j].C for j in sens], axis=0)
+            p = Cl.shape[0]
+            Rl = np.zeros((p, p))
+            o = 0
+            cols = []
+            for j in sens:
+                pj = int(lay.p[j])
+                Rl[o:o + pj, o:o + pj] = self._models[j].R
+                cols.extend(range(int(lay.offsets[j]), int(lay.offsets[j]) + pj))
+                o += pj
+            by_p.setdefault(p, []).append((l, Cl, Rl, cols, "+".join(lay.names[j] for j in sens)))
+        plans = []
+        for p, rows in sorted(by_p.items()):
+            plans.append(_Plan(np.array([r[0] for r in rows], dtype=np.int64),
+                               np.ascontiguousarray(np.stack([r[1] for r in rows])),
+                               np.ascontiguousarray(np.stack([r[2] for r in rows])),
+                               np.array([r[3] for r in rows], dtype=np.int64), [r[4] for r in rows]))
+        if len(self._k_plans) < 256:   # the sampling patterns of a scenario are few (periodic)
+            self._k_plans[key] = plans
+        return plans
+
+    def update(self, tick: int, samples) -> None:
+        from dcukf.blocks.kernels.unscented import update_linear
+        self._check_tick(tick, "update")
+        Y, sampled = self._frame(tick, samples)
+        if self.slot.shape[1] == 0 or not sampled.any():
+            return
+        B, L, n = self.batch, self.L, self.n
+        Wm, Wc, s, c = self._k_rule
+        diag = self.with_diagnostics
+        for plan in self._k_plan(sampled):
+            x, P, U, Li, Pi = self._k_state()
+            Lg, p = plan.C.shape[0], plan.C.shape[1]
+            y = np.ascontiguousarray(Y[:, plan.cols])
+            out = [x.copy(), P.copy(), U.copy(), Li.copy(), Pi.copy()]
+            inno, S, nis = np.zeros((B, Lg, p)), np.zeros((B, Lg, p, p)), np.zeros((B, Lg))
+            shp = (B, Lg) if diag else (1, 1)
+            H, Sig, J = np.zeros(shp + (p, n)), np.zeros(shp + (p, p)), np.zeros(shp + (n, n))
+            code = np.empty((B, Lg), dtype=np.int8)
+            update_linear(x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wm, Wc, s, c, diag,
+                          *out, inno, S, nis, H, Sig, J, code)
+            idx = plan.idx if Lg < L else None
+            d = dict(innovation=inno, S=S, nis=nis)
+            if diag:
+                d.update(H=H, Sigma=Sig, J=J)
+            self._diag(idx, **d)
+            if code.any():
+                self._fail(tick, plan.y_names, code == 1, "non-finite measurement", idx)
+                self._fail(tick, plan.S_names, code == 2, "innovation covariance not positive definite", idx)
+                self._fail(tick, "x_post", code == 3, "non-finite state", idx)
+                self._fail(tick, "P_post", code == 4, _CHOL, idx)
+            self._k_set(*out)
+
+    # ----------------------------------------------------------------------------------------- fusion
+    def _k_weights(self) -> np.ndarray:
+        """The slot weights (K, B L) of this tick (a time-varying graph's, else the nominal ones)."""
+        if self._c_current is not None:
+            return np.ascontiguousarray(self._c_current)
+        if self._k_ctile is None:
+            self._k_ctile = np.ascontiguousarray(np.tile(self.C.T, (1, self.batch)))
+        return self._k_ctile
+
+    def _k_compiled_round(self, inbox) -> bool:
+        return isinstance(inbox, GroupInbox) and self.fusion_rule is None
+
+
+class CompiledIsolatedGroup(CompiledStages, IsolatedGroup):
+    """``isolated`` with compiled predict and update."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self._kernel_setup()
+
+
+class CompiledStateDiffusionGroup(CompiledStages, StateDiffusionGroup):
+    """``state_diffusion`` (fixed weights) with compiled predict, update and fusion."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self._kernel_setup()
+
+    def fuse(self, tick: int, round: int, inbox) -> None:
+        if not self._k_compiled_round(inbox):
+            return super().fuse(tick, round, inbox)
+        from dcukf.blocks.kernels.fusion import fuse_state
+        x = np.ascontiguousarray(self._x)
+        xo = np.empty_like(x)
+        code = np.empty(x.shape[:2], dtype=np.int8)
+        fuse_state(x, self.nbr_idx, np.ascontiguousarray(inbox.delivered), self._k_weights(), self.diverged, xo, code)
+        if code.any():
+            self._fail(tick, "x_fused", code == 2, "non-finite state")
+        self._x = xo
+
+
+class CompiledInfoDiffusionGroup(CompiledStages, InfoDiffusionGroup):
+    """``info_diffusion`` (both means, fixed weights) with compiled predict, update and fusion."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self._kernel_setup()
+
+    def fuse(self, tick: int, round: int, inbox) -> None:
+        if not self._k_compiled_round(inbox):
+            return super().fuse(tick, round, inbox)
+        from dcukf.blocks.kernels.fusion import fuse_information, information_vectors
+        B, L, n = self.batch, self.L, self.n
+        x, P, U, Li, Pi = self._k_state()
+        info = self.mean == "information"
+        q = np.empty_like(x)
+        if info:
+            information_vectors(x, Pi, q)
+        out = [x.copy(), P.copy(), U.copy(), Li.copy(), Pi.copy()]
+        code = np.empty((B, L), dtype=np.int8)
+        shp = (B, L, n, n)
+        fuse_information(x.reshape(B, L, n), Pi.reshape(shp), q.reshape(B, L, n), self.nbr_idx,
+                         np.ascontiguousarray(inbox.delivered), self._k_weights(), self.diverged, info,
+                         out[0].reshape(B, L, n), out[1].reshape(shp), out[2].reshape(shp), out[3].reshape(shp),
+                         out[4].reshape(shp), code)
+        if code.any():
+            self._fail(tick, "Omega_fused", code == 1, "fused information matrix not positive definite")
+            self._fail(tick, "x_fused", code == 2, "non-finite state")
+        self._k_set(*out)
+
+
+#: estimator kind -> its compiled group class
+COMPILED: dict[str, type[NodeGroup]] = {"isolated": CompiledIsolatedGroup, "state_diffusion": CompiledStateDiffusionGroup,
+                                        "info_diffusion": CompiledInfoDiffusionGroup}
+
+
+def unsupported(kind: str, model, sensors: Mapping[str, SensorModel], options: Mapping[str, object]) -> str | None:
+    """Why estimator ``kind`` with this model, these sensors and options has no compiled kernel (None: it has)."""
+    from dcukf.blocks.kernels.jit import unavailable_reason
+    if kind not in COMPILED:
+        return f"estimator kind '{kind}' has no compiled kernel (compiled: {', '.join(COMPILED)})"
+    why = unavailable_reason()
+    if why:
+        return why
+    if type(model) is not LinearModel:
+        return (f"process model '{getattr(model, 'name', type(model).__name__)}' ({type(model).__name__}) is not a "
+                f"linear model; the compiled kernel propagates linear models only")
+    if model.m > 1 and model.comminution != "per_period":
+        return f"linear model with m = {model.m} sub-steps in the 'per_substep' reading"
+    bad = [s for s, sm in sensors.items() if not sm.is_linear]
+    if bad:
+        return f"sensor '{bad[0]}' is not linear (no C); the compiled kernel updates with linear sensors only"
+    fw = options.get("fusion_weights", "fixed")
+    if fw not in (None, "fixed"):
+        return f"fusion_weights = {fw!r}: the compiled kernel fuses with the fixed weights only"
+    return None
+
+
+def requested_kernel(option: object) -> str:
+    """The kernel asked for: the estimator option when given (not None), else ``$DCUKF_KERNEL``, else 'auto'."""
+    if option is not None:
+        return str(option)
+    env = os.environ.get(ENV, "").strip()
+    if not env:
+        return "auto"
+    if env not in KERNELS:
+        raise BlockError(f"environment variable {ENV} = {env!r}: valid are {', '.join(repr(k) for k in KERNELS)}")
+    return env
+
+
+def select_kernel(kind: str, model, sensors: Mapping[str, SensorModel], options: Mapping[str, object],
+                  default: type[NodeGroup]) -> tuple[type[NodeGroup], str, str]:
+    """(group class, 'numpy' | 'compiled', note) for estimator ``kind``: see the module docstring."""
+    want = requested_kernel(options.get("kernel"))
+    if want == "numpy":
+        return default, "numpy", "asked for"
+    why = unsupported(kind, model, sensors, options)
+    if why is None:
+        return COMPILED[kind], "compiled", ""
+    if want == "compiled":
+        raise BlockError(f"estimator '{kind}': kernel = 'compiled' is not available here: {why} (use kernel = "
+                         f"'auto' or 'numpy')")
+    return default, "numpy", why
+
+
+__all__: Sequence[str] = ("COMPILED", "KERNELS", "ENV", "CompiledStages", "CompiledIsolatedGroup",
+                          "CompiledStateDiffusionGroup", "CompiledInfoDiffusionGroup", "select_kernel",
+                          "requested_kernel", "unsupported")

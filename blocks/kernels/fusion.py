@@ -1,0 +1,148 @@
+"""One exchange round of the fusing estimators as numba loops over receivers and runs: the weights
+renormalized over what was delivered (:func:`blocks.weights.renormalize`), then
+
+- :func:`fuse_state`: x_l <- sum_k w_k psi_k (``state_diffusion`` with fixed weights), and
+- :func:`fuse_information`: Omega_l <- sum_k w_k Omega_k, and the mean x_l <- P_l sum_k w_k Omega_k psi_k
+  (information mean) or sum_k w_k psi_k (diffusion mean), with P_l and its factor from one factorization of
+  Omega_l (:func:`blocks.kernels.small.chol_of_inverse`) (``info_diffusion``).
+
+The neighbour table is the group's: slot k of receiver l is node ``nbr[l, k]`` (slot 0 the receiver itself);
+``delivered`` (K, B, L) already masked by the valid slots and the senders that sent; ``c`` (K, B L) the slot
+weights (column b L + l). Sums run in slot order, as the numpy groups sum them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dcukf.blocks.kernels.jit import njit
+from dcukf.blocks.kernels.small import chol_of_inverse
+
+#: failure codes of :func:`fuse_information` (``Omega_fused``, ``x_fused``) and :func:`fuse_state` (``x_fused``)
+FUSE_OMEGA, FUSE_X = 1, 2
+
+
+@njit
+def _weights(c, delivered, b, l, L, w):
+    """w (K,) = the slot weights of receiver l in run b renormalized over the delivered slots (own slot 0
+    always counted; all zero -> the own message alone)."""
+    K = w.shape[0]
+    col = b * L + l
+    tot = 0.0
+    for k in range(K):
+        d = delivered[k, b, l] or k == 0
+        w[k] = c[k, col] if d else 0.0
+        tot = w[k] if k == 0 else tot + w[k]
+    if not (tot > 0.0):
+        for k in range(K):
+            w[k] = 0.0
+        w[0] = 1.0
+        tot = 1.0
+    for k in range(K):
+        w[k] = w[k] / tot
+
+
+@njit
+def fuse_state(x, nbr, delivered, c, skip, xo, code):
+    """x (B, L, n) -> xo: the convex combination of the delivered psi; code (B, L) 2 where not finite (xo keeps
+    the old x there and in skipped runs)."""
+    B, L, n = x.shape
+    K = nbr.shape[1]
+    w = np.empty(K)
+    v = np.empty(n)
+    for b in range(B):
+        for l in range(L):
+            code[b, l] = 0
+            if skip[b, l]:
+                for i in range(n):
+                    xo[b, l, i] = x[b, l, i]
+                continue
+            _weights(c, delivered, b, l, L, w)
+            fin = True
+            for i in range(n):
+                s = w[0] * x[b, l, i]
+                for k in range(1, K):
+                    s += w[k] * x[b, nbr[l, k], i]
+                v[i] = s
+                if not math.isfinite(s):
+                    fin = False
+            if fin:
+                for i in range(n):
+                    xo[b, l, i] = v[i]
+            else:
+                code[b, l] = 2
+                for i in range(n):
+                    xo[b, l, i] = x[b, l, i]
+
+
+@njit
+def information_vectors(x, Pi, q):
+    """q (M, n) = P^{-1} psi per node-run (each sender's once): x (M, n), Pi (M, n, n)."""
+    M, n = x.shape
+    for m in range(M):
+        for i in range(n):
+            s = 0.0
+            for k in range(n):
+                s += Pi[m, i, k] * x[m, k]
+            q[m, i] = s
+
+
+@njit
+def fuse_information(x, Pi, q, nbr, delivered, c, skip, information_mean,
+                     xo, Po, Uo, Lio, Pio, code):
+    """Convex information fusion of the delivered (psi, Omega) for every receiver and run: x (B, L, n), Pi
+    (B, L, n, n), q (B, L, n) = Omega psi (:func:`information_vectors`); writes the fused x, P, U (= M^T), Li
+    (= M^{-1}) and Pi (= Omega_l) of each receiver-run. code (B, L): 1 where Omega_l is not positive definite,
+    2 where x is not finite; those runs (and skipped ones) are left for the caller to keep."""
+    B, L, n = x.shape
+    K = nbr.shape[1]
+    w = np.empty(K)
+    Om = np.empty((n, n))
+    part = np.empty(n)
+    Kw = np.empty((n, n))
+    Kiw = np.empty((n, n))
+    Mw = np.empty((n, n))
+    Miw = np.empty((n, n))
+    Pw = np.empty((n, n))
+    for b in range(B):
+        for l in range(L):
+            code[b, l] = 0
+            if skip[b, l]:
+                continue
+            _weights(c, delivered, b, l, L, w)
+            for i in range(n):
+                for j in range(n):
+                    Om[i, j] = w[0] * Pi[b, l, i, j]
+                part[i] = w[0] * (q[b, l, i] if information_mean else x[b, l, i])
+            for k in range(1, K):
+                j0 = nbr[l, k]
+                wk = w[k]
+                for i in range(n):
+                    for j in range(n):
+                        Om[i, j] += wk * Pi[b, j0, i, j]
+                    part[i] += wk * (q[b, j0, i] if information_mean else x[b, j0, i])
+            if not chol_of_inverse(Om, Kw, Kiw, Mw, Miw, Pw):
+                code[b, l] = 1
+                continue
+            fin = True
+            for i in range(n):
+                if information_mean:
+                    s = 0.0
+                    for k in range(n):
+                        s += Pw[i, k] * part[k]
+                else:
+                    s = part[i]
+                xo[b, l, i] = s
+                if not math.isfinite(s):
+                    fin = False
+            if not fin:
+                code[b, l] = 2
+                continue
+            for i in range(n):
+                for j in range(n):
+                    Po[b, l, i, j] = Pw[i, j]
+                    Uo[b, l, i, j] = Mw[j, i]
+                    Lio[b, l, i, j] = Miw[i, j]
+                    Pio[b, l, i, j] = Om[i, j]
