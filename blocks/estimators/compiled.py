@@ -65,7 +65,7 @@ class CompiledStages:
         from dcukf.blocks.kernels import warm_kernels
         warm_kernels()
         lay = self.rule.layout(self.n)
-        self._k_rule = (np.ascontiguousarray(lay.Wm), np.ascontiguousarray(lay.Wc), float(lay.s), int(lay.c))
+        self._k_rule = (np.ascontiguousarray(lay.Wc), float(lay.s), int(lay.c))
         self._k_plans: dict[bytes, list[_Plan]] = {}
         self._k_ctile: np.ndarray | None = None
         self._k_zero_drift = np.zeros((self.batch * self.L, self.n))
@@ -99,9 +99,9 @@ class CompiledStages:
         F = np.zeros((M, n, n) if diag else (1, n, n))
         Sf = np.zeros_like(F)
         code = np.empty(M, dtype=np.int8)
-        Wm, Wc, s, c = self._k_rule
+        Wc, s, c = self._k_rule
         predict_linear(x, P, U, Li, Pi, self.diverged.reshape(-1), np.ascontiguousarray(model.A_d), drift,
-                       np.ascontiguousarray(model.Q), Wm, Wc, s, c, diag,
+                       np.ascontiguousarray(model.Q), Wc, s, c, diag,
                        *out, F, Sf, code)
         if code.any():
             code = code.reshape(B, L)
@@ -151,7 +151,7 @@ class CompiledStages:
         if self.slot.shape[1] == 0 or not sampled.any():
             return
         B, L, n = self.batch, self.L, self.n
-        Wm, Wc, s, c = self._k_rule
+        Wc, s, c = self._k_rule
         diag = self.with_diagnostics
         for plan in self._k_plan(sampled):
             x, P, U, Li, Pi = self._k_state()
@@ -162,7 +162,7 @@ class CompiledStages:
             shp = (B, Lg) if diag else (1, 1)
             H, Sig, J = np.zeros(shp + (p, n)), np.zeros(shp + (p, p)), np.zeros(shp + (n, n))
             code = np.empty((B, Lg), dtype=np.int8)
-            update_linear(x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wm, Wc, s, c, diag,
+            update_linear(x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wc, s, c, diag,
                           *out, inno, S, nis, H, Sig, J, code)
             idx = plan.idx if Lg < L else None
             d = dict(innovation=inno, S=S, nis=nis)
@@ -186,7 +186,7 @@ class CompiledStages:
         return self._k_ctile
 
     def _k_compiled_round(self, inbox) -> bool:
-        return isinstance(inbox, GroupInbox) and self.fusion_rule is None
+        return isinstance(inbox, GroupInbox) and (self.fusion_rule is None or self.fusion_weights == "fixed")
 
 
 class CompiledIsolatedGroup(CompiledStages, IsolatedGroup):

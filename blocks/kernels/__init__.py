@@ -28,14 +28,14 @@ def _calls():
         return [np.empty((M, n)), np.empty((M, n, n)), np.empty((M, n, n)), np.empty((M, n, n)), np.empty((M, n, n))]
 
     def predict():
-        unscented.predict_linear(*st, np.zeros(M, dtype=bool), np.eye(n), np.zeros((M, n)), np.eye(n), Wm, Wm.copy(),
+        unscented.predict_linear(*st, np.zeros(M, dtype=bool), np.eye(n), np.zeros((M, n)), np.eye(n), Wm,
                                  1.5, 1, True, *outs(), np.empty((M, n, n)), np.empty((M, n, n)),
                                  np.empty(M, dtype=np.int8))
         return [unscented.predict_linear]
 
     def update():
         unscented.update_linear(*st, np.zeros(L, dtype=np.int64), L, np.ones((L, p, n)), np.ones((L, p, p)),
-                                np.zeros((B, L, p)), np.zeros((B, L), dtype=bool), Wm, Wm.copy(), 1.5, 1, True,
+                                np.zeros((B, L, p)), np.zeros((B, L), dtype=bool), Wm, 1.5, 1, True,
                                 *outs(), np.empty((B, L, p)), np.empty((B, L, p, p)), np.empty((B, L)),
                                 np.empty((B, L, p, n)), np.empty((B, L, p, p)), np.empty((B, L, n, n)),
                                 np.empty((B, L), dtype=np.int8))

@@ -6,11 +6,13 @@ The state of M node-runs is five arrays: x (M, n), P (M, n, n), U (M, n, n) the 
 :class:`blocks.linalg.Factor` keeps contiguous), Li = L^{-1} and Pi = P^{-1} (M, n, n). A kernel reads one
 state and writes a new one (the caller's fresh arrays); a node-run that is skipped (diverged) or fails keeps
 its old values, and its failure code says why (0: accepted). The formulas are those of ``blocks/cukf.py``
-(deviation form: a linear map's images A dX are computed from the deviations dX = +/- s L_i alone; the
-posterior information by eq. Jinc, P^{-1} + J, where R + Sigma is positive definite), so the numbers agree
-with the numpy groups to rounding.
+(deviation form: a linear map's images A dX are computed from the deviations dX = +/- s L_i alone, each
++/- pair taken together, so the centred images are exactly +/- s A L_i; the posterior information by eq.
+Jinc, P^{-1} + J, where R + Sigma is positive definite), so the numbers agree with the numpy groups to
+rounding (the numpy groups sum the pairs apart and carry a mean of the images of order 1e-16 |A L|).
 
-Sigma rule: weights Wm, Wc (N,), spread s and c = 1 when point 0 is the centre (``blocks.sigma.Layout``).
+Sigma rule (``blocks.sigma.Layout``): covariance weights Wc (N,), spread s, c = 1 when point 0 is the centre;
+a symmetric rule's off-centre weight is Wc[c] (the centre's image is zero and drops out).
 """
 
 from __future__ import annotations
@@ -60,92 +62,72 @@ def _commit_cov(m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, Pinv_given):
 
 
 @njit
-def predict_linear(x, P, U, Li, Pi, skip, A, drift, Q, Wm, Wc, s, c, diag,
+def predict_linear(x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
                    xo, Po, Uo, Lio, Pio, F, Sf, code):
-    """One CUKF prediction x^- = A x + d + sum_i Wm_i A dX_i, P^- = sum_i Wc_i dY_i dY_i^T + Q (dY the centred
-    images), for M node-runs; d = drift (M, n) (B_d u, zeros without inputs). diag: F = g dX'^T L^{-1} and
-    Sigma^f = P_f - g^2 dX'^T dX' (dX' = dY_+ - dY_-, g = 1/(2s)) into F, Sf (M, n, n)."""
+    """One CUKF prediction through x -> A x + d for M node-runs (d = drift (M, n): B_d u, zeros without
+    inputs), in the deviation form: the images of the deviations +/- s L_i are +/- s G_i with G = A L, so the
+    mean of the images is A x + d (each +/- pair sums to zero) and P^- = sum_j Wc_j dY_j dY_j^T + Q =
+    2 w s^2 G G^T + Q (w = Wc[c] the off-centre weight; the centre image is zero). diag: F = g dX'^T L^{-1}
+    = 2 s g G L^{-1} and Sigma^f = P_f - g^2 dX'^T dX' = P_f - (2 s g)^2 G G^T (dX'_i = 2 s G_i, g = 1/(2s))
+    into F, Sf (M, n, n)."""
     M, n = x.shape
-    N = Wm.shape[0]
-    D = np.empty((N, n))
-    mu = np.empty(n)
+    G = np.empty((n, n))
     xn = np.empty(n)
     Pn = np.empty((n, n))
-    Pf = np.empty((n, n))
     Lw = np.empty((n, n))
     Liw = np.empty((n, n))
     g = 0.5 / s
+    f = 2.0 * Wc[c] * s * s
+    h = (2.0 * s * g) * (2.0 * s * g)
     for m in range(M):
+        code[m] = 0
         if skip[m]:
             _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
-            code[m] = 0
             continue
-        # deviations' images: row c+i = s A L_i (L_i = row i of U), row c+n+i its negative
-        if c == 1:
-            for r in range(n):
-                D[0, r] = 0.0
-        for i in range(n):
-            for r in range(n):
+        for r in range(n):      # G = A L, L[k, i] = U[i, k] (zero for k < i)
+            for i in range(n):
                 v = 0.0
-                for k in range(i, n):   # U[i, k] = L[k, i], zero below the diagonal
+                for k in range(i, n):
                     v += A[r, k] * U[m, i, k]
-                D[c + i, r] = s * v
-                D[c + n + i, r] = -(s * v)
-        for r in range(n):
-            v = 0.0
-            for j in range(N):
-                v += Wm[j] * D[j, r]
-            mu[r] = v
+                G[r, i] = v
         fin = True
         for r in range(n):
             v = drift[m, r]
             for k in range(n):
                 v += A[r, k] * x[m, k]
-            xn[r] = v + mu[r]
-            if not math.isfinite(xn[r]):
+            xn[r] = v
+            if not math.isfinite(v):
                 fin = False
-        for j in range(N):
-            for r in range(n):
-                D[j, r] -= mu[r]
-        for a in range(n):
-            for b in range(a + 1):
-                v = 0.0
-                for j in range(N):
-                    v += Wc[j] * D[j, a] * D[j, b]
-                Pf[a, b] = v
-                Pf[b, a] = v
-        for a in range(n):
-            for b in range(n):
-                Pn[a, b] = Pf[a, b] + Q[a, b]
         if not fin:
             _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
             code[m] = 1
             continue
+        for a in range(n):
+            for b in range(a + 1):
+                v = 0.0
+                for i in range(n):
+                    v += G[a, i] * G[b, i]
+                Pn[a, b] = f * v + Q[a, b]
+                Pn[b, a] = f * v + Q[b, a]
+                if diag:
+                    w = f * v - h * v
+                    Sf[m, a, b] = w
+                    Sf[m, b, a] = w
         if diag:
-            # dX'_i = D[c+i] - D[c+n+i]; F[r, q] = g sum_i dX'_i[r] Li[i, q]; Sf = Pf - g^2 dX'^T dX'
+            t = 2.0 * s * g
             for r in range(n):
                 for q in range(n):
                     v = 0.0
                     for i in range(q, n):   # Li lower triangular
-                        v += (D[c + i, r] - D[c + n + i, r]) * Li[m, i, q]
-                    F[m, r, q] = g * v
-            for a in range(n):
-                for b in range(a + 1):
-                    v = 0.0
-                    for i in range(n):
-                        v += (D[c + i, a] - D[c + n + i, a]) * (D[c + i, b] - D[c + n + i, b])
-                    w = Pf[a, b] - g * g * v
-                    Sf[m, a, b] = w
-                    Sf[m, b, a] = w
-        if _commit_cov(m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, False):
-            code[m] = 0
-        else:
+                        v += G[r, i] * Li[m, i, q]
+                    F[m, r, q] = t * v
+        if not _commit_cov(m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, False):
             _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
             code[m] = 2
 
 
 @njit
-def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wm, Wc, s, c, diag,
+def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
                   xo, Po, Uo, Lio, Pio, inno, S, nis, H, Sig, J, code):
     """One CUKF update with linear sensors y = C x + v of the nodes ``idx`` (Lg,) of a group of L nodes, in
     every run: node-run m = b L + idx[g]; C (Lg, p, n), R (Lg, p, p), y (B, Lg, p); skip (B, L). The state
@@ -156,10 +138,8 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wm, Wc, s, c, diag,
     B = y.shape[0]
     n = x.shape[1]
     p = C.shape[1]
-    N = Wm.shape[0]
-    Dz = np.empty((N, p))
-    dZ = np.empty((n, p))
-    mu = np.empty(p)
+    Z = np.empty((p, n))
+    ZZ = np.empty((p, p))
     e = np.empty(p)
     Sw = np.empty((p, p))
     LS = np.empty((p, p))
@@ -176,6 +156,9 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wm, Wc, s, c, diag,
     Liw = np.empty((n, n))
     Hw = np.empty((p, n))
     g = 0.5 / s
+    f = 2.0 * Wc[c] * s * s
+    t2 = 2.0 * s * g
+    h = t2 * t2
     for b in range(B):
         for gi in range(Lg):
             l = idx[gi]
@@ -190,51 +173,38 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wm, Wc, s, c, diag,
             if not yfin:
                 code[b, gi] = 1
                 continue
-            # images of the deviations: row c+i = s C L_i
-            if c == 1:
-                for a in range(p):
-                    Dz[0, a] = 0.0
-            for i in range(n):
-                for a in range(p):
+            # images of the deviations +/- s L_i: +/- s Z_i with Z = C L (p, n); the mean image is C x
+            for a in range(p):
+                for i in range(n):
                     v = 0.0
                     for k in range(i, n):
                         v += C[gi, a, k] * U[m, i, k]
-                    Dz[c + i, a] = s * v
-                    Dz[c + n + i, a] = -(s * v)
-            for a in range(p):
-                v = 0.0
-                for j in range(N):
-                    v += Wm[j] * Dz[j, a]
-                mu[a] = v
+                    Z[a, i] = v
             for a in range(p):
                 v = 0.0
                 for k in range(n):
                     v += C[gi, a, k] * x[m, k]
-                e[a] = y[b, gi, a] - (v + mu[a])
-            for j in range(N):
-                for a in range(p):
-                    Dz[j, a] -= mu[a]
+                e[a] = y[b, gi, a] - v
+                inno[b, gi, a] = e[a]
             for a in range(p):
                 for q in range(a + 1):
                     v = 0.0
-                    for j in range(N):
-                        v += Wc[j] * Dz[j, a] * Dz[j, q]
-                    Sw[a, q] = v + R[gi, a, q]
-                    Sw[q, a] = v + R[gi, q, a]
+                    for i in range(n):
+                        v += Z[a, i] * Z[q, i]
+                    ZZ[a, q] = v
+                    ZZ[q, a] = v
+                    Sw[a, q] = f * v + R[gi, a, q]
+                    Sw[q, a] = f * v + R[gi, q, a]
             for a in range(p):
                 for q in range(p):
                     S[b, gi, a, q] = Sw[a, q]
-                inno[b, gi, a] = e[a]
-            for i in range(n):
-                for a in range(p):
-                    dZ[i, a] = Dz[c + i, a] - Dz[c + n + i, a]
-            # Pxy = g L dZ (L[r, i] = U[i, r], zero for i > r)
+            # Pxy = g L dZ with dZ_i = 2 s Z_i: (2 s g) L Z^T (L[r, i] = U[i, r], zero for i > r)
             for r in range(n):
                 for a in range(p):
                     v = 0.0
                     for i in range(r + 1):
-                        v += U[m, i, r] * dZ[i, a]
-                    Pxy[r, a] = g * v
+                        v += U[m, i, r] * Z[a, i]
+                    Pxy[r, a] = t2 * v
             okS = chol(Sw, LS)
             tri_inv(LS, LSi)
             gram_t(LSi, Si)
@@ -272,20 +242,17 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wm, Wc, s, c, diag,
             nis[b, gi] = v
             pinv_given = False
             if diag:
-                # H = g dZ^T L^{-1}; Sigma = S - R - g^2 dZ^T dZ; J = H^T (R + Sigma)^{-1} H
+                # H = g dZ^T L^{-1} = (2 s g) Z L^{-1}; Sigma = S - R - (2 s g)^2 Z Z^T; J = H^T (R + Sigma)^{-1} H
                 for a in range(p):
                     for q in range(n):
                         v = 0.0
                         for i in range(q, n):
-                            v += dZ[i, a] * Li[m, i, q]
-                        Hw[a, q] = g * v
-                        H[b, gi, a, q] = g * v
+                            v += Z[a, i] * Li[m, i, q]
+                        Hw[a, q] = t2 * v
+                        H[b, gi, a, q] = t2 * v
                 for a in range(p):
                     for q in range(a + 1):
-                        v = 0.0
-                        for i in range(n):
-                            v += dZ[i, a] * dZ[i, q]
-                        hph = g * g * v
+                        hph = h * ZZ[a, q]
                         w1 = 0.5 * ((Sw[a, q] - R[gi, a, q] - hph) + (Sw[q, a] - R[gi, q, a] - hph))
                         Sig[b, gi, a, q] = w1
                         Sig[b, gi, q, a] = w1
