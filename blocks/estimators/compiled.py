@@ -30,7 +30,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from dcukf.blocks.errors import BlockError
-from dcukf.blocks.estimators.group import GroupInbox, NodeGroup
+from dcukf.blocks.estimators.group import NodeGroup
+from dcukf.blocks.estimators.messages import GroupInbox
 from dcukf.blocks.estimators.info_diffusion import InfoDiffusionGroup
 from dcukf.blocks.estimators.isolated import IsolatedGroup
 from dcukf.blocks.estimators.state_diffusion import StateDiffusionGroup
@@ -67,7 +68,6 @@ class CompiledStages:
         lay = self.rule.layout(self.n)
         self._k_rule = (np.ascontiguousarray(lay.Wc), float(lay.s), int(lay.c))
         self._k_plans: dict[bytes, list[_Plan]] = {}
-        self._k_ctile: np.ndarray | None = None
         self._k_zero_drift = np.zeros((self.batch * self.L, self.n))
 
     # ------------------------------------------------------------------------------------------ state
@@ -118,19 +118,20 @@ class CompiledStages:
         if plans is not None:
             return plans
         lay = self.layout
+        models = [self.sensor_models[s] for s in lay.names]
         by_p: dict[int, list] = {}
         for l in range(self.L):
             sens = [int(j) for j in self.slot[l] if j >= 0 and sampled[j]]
             if not sens:
                 continue
-            Cl = np.concatenate([self._models[j].C for j in sens], axis=0)
+            Cl = np.concatenate([models[j].C for j in sens], axis=0)
             p = Cl.shape[0]
             Rl = np.zeros((p, p))
             o = 0
             cols = []
             for j in sens:
                 pj = int(lay.p[j])
-                Rl[o:o + pj, o:o + pj] = self._models[j].R
+                Rl[o:o + pj, o:o + pj] = models[j].R
                 cols.extend(range(int(lay.offsets[j]), int(lay.offsets[j]) + pj))
                 o += pj
             by_p.setdefault(p, []).append((l, Cl, Rl, cols, "+".join(lay.names[j] for j in sens)))
@@ -157,7 +158,8 @@ class CompiledStages:
             x, P, U, Li, Pi = self._k_state()
             Lg, p = plan.C.shape[0], plan.C.shape[1]
             y = np.ascontiguousarray(Y[:, plan.cols])
-            out = [x.copy(), P.copy(), U.copy(), Li.copy(), Pi.copy()]
+            # every node-run of the plan is written (kept where skipped or failed); the others are copied
+            out = [np.empty_like(a) if Lg == L else a.copy() for a in (x, P, U, Li, Pi)]
             inno, S, nis = np.zeros((B, Lg, p)), np.zeros((B, Lg, p, p)), np.zeros((B, Lg))
             shp = (B, Lg) if diag else (1, 1)
             H, Sig, J = np.zeros(shp + (p, n)), np.zeros(shp + (p, p)), np.zeros(shp + (n, n))
@@ -179,11 +181,7 @@ class CompiledStages:
     # ----------------------------------------------------------------------------------------- fusion
     def _k_weights(self) -> np.ndarray:
         """The slot weights (K, B L) of this tick (a time-varying graph's, else the nominal ones)."""
-        if self._c_current is not None:
-            return np.ascontiguousarray(self._c_current)
-        if self._k_ctile is None:
-            self._k_ctile = np.ascontiguousarray(np.tile(self.C.T, (1, self.batch)))
-        return self._k_ctile
+        return np.ascontiguousarray(self.slot_weights(self.batch))
 
     def _k_compiled_round(self, inbox) -> bool:
         return isinstance(inbox, GroupInbox) and (self.fusion_rule is None or self.fusion_weights == "fixed")
@@ -234,13 +232,13 @@ class CompiledInfoDiffusionGroup(CompiledStages, InfoDiffusionGroup):
         q = np.empty_like(x)
         if info:
             information_vectors(x, Pi, q)
-        out = [x.copy(), P.copy(), U.copy(), Li.copy(), Pi.copy()]
+        out = [np.empty_like(x), np.empty_like(P), np.empty_like(U), np.empty_like(Li), np.empty_like(Pi)]
         code = np.empty((B, L), dtype=np.int8)
         shp = (B, L, n, n)
-        fuse_information(x.reshape(B, L, n), Pi.reshape(shp), q.reshape(B, L, n), self.nbr_idx,
-                         np.ascontiguousarray(inbox.delivered), self._k_weights(), self.diverged, info,
-                         out[0].reshape(B, L, n), out[1].reshape(shp), out[2].reshape(shp), out[3].reshape(shp),
-                         out[4].reshape(shp), code)
+        fuse_information(x.reshape(B, L, n), P.reshape(shp), U.reshape(shp), Li.reshape(shp), Pi.reshape(shp),
+                         q.reshape(B, L, n), self.nbr_idx, np.ascontiguousarray(inbox.delivered), self._k_weights(),
+                         self.diverged, info, out[0].reshape(B, L, n), out[1].reshape(shp), out[2].reshape(shp),
+                         out[3].reshape(shp), out[4].reshape(shp), code)
         if code.any():
             self._fail(tick, "Omega_fused", code == 1, "fused information matrix not positive definite")
             self._fail(tick, "x_fused", code == 2, "non-finite state")

@@ -51,7 +51,7 @@ def _calls():
         q = np.empty((M, n))
         fusion.information_vectors(x.reshape(M, n), Pi.reshape(M, n, n), q)
         o = [np.empty((B, L, n))] + [np.empty((B, L, n, n)) for _ in range(4)]
-        fusion.fuse_information(x, Pi, q.reshape(B, L, n), nbr, dl, c, skip, True, *o,
+        fusion.fuse_information(x, Pi.copy(), Pi.copy(), Pi.copy(), Pi, q.reshape(B, L, n), nbr, dl, c, skip, True, *o,
                                 np.empty((B, L), dtype=np.int8))
         return [fusion.fuse_state, fusion.information_vectors, fusion.fuse_information]
 

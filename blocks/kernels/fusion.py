@@ -45,6 +45,18 @@ def _weights(c, delivered, b, l, L, w):
 
 
 @njit
+def _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio):
+    n = x.shape[2]
+    for i in range(n):
+        xo[b, l, i] = x[b, l, i]
+        for j in range(n):
+            Po[b, l, i, j] = P[b, l, i, j]
+            Uo[b, l, i, j] = U[b, l, i, j]
+            Lio[b, l, i, j] = Li[b, l, i, j]
+            Pio[b, l, i, j] = Pi[b, l, i, j]
+
+
+@njit
 def fuse_state(x, nbr, delivered, c, skip, xo, code):
     """x (B, L, n) -> xo: the convex combination of the delivered psi; code (B, L) 2 where not finite (xo keeps
     the old x there and in skipped runs)."""
@@ -90,12 +102,12 @@ def information_vectors(x, Pi, q):
 
 
 @njit
-def fuse_information(x, Pi, q, nbr, delivered, c, skip, information_mean,
+def fuse_information(x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_mean,
                      xo, Po, Uo, Lio, Pio, code):
     """Convex information fusion of the delivered (psi, Omega) for every receiver and run: x (B, L, n), Pi
     (B, L, n, n), q (B, L, n) = Omega psi (:func:`information_vectors`); writes the fused x, P, U (= M^T), Li
-    (= M^{-1}) and Pi (= Omega_l) of each receiver-run. code (B, L): 1 where Omega_l is not positive definite,
-    2 where x is not finite; those runs (and skipped ones) are left for the caller to keep."""
+    (= M^{-1}) and Pi (= Omega_l) of each receiver-run; the old state (x, P, U, Li, Pi) is copied where a
+    run is skipped or fails. code (B, L): 1 where Omega_l is not positive definite, 2 where x is not finite."""
     B, L, n = x.shape
     K = nbr.shape[1]
     w = np.empty(K)
@@ -110,6 +122,7 @@ def fuse_information(x, Pi, q, nbr, delivered, c, skip, information_mean,
         for l in range(L):
             code[b, l] = 0
             if skip[b, l]:
+                _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             _weights(c, delivered, b, l, L, w)
             for i in range(n):
@@ -125,6 +138,7 @@ def fuse_information(x, Pi, q, nbr, delivered, c, skip, information_mean,
                     part[i] += wk * (q[b, j0, i] if information_mean else x[b, j0, i])
             if not chol_of_inverse(Om, Kw, Kiw, Mw, Miw, Pw):
                 code[b, l] = 1
+                _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             fin = True
             for i in range(n):
@@ -139,6 +153,7 @@ def fuse_information(x, Pi, q, nbr, delivered, c, skip, information_mean,
                     fin = False
             if not fin:
                 code[b, l] = 2
+                _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             for i in range(n):
                 for j in range(n):

@@ -56,12 +56,14 @@ def unavailable_reason() -> str | None:
 
 
 def njit(fn: Callable) -> Callable:
-    """``numba.njit(cache=True)`` (no fastmath: it measured slower here and changes rounding); the plain
-    Python function when numba is missing (never called then: the groups fall back to numpy)."""
+    """``numba.njit(cache=True)`` with numpy's error model (a float division by zero gives inf instead of a
+    Python exception: no check per division; the kernels test their pivots themselves), no fastmath (it
+    measured slower here and changes rounding); the plain Python function when numba is missing (never called
+    then: the groups fall back to numpy)."""
     numba = _load()
     if numba is None:
         return fn
-    return numba.njit(cache=True, nogil=True)(fn)
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
 
 
 _warmed: set[str] = set()

@@ -131,8 +131,8 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
                   xo, Po, Uo, Lio, Pio, inno, S, nis, H, Sig, J, code):
     """One CUKF update with linear sensors y = C x + v of the nodes ``idx`` (Lg,) of a group of L nodes, in
     every run: node-run m = b L + idx[g]; C (Lg, p, n), R (Lg, p, p), y (B, Lg, p); skip (B, L). The state
-    arrays are the whole group's (M = B L); the outputs of the other nodes must be filled by the caller (a
-    copy of the inputs). Diagnostics (B, Lg, ...): innovation, S, nis, and with ``diag`` H, Sigma, J; the
+    arrays are the whole group's (M = B L); every node-run of ``idx`` is written (the old state where it is
+    skipped or fails), the outputs of the other nodes must be filled by the caller (a copy of the inputs). Diagnostics (B, Lg, ...): innovation, S, nis, and with ``diag`` H, Sigma, J; the
     posterior information is P^{-1} + J where R + Sigma is positive definite (else from the new factor)."""
     Lg = idx.shape[0]
     B = y.shape[0]
@@ -165,6 +165,7 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
             m = b * L + l
             code[b, gi] = 0
             if skip[b, l]:
+                _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             yfin = True
             for a in range(p):
@@ -172,6 +173,7 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
                     yfin = False
             if not yfin:
                 code[b, gi] = 1
+                _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             # images of the deviations +/- s L_i: +/- s Z_i with Z = C L (p, n); the mean image is C x
             for a in range(p):

@@ -110,3 +110,34 @@ def measurements(truth: np.ndarray, sensors: Mapping[str, object], periods: Mapp
         return {s: data[s][n] for s in sensors if n % periods.get(s, 1) == 0}
 
     return samples
+
+
+def run_group(group, ticks: int, samples: Callable[[int], Mapping[str, np.ndarray]],
+              lost: Callable[[int, int, int, int], np.ndarray]):
+    """Drive a node group for ticks 0..ticks-1: predict, update, its exchange rounds with the loss pattern
+    ``lost(tick, round, sender, receiver) -> (B,) bool``. Returns x (T, B, L, n), P (T, B, L, n, n), diverged
+    (T, B, L), diagnostics (T lists of L dicts), scalars (T, L)."""
+    ids, valid = group.neighbour_table()
+    K, L, B = ids.shape[1], len(group.nodes), group.batch
+    xs, Ps, dv, dg, sc = [], [], [], [], []
+    for n in range(ticks):
+        if n > 0:
+            group.predict(n, None)
+        group.update(n, samples(n))
+        total = np.zeros(L, dtype=np.int64)
+        for r in range(group.rounds):
+            d = np.ones((K, B, L), dtype=bool)
+            for l, node in enumerate(group.nodes):
+                for k in range(K):
+                    j = int(ids[l, k])
+                    if valid[l, k] and j != node:
+                        d[k, :, l] = ~lost(n, r, j, node)
+            sent, s = group.exchange(n, r, d)
+            total += np.where(sent, s, 0)
+        x, P, div = group.estimate()
+        xs.append(np.array(x))
+        Ps.append(np.array(P))
+        dv.append(np.array(div))
+        dg.append([dict(m) for m in group.diagnostics()])
+        sc.append(total)
+    return np.stack(xs), np.stack(Ps), np.stack(dv), dg, np.stack(sc)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from blocks_test_driver import run, simulate, measurements
+from blocks_test_driver import measurements, run, run_group, simulate
 from blocks_test_networks import priors, three_inertia, wac
 from dcukf.blocks.estimators import BlocksGroup, NodeGroup, build_estimator, build_group
 
@@ -22,40 +22,19 @@ KINDS = [("isolated", {}), ("state_diffusion", {}), ("state_diffusion", {"fusion
          ("wac_ukf", {"rounds": 2, "fusion_weights": "innovation", "fusion_params": {"window": 3}})]
 
 
+@pytest.fixture(autouse=True)
+def numpy_kernel(monkeypatch):
+    """The exact identity of a node alone and in its group is a property of the numpy reference groups (the
+    compiled kernels are compared with them in test_compiled_kernel.py)."""
+    monkeypatch.setenv("DCUKF_KERNEL", "numpy")
+
+
 def lost_every(seed: int):
     """A loss pattern (tick, round, sender, receiver) -> (B,) bool, about one message in four lost."""
     def lost(tick, round, sender, receiver, B=3):
         g = np.random.default_rng([seed, tick, round, sender, receiver])
         return g.random(B) < 0.25
     return lost
-
-
-def run_group(group, ticks, samples, lost):
-    """Drive a node group: predict, update, its exchange rounds with the loss pattern of ``lost``."""
-    ids, valid = group.neighbour_table()
-    K, L, B = ids.shape[1], len(group.nodes), group.batch
-    xs, Ps, dv, dg, sc = [], [], [], [], []
-    for n in range(ticks):
-        if n > 0:
-            group.predict(n, None)
-        group.update(n, samples(n))
-        total = np.zeros(L, dtype=np.int64)
-        for r in range(group.rounds):
-            d = np.ones((K, B, L), dtype=bool)
-            for l, node in enumerate(group.nodes):
-                for k in range(K):
-                    j = int(ids[l, k])
-                    if valid[l, k] and j != node:
-                        d[k, :, l] = ~lost(n, r, j, node)
-            sent, s = group.exchange(n, r, d)
-            total += np.where(sent, s, 0)
-        x, P, div = group.estimate()
-        xs.append(np.array(x))
-        Ps.append(np.array(P))
-        dv.append(np.array(div))
-        dg.append([dict(m) for m in group.diagnostics()])
-        sc.append(total)
-    return np.stack(xs), np.stack(Ps), np.stack(dv), dg, np.stack(sc)
 
 
 def networks():
