@@ -95,7 +95,7 @@ def test_estimator_registration_is_checked_and_reversible():
         pass
     try:
         e = estimator_kind("toy_copy")
-        assert Toy.kind == "toy_copy" and e.summary == "a toy" and [p.name for p in e.params] == ["rule", "diagnostics"]
+        assert Toy.kind == "toy_copy" and e.summary == "a toy" and [p.name for p in e.params] == ["rule", "diagnostics", "kernel"]
         assert estimator_kinds()[-1] == "toy_copy"
     finally:
         unregister_estimator("toy_copy")
