@@ -1,5 +1,6 @@
-"""Compiled node groups: the numpy groups of ``isolated``, ``state_diffusion`` and ``info_diffusion`` with
-their tick stages run by the numba kernels of :mod:`blocks.kernels` (one pass per node-run per stage).
+"""Compiled node groups: the numpy groups of ``isolated``, ``state_diffusion``, ``info_diffusion``,
+``wac_ukf`` and ``centralized`` with their tick stages run by the numba kernels of :mod:`blocks.kernels` (one
+pass per node-run per stage). ``subspace`` and ``hinf`` have none yet (they run their numpy groups).
 
 A compiled group *is* its numpy group (a subclass): the same state (x (B, L, n) and the covariance
 :class:`blocks.linalg.Factor`, here always with L^{-1} and P^{-1} known), the same failure handling (a run
@@ -7,9 +8,10 @@ whose covariance stops being positive definite is marked diverged with the same 
 and keeps its last accepted estimate), the same diagnostics and ports. Only these stages are compiled:
 
 - ``predict``: a linear process model (``LinearModel``; m = 1 or the ``per_period`` reading);
-- ``update``: linear sensors (C known), any number stacked per node;
+- ``update``: linear sensors (C known), any number stacked per node (``centralized``: one sensor at a time,
+  in its own order);
 - ``fuse`` of a fresh round (every message of this tick) with the fixed combination weights (nominal or a
-  time-varying graph's).
+  time-varying graph's): the state combination, the information fusion (both means), the consensus on (x, P).
 
 Everything else runs the inherited numpy code on the same state, so it stays correct: a delayed (stale)
 message round, a node restart, a single node's port inbox. The numbers agree with the numpy reference to
@@ -32,9 +34,11 @@ import numpy as np
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators.group import NodeGroup
 from dcukf.blocks.estimators.messages import GroupInbox
+from dcukf.blocks.estimators.centralized import CentralizedGroup
 from dcukf.blocks.estimators.info_diffusion import InfoDiffusionGroup
 from dcukf.blocks.estimators.isolated import IsolatedGroup
 from dcukf.blocks.estimators.state_diffusion import StateDiffusionGroup
+from dcukf.blocks.estimators.wac_ukf import WACGroup
 from dcukf.blocks.linalg import Factor
 from dcukf.blocks.models.linear import LinearModel
 from dcukf.blocks.sensors import SensorModel
@@ -112,71 +116,93 @@ class CompiledStages:
         self._k_set(*out)
 
     # ----------------------------------------------------------------------------------------- update
+    def _k_make_plan(self, rows: Sequence[tuple[int, Sequence[int]]]) -> _Plan:
+        """The plan of nodes with their stacked sensors: rows (node position, layout indices of its sensors),
+        every node with the same total output dimension."""
+        lay = self.layout
+        Cs, Rs, cols, names = [], [], [], []
+        for _, sens in rows:
+            ms = [self.sensor_models[lay.names[j]] for j in sens]
+            Cl = np.concatenate([m.C for m in ms], axis=0)
+            p = Cl.shape[0]
+            Rl = np.zeros((p, p))
+            o, cl = 0, []
+            for j, m in zip(sens, ms):
+                pj = int(lay.p[j])
+                Rl[o:o + pj, o:o + pj] = m.R
+                cl.extend(range(int(lay.offsets[j]), int(lay.offsets[j]) + pj))
+                o += pj
+            Cs.append(Cl)
+            Rs.append(Rl)
+            cols.append(cl)
+            names.append("+".join(lay.names[j] for j in sens))
+        return _Plan(np.array([r[0] for r in rows], dtype=np.int64), np.ascontiguousarray(np.stack(Cs)),
+                     np.ascontiguousarray(np.stack(Rs)), np.array(cols, dtype=np.int64), names)
+
     def _k_plan(self, sampled: np.ndarray) -> list[_Plan]:
+        """The plans of this tick's samples: the nodes with a sample, by stacked output dimension (cached per
+        sampling pattern)."""
         key = sampled.tobytes()
         plans = self._k_plans.get(key)
         if plans is not None:
             return plans
-        lay = self.layout
-        models = [self.sensor_models[s] for s in lay.names]
         by_p: dict[int, list] = {}
         for l in range(self.L):
             sens = [int(j) for j in self.slot[l] if j >= 0 and sampled[j]]
-            if not sens:
-                continue
-            Cl = np.concatenate([models[j].C for j in sens], axis=0)
-            p = Cl.shape[0]
-            Rl = np.zeros((p, p))
-            o = 0
-            cols = []
-            for j in sens:
-                pj = int(lay.p[j])
-                Rl[o:o + pj, o:o + pj] = models[j].R
-                cols.extend(range(int(lay.offsets[j]), int(lay.offsets[j]) + pj))
-                o += pj
-            by_p.setdefault(p, []).append((l, Cl, Rl, cols, "+".join(lay.names[j] for j in sens)))
-        plans = []
-        for p, rows in sorted(by_p.items()):
-            plans.append(_Plan(np.array([r[0] for r in rows], dtype=np.int64),
-                               np.ascontiguousarray(np.stack([r[1] for r in rows])),
-                               np.ascontiguousarray(np.stack([r[2] for r in rows])),
-                               np.array([r[3] for r in rows], dtype=np.int64), [r[4] for r in rows]))
+            if sens:
+                p = sum(int(self.layout.p[j]) for j in sens)
+                by_p.setdefault(p, []).append((l, sens))
+        plans = [self._k_make_plan(rows) for _, rows in sorted(by_p.items())]
         if len(self._k_plans) < 256:   # the sampling patterns of a scenario are few (periodic)
             self._k_plans[key] = plans
         return plans
 
     def update(self, tick: int, samples) -> None:
-        from dcukf.blocks.kernels.unscented import update_linear
         self._check_tick(tick, "update")
         Y, sampled = self._frame(tick, samples)
         if self.slot.shape[1] == 0 or not sampled.any():
             return
+        for plan in self._k_plan(sampled):
+            self._k_update(tick, Y, plan)
+
+    def _local_update(self, tick: int, Y: np.ndarray, grp) -> None:
+        """The update of one signature group (``blocks.estimators.signatures.SignatureGroup``), compiled: what
+        a group that orders its own updates (``centralized``: one sensor at a time) calls."""
+        key = grp.idx.tobytes() + b"|" + np.ascontiguousarray(grp.sens).tobytes()
+        plan = self._k_plans.get(key)
+        if plan is None:
+            plan = self._k_make_plan([(int(l), [int(j) for j in row]) for l, row in zip(grp.idx, grp.sens)])
+            if len(self._k_plans) < 256:
+                self._k_plans[key] = plan
+        self._k_update(tick, Y, plan)
+
+    def _k_update(self, tick: int, Y: np.ndarray, plan: _Plan) -> None:
+        from dcukf.blocks.kernels.unscented import update_linear
         B, L, n = self.batch, self.L, self.n
         Wc, s, c = self._k_rule
         diag = self.with_diagnostics
-        for plan in self._k_plan(sampled):
-            x, P, U, Li, Pi = self._k_state()
-            Lg, p = plan.C.shape[0], plan.C.shape[1]
-            y = np.ascontiguousarray(Y[:, plan.cols])
-            # every node-run of the plan is written (kept where skipped or failed); the others are copied
-            out = [np.empty_like(a) if Lg == L else a.copy() for a in (x, P, U, Li, Pi)]
-            inno, S, nis = np.zeros((B, Lg, p)), np.zeros((B, Lg, p, p)), np.zeros((B, Lg))
-            shp = (B, Lg) if diag else (1, 1)
-            H, Sig, J = np.zeros(shp + (p, n)), np.zeros(shp + (p, p)), np.zeros(shp + (n, n))
-            code = np.empty((B, Lg), dtype=np.int8)
-            update_linear(x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wc, s, c, diag,
-                          *out, inno, S, nis, H, Sig, J, code)
-            idx = plan.idx if Lg < L else None
-            d = dict(innovation=inno, S=S, nis=nis)
-            if diag:
-                d.update(H=H, Sigma=Sig, J=J)
-            self._diag(idx, **d)
-            if code.any():
-                self._fail(tick, plan.y_names, code == 1, "non-finite measurement", idx)
-                self._fail(tick, plan.S_names, code == 2, "innovation covariance not positive definite", idx)
-                self._fail(tick, "x_post", code == 3, "non-finite state", idx)
-                self._fail(tick, "P_post", code == 4, _CHOL, idx)
-            self._k_set(*out)
+        x, P, U, Li, Pi = self._k_state()
+        Lg, p = plan.C.shape[0], plan.C.shape[1]
+        y = np.ascontiguousarray(Y[:, plan.cols])
+        # every node-run of the plan is written (kept where skipped or failed); the others are copied
+        out = [np.empty_like(a) if Lg == L else a.copy() for a in (x, P, U, Li, Pi)]
+        inno, S, nis = np.zeros((B, Lg, p)), np.zeros((B, Lg, p, p)), np.zeros((B, Lg))
+        shp = (B, Lg) if diag else (1, 1)
+        H, Sig, J = np.zeros(shp + (p, n)), np.zeros(shp + (p, p)), np.zeros(shp + (n, n))
+        code = np.empty((B, Lg), dtype=np.int8)
+        update_linear(x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wc, s, c, diag,
+                      *out, inno, S, nis, H, Sig, J, code)
+        idx = plan.idx if Lg < L else None
+        d = dict(innovation=inno, S=S, nis=nis)
+        if diag:
+            d.update(H=H, Sigma=Sig, J=J)
+        self._diag(idx, **d)
+        if code.any():
+            self._fail(tick, plan.y_names, code == 1, "non-finite measurement", idx)
+            self._fail(tick, plan.S_names, code == 2, "innovation covariance not positive definite", idx)
+            self._fail(tick, "x_post", code == 3, "non-finite state", idx)
+            self._fail(tick, "P_post", code == 4, _CHOL, idx)
+        self._k_set(*out)
 
     # ----------------------------------------------------------------------------------------- fusion
     def _k_weights(self) -> np.ndarray:
@@ -245,9 +271,46 @@ class CompiledInfoDiffusionGroup(CompiledStages, InfoDiffusionGroup):
         self._k_set(*out)
 
 
+class CompiledWACGroup(CompiledStages, WACGroup):
+    """``wac_ukf`` (fixed weights) with compiled predict, update and consensus rounds."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self._kernel_setup()
+
+    def fuse(self, tick: int, round: int, inbox) -> None:
+        if not self._k_compiled_round(inbox):
+            return super().fuse(tick, round, inbox)
+        from dcukf.blocks.kernels.fusion import fuse_moments
+        B, L, n = self.batch, self.L, self.n
+        x, P, U, Li, Pi = self._k_state()
+        out = [np.empty_like(x), np.empty_like(P), np.empty_like(U), np.empty_like(Li), np.empty_like(Pi)]
+        code = np.empty((B, L), dtype=np.int8)
+        shp = (B, L, n, n)
+        fuse_moments(x.reshape(B, L, n), P.reshape(shp), U.reshape(shp), Li.reshape(shp), Pi.reshape(shp),
+                     self.nbr_idx, np.ascontiguousarray(inbox.delivered), self._k_weights(), self.diverged,
+                     out[0].reshape(B, L, n), out[1].reshape(shp), out[2].reshape(shp), out[3].reshape(shp),
+                     out[4].reshape(shp), code)
+        if code.any():
+            self._fail(tick, f"x_consensus{round}", code == 2, "non-finite state")
+            self._fail(tick, f"P_consensus{round}", code == 1, _CHOL)
+        self._k_set(*out)
+
+
+class CompiledCentralizedGroup(CompiledStages, CentralizedGroup):
+    """``centralized`` with compiled predict and per-sensor updates (its own sequential order)."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self._kernel_setup()
+
+    update = CentralizedGroup.update   # one sensor at a time, each through the compiled _local_update
+
+
 #: estimator kind -> its compiled group class
 COMPILED: dict[str, type[NodeGroup]] = {"isolated": CompiledIsolatedGroup, "state_diffusion": CompiledStateDiffusionGroup,
-                                        "info_diffusion": CompiledInfoDiffusionGroup}
+                                        "info_diffusion": CompiledInfoDiffusionGroup, "wac_ukf": CompiledWACGroup,
+                                        "centralized": CompiledCentralizedGroup}
 
 
 def unsupported(kind: str, model, sensors: Mapping[str, SensorModel], options: Mapping[str, object]) -> str | None:
@@ -300,5 +363,6 @@ def select_kernel(kind: str, model, sensors: Mapping[str, SensorModel], options:
 
 
 __all__: Sequence[str] = ("COMPILED", "KERNELS", "ENV", "CompiledStages", "CompiledIsolatedGroup",
-                          "CompiledStateDiffusionGroup", "CompiledInfoDiffusionGroup", "select_kernel",
+                          "CompiledStateDiffusionGroup", "CompiledInfoDiffusionGroup", "CompiledWACGroup",
+                          "CompiledCentralizedGroup", "select_kernel",
                           "requested_kernel", "unsupported")

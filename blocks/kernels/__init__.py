@@ -53,7 +53,10 @@ def _calls():
         o = [np.empty((B, L, n))] + [np.empty((B, L, n, n)) for _ in range(4)]
         fusion.fuse_information(x, Pi.copy(), Pi.copy(), Pi.copy(), Pi, q.reshape(B, L, n), nbr, dl, c, skip, True, *o,
                                 np.empty((B, L), dtype=np.int8))
-        return [fusion.fuse_state, fusion.information_vectors, fusion.fuse_information]
+        o = [np.empty((B, L, n))] + [np.empty((B, L, n, n)) for _ in range(4)]
+        fusion.fuse_moments(x, Pi.copy(), Pi.copy(), Pi.copy(), Pi, nbr, dl, c, skip, *o,
+                            np.empty((B, L), dtype=np.int8))
+        return [fusion.fuse_state, fusion.information_vectors, fusion.fuse_information, fusion.fuse_moments]
 
     return [predict, update, fuse]
 

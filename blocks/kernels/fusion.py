@@ -2,6 +2,7 @@
 renormalized over what was delivered (:func:`blocks.weights.renormalize`), then
 
 - :func:`fuse_state`: x_l <- sum_k w_k psi_k (``state_diffusion`` with fixed weights), and
+- :func:`fuse_moments`: x_l <- sum_k w_k x_k, P_l <- sum_k w_k P_k, factorized (``wac_ukf``'s consensus), and
 - :func:`fuse_information`: Omega_l <- sum_k w_k Omega_k, and the mean x_l <- P_l sum_k w_k Omega_k psi_k
   (information mean) or sum_k w_k psi_k (diffusion mean), with P_l and its factor from one factorization of
   Omega_l (:func:`blocks.kernels.small.chol_of_inverse`) (``info_diffusion``).
@@ -18,7 +19,7 @@ import math
 import numpy as np
 
 from dcukf.blocks.kernels.jit import njit
-from dcukf.blocks.kernels.small import chol_of_inverse
+from dcukf.blocks.kernels.small import chol, chol_of_inverse, gram_t, tri_inv
 
 #: failure codes of :func:`fuse_information` (``Omega_fused``, ``x_fused``) and :func:`fuse_state` (``x_fused``)
 FUSE_OMEGA, FUSE_X = 1, 2
@@ -161,3 +162,54 @@ def fuse_information(x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_me
                     Uo[b, l, i, j] = Mw[j, i]
                     Lio[b, l, i, j] = Miw[i, j]
                     Pio[b, l, i, j] = Om[i, j]
+
+
+@njit
+def fuse_moments(x, P, U, Li, Pi, nbr, delivered, c, skip, xo, Po, Uo, Lio, Pio, code):
+    """One consensus round on (x, P) for every receiver and run: the convex combinations of the delivered
+    x (B, L, n) and P (B, L, n, n), then the Cholesky factor, L^{-1} and P^{-1} of the new P. code (B, L): 1
+    where the new P is not positive definite, 2 where x is not finite (the old state is kept there and in
+    skipped runs)."""
+    B, L, n = x.shape
+    K = nbr.shape[1]
+    w = np.empty(K)
+    xn = np.empty(n)
+    Pn = np.empty((n, n))
+    Lw = np.empty((n, n))
+    Liw = np.empty((n, n))
+    for b in range(B):
+        for l in range(L):
+            code[b, l] = 0
+            if skip[b, l]:
+                _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+                continue
+            _weights(c, delivered, b, l, L, w)
+            fin = True
+            for i in range(n):
+                s = w[0] * x[b, l, i]
+                for k in range(1, K):
+                    s += w[k] * x[b, nbr[l, k], i]
+                xn[i] = s
+                if not math.isfinite(s):
+                    fin = False
+            for i in range(n):
+                for j in range(n):
+                    s = w[0] * P[b, l, i, j]
+                    for k in range(1, K):
+                        s += w[k] * P[b, nbr[l, k], i, j]
+                    Pn[i, j] = s
+            if not fin:
+                code[b, l] = 2
+            elif not chol(Pn, Lw):
+                code[b, l] = 1
+            if code[b, l] != 0:
+                _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+                continue
+            tri_inv(Lw, Liw)
+            gram_t(Liw, Pio[b, l])
+            for i in range(n):
+                xo[b, l, i] = xn[i]
+                for j in range(n):
+                    Po[b, l, i, j] = Pn[i, j]
+                    Uo[b, l, i, j] = Lw[j, i]
+                    Lio[b, l, i, j] = Liw[i, j]

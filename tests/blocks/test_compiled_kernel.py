@@ -1,6 +1,7 @@
 """The compiled node-group kernels (blocks/kernels, blocks/estimators/compiled.py) against the numpy reference
 groups: the same estimates, covariances, diagnostics and failures to 1e-10 relative over whole runs, on the
-three-inertia network (multi-rate, sensors of one and two outputs, lost messages, B = 3), with the options
+three-inertia network (multi-rate, sensors of one and two outputs, lost messages, B = 3) for every kind with a
+compiled kernel (isolated, state_diffusion, info_diffusion, wac_ukf, centralized), with the options
 that change the math (sigma rule, diagnostics off, both means, time-varying weights, delays, run chunks);
 and the selection of the kernel (option, environment variable, clear errors)."""
 
@@ -22,7 +23,8 @@ RTOL = 1e-10
 KINDS = [("isolated", {}), ("state_diffusion", {}), ("info_diffusion", {"mean": "information"}),
          ("info_diffusion", {"mean": "diffusion"}), ("info_diffusion", {"diagnostics": False}),
          ("state_diffusion", {"rule": "equal"}), ("info_diffusion", {"rule": "equal"}),
-         ("isolated", {"diagnostics": False})]
+         ("isolated", {"diagnostics": False}), ("wac_ukf", {"rounds": 3}), ("wac_ukf", {"rounds": 1, "rule": "equal"}),
+         ("centralized", {}), ("centralized", {"diagnostics": False})]
 IDS = [k + "-" + ",".join(f"{a}={b}" for a, b in o.items()) for k, o in KINDS]
 
 
@@ -156,7 +158,7 @@ def test_delayed_messages_take_the_numpy_stale_path_on_the_same_state():
     close(res[1][1], res[0][1], "P")
 
 
-@pytest.mark.parametrize("kind", ["isolated", "state_diffusion", "info_diffusion"])
+@pytest.mark.parametrize("kind", ["isolated", "state_diffusion", "info_diffusion", "wac_ukf", "centralized"])
 def test_failures_are_detected_and_reported_as_in_numpy(kind):
     """Non-finite measurements (run 1, node 2, tick 6: NaN; run 0, node 1, tick 8: inf) fail those node-runs
     with the same Failure records; the failed runs keep their last estimate (their neighbours still receive
@@ -175,7 +177,8 @@ def test_failures_are_detected_and_reported_as_in_numpy(kind):
     f_ref = [(f.node, f.tick, f.run, f.matrix, f.detail) for f in ref.failures]
     f_comp = [(f.node, f.tick, f.run, f.matrix, f.detail) for f in comp.failures]
     assert sorted(f_comp) == sorted(f_ref)
-    assert {(2, 6, 1, "y[s2]", "non-finite measurement"), (1, 8, 0, "y[s1]", "non-finite measurement")} <= set(f_ref)
+    a, b = (0, 0) if kind == "centralized" else (2, 1)     # centralized: one node 0 holding every sensor
+    assert {(a, 6, 1, "y[s2]", "non-finite measurement"), (b, 8, 0, "y[s1]", "non-finite measurement")} <= set(f_ref)
     x_ref, x_comp = o_ref[0], o_comp[0]
     assert np.isfinite(x_comp).all()            # never a silent NaN: the failed runs keep their last estimate
     np.testing.assert_array_equal(o_comp[2], o_ref[2])
@@ -204,7 +207,7 @@ def test_a_fused_information_matrix_that_is_not_positive_definite_is_a_failure()
     assert fails[0] == fails[1] == [(1, 0, 0, "Omega_fused")]
 
 
-@pytest.mark.parametrize("kind", ["isolated", "info_diffusion"])
+@pytest.mark.parametrize("kind", ["isolated", "info_diffusion", "centralized"])
 def test_a_predicted_covariance_that_is_not_positive_definite_is_a_failure(kind):
     """A process noise made indefinite after construction (Q = -100 I) makes every P^- fail its Cholesky
     factorization at tick 1: 'P_pred' failures in both kernels, the tick-0 estimates kept (finite)."""
@@ -270,8 +273,8 @@ def test_asking_for_compiled_where_it_is_not_available_is_an_error_naming_why(mo
                                          r"process model .* is not a linear model"):
         build_group("isolated", nodes=wn, model=wm, sensors=ws, x0=wx0, P0=wP0, options={"kernel": "compiled"})
     model, sensors, nodes, (x0, P0), _, _ = three_inertia_case(B=1, T=1)
-    with pytest.raises(BlockError, match="estimator 'wac_ukf': kernel = 'compiled' .* has no compiled kernel"):
-        build_group("wac_ukf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
+    with pytest.raises(BlockError, match="estimator 'subspace': kernel = 'compiled' .* has no compiled kernel"):
+        build_group("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
                     options={"kernel": "compiled"})
     with pytest.raises(BlockError, match="option 'kernel'"):
         build_group("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"kernel": "fast"})

@@ -15,8 +15,8 @@ from dcukf.cosim.run.resolve import load_scenario
 
 RTOL = 1e-10
 #: built-in scenario -> the estimators that have a compiled kernel there (linear model and sensors, fixed weights)
-COMPILED = {"three_inertia_single_rate": {"isolated", "state_diffusion", "info_diffusion_dm", "info_diffusion_im"},
-            "three_inertia_multirate": {"isolated", "state_diffusion", "info_diffusion_dm", "info_diffusion_im"}}
+THREE_INERTIA = {"isolated", "state_diffusion", "info_diffusion_dm", "info_diffusion_im", "wac_ukf", "centralized"}
+COMPILED = {"three_inertia_single_rate": THREE_INERTIA, "three_inertia_multirate": THREE_INERTIA}
 
 
 def run(name: str, kernel: str, monkeypatch, simulate: bool = True):
