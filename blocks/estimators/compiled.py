@@ -55,6 +55,7 @@ class _Plan:
 
     def __init__(self, idx, C, R, cols, names):
         self.idx, self.C, self.R, self.cols, self.names = idx, C, R, cols, names
+        self.pdims = (0,) * C.shape[1]      # p as a compile-time constant of the update kernel
         self.y_names = [f"y[{s}]" for s in names]
         self.S_names = [f"S[{s}]" for s in names]
 
@@ -68,7 +69,8 @@ class CompiledStages:
     def _kernel_setup(self) -> None:
         from dcukf.blocks.kernels import unscented  # noqa: F401  (imports numba, warms the kernels)
         from dcukf.blocks.kernels import warm_kernels
-        warm_kernels()
+        warm_kernels(self.n)
+        self._k_dims = (0,) * self.n
         lay = self.rule.layout(self.n)
         self._k_rule = (np.ascontiguousarray(lay.Wc), float(lay.s), int(lay.c))
         self._k_plans: dict[bytes, list[_Plan]] = {}
@@ -104,7 +106,7 @@ class CompiledStages:
         Sf = np.zeros_like(F)
         code = np.empty(M, dtype=np.int8)
         Wc, s, c = self._k_rule
-        predict_linear(x, P, U, Li, Pi, self.diverged.reshape(-1), np.ascontiguousarray(model.A_d), drift,
+        predict_linear(self._k_dims, x, P, U, Li, Pi, self.diverged.reshape(-1), np.ascontiguousarray(model.A_d), drift,
                        np.ascontiguousarray(model.Q), Wc, s, c, diag,
                        *out, F, Sf, code)
         if code.any():
@@ -136,6 +138,8 @@ class CompiledStages:
             Rs.append(Rl)
             cols.append(cl)
             names.append("+".join(lay.names[j] for j in sens))
+        from dcukf.blocks.kernels import warm_update
+        warm_update(self.n, Cs[0].shape[0])
         return _Plan(np.array([r[0] for r in rows], dtype=np.int64), np.ascontiguousarray(np.stack(Cs)),
                      np.ascontiguousarray(np.stack(Rs)), np.array(cols, dtype=np.int64), names)
 
@@ -190,7 +194,7 @@ class CompiledStages:
         shp = (B, Lg) if diag else (1, 1)
         H, Sig, J = np.zeros(shp + (p, n)), np.zeros(shp + (p, p)), np.zeros(shp + (n, n))
         code = np.empty((B, Lg), dtype=np.int8)
-        update_linear(x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wc, s, c, diag,
+        update_linear(self._k_dims, plan.pdims, x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wc, s, c, diag,
                       *out, inno, S, nis, H, Sig, J, code)
         idx = plan.idx if Lg < L else None
         d = dict(innovation=inno, S=S, nis=nis)
@@ -235,7 +239,7 @@ class CompiledStateDiffusionGroup(CompiledStages, StateDiffusionGroup):
         x = np.ascontiguousarray(self._x)
         xo = np.empty_like(x)
         code = np.empty(x.shape[:2], dtype=np.int8)
-        fuse_state(x, self.nbr_idx, np.ascontiguousarray(inbox.delivered), self._k_weights(), self.diverged, xo, code)
+        fuse_state(self._k_dims, x, self.nbr_idx, np.ascontiguousarray(inbox.delivered), self._k_weights(), self.diverged, xo, code)
         if code.any():
             self._fail(tick, "x_fused", code == 2, "non-finite state")
         self._x = xo
@@ -257,11 +261,11 @@ class CompiledInfoDiffusionGroup(CompiledStages, InfoDiffusionGroup):
         info = self.mean == "information"
         q = np.empty_like(x)
         if info:
-            information_vectors(x, Pi, q)
+            information_vectors(self._k_dims, x, Pi, q)
         out = [np.empty_like(x), np.empty_like(P), np.empty_like(U), np.empty_like(Li), np.empty_like(Pi)]
         code = np.empty((B, L), dtype=np.int8)
         shp = (B, L, n, n)
-        fuse_information(x.reshape(B, L, n), P.reshape(shp), U.reshape(shp), Li.reshape(shp), Pi.reshape(shp),
+        fuse_information(self._k_dims, x.reshape(B, L, n), P.reshape(shp), U.reshape(shp), Li.reshape(shp), Pi.reshape(shp),
                          q.reshape(B, L, n), self.nbr_idx, np.ascontiguousarray(inbox.delivered), self._k_weights(),
                          self.diverged, info, out[0].reshape(B, L, n), out[1].reshape(shp), out[2].reshape(shp),
                          out[3].reshape(shp), out[4].reshape(shp), code)
@@ -287,7 +291,7 @@ class CompiledWACGroup(CompiledStages, WACGroup):
         out = [np.empty_like(x), np.empty_like(P), np.empty_like(U), np.empty_like(Li), np.empty_like(Pi)]
         code = np.empty((B, L), dtype=np.int8)
         shp = (B, L, n, n)
-        fuse_moments(x.reshape(B, L, n), P.reshape(shp), U.reshape(shp), Li.reshape(shp), Pi.reshape(shp),
+        fuse_moments(self._k_dims, x.reshape(B, L, n), P.reshape(shp), U.reshape(shp), Li.reshape(shp), Pi.reshape(shp),
                      self.nbr_idx, np.ascontiguousarray(inbox.delivered), self._k_weights(), self.diverged,
                      out[0].reshape(B, L, n), out[1].reshape(shp), out[2].reshape(shp), out[3].reshape(shp),
                      out[4].reshape(shp), code)

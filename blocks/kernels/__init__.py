@@ -6,8 +6,9 @@
 - :mod:`blocks.kernels.unscented`: the CUKF prediction and update for linear models and linear sensors;
 - :mod:`blocks.kernels.fusion`: renormalized weights, state and information fusion.
 
-The groups that use them are in :mod:`blocks.estimators.compiled`. :func:`warm_kernels` compiles every
-kernel (or loads it from numba's cache) once per process and announces a compile on stderr.
+The groups that use them are in :mod:`blocks.estimators.compiled`. :func:`warm_kernels` compiles the
+kernels of a state dimension n, :func:`warm_update` the update of n with p stacked outputs (or loads them
+from numba's cache), once per process, and a compile is announced on stderr (one line with its duration).
 """
 
 from __future__ import annotations
@@ -17,53 +18,65 @@ import numpy as np
 from dcukf.blocks.kernels.jit import available, cache_dir, unavailable_reason, warm
 
 
-def _calls():
-    from dcukf.blocks.kernels import fusion, unscented
-    n, p, M, B, L, K = 2, 1, 1, 1, 1, 1
+def _state(n: int, M: int = 1) -> list[np.ndarray]:
+    """A small state (x, P, U, Li, Pi) of M node-runs (zeros, identities): the kernels' argument types."""
     eye = np.tile(np.eye(n), (M, 1, 1))
-    Wm = np.full(2 * n + 1, 1.0 / 3.0)
-    st = [np.zeros((M, n)), eye.copy(), eye.copy(), eye.copy(), eye.copy()]
+    return [np.zeros((M, n)), eye, eye.copy(), eye.copy(), eye.copy()]
 
-    def outs():
-        return [np.empty((M, n)), np.empty((M, n, n)), np.empty((M, n, n)), np.empty((M, n, n)), np.empty((M, n, n))]
+
+def _outputs(n: int, M: int = 1) -> list[np.ndarray]:
+    return [np.empty((M, n))] + [np.empty((M, n, n)) for _ in range(4)]
+
+
+def _node_group_calls(n: int) -> list:
+    """Calls of the prediction and fusion kernels for state dimension n on one node-run."""
+    from dcukf.blocks.kernels import fusion, unscented
+    dims, W = (0,) * n, np.full(2 * n + 1, 1.0 / 3.0)
+    skip, code = np.zeros((1, 1), dtype=bool), np.empty((1, 1), dtype=np.int8)
+    nbr, dl, c = np.zeros((1, 1), dtype=np.int64), np.ones((1, 1, 1), dtype=bool), np.ones((1, 1))
 
     def predict():
-        unscented.predict_linear(*st, np.zeros(M, dtype=bool), np.eye(n), np.zeros((M, n)), np.eye(n), Wm,
-                                 1.5, 1, True, *outs(), np.empty((M, n, n)), np.empty((M, n, n)),
-                                 np.empty(M, dtype=np.int8))
-        return [unscented.predict_linear]
-
-    def update():
-        unscented.update_linear(*st, np.zeros(L, dtype=np.int64), L, np.ones((L, p, n)), np.ones((L, p, p)),
-                                np.zeros((B, L, p)), np.zeros((B, L), dtype=bool), Wm, 1.5, 1, True,
-                                *outs(), np.empty((B, L, p)), np.empty((B, L, p, p)), np.empty((B, L)),
-                                np.empty((B, L, p, n)), np.empty((B, L, p, p)), np.empty((B, L, n, n)),
-                                np.empty((B, L), dtype=np.int8))
-        return [unscented.update_linear]
+        unscented.predict_linear(dims, *_state(n), skip[0], np.eye(n), np.zeros((1, n)), np.eye(n), W, 1.5, 1, True,
+                                 *_outputs(n), np.empty((1, n, n)), np.empty((1, n, n)), code[0])
 
     def fuse():
-        x, Pi = np.zeros((B, L, n)), np.tile(np.eye(n), (B, L, 1, 1))
-        nbr = np.zeros((L, K), dtype=np.int64)
-        dl = np.ones((K, B, L), dtype=bool)
-        c = np.ones((K, B * L))
-        skip = np.zeros((B, L), dtype=bool)
-        fusion.fuse_state(x, nbr, dl, c, skip, np.empty_like(x), np.empty((B, L), dtype=np.int8))
-        q = np.empty((M, n))
-        fusion.information_vectors(x.reshape(M, n), Pi.reshape(M, n, n), q)
-        o = [np.empty((B, L, n))] + [np.empty((B, L, n, n)) for _ in range(4)]
-        fusion.fuse_information(x, Pi.copy(), Pi.copy(), Pi.copy(), Pi, q.reshape(B, L, n), nbr, dl, c, skip, True, *o,
-                                np.empty((B, L), dtype=np.int8))
-        o = [np.empty((B, L, n))] + [np.empty((B, L, n, n)) for _ in range(4)]
-        fusion.fuse_moments(x, Pi.copy(), Pi.copy(), Pi.copy(), Pi, nbr, dl, c, skip, *o,
-                            np.empty((B, L), dtype=np.int8))
-        return [fusion.fuse_state, fusion.information_vectors, fusion.fuse_information, fusion.fuse_moments]
+        st = [a.reshape((1,) + a.shape) for a in _state(n)]
+        out = [a.reshape((1,) + a.shape) for a in _outputs(n)]
+        fusion.fuse_state(dims, st[0], nbr, dl, c, skip, out[0], code)
+        q = np.empty((1, n))
+        fusion.information_vectors(dims, st[0][0], st[4][0], q)
+        fusion.fuse_information(dims, *st, q[None], nbr, dl, c, skip, True, *out, code)
+        fusion.fuse_moments(dims, *st, nbr, dl, c, skip, *out, code)
 
-    return [predict, update, fuse]
+    return [predict, fuse]
 
 
-def warm_kernels() -> float:
-    """Compile (or load from the cache) every kernel once per process; seconds taken (0 when warm)."""
-    return warm("node-group", _calls())
+def _update_calls(n: int, p: int) -> list:
+    """A call of the linear update kernel for state dimension n and p stacked outputs on one node-run."""
+    from dcukf.blocks.kernels import unscented
+
+    def update():
+        unscented.update_linear((0,) * n, (0,) * p, *_state(n), np.zeros(1, dtype=np.int64), 1, np.ones((1, p, n)),
+                                np.eye(p)[None], np.zeros((1, 1, p)), np.zeros((1, 1), dtype=bool),
+                                np.full(2 * n + 1, 1.0 / 3.0), 1.5, 1, True, *_outputs(n), np.empty((1, 1, p)),
+                                np.empty((1, 1, p, p)), np.empty((1, 1)), np.empty((1, 1, p, n)), np.empty((1, 1, p, p)),
+                                np.empty((1, 1, n, n)), np.empty((1, 1), dtype=np.int8))
+    return [update]
 
 
-__all__ = ["available", "unavailable_reason", "cache_dir", "warm_kernels"]
+def warm_kernels(n: int) -> float:
+    """Compile (or load from the cache) the prediction and fusion kernels for state dimension n, once per
+    process and n; seconds taken (0 when warm)."""
+    from dcukf.blocks.kernels import fusion, unscented
+    return warm(f"node-group (n = {n})", _node_group_calls(n),
+                [unscented.predict_linear, fusion.fuse_state, fusion.information_vectors, fusion.fuse_information,
+                 fusion.fuse_moments])
+
+
+def warm_update(n: int, p: int) -> float:
+    """As :func:`warm_kernels` for the linear update with p stacked outputs (compiled per (n, p))."""
+    from dcukf.blocks.kernels import unscented
+    return warm(f"update (n = {n}, p = {p})", _update_calls(n, p), [unscented.update_linear])
+
+
+__all__ = ["available", "unavailable_reason", "cache_dir", "warm_kernels", "warm_update"]

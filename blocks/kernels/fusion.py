@@ -7,7 +7,8 @@ renormalized over what was delivered (:func:`blocks.weights.renormalize`), then
   (information mean) or sum_k w_k psi_k (diffusion mean), with P_l and its factor from one factorization of
   Omega_l (:func:`blocks.kernels.small.chol_of_inverse`) (``info_diffusion``).
 
-The neighbour table is the group's: slot k of receiver l is node ``nbr[l, k]`` (slot 0 the receiver itself);
+Every kernel's first argument is ``dims`` = (0,) * n (:mod:`blocks.kernels.small`). The neighbour table is the
+group's: slot k of receiver l is node ``nbr[l, k]`` (slot 0 the receiver itself);
 ``delivered`` (K, B, L) already masked by the valid slots and the senders that sent; ``c`` (K, B L) the slot
 weights (column b L + l). Sums run in slot order, as the numpy groups sum them.
 """
@@ -25,7 +26,7 @@ from dcukf.blocks.kernels.small import chol, chol_of_inverse, gram_t, tri_inv
 FUSE_OMEGA, FUSE_X = 1, 2
 
 
-@njit
+@njit(inline=True)
 def _weights(c, delivered, b, l, L, w):
     """w (K,) = the slot weights of receiver l in run b renormalized over the delivered slots (own slot 0
     always counted; all zero -> the own message alone)."""
@@ -45,9 +46,8 @@ def _weights(c, delivered, b, l, L, w):
         w[k] = w[k] / tot
 
 
-@njit
-def _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio):
-    n = x.shape[2]
+@njit(inline=True)
+def _keep4(n, b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio):
     for i in range(n):
         xo[b, l, i] = x[b, l, i]
         for j in range(n):
@@ -58,10 +58,11 @@ def _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio):
 
 
 @njit
-def fuse_state(x, nbr, delivered, c, skip, xo, code):
+def fuse_state(dims, x, nbr, delivered, c, skip, xo, code):
     """x (B, L, n) -> xo: the convex combination of the delivered psi; code (B, L) 2 where not finite (xo keeps
     the old x there and in skipped runs)."""
-    B, L, n = x.shape
+    B, L = x.shape[0], x.shape[1]
+    n = len(dims)
     K = nbr.shape[1]
     w = np.empty(K)
     v = np.empty(n)
@@ -91,9 +92,10 @@ def fuse_state(x, nbr, delivered, c, skip, xo, code):
 
 
 @njit
-def information_vectors(x, Pi, q):
+def information_vectors(dims, x, Pi, q):
     """q (M, n) = P^{-1} psi per node-run (each sender's once): x (M, n), Pi (M, n, n)."""
-    M, n = x.shape
+    M = x.shape[0]
+    n = len(dims)
     for m in range(M):
         for i in range(n):
             s = 0.0
@@ -103,13 +105,14 @@ def information_vectors(x, Pi, q):
 
 
 @njit
-def fuse_information(x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_mean,
+def fuse_information(dims, x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_mean,
                      xo, Po, Uo, Lio, Pio, code):
     """Convex information fusion of the delivered (psi, Omega) for every receiver and run: x (B, L, n), Pi
     (B, L, n, n), q (B, L, n) = Omega psi (:func:`information_vectors`); writes the fused x, P, U (= M^T), Li
     (= M^{-1}) and Pi (= Omega_l) of each receiver-run; the old state (x, P, U, Li, Pi) is copied where a
     run is skipped or fails. code (B, L): 1 where Omega_l is not positive definite, 2 where x is not finite."""
-    B, L, n = x.shape
+    B, L = x.shape[0], x.shape[1]
+    n = len(dims)
     K = nbr.shape[1]
     w = np.empty(K)
     Om = np.empty((n, n))
@@ -123,7 +126,7 @@ def fuse_information(x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_me
         for l in range(L):
             code[b, l] = 0
             if skip[b, l]:
-                _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+                _keep4(n, b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             _weights(c, delivered, b, l, L, w)
             for i in range(n):
@@ -137,9 +140,9 @@ def fuse_information(x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_me
                     for j in range(n):
                         Om[i, j] += wk * Pi[b, j0, i, j]
                     part[i] += wk * (q[b, j0, i] if information_mean else x[b, j0, i])
-            if not chol_of_inverse(Om, Kw, Kiw, Mw, Miw, Pw):
+            if not chol_of_inverse(n, Om, Kw, Kiw, Mw, Miw, Pw):
                 code[b, l] = 1
-                _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+                _keep4(n, b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             fin = True
             for i in range(n):
@@ -154,7 +157,7 @@ def fuse_information(x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_me
                     fin = False
             if not fin:
                 code[b, l] = 2
-                _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+                _keep4(n, b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             for i in range(n):
                 for j in range(n):
@@ -165,12 +168,13 @@ def fuse_information(x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_me
 
 
 @njit
-def fuse_moments(x, P, U, Li, Pi, nbr, delivered, c, skip, xo, Po, Uo, Lio, Pio, code):
+def fuse_moments(dims, x, P, U, Li, Pi, nbr, delivered, c, skip, xo, Po, Uo, Lio, Pio, code):
     """One consensus round on (x, P) for every receiver and run: the convex combinations of the delivered
     x (B, L, n) and P (B, L, n, n), then the Cholesky factor, L^{-1} and P^{-1} of the new P. code (B, L): 1
     where the new P is not positive definite, 2 where x is not finite (the old state is kept there and in
     skipped runs)."""
-    B, L, n = x.shape
+    B, L = x.shape[0], x.shape[1]
+    n = len(dims)
     K = nbr.shape[1]
     w = np.empty(K)
     xn = np.empty(n)
@@ -181,7 +185,7 @@ def fuse_moments(x, P, U, Li, Pi, nbr, delivered, c, skip, xo, Po, Uo, Lio, Pio,
         for l in range(L):
             code[b, l] = 0
             if skip[b, l]:
-                _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+                _keep4(n, b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             _weights(c, delivered, b, l, L, w)
             fin = True
@@ -200,13 +204,13 @@ def fuse_moments(x, P, U, Li, Pi, nbr, delivered, c, skip, xo, Po, Uo, Lio, Pio,
                     Pn[i, j] = s
             if not fin:
                 code[b, l] = 2
-            elif not chol(Pn, Lw):
+            elif not chol(n, Pn, Lw):
                 code[b, l] = 1
             if code[b, l] != 0:
-                _keep4(b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+                _keep4(n, b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
-            tri_inv(Lw, Liw)
-            gram_t(Liw, Pio[b, l])
+            tri_inv(n, Lw, Liw)
+            gram_t(n, Liw, Pio[b, l])
             for i in range(n):
                 xo[b, l, i] = xn[i]
                 for j in range(n):

@@ -55,36 +55,42 @@ def unavailable_reason() -> str | None:
     return _error
 
 
-def njit(fn: Callable) -> Callable:
+def njit(fn: Callable | None = None, *, inline: bool = False) -> Callable:
     """``numba.njit(cache=True)`` with numpy's error model (a float division by zero gives inf instead of a
     Python exception: no check per division; the kernels test their pivots themselves), no fastmath (it
     measured slower here and changes rounding); the plain Python function when numba is missing (never called
-    then: the groups fall back to numpy)."""
+    then: the groups fall back to numpy). ``inline``: inlined into its callers at numba's IR level (the small
+    helpers: a dimension their caller knows at compile time becomes a constant in them, see
+    :mod:`blocks.kernels.small`)."""
+    if fn is None:
+        return lambda f: njit(f, inline=inline)
     numba = _load()
     if numba is None:
         return fn
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always" if inline else "never")(fn)
 
 
 _warmed: set[str] = set()
 
 
-def warm(name: str, calls: Sequence[Callable[[], object]], stream=None) -> float:
-    """Run ``calls`` once (each calls some kernels on small inputs, so numba compiles them or loads them from
-    its cache); once per process and ``name``. When anything was compiled (a cache miss), print one line on
-    ``stream`` (stderr) with the duration. Returns the seconds taken (0 when already warm)."""
+def warm(name: str, calls: Sequence[Callable[[], object]], dispatchers: Sequence[object], stream=None) -> float:
+    """Run ``calls`` once (each calls some of the kernels ``dispatchers`` on small inputs, so numba compiles
+    them or loads them from its cache); once per process and ``name``. When anything was compiled (new cache
+    misses of the dispatchers), print one line on ``stream`` (stderr) with the duration. Returns the seconds
+    taken (0 when already warm)."""
     if name in _warmed:
         return 0.0
+
+    def misses() -> int:
+        return sum(sum(d.stats.cache_misses.values()) for d in dispatchers if hasattr(d, "stats"))
+
+    before = misses()
     t0 = time.perf_counter()
-    dispatchers = []
     for call in calls:
-        out = call()
-        if isinstance(out, (list, tuple)):
-            dispatchers.extend(out)
+        call()
     dt = time.perf_counter() - t0
     _warmed.add(name)
-    misses = sum(sum(d.stats.cache_misses.values()) for d in dispatchers if hasattr(d, "stats"))
-    if misses:
+    if misses() > before:
         print(f"dcukf: compiled the {name} kernels in {dt:.1f} s (cached in {cache_dir()})",
               file=stream or sys.stderr, flush=True)
     return dt

@@ -1,7 +1,11 @@
 """Small dense factorizations and solves, one matrix at a time, written out for numba (n up to a few dozen).
 
-Every function works on one (n, n) matrix and writes into arrays the caller owns (no allocation in a
-kernel's loop over node-runs). They compute what :mod:`blocks.linalg` computes for a batch:
+Every function works on one (n, n) matrix (n its first argument) and writes into arrays the caller owns (no
+allocation in a kernel's loop over node-runs). They are inlined into the kernels, which read n from the
+length of a tuple argument ``dims`` = (0,) * n: numba types a tuple with its length, so n is a compile-time
+constant there (one compiled specialization per state dimension, cached like any other) and the small loops
+are unrolled; measured here, that halves the time of a prediction at n = 6. Output dimensions p stay
+run-time values. They compute what :mod:`blocks.linalg` computes for a batch:
 
 - :func:`chol` the lower Cholesky factor (False where A is not positive definite or not finite; L = I then),
   as LAPACK's potrf: the pivot d_j = a_jj - sum_k l_jk^2 must be > 0;
@@ -22,10 +26,9 @@ import numpy as np
 from dcukf.blocks.kernels.jit import njit
 
 
-@njit
-def symmetrize(A):
+@njit(inline=True)
+def symmetrize(n, A):
     """A <- 0.5 (A + A^T) in place (exactly symmetric)."""
-    n = A.shape[0]
     for i in range(n):
         for j in range(i):
             v = 0.5 * (A[i, j] + A[j, i])
@@ -33,11 +36,10 @@ def symmetrize(A):
             A[j, i] = v
 
 
-@njit
-def chol(A, L):
+@njit(inline=True)
+def chol(n, A, L):
     """Lower Cholesky factor of symmetric A (n, n) into L (only A's lower triangle is read). Returns ok; where
     A is not positive definite or not finite, L = I and False."""
-    n = A.shape[0]
     for i in range(n):
         for j in range(n):
             L[i, j] = 0.0
@@ -69,10 +71,9 @@ def chol(A, L):
     return ok
 
 
-@njit
-def tri_inv(L, X):
+@njit(inline=True)
+def tri_inv(n, L, X):
     """X = L^{-1} of lower-triangular L (n, n) with a nonzero diagonal (X lower triangular)."""
-    n = L.shape[0]
     for i in range(n):
         for j in range(n):
             X[i, j] = 0.0
@@ -86,10 +87,9 @@ def tri_inv(L, X):
         X[i, i] = d
 
 
-@njit
-def gram_t(Li, Out):
+@njit(inline=True)
+def gram_t(n, Li, Out):
     """Out = Li^T Li (n, n), exactly symmetric (only the lower triangle is summed, then mirrored)."""
-    n = Li.shape[0]
     for i in range(n):
         for j in range(i + 1):
             v = 0.0
@@ -99,25 +99,24 @@ def gram_t(Li, Out):
             Out[j, i] = v
 
 
-@njit
-def inv_from_chol(L, Li, Out):
+@njit(inline=True)
+def inv_from_chol(n, L, Li, Out):
     """Out = A^{-1} = L^{-T} L^{-1} from the Cholesky factor L of A; Li receives L^{-1}."""
-    tri_inv(L, Li)
-    gram_t(Li, Out)
+    tri_inv(n, L, Li)
+    gram_t(n, Li, Out)
 
 
-@njit
-def chol_of_inverse(Om, K, Ki, M, Mi, P):
+@njit(inline=True)
+def chol_of_inverse(n, Om, K, Ki, M, Mi, P):
     """P = Om^{-1} with its lower Cholesky factor M and M^{-1} (Mi), from one factorization: K = chol(J Om J)
     (J the reversal), M = J K^{-T} J, Mi = J K^T J, P = M M^T. K, Ki are work arrays. Returns ok (False where
     Om is not positive definite, or K^{-1} is not finite; then P = M = Mi = I)."""
-    n = Om.shape[0]
     for i in range(n):
         for j in range(n):
             Ki[i, j] = Om[n - 1 - i, n - 1 - j]
-    ok = chol(Ki, K)
+    ok = chol(n, Ki, K)
     if ok:
-        tri_inv(K, Ki)
+        tri_inv(n, K, Ki)
         for i in range(n):
             for j in range(n):
                 if not math.isfinite(Ki[i, j]):
@@ -144,11 +143,10 @@ def chol_of_inverse(Om, K, Ki, M, Mi, P):
     return True
 
 
-@njit
-def gauss_inv(A, W, Out):
+@njit(inline=True)
+def gauss_inv(n, A, W, Out):
     """Out = A^{-1} (n, n) by Gauss-Jordan elimination with partial pivoting (W (n, n) a work array).
     Returns False when A is singular (Out is then NaN)."""
-    n = A.shape[0]
     for i in range(n):
         for j in range(n):
             W[i, j] = A[i, j]

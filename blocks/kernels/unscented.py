@@ -2,7 +2,8 @@
 numba loops over node-runs: one pass per node-run computes the sigma-point deviations, their images, the
 moments, the diagnostics (F, Sigma^f; H, Sigma, J) and the Cholesky factor, L^{-1} and P^{-1} of the result.
 
-The state of M node-runs is five arrays: x (M, n), P (M, n, n), U (M, n, n) the *upper* factor L^T (what
+Every kernel's first argument is ``dims`` = (0,) * n, the state dimension as a compile-time constant
+(:mod:`blocks.kernels.small`). The state of M node-runs is five arrays: x (M, n), P (M, n, n), U (M, n, n) the *upper* factor L^T (what
 :class:`blocks.linalg.Factor` keeps contiguous), Li = L^{-1} and Pi = P^{-1} (M, n, n). A kernel reads one
 state and writes a new one (the caller's fresh arrays); a node-run that is skipped (diverged) or fails keeps
 its old values, and its failure code says why (0: accepted). The formulas are those of ``blocks/cukf.py``
@@ -30,9 +31,8 @@ PRED_X, PRED_P = 1, 2
 UPD_Y, UPD_S, UPD_X, UPD_P = 1, 2, 3, 4
 
 
-@njit
-def _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio):
-    n = x.shape[1]
+@njit(inline=True)
+def _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio):
     for i in range(n):
         xo[m, i] = x[m, i]
         for j in range(n):
@@ -42,14 +42,13 @@ def _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio):
             Pio[m, i, j] = Pi[m, i, j]
 
 
-@njit
-def _commit_cov(m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, Pinv_given):
+@njit(inline=True)
+def _commit_cov(n, m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, Pinv_given):
     """Factorize Pn into the outputs of node-run m (x from xn); P^{-1} from L^{-1} unless ``Pinv_given``
     (then Pio[m] was already written). Returns ok."""
-    n = Pn.shape[0]
-    if not chol(Pn, Lw):
+    if not chol(n, Pn, Lw):
         return False
-    tri_inv(Lw, Liw)
+    tri_inv(n, Lw, Liw)
     for i in range(n):
         xo[m, i] = xn[i]
         for j in range(n):
@@ -57,12 +56,12 @@ def _commit_cov(m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, Pinv_given):
             Uo[m, i, j] = Lw[j, i]
             Lio[m, i, j] = Liw[i, j]
     if not Pinv_given:
-        gram_t(Liw, Pio[m])
+        gram_t(n, Liw, Pio[m])
     return True
 
 
 @njit
-def predict_linear(x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
+def predict_linear(dims, x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
                    xo, Po, Uo, Lio, Pio, F, Sf, code):
     """One CUKF prediction through x -> A x + d for M node-runs (d = drift (M, n): B_d u, zeros without
     inputs), in the deviation form: the images of the deviations +/- s L_i are +/- s G_i with G = A L, so the
@@ -70,7 +69,8 @@ def predict_linear(x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
     2 w s^2 G G^T + Q (w = Wc[c] the off-centre weight; the centre image is zero). diag: F = g dX'^T L^{-1}
     = 2 s g G L^{-1} and Sigma^f = P_f - g^2 dX'^T dX' = P_f - (2 s g)^2 G G^T (dX'_i = 2 s G_i, g = 1/(2s))
     into F, Sf (M, n, n)."""
-    M, n = x.shape
+    M = x.shape[0]
+    n = len(dims)
     G = np.empty((n, n))
     xn = np.empty(n)
     Pn = np.empty((n, n))
@@ -82,7 +82,7 @@ def predict_linear(x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
     for m in range(M):
         code[m] = 0
         if skip[m]:
-            _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+            _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
             continue
         for r in range(n):      # G = A L, L[k, i] = U[i, k] (zero for k < i)
             for i in range(n):
@@ -99,7 +99,7 @@ def predict_linear(x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
             if not math.isfinite(v):
                 fin = False
         if not fin:
-            _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+            _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
             code[m] = 1
             continue
         for a in range(n):
@@ -121,23 +121,23 @@ def predict_linear(x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
                     for i in range(q, n):   # Li lower triangular
                         v += G[r, i] * Li[m, i, q]
                     F[m, r, q] = t * v
-        if not _commit_cov(m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, False):
-            _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+        if not _commit_cov(n, m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, False):
+            _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
             code[m] = 2
 
 
 @njit
-def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
+def update_linear(dims, pdims, x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
                   xo, Po, Uo, Lio, Pio, inno, S, nis, H, Sig, J, code):
     """One CUKF update with linear sensors y = C x + v of the nodes ``idx`` (Lg,) of a group of L nodes, in
-    every run: node-run m = b L + idx[g]; C (Lg, p, n), R (Lg, p, p), y (B, Lg, p); skip (B, L). The state
+    every run (``pdims`` = (0,) * p: the stacked output dimension p as a compile-time constant, like n): node-run m = b L + idx[g]; C (Lg, p, n), R (Lg, p, p), y (B, Lg, p); skip (B, L). The state
     arrays are the whole group's (M = B L); every node-run of ``idx`` is written (the old state where it is
     skipped or fails), the outputs of the other nodes must be filled by the caller (a copy of the inputs). Diagnostics (B, Lg, ...): innovation, S, nis, and with ``diag`` H, Sigma, J; the
     posterior information is P^{-1} + J where R + Sigma is positive definite (else from the new factor)."""
     Lg = idx.shape[0]
     B = y.shape[0]
-    n = x.shape[1]
-    p = C.shape[1]
+    n = len(dims)
+    p = len(pdims)
     Z = np.empty((p, n))
     ZZ = np.empty((p, p))
     e = np.empty(p)
@@ -165,7 +165,7 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
             m = b * L + l
             code[b, gi] = 0
             if skip[b, l]:
-                _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+                _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             yfin = True
             for a in range(p):
@@ -173,7 +173,7 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
                     yfin = False
             if not yfin:
                 code[b, gi] = 1
-                _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+                _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             # images of the deviations +/- s L_i: +/- s Z_i with Z = C L (p, n); the mean image is C x
             for a in range(p):
@@ -207,9 +207,9 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
                     for i in range(r + 1):
                         v += U[m, i, r] * Z[a, i]
                     Pxy[r, a] = t2 * v
-            okS = chol(Sw, LS)
-            tri_inv(LS, LSi)
-            gram_t(LSi, Si)
+            okS = chol(p, Sw, LS)
+            tri_inv(p, LS, LSi)
+            gram_t(p, LSi, Si)
             # K = Pxy S^{-1}; x+ = x + K e; P+ = P - K Pxy^T (symmetrized); nis = e^T S^{-1} e
             for r in range(n):
                 for a in range(p):
@@ -261,12 +261,12 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
                         w2 = 0.5 * ((Sw[a, q] - hph) + (Sw[q, a] - hph))
                         RS[a, q] = w2
                         RS[q, a] = w2
-                okRS = chol(RS, LS)
+                okRS = chol(p, RS, LS)
                 if okRS:
-                    tri_inv(LS, LSi)
-                    gram_t(LSi, RSi)
+                    tri_inv(p, LS, LSi)
+                    gram_t(p, LSi, RSi)
                 else:
-                    gauss_inv(RS, Wp, RSi)
+                    gauss_inv(p, RS, Wp, RSi)
                     for a in range(p):
                         for q in range(a):
                             w = 0.5 * (RSi[a, q] + RSi[q, a])
@@ -291,7 +291,7 @@ def update_linear(x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
                 code[b, gi] = 2
             elif not fin:
                 code[b, gi] = 3
-            elif not _commit_cov(m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, pinv_given):
+            elif not _commit_cov(n, m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, pinv_given):
                 code[b, gi] = 4
             if code[b, gi] != 0:
-                _keep(m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+                _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
