@@ -77,15 +77,46 @@ class CompiledStages:
         self._k_zero_drift = np.zeros((self.batch * self.L, self.n))
 
     # ------------------------------------------------------------------------------------------ state
+    # The covariance is held either as the numpy group's Factor (``_fac``, what inherited code reads and
+    # writes) or as the kernels' arrays (P, U = L^T, L^{-1}, P^{-1}); each is made from the other only when
+    # asked, so a compiled stage neither builds a Factor nor unpacks one.
+    @property
+    def _fac(self) -> Factor:
+        d = self.__dict__
+        if d.get("_k_facv") is None:
+            P, U, Li, Pi = d["_k_cov"]
+            ones = d.get("_k_ones")
+            if ones is None or ones.shape[0] != P.shape[0]:
+                ones = d["_k_ones"] = np.ones(P.shape[0], dtype=bool)
+            d["_k_facv"] = Factor(P, U.swapaxes(-1, -2), Pinv=Pi, Linv=Li, pmask=ones, lmask=ones)
+        return d["_k_facv"]
+
+    @_fac.setter
+    def _fac(self, fac: Factor) -> None:
+        self.__dict__["_k_facv"] = fac
+        self.__dict__["_k_cov"] = None
+
+    @property
+    def P(self) -> np.ndarray:
+        """Committed covariances (B, L, n, n)."""
+        cov = self.__dict__.get("_k_cov")
+        P = cov[0] if cov is not None else self._fac.P
+        return P.reshape(self.batch, self.L, self.n, self.n)
+
     def _k_state(self):
         """(x (M, n), P, U = L^T, L^{-1}, P^{-1} (M, n, n)) of the committed estimate, contiguous."""
-        f = self._fac
-        return (np.ascontiguousarray(self._x.reshape(-1, self.n)), f.P, np.ascontiguousarray(f.L.swapaxes(-1, -2)),
-                np.ascontiguousarray(f.Linv), np.ascontiguousarray(f.Pinv))
+        cov = self.__dict__.get("_k_cov")
+        if cov is None:
+            f = self.__dict__["_k_facv"]
+            cov = (f.P, np.ascontiguousarray(f.L.swapaxes(-1, -2)), np.ascontiguousarray(f.Linv),
+                   np.ascontiguousarray(f.Pinv))
+            self.__dict__["_k_cov"] = cov
+        return (np.ascontiguousarray(self._x).reshape(-1, self.n),) + cov
 
     def _k_set(self, x, P, U, Li, Pi) -> None:
         self._x = x.reshape(self.batch, self.L, self.n)
-        self._fac = Factor(P, U.swapaxes(-1, -2), Pinv=Pi, Linv=Li)
+        self.__dict__["_k_cov"] = (P, U, Li, Pi)
+        self.__dict__["_k_facv"] = None
 
     # ------------------------------------------------------------------------------------- prediction
     def predict(self, tick: int, u: np.ndarray | None = None) -> None:
@@ -102,12 +133,16 @@ class CompiledStages:
         M = B * L
         out = [np.empty((M, n)), np.empty((M, n, n)), np.empty((M, n, n)), np.empty((M, n, n)), np.empty((M, n, n))]
         diag = self.with_diagnostics
-        F = np.zeros((M, n, n) if diag else (1, n, n))
-        Sf = np.zeros_like(F)
+        # diagnostics are written for every run that is not skipped; skipped runs are diverged, and
+        # GroupDiagnostics shows NaN for them
+        F = np.empty((M, n, n) if diag else (1, n, n))
+        Sf = np.empty_like(F)
         code = np.empty(M, dtype=np.int8)
         Wc, s, c = self._k_rule
-        predict_linear(self._k_dims, x, P, U, Li, Pi, self.diverged.reshape(-1), np.ascontiguousarray(model.A_d), drift,
-                       np.ascontiguousarray(model.Q), Wc, s, c, diag,
+        mats = self.__dict__.get("_k_model")
+        if mats is None or mats[0] is not model:
+            mats = self._k_model = (model, np.ascontiguousarray(model.A_d), np.ascontiguousarray(model.Q))
+        predict_linear(self._k_dims, x, P, U, Li, Pi, self.diverged.reshape(-1), mats[1], drift, mats[2], Wc, s, c, diag,
                        *out, F, Sf, code)
         if code.any():
             code = code.reshape(B, L)
@@ -190,9 +225,9 @@ class CompiledStages:
         y = np.ascontiguousarray(Y[:, plan.cols])
         # every node-run of the plan is written (kept where skipped or failed); the others are copied
         out = [np.empty_like(a) if Lg == L else a.copy() for a in (x, P, U, Li, Pi)]
-        inno, S, nis = np.zeros((B, Lg, p)), np.zeros((B, Lg, p, p)), np.zeros((B, Lg))
+        inno, S, nis = np.empty((B, Lg, p)), np.empty((B, Lg, p, p)), np.empty((B, Lg))   # as F in predict
         shp = (B, Lg) if diag else (1, 1)
-        H, Sig, J = np.zeros(shp + (p, n)), np.zeros(shp + (p, p)), np.zeros(shp + (n, n))
+        H, Sig, J = np.empty(shp + (p, n)), np.empty(shp + (p, p)), np.empty(shp + (n, n))
         code = np.empty((B, Lg), dtype=np.int8)
         update_linear(self._k_dims, plan.pdims, x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wc, s, c, diag,
                       *out, inno, S, nis, H, Sig, J, code)
@@ -216,6 +251,30 @@ class CompiledStages:
     def _k_compiled_round(self, inbox) -> bool:
         return isinstance(inbox, GroupInbox) and (self.fusion_rule is None or self.fusion_weights == "fixed")
 
+    def exchange(self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """As ``NodeGroup.exchange``; a round of this tick's messages with the fixed weights goes straight to
+        the compiled fusion (every node sends: the message fields are the committed state the kernel reads),
+        anything else (delays, another fusion rule) through the numpy path."""
+        if ages is not None or self.rounds == 0 or not (self.fusion_rule is None or self.fusion_weights == "fixed"):
+            return super().exchange(tick, round, delivered, ages)
+        sent = self.__dict__.setdefault("_k_sent", {})
+        if round not in sent:   # what every node broadcasts in this round (its scalars do not change)
+            out = self.outgoing(tick, round)
+            sent[round] = (out.sent.copy(), out.scalars.copy())
+        d = np.asarray(delivered, dtype=bool) & self.nbr_valid.T[:, None, :]
+        self._k_fuse(tick, round, d)
+        return sent[round]
+
+    def fuse(self, tick: int, round: int, inbox) -> None:
+        if not self._k_compiled_round(inbox):
+            return super().fuse(tick, round, inbox)
+        self._k_fuse(tick, round, np.ascontiguousarray(inbox.delivered))
+
+    def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
+        """The compiled fusion of round ``round`` with the delivered mask (K, B, L) of valid, sent slots."""
+        raise NotImplementedError
+
 
 class CompiledIsolatedGroup(CompiledStages, IsolatedGroup):
     """``isolated`` with compiled predict and update."""
@@ -232,14 +291,12 @@ class CompiledStateDiffusionGroup(CompiledStages, StateDiffusionGroup):
         super().__init__(**kw)
         self._kernel_setup()
 
-    def fuse(self, tick: int, round: int, inbox) -> None:
-        if not self._k_compiled_round(inbox):
-            return super().fuse(tick, round, inbox)
+    def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
         from dcukf.blocks.kernels.fusion import fuse_state
         x = np.ascontiguousarray(self._x)
         xo = np.empty_like(x)
         code = np.empty(x.shape[:2], dtype=np.int8)
-        fuse_state(self._k_dims, x, self.nbr_idx, np.ascontiguousarray(inbox.delivered), self._k_weights(), self.diverged, xo, code)
+        fuse_state(self._k_dims, x, self.nbr_idx, delivered, self._k_weights(), self.diverged, xo, code)
         if code.any():
             self._fail(tick, "x_fused", code == 2, "non-finite state")
         self._x = xo
@@ -252,21 +309,17 @@ class CompiledInfoDiffusionGroup(CompiledStages, InfoDiffusionGroup):
         super().__init__(**kw)
         self._kernel_setup()
 
-    def fuse(self, tick: int, round: int, inbox) -> None:
-        if not self._k_compiled_round(inbox):
-            return super().fuse(tick, round, inbox)
-        from dcukf.blocks.kernels.fusion import fuse_information, information_vectors
+    def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
+        from dcukf.blocks.kernels.fusion import fuse_information
         B, L, n = self.batch, self.L, self.n
         x, P, U, Li, Pi = self._k_state()
         info = self.mean == "information"
         q = np.empty_like(x)
-        if info:
-            information_vectors(self._k_dims, x, Pi, q)
         out = [np.empty_like(x), np.empty_like(P), np.empty_like(U), np.empty_like(Li), np.empty_like(Pi)]
         code = np.empty((B, L), dtype=np.int8)
         shp = (B, L, n, n)
         fuse_information(self._k_dims, x.reshape(B, L, n), P.reshape(shp), U.reshape(shp), Li.reshape(shp), Pi.reshape(shp),
-                         q.reshape(B, L, n), self.nbr_idx, np.ascontiguousarray(inbox.delivered), self._k_weights(),
+                         q.reshape(B, L, n), self.nbr_idx, delivered, self._k_weights(),
                          self.diverged, info, out[0].reshape(B, L, n), out[1].reshape(shp), out[2].reshape(shp),
                          out[3].reshape(shp), out[4].reshape(shp), code)
         if code.any():
@@ -282,9 +335,7 @@ class CompiledWACGroup(CompiledStages, WACGroup):
         super().__init__(**kw)
         self._kernel_setup()
 
-    def fuse(self, tick: int, round: int, inbox) -> None:
-        if not self._k_compiled_round(inbox):
-            return super().fuse(tick, round, inbox)
+    def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
         from dcukf.blocks.kernels.fusion import fuse_moments
         B, L, n = self.batch, self.L, self.n
         x, P, U, Li, Pi = self._k_state()
@@ -292,7 +343,7 @@ class CompiledWACGroup(CompiledStages, WACGroup):
         code = np.empty((B, L), dtype=np.int8)
         shp = (B, L, n, n)
         fuse_moments(self._k_dims, x.reshape(B, L, n), P.reshape(shp), U.reshape(shp), Li.reshape(shp), Pi.reshape(shp),
-                     self.nbr_idx, np.ascontiguousarray(inbox.delivered), self._k_weights(), self.diverged,
+                     self.nbr_idx, delivered, self._k_weights(), self.diverged,
                      out[0].reshape(B, L, n), out[1].reshape(shp), out[2].reshape(shp), out[3].reshape(shp),
                      out[4].reshape(shp), code)
         if code.any():

@@ -43,9 +43,7 @@ def _node_group_calls(n: int) -> list:
         st = [a.reshape((1,) + a.shape) for a in _state(n)]
         out = [a.reshape((1,) + a.shape) for a in _outputs(n)]
         fusion.fuse_state(dims, st[0], nbr, dl, c, skip, out[0], code)
-        q = np.empty((1, n))
-        fusion.information_vectors(dims, st[0][0], st[4][0], q)
-        fusion.fuse_information(dims, *st, q[None], nbr, dl, c, skip, True, *out, code)
+        fusion.fuse_information(dims, *st, np.empty((1, 1, n)), nbr, dl, c, skip, True, *out, code)
         fusion.fuse_moments(dims, *st, nbr, dl, c, skip, *out, code)
 
     return [predict, fuse]
@@ -69,8 +67,7 @@ def warm_kernels(n: int) -> float:
     process and n; seconds taken (0 when warm)."""
     from dcukf.blocks.kernels import fusion, unscented
     return warm(f"node-group (n = {n})", _node_group_calls(n),
-                [unscented.predict_linear, fusion.fuse_state, fusion.information_vectors, fusion.fuse_information,
-                 fusion.fuse_moments])
+                [unscented.predict_linear, fusion.fuse_state, fusion.fuse_information, fusion.fuse_moments])
 
 
 def warm_update(n: int, p: int) -> float:

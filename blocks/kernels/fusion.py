@@ -92,23 +92,11 @@ def fuse_state(dims, x, nbr, delivered, c, skip, xo, code):
 
 
 @njit
-def information_vectors(dims, x, Pi, q):
-    """q (M, n) = P^{-1} psi per node-run (each sender's once): x (M, n), Pi (M, n, n)."""
-    M = x.shape[0]
-    n = len(dims)
-    for m in range(M):
-        for i in range(n):
-            s = 0.0
-            for k in range(n):
-                s += Pi[m, i, k] * x[m, k]
-            q[m, i] = s
-
-
-@njit
 def fuse_information(dims, x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_mean,
                      xo, Po, Uo, Lio, Pio, code):
     """Convex information fusion of the delivered (psi, Omega) for every receiver and run: x (B, L, n), Pi
-    (B, L, n, n), q (B, L, n) = Omega psi (:func:`information_vectors`); writes the fused x, P, U (= M^T), Li
+    (B, L, n, n); q (B, L, n) receives Omega psi of every sender (information mean, computed once per
+    sender); writes the fused x, P, U (= M^T), Li
     (= M^{-1}) and Pi (= Omega_l) of each receiver-run; the old state (x, P, U, Li, Pi) is copied where a
     run is skipped or fails. code (B, L): 1 where Omega_l is not positive definite, 2 where x is not finite."""
     B, L = x.shape[0], x.shape[1]
@@ -122,6 +110,14 @@ def fuse_information(dims, x, P, U, Li, Pi, q, nbr, delivered, c, skip, informat
     Mw = np.empty((n, n))
     Miw = np.empty((n, n))
     Pw = np.empty((n, n))
+    if information_mean:
+        for b in range(B):
+            for l in range(L):
+                for i in range(n):
+                    s = 0.0
+                    for k in range(n):
+                        s += Pi[b, l, i, k] * x[b, l, k]
+                    q[b, l, i] = s
     for b in range(B):
         for l in range(L):
             code[b, l] = 0
