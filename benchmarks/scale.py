@@ -20,8 +20,10 @@ Run: ``.venv/bin/python benchmarks/scale.py [--quick] [--json out.json] [--plot 
   ``--profile-master N``: the same for the whole co-simulation master (``run_batch``) on an N-node
   three-inertia scenario (FMU plant, sensors, links, the estimator, the result store).
 
-Targets (issue 11): n = 6, B = 1: N = 64 at most 15 us per node-step, N = 1,000 at most 10 us; N = 4,
-B = 1,000: at most 2 us.
+Targets (issue 19, the compiled kernels of ``blocks.estimators.compiled``): n = 6, B = 1: N = 64 at most 3 us
+per node-step, N = 1,000 at most 1.5 us; N = 4, B = 1,000: at most 1.5 us. ``--kernel numpy`` measures the
+sweeps with the numpy reference groups (the targets are printed for both). The first run of a state dimension
+compiles its kernels (announced on stderr) before anything is timed.
 """
 
 from __future__ import annotations
@@ -86,6 +88,9 @@ def network(N: int, n: int):
     return model, sensors, nodes
 
 
+KERNEL = "auto"   # the node-group implementation measured (--kernel): 'auto' (compiled where it applies), 'numpy'
+
+
 def _group(N: int, n: int, B: int, kind: str = "info_diffusion", opts=None):
     model, sensors, nodes = network(N, n)
     ids = [c.node for c in nodes]
@@ -93,7 +98,7 @@ def _group(N: int, n: int, B: int, kind: str = "info_diffusion", opts=None):
     x0 = {l: np.zeros((B, n)) for l in ids}
     P0 = {l: np.tile(np.eye(n), (B, 1, 1)) for l in ids}
     group = build_group(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                        options=opts if opts is not None else {"mean": "information"})
+                        options=opts if opts is not None else {"mean": "information", "kernel": KERNEL})
     truth = rng.standard_normal((B, n))
     names = list(sensors)
     Y = np.concatenate([sensors[s].h(truth) + 0.02 * rng.standard_normal((B, 1)) for s in names], axis=1)
@@ -103,10 +108,12 @@ def _group(N: int, n: int, B: int, kind: str = "info_diffusion", opts=None):
     return group, ys, delivered
 
 
-def time_group(N: int, n: int, B: int, ticks: int, repeats: int) -> tuple[float, float]:
-    """Best (wall, CPU) time per node-step [us] of info_diffusion (information mean) over ``repeats`` runs.
-    The CPU time of the process is less sensitive to other work on the machine than the wall time."""
-    return best_group_tick(lambda: _group(N, n, B), B, ticks, repeats)
+def time_group(N: int, n: int, B: int, ticks: int, repeats: int, kernel: str | None = None) -> tuple[float, float]:
+    """Best (wall, CPU) time per node-step [us] of info_diffusion (information mean) over ``repeats`` runs,
+    with ``kernel`` (default: ``KERNEL``). The CPU time of the process is less sensitive to other work on the
+    machine than the wall time."""
+    opts = {"mean": "information", "kernel": kernel or KERNEL}
+    return best_group_tick(lambda: _group(N, n, B, opts=opts), B, ticks, repeats)
 
 
 def memory_group(N: int, n: int, B: int, ticks: int = 3) -> float:
@@ -227,7 +234,12 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--sizes", type=int, nargs="*", default=[4, 16, 64, 256, 1024])
     ap.add_argument("--dims", type=int, nargs="*", default=[2, 6, 20, 96])
     ap.add_argument("--dims-nodes", type=int, default=16, help="N of the sweep over n (default 16)")
+    ap.add_argument("--kernel", choices=("auto", "numpy"), default="auto",
+                    help="node groups of the sweeps: 'auto' (the default: compiled where it applies, n <= 24) or "
+                         "'numpy' (the reference); the targets are printed for both")
     args = ap.parse_args(argv)
+    global KERNEL
+    KERNEL = args.kernel
     if args.profile:
         profile(args.profile)
         return {}
@@ -271,16 +283,17 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"  {n:>6}{row['us_B1']:>10.2f} ({row['cpu_B1']:5.2f}){row['us_B100']:>10.2f} ({row['cpu_B100']:6.2f})"
               f"{row['mem_B1'] / N / 1e3:>14.1f}{row['mem_B100'] / N / 100 / 1e3:>19.2f}"
               f"{fp if fp is not None else float('nan'):>13.1f}")
-    print("\ntargets (issue 11, n = 6, information mean): wall (CPU) us per node-step")
+    print("\ntargets (issue 19, n = 6, information mean): wall (CPU) us per node-step, compiled and numpy groups")
     t = out["targets"]
-    t["N64_B1"] = time_group(64, 6, 1, _ticks(64, 1, args.quick), rep)
-    t["N1000_B1"] = time_group(1000, 6, 1, _ticks(1000, 1, args.quick), rep)
-    t["N4_B1000"] = time_group(4, 6, 1000, _ticks(4, 1000, args.quick), rep)
-    for key, label, goal in (("N64_B1", "N = 64, B = 1", 15.0), ("N1000_B1", "N = 1,000, B = 1", 10.0),
-                             ("N4_B1000", "N = 4, B = 1,000", 2.0)):
-        w, c = t[key]
-        print(f"  {label:<18} {w:8.2f} ({c:5.2f}) (target <= {goal:g}: wall {'met' if w <= goal else 'NOT met'}, "
-              f"CPU {'met' if c <= goal else 'NOT met'})")
+    for kern in ("compiled", "numpy"):
+        t[f"N64_B1_{kern}"] = time_group(64, 6, 1, _ticks(64, 1, args.quick), rep, kern)
+        t[f"N1000_B1_{kern}"] = time_group(1000, 6, 1, _ticks(1000, 1, args.quick), rep, kern)
+        t[f"N4_B1000_{kern}"] = time_group(4, 6, 1000, _ticks(4, 1000, args.quick), rep, kern)
+    for key, label, goal in (("N64_B1", "N = 64, B = 1", 3.0), ("N1000_B1", "N = 1,000, B = 1", 1.5),
+                             ("N4_B1000", "N = 4, B = 1,000", 1.5)):
+        (w, c), (wn, cn) = t[f"{key}_compiled"], t[f"{key}_numpy"]
+        print(f"  {label:<18} compiled {w:8.2f} ({c:5.2f}) (target <= {goal:g}: wall {'met' if w <= goal else 'NOT met'}, "
+              f"CPU {'met' if c <= goal else 'NOT met'}); numpy {wn:8.2f} ({cn:5.2f})")
     out["filterpy"]["n6"] = fp6
     out["load_end"] = os.getloadavg()[0]
     print(f"(load average at end {out['load_end']:.2f})")

@@ -44,6 +44,11 @@ from dcukf.blocks.models.linear import LinearModel
 from dcukf.blocks.sensors import SensorModel
 
 KERNELS = ("auto", "numpy", "compiled")
+#: the largest state dimension with a compiled kernel: the kernels are compiled per n with n a compile-time
+#: constant (unrolled small loops); measured here they beat the numpy groups at n = 6 and n = 20 (4x, 4x of
+#: CPU time), but each n costs a compile (n = 20: about 55 s under load) and large matrices are LAPACK's and
+#: BLAS's job (NPCC, n = 96, keeps the numpy groups)
+MAX_N = 24
 ENV = "DCUKF_KERNEL"
 _CHOL = "Cholesky factorization failed: covariance not positive definite or not finite"
 
@@ -379,6 +384,8 @@ def unsupported(kind: str, model, sensors: Mapping[str, SensorModel], options: M
     if type(model) is not LinearModel:
         return (f"process model '{getattr(model, 'name', type(model).__name__)}' ({type(model).__name__}) is not a "
                 f"linear model; the compiled kernel propagates linear models only")
+    if int(model.n) > MAX_N:
+        return f"state dimension n = {model.n} > {MAX_N} (the compiled kernels are for small matrices)"
     if model.m > 1 and model.comminution != "per_period":
         return f"linear model with m = {model.m} sub-steps in the 'per_substep' reading"
     bad = [s for s, sm in sensors.items() if not sm.is_linear]
@@ -417,7 +424,7 @@ def select_kernel(kind: str, model, sensors: Mapping[str, SensorModel], options:
     return default, "numpy", why
 
 
-__all__: Sequence[str] = ("COMPILED", "KERNELS", "ENV", "CompiledStages", "CompiledIsolatedGroup",
+__all__: Sequence[str] = ("COMPILED", "KERNELS", "ENV", "MAX_N", "CompiledStages", "CompiledIsolatedGroup",
                           "CompiledStateDiffusionGroup", "CompiledInfoDiffusionGroup", "CompiledWACGroup",
                           "CompiledCentralizedGroup", "select_kernel",
                           "requested_kernel", "unsupported")
