@@ -16,8 +16,11 @@ from blocks_test_driver import measurements, run_group, simulate
 from blocks_test_networks import priors, three_inertia, wac
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators import build_group
-from dcukf.blocks.estimators.compiled import COMPILED, CompiledStages
+from dcukf.blocks.estimators.compiled import COMPILED, MAX_N, CompiledStages
 from dcukf.blocks.estimators.group import NodeGroup
+from dcukf.blocks.models import LinearModel
+from dcukf.blocks.ports import NodeConfig
+from dcukf.blocks.sensors import SensorModel
 
 RTOL = 1e-10
 KINDS = [("isolated", {}), ("state_diffusion", {}), ("info_diffusion", {"mean": "information"}),
@@ -251,6 +254,12 @@ def test_the_default_is_compiled_where_supported_and_numpy_otherwise(monkeypatch
     wP0 = {l: np.eye(2)[None] for l in pri}
     g = build_group("info_diffusion", nodes=wn, model=wm, sensors=ws, x0=wx0, P0=wP0)
     assert g.kernel == "numpy" and "not a linear model" in g.kernel_note
+    n = MAX_N + 2                                  # a large linear model: LAPACK's and BLAS's job
+    big = LinearModel(0.9 * np.eye(n), 0.01 * np.eye(n), 0.1)
+    bs = {"y": SensorModel.linear("y", np.eye(n)[:1], [[0.1]])}
+    g = build_group("isolated", nodes=[NodeConfig(1, (1,), {}, ("y",))], model=big, sensors=bs,
+                    x0={1: np.zeros((1, n))}, P0={1: np.eye(n)[None]})
+    assert g.kernel == "numpy" and f"n = {n} > {MAX_N}" in g.kernel_note
 
 
 def test_the_environment_variable_picks_the_kernel_and_the_option_wins(monkeypatch):
