@@ -13,7 +13,8 @@ Run: ``.venv/bin/python benchmarks/filters.py [--quick]``. Prints one table:
 - the Model Exchange FMU process model (``blocks.models.FMUModel``): cost per sigma point per base period
   (m = 1: four derivative evaluations) and per derivative evaluation, FMI 2.0 and 3.0.
 
-Targets: issue 3, info_diffusion at B = 1000, n = 6 at most 5 us per node-step; issue 11, the same at most
+A last table compares, at n = 6, each estimator with ``kernel = "auto"`` (compiled where it applies; 1.0x
+where it does not) and with its numpy reference. Targets: issue 3, info_diffusion at B = 1000, n = 6 at most 5 us per node-step; issue 11, the same at most
 2 us (network sizes: ``benchmarks/scale.py``).
 """
 
@@ -170,6 +171,16 @@ def main(argv: list[str] | None = None) -> None:
             if r is not None:
                 print(f"  {name:<14} FMI {v}.0: {r[0]:8.2f} us per sigma point per base period, "
                       f"{r[1]:6.2f} us per setContinuousStates + getDerivatives")
+    print("\nn = 6, the compiled kernels (blocks.estimators.compiled) against the numpy groups, B = 1 and 100: "
+          "CPU us per node-step, numpy / compiled")
+    for kind, opts in ROWS:
+        desc = kind + ("" if not opts else " " + ",".join(f"{k}={v}" for k, v in opts.items()))
+        cells = []
+        for B in (1, 100):
+            comp = time_estimator(kind, {**opts, "kernel": "auto"}, 6, B, ticks_for(B), rep)[1]
+            ref = time_estimator(kind, {**opts, "kernel": "numpy"}, 6, B, ticks_for(B), rep)[1]
+            cells.append(f"{comp:8.2f} vs {ref:8.2f} ({ref / comp:4.1f}x)")
+        print(f"  {desc:<50}" + "".join(f"{c:>30}" for c in cells))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"\ntargets: info_diffusion (information mean) at B = 1000, n = 6: <= 5 us per node-step (issue 3), "
           f"<= 2 us (issue 11) (load average at end {load:.2f})")
