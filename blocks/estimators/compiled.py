@@ -71,6 +71,10 @@ class CompiledStages:
     kernel = "compiled"
     kernel_note = ""
 
+    def __init__(self, **kw):
+        super().__init__(**kw)   # the numpy group's constructor (next in the MRO)
+        self._kernel_setup()
+
     def _kernel_setup(self) -> None:
         from dcukf.blocks.kernels import unscented  # noqa: F401  (imports numba, warms the kernels)
         from dcukf.blocks.kernels import warm_kernels
@@ -276,6 +280,18 @@ class CompiledStages:
             return super().fuse(tick, round, inbox)
         self._k_fuse(tick, round, np.ascontiguousarray(inbox.delivered))
 
+    def _k_fusion_arrays(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """(the committed state, fresh outputs): x (B, L, n), P, U, L^{-1}, P^{-1} (B, L, n, n) each, views of
+        the flat arrays (the outputs become the new state through ``_k_set``)."""
+        B, L, n = self.batch, self.L, self.n
+        shapes = [(B, L, n)] + [(B, L, n, n)] * 4
+        state = self._k_state()
+        return ([a.reshape(sh) for a, sh in zip(state, shapes)],
+                [np.empty_like(a).reshape(sh) for a, sh in zip(state, shapes)])
+
+    def _k_set_fused(self, out: Sequence[np.ndarray]) -> None:
+        self._k_set(*(a.reshape((self.batch * self.L,) + a.shape[2:]) for a in out))
+
     def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
         """The compiled fusion of round ``round`` with the delivered mask (K, B, L) of valid, sent slots."""
         raise NotImplementedError
@@ -284,17 +300,9 @@ class CompiledStages:
 class CompiledIsolatedGroup(CompiledStages, IsolatedGroup):
     """``isolated`` with compiled predict and update."""
 
-    def __init__(self, **kw):
-        super().__init__(**kw)
-        self._kernel_setup()
-
 
 class CompiledStateDiffusionGroup(CompiledStages, StateDiffusionGroup):
     """``state_diffusion`` (fixed weights) with compiled predict, update and fusion."""
-
-    def __init__(self, **kw):
-        super().__init__(**kw)
-        self._kernel_setup()
 
     def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
         from dcukf.blocks.kernels.fusion import fuse_state
@@ -310,59 +318,34 @@ class CompiledStateDiffusionGroup(CompiledStages, StateDiffusionGroup):
 class CompiledInfoDiffusionGroup(CompiledStages, InfoDiffusionGroup):
     """``info_diffusion`` (both means, fixed weights) with compiled predict, update and fusion."""
 
-    def __init__(self, **kw):
-        super().__init__(**kw)
-        self._kernel_setup()
-
     def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
         from dcukf.blocks.kernels.fusion import fuse_information
-        B, L, n = self.batch, self.L, self.n
-        x, P, U, Li, Pi = self._k_state()
-        info = self.mean == "information"
-        q = np.empty_like(x)
-        out = [np.empty_like(x), np.empty_like(P), np.empty_like(U), np.empty_like(Li), np.empty_like(Pi)]
-        code = np.empty((B, L), dtype=np.int8)
-        shp = (B, L, n, n)
-        fuse_information(self._k_dims, x.reshape(B, L, n), P.reshape(shp), U.reshape(shp), Li.reshape(shp), Pi.reshape(shp),
-                         q.reshape(B, L, n), self.nbr_idx, delivered, self._k_weights(),
-                         self.diverged, info, out[0].reshape(B, L, n), out[1].reshape(shp), out[2].reshape(shp),
-                         out[3].reshape(shp), out[4].reshape(shp), code)
+        st, out = self._k_fusion_arrays()
+        code = np.empty((self.batch, self.L), dtype=np.int8)
+        fuse_information(self._k_dims, *st, np.empty_like(st[0]), self.nbr_idx, delivered, self._k_weights(),
+                         self.diverged, self.mean == "information", *out, code)
         if code.any():
             self._fail(tick, "Omega_fused", code == 1, "fused information matrix not positive definite")
             self._fail(tick, "x_fused", code == 2, "non-finite state")
-        self._k_set(*out)
+        self._k_set_fused(out)
 
 
 class CompiledWACGroup(CompiledStages, WACGroup):
     """``wac_ukf`` (fixed weights) with compiled predict, update and consensus rounds."""
 
-    def __init__(self, **kw):
-        super().__init__(**kw)
-        self._kernel_setup()
-
     def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
         from dcukf.blocks.kernels.fusion import fuse_moments
-        B, L, n = self.batch, self.L, self.n
-        x, P, U, Li, Pi = self._k_state()
-        out = [np.empty_like(x), np.empty_like(P), np.empty_like(U), np.empty_like(Li), np.empty_like(Pi)]
-        code = np.empty((B, L), dtype=np.int8)
-        shp = (B, L, n, n)
-        fuse_moments(self._k_dims, x.reshape(B, L, n), P.reshape(shp), U.reshape(shp), Li.reshape(shp), Pi.reshape(shp),
-                     self.nbr_idx, delivered, self._k_weights(), self.diverged,
-                     out[0].reshape(B, L, n), out[1].reshape(shp), out[2].reshape(shp), out[3].reshape(shp),
-                     out[4].reshape(shp), code)
+        st, out = self._k_fusion_arrays()
+        code = np.empty((self.batch, self.L), dtype=np.int8)
+        fuse_moments(self._k_dims, *st, self.nbr_idx, delivered, self._k_weights(), self.diverged, *out, code)
         if code.any():
             self._fail(tick, f"x_consensus{round}", code == 2, "non-finite state")
             self._fail(tick, f"P_consensus{round}", code == 1, _CHOL)
-        self._k_set(*out)
+        self._k_set_fused(out)
 
 
 class CompiledCentralizedGroup(CompiledStages, CentralizedGroup):
     """``centralized`` with compiled predict and per-sensor updates (its own sequential order)."""
-
-    def __init__(self, **kw):
-        super().__init__(**kw)
-        self._kernel_setup()
 
     update = CentralizedGroup.update   # one sensor at a time, each through the compiled _local_update
 

@@ -47,6 +47,21 @@ def _weights(c, delivered, b, l, L, w):
 
 
 @njit(inline=True)
+def _combine_x(n, x, b, l, nbr, w, v):
+    """v (n,) = sum_k w_k x of slot k's sender (receiver l, run b), in slot order; returns whether finite."""
+    K = w.shape[0]
+    fin = True
+    for i in range(n):
+        s = w[0] * x[b, l, i]
+        for k in range(1, K):
+            s += w[k] * x[b, nbr[l, k], i]
+        v[i] = s
+        if not math.isfinite(s):
+            fin = False
+    return fin
+
+
+@njit(inline=True)
 def _keep4(n, b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio):
     for i in range(n):
         xo[b, l, i] = x[b, l, i]
@@ -74,15 +89,7 @@ def fuse_state(dims, x, nbr, delivered, c, skip, xo, code):
                     xo[b, l, i] = x[b, l, i]
                 continue
             _weights(c, delivered, b, l, L, w)
-            fin = True
-            for i in range(n):
-                s = w[0] * x[b, l, i]
-                for k in range(1, K):
-                    s += w[k] * x[b, nbr[l, k], i]
-                v[i] = s
-                if not math.isfinite(s):
-                    fin = False
-            if fin:
+            if _combine_x(n, x, b, l, nbr, w, v):
                 for i in range(n):
                     xo[b, l, i] = v[i]
             else:
@@ -184,14 +191,7 @@ def fuse_moments(dims, x, P, U, Li, Pi, nbr, delivered, c, skip, xo, Po, Uo, Lio
                 _keep4(n, b, l, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
                 continue
             _weights(c, delivered, b, l, L, w)
-            fin = True
-            for i in range(n):
-                s = w[0] * x[b, l, i]
-                for k in range(1, K):
-                    s += w[k] * x[b, nbr[l, k], i]
-                xn[i] = s
-                if not math.isfinite(s):
-                    fin = False
+            fin = _combine_x(n, x, b, l, nbr, w, xn)
             for i in range(n):
                 for j in range(n):
                     s = w[0] * P[b, l, i, j]
