@@ -76,12 +76,13 @@ class CompiledStages:
         self._kernel_setup()
 
     def _kernel_setup(self) -> None:
-        from dcukf.blocks.kernels import unscented  # noqa: F401  (imports numba, warms the kernels)
-        from dcukf.blocks.kernels import warm_kernels
+        from dcukf.blocks.kernels import warm_kernels   # imports numba (on first use only)
         warm_kernels(self.n)
         self._k_dims = (0,) * self.n
         lay = self.rule.layout(self.n)
         self._k_rule = (np.ascontiguousarray(lay.Wc), float(lay.s), int(lay.c))
+        self._k_wm = np.ascontiguousarray(lay.Wm)
+        self._k_linear = all(m.is_linear for m in self.sensor_models.values())
         self._k_plans: dict[bytes, list[_Plan]] = {}
         self._k_zero_drift = np.zeros((self.batch * self.L, self.n))
 
@@ -129,15 +130,14 @@ class CompiledStages:
 
     # ------------------------------------------------------------------------------------- prediction
     def predict(self, tick: int, u: np.ndarray | None = None) -> None:
-        from dcukf.blocks.kernels.unscented import predict_linear
+        from dcukf.blocks.kernels.unscented import predict_images, predict_linear
         model = self.model
-        if type(model) is not LinearModel or (model.m > 1 and model.comminution != "per_period"):
-            return super().predict(tick, u)   # a model set after construction that the kernel cannot propagate
+        if model_unsupported(model) is not None:
+            return super().predict(tick, u)   # a model set after construction that the kernels cannot predict
         self._begin_tick(tick)
         uu = self._input(u)
         self._u_last = None if uu is None else np.asarray(u, dtype=np.float64)
         B, L, n = self.batch, self.L, self.n
-        drift = self._k_zero_drift if uu is None else np.ascontiguousarray(np.matmul(uu, model.B_d.T)[:, 0, :])
         x, P, U, Li, Pi = self._k_state()
         M = B * L
         out = [np.empty((M, n)), np.empty((M, n, n)), np.empty((M, n, n)), np.empty((M, n, n)), np.empty((M, n, n))]
@@ -148,11 +148,24 @@ class CompiledStages:
         Sf = np.empty_like(F)
         code = np.empty(M, dtype=np.int8)
         Wc, s, c = self._k_rule
-        mats = self.__dict__.get("_k_model")
-        if mats is None or mats[0] is not model:
-            mats = self._k_model = (model, np.ascontiguousarray(model.A_d), np.ascontiguousarray(model.Q))
-        predict_linear(self._k_dims, x, P, U, Li, Pi, self.diverged.reshape(-1), mats[1], drift, mats[2], Wc, s, c, diag,
-                       *out, F, Sf, code)
+        skip = self.diverged.reshape(-1)
+        if type(model) is LinearModel:
+            drift = self._k_zero_drift if uu is None else np.ascontiguousarray(np.matmul(uu, model.B_d.T)[:, 0, :])
+            mats = self.__dict__.get("_k_model")
+            if mats is None or mats[0] is not model:
+                mats = self._k_model = (model, np.ascontiguousarray(model.A_d), np.ascontiguousarray(model.Q))
+            predict_linear(self._k_dims, x, P, U, Li, Pi, skip, mats[1], drift, mats[2], Wc, s, c, diag, *out, F, Sf,
+                           code)
+        else:   # any other model: its images of all sigma points in one Python call, the rest compiled
+            Lf = U.swapaxes(-1, -2)
+            if getattr(model, "deviations", False):
+                base, D = model.propagate_deviations(x, self.rule.deviations(Lf), uu)
+            else:
+                base, D = self._k_zero_drift, model.propagate(self.rule.points(x, Lf), uu)
+            D = np.array(D, dtype=np.float64, order="C")   # own copy: centred in place
+            predict_images(self._k_dims, x, P, U, Li, Pi, skip, D, np.ascontiguousarray(base, dtype=np.float64),
+                           np.ascontiguousarray(model.Q, dtype=np.float64), self._k_wm, Wc, s, c, diag, *out, F, Sf,
+                           code)
         if code.any():
             code = code.reshape(B, L)
             self._fail(tick, "x_pred", code == 1, "non-finite state")
@@ -206,6 +219,8 @@ class CompiledStages:
         return plans
 
     def update(self, tick: int, samples) -> None:
+        if not self._k_linear:
+            return super().update(tick, samples)   # a nonlinear sensor: the numpy update, on the same state
         self._check_tick(tick, "update")
         Y, sampled = self._frame(tick, samples)
         if self.slot.shape[1] == 0 or not sampled.any():
@@ -216,6 +231,8 @@ class CompiledStages:
     def _local_update(self, tick: int, Y: np.ndarray, grp) -> None:
         """The update of one signature group (``blocks.estimators.signatures.SignatureGroup``), compiled: what
         a group that orders its own updates (``centralized``: one sensor at a time) calls."""
+        if not self._k_linear:
+            return super()._local_update(tick, Y, grp)
         key = grp.idx.tobytes() + b"|" + np.ascontiguousarray(grp.sens).tobytes()
         plan = self._k_plans.get(key)
         if plan is None:
@@ -356,6 +373,24 @@ COMPILED: dict[str, type[NodeGroup]] = {"isolated": CompiledIsolatedGroup, "stat
                                         "centralized": CompiledCentralizedGroup}
 
 
+def model_unsupported(model) -> str | None:
+    """Why the kernels cannot predict with ``model`` (None: they can: a linear model entirely compiled, any
+    other model's sigma points propagated by the model in one Python call and the rest compiled)."""
+    if int(model.n) > MAX_N:
+        return f"state dimension n = {model.n} > {MAX_N} (the compiled kernels are for small matrices)"
+    m = int(getattr(model, "m", 1))
+    if m > 1 and getattr(model, "comminution", "per_period") != "per_period":
+        return f"process model with m = {m} sub-steps in the 'per_substep' reading"
+    return None
+
+
+def sensors_note(sensors: Mapping[str, SensorModel]) -> str:
+    """What of the update stays numpy: '' when every sensor is linear (compiled update)."""
+    bad = [s for s, sm in sensors.items() if not sm.is_linear]
+    return (f"the update runs the numpy group's code: sensor '{bad[0]}' is not linear (no C); the compiled "
+            f"update is for linear sensors") if bad else ""
+
+
 def unsupported(kind: str, model, sensors: Mapping[str, SensorModel], options: Mapping[str, object]) -> str | None:
     """Why estimator ``kind`` with this model, these sensors and options has no compiled kernel (None: it has)."""
     from dcukf.blocks.kernels.jit import unavailable_reason
@@ -364,16 +399,9 @@ def unsupported(kind: str, model, sensors: Mapping[str, SensorModel], options: M
     why = unavailable_reason()
     if why:
         return why
-    if type(model) is not LinearModel:
-        return (f"process model '{getattr(model, 'name', type(model).__name__)}' ({type(model).__name__}) is not a "
-                f"linear model; the compiled kernel propagates linear models only")
-    if int(model.n) > MAX_N:
-        return f"state dimension n = {model.n} > {MAX_N} (the compiled kernels are for small matrices)"
-    if model.m > 1 and model.comminution != "per_period":
-        return f"linear model with m = {model.m} sub-steps in the 'per_substep' reading"
-    bad = [s for s, sm in sensors.items() if not sm.is_linear]
-    if bad:
-        return f"sensor '{bad[0]}' is not linear (no C); the compiled kernel updates with linear sensors only"
+    why = model_unsupported(model)
+    if why:
+        return why
     fw = options.get("fusion_weights", "fixed")
     if fw not in (None, "fixed"):
         return f"fusion_weights = {fw!r}: the compiled kernel fuses with the fixed weights only"
@@ -400,7 +428,7 @@ def select_kernel(kind: str, model, sensors: Mapping[str, SensorModel], options:
         return default, "numpy", "asked for"
     why = unsupported(kind, model, sensors, options)
     if why is None:
-        return COMPILED[kind], "compiled", ""
+        return COMPILED[kind], "compiled", sensors_note(sensors)
     if want == "compiled":
         raise BlockError(f"estimator '{kind}': kernel = 'compiled' is not available here: {why} (use kernel = "
                          f"'auto' or 'numpy')")

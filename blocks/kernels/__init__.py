@@ -3,7 +3,8 @@
 - :mod:`blocks.kernels.jit`: numba imported with its cache in the per-user cache folder, the compile
   announcement;
 - :mod:`blocks.kernels.small`: small Cholesky factorizations, triangular inverses and solves;
-- :mod:`blocks.kernels.unscented`: the CUKF prediction and update for linear models and linear sensors;
+- :mod:`blocks.kernels.unscented`: the CUKF prediction (linear models; any model from its sigma points'
+  images) and update (linear sensors);
 - :mod:`blocks.kernels.fusion`: renormalized weights, state and information fusion.
 
 The groups that use them are in :mod:`blocks.estimators.compiled`. :func:`warm_kernels` compiles the
@@ -46,7 +47,12 @@ def _node_group_calls(n: int) -> list:
         fusion.fuse_information(dims, *st, np.empty((1, 1, n)), nbr, dl, c, skip, True, *out, code)
         fusion.fuse_moments(dims, *st, nbr, dl, c, skip, *out, code)
 
-    return [predict, fuse]
+    def predict_any():
+        unscented.predict_images(dims, *_state(n), skip[0], np.zeros((1, 2 * n + 1, n)), np.zeros((1, n)),
+                                 np.eye(n), W, W, 1.5, 1, True, *_outputs(n), np.empty((1, n, n)),
+                                 np.empty((1, n, n)), code[0])
+
+    return [predict, predict_any, fuse]
 
 
 def _update_calls(n: int, p: int) -> list:
@@ -67,7 +73,7 @@ def warm_kernels(n: int) -> float:
     process and n; seconds taken (0 when warm)."""
     from dcukf.blocks.kernels import fusion, unscented
     return warm(f"node-group (n = {n})", _node_group_calls(n),
-                [unscented.predict_linear, fusion.fuse_state, fusion.fuse_information, fusion.fuse_moments])
+                [unscented.predict_linear, unscented.predict_images, fusion.fuse_state, fusion.fuse_information, fusion.fuse_moments])
 
 
 def warm_update(n: int, p: int) -> float:

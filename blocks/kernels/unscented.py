@@ -1,5 +1,6 @@
 """The CUKF prediction and update of :mod:`blocks.cukf` for linear process models and linear sensors, as
-numba loops over node-runs: one pass per node-run computes the sigma-point deviations, their images, the
+numba loops over node-runs (and :func:`predict_images`: the prediction from the sigma points' images that any
+other process model computed in Python): one pass per node-run computes the sigma-point deviations, their images, the
 moments, the diagnostics (F, Sigma^f; H, Sigma, J) and the Cholesky factor, L^{-1} and P^{-1} of the result.
 
 Every kernel's first argument is ``dims`` = (0,) * n, the state dimension as a compile-time constant
@@ -121,6 +122,69 @@ def predict_linear(dims, x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
                     for i in range(q, n):   # Li lower triangular
                         v += G[r, i] * Li[m, i, q]
                     F[m, r, q] = t * v
+        if not _commit_cov(n, m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, False):
+            _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+            code[m] = 2
+
+
+@njit
+def predict_images(dims, x, P, U, Li, Pi, skip, D, base, Q, Wm, Wc, s, c, diag,
+                   xo, Po, Uo, Lio, Pio, F, Sf, code):
+    """One CUKF prediction from the sigma points' images D (M, N, n) that the process model computed (any
+    model, called from Python on all points at once; D is centred in place): x^- = base + sum_j Wm_j D_j
+    (base: zeros, or phi(x) when D holds the images of the deviations), P^- = sum_j Wc_j dY_j dY_j^T + Q with
+    dY_j = D_j - sum_i Wm_i D_i; diag: F = g dX'^T L^{-1}, Sigma^f = P_f - g^2 dX'^T dX' (dX'_i = dY_{c+i} -
+    dY_{c+n+i}, g = 1/(2s)), as ``blocks.cukf.predict``."""
+    M = x.shape[0]
+    n = len(dims)
+    N = Wm.shape[0]
+    mu = np.empty(n)
+    xn = np.empty(n)
+    Pn = np.empty((n, n))
+    Lw = np.empty((n, n))
+    Liw = np.empty((n, n))
+    g = 0.5 / s
+    for m in range(M):
+        code[m] = 0
+        if skip[m]:
+            _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+            continue
+        fin = True
+        for r in range(n):
+            v = 0.0
+            for j in range(N):
+                v += Wm[j] * D[m, j, r]
+            mu[r] = v
+            xn[r] = base[m, r] + v
+            if not math.isfinite(xn[r]):
+                fin = False
+        if not fin:
+            _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
+            code[m] = 1
+            continue
+        for j in range(N):
+            for r in range(n):
+                D[m, j, r] -= mu[r]
+        for a in range(n):
+            for b in range(a + 1):
+                v = 0.0
+                for j in range(N):
+                    v += Wc[j] * D[m, j, a] * D[m, j, b]
+                Pn[a, b] = v + Q[a, b]
+                Pn[b, a] = v + Q[b, a]
+                if diag:
+                    w = 0.0
+                    for i in range(n):
+                        w += (D[m, c + i, a] - D[m, c + n + i, a]) * (D[m, c + i, b] - D[m, c + n + i, b])
+                    Sf[m, a, b] = v - g * g * w
+                    Sf[m, b, a] = v - g * g * w
+        if diag:
+            for r in range(n):
+                for q in range(n):
+                    v = 0.0
+                    for i in range(q, n):   # Li lower triangular
+                        v += (D[m, c + i, r] - D[m, c + n + i, r]) * Li[m, i, q]
+                    F[m, r, q] = g * v
         if not _commit_cov(n, m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, False):
             _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
             code[m] = 2

@@ -111,6 +111,29 @@ def test_compiled_equals_numpy_over_a_whole_run(kind, opts):
     assert np.isfinite(x).all() and not np.allclose(x[-1], x[0])   # the runs move: the comparison can fail
 
 
+WAC_KINDS = [("isolated", {}), ("state_diffusion", {}), ("info_diffusion", {"mean": "information"}),
+             ("wac_ukf", {"rounds": 2}), ("centralized", {})]
+
+
+@pytest.mark.parametrize("kind,opts", WAC_KINDS, ids=[k for k, _ in WAC_KINDS])
+def test_a_nonlinear_model_predicts_through_python_and_the_rest_compiled(kind, opts):
+    """The WAC twin (RK4, m = 2 sub-steps carried through: per_period) propagates the stacked sigma points
+    in Python, the moments and the fusion are compiled, its nonlinear sensors update through the numpy code:
+    the numpy numbers to 1e-10 over a whole run."""
+    model, sensors, nodes, pri = wac(m=2)
+    model.comminution = "per_period"
+    B, T = 3, 40
+    rng = np.random.default_rng(8)
+    truth = simulate(lambda x: model.propagate(x), np.tile([1.0, 0.5], (B, 1)), T, model.Q, rng)
+    samples = measurements(truth, sensors, {"h1": 1, "h2": 2, "h3": 1, "h4": 3}, rng)
+    x0 = {l: np.tile(np.asarray(v, dtype=float), (B, 1)) for l, v in pri.items()}
+    P0 = {l: np.tile(np.eye(2), (B, 1, 1)) for l in pri}
+    ref, comp = both(kind, opts, model, sensors, nodes, x0, P0)
+    assert comp.kernel == "compiled" and "not linear" in comp.kernel_note
+    lost = lost_quarter(2)
+    assert_same_runs(run_group(ref, T, samples, lost), run_group(comp, T, samples, lost), f"wac {kind}")
+
+
 def test_compiled_with_known_inputs_time_varying_weights_and_run_chunks():
     """u through B_d, this tick's weights (set_current_weights) and a batch split into parts give the numpy
     numbers too."""
@@ -249,11 +272,13 @@ def test_the_default_is_compiled_where_supported_and_numpy_otherwise(monkeypatch
     g = build_group("state_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
                     options={"fusion_weights": "ci"})
     assert g.kernel == "numpy" and "fusion_weights = 'ci'" in g.kernel_note
-    wm, ws, wn, pri = wac()
+    wm, ws, wn, pri = wac(m=1)
     wx0 = {l: np.tile(pri[l], (1, 1)) for l in pri}
     wP0 = {l: np.eye(2)[None] for l in pri}
-    g = build_group("info_diffusion", nodes=wn, model=wm, sensors=ws, x0=wx0, P0=wP0)
-    assert g.kernel == "numpy" and "not a linear model" in g.kernel_note
+    g = build_group("info_diffusion", nodes=wn, model=wm, sensors=ws, x0=wx0, P0=wP0)   # twin, nonlinear sensors
+    assert g.kernel == "compiled" and "update runs the numpy group's code: sensor 'h1' is not linear" in g.kernel_note
+    g = build_group("info_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0)
+    assert g.kernel_note == ""
     n = MAX_N + 2                                  # a large linear model: LAPACK's and BLAS's job
     big = LinearModel(0.9 * np.eye(n), 0.01 * np.eye(n), 0.1)
     bs = {"y": SensorModel.linear("y", np.eye(n)[:1], [[0.1]])}
@@ -275,11 +300,12 @@ def test_the_environment_variable_picks_the_kernel_and_the_option_wins(monkeypat
 
 def test_asking_for_compiled_where_it_is_not_available_is_an_error_naming_why(monkeypatch):
     monkeypatch.delenv("DCUKF_KERNEL", raising=False)
-    wm, ws, wn, pri = wac()
+    wm, ws, wn, pri = wac(m=2)
+    wm.comminution = "per_substep"                 # two sub-steps, fresh points each: not compiled
     wx0 = {l: np.tile(pri[l], (1, 1)) for l in pri}
     wP0 = {l: np.eye(2)[None] for l in pri}
     with pytest.raises(BlockError, match=r"estimator 'isolated': kernel = 'compiled' is not available here: "
-                                         r"process model .* is not a linear model"):
+                                         r"process model with m = 2 sub-steps in the 'per_substep' reading"):
         build_group("isolated", nodes=wn, model=wm, sensors=ws, x0=wx0, P0=wP0, options={"kernel": "compiled"})
     model, sensors, nodes, (x0, P0), _, _ = three_inertia_case(B=1, T=1)
     with pytest.raises(BlockError, match="estimator 'subspace': kernel = 'compiled' .* has no compiled kernel"):

@@ -1,7 +1,7 @@
 """Every built-in scenario with the compiled node-group kernels (the default where they apply) and with the
 numpy reference (``DCUKF_KERNEL=numpy``): the estimators that get a compiled kernel are the expected ones (the
 others are the numpy groups, said in their ``kernel_note``), and where any does, the whole run (3 s simulated,
-2 runs) gives the same estimates and covariances to 1e-10 relative."""
+power_grid_14 1 s; 2 runs) gives the same estimates and covariances to 1e-10 relative."""
 
 from __future__ import annotations
 
@@ -15,14 +15,18 @@ from dcukf.cosim.run.resolve import load_scenario
 
 RTOL = 1e-10
 #: built-in scenario -> the estimators that have a compiled kernel there (linear model and sensors, fixed weights)
-THREE_INERTIA = {"isolated", "state_diffusion", "info_diffusion_dm", "info_diffusion_im", "wac_ukf", "centralized"}
-COMPILED = {"three_inertia_single_rate": THREE_INERTIA, "three_inertia_multirate": THREE_INERTIA}
+FIXED = {"isolated", "state_diffusion", "info_diffusion_dm", "info_diffusion_im", "wac_ukf", "centralized"}
+#: (the wac and power-grid twins are nonlinear: their sigma points go through the model in Python and their
+#: nonlinear sensors update through the numpy code; NPCC has n = 96 > MAX_N)
+COMPILED = {"three_inertia_single_rate": FIXED, "three_inertia_multirate": FIXED, "wac_single_rate": FIXED,
+            "wac_multirate": FIXED, "power_grid_14": FIXED}
+DURATION = {"power_grid_14": "1"}
 
 
 def run(name: str, kernel: str, monkeypatch, simulate: bool = True):
     """({estimator: its kernel}, the batch result of runs 0 and 1 (None without ``simulate``))."""
     monkeypatch.setenv("DCUKF_KERNEL", kernel)
-    sc = load_scenario(name).with_overrides(duration="3", runs=2)
+    sc = load_scenario(name).with_overrides(duration=DURATION.get(name, "3"), runs=2)
     setup = assemble(sc)
     try:
         kernels = {spec.name: spec.build(1) for spec in setup.estimators}
@@ -41,6 +45,8 @@ def test_builtin_scenario_compiled_equals_numpy(name, monkeypatch):
     assert {g.kernel for g in g_num.values()} == {"numpy"}
     assert {e for e, g in g_auto.items() if g.kernel == "compiled"} == expected
     assert all(g.kernel_note for g in g_auto.values() if g.kernel == "numpy")   # why not compiled, in words
+    nonlinear = any(not sm.is_linear for g in g_auto.values() for sm in getattr(g, "sensor_models", {}).values())
+    assert all(("not linear" in g.kernel_note) == nonlinear for g in g_auto.values() if g.kernel == "compiled")
     k_auto = {e: g.kernel for e, g in g_auto.items()}
     if not expected:
         return

@@ -147,7 +147,15 @@ def test_four_node_federates_in_separate_processes_match_the_embedded_master(emb
     assert rc == 0
     assert sorted(p.name for p in (out / "helics").iterdir()) == [f"dcukf_nodes_{v}.log" for v in (1, 2, 3, 4)]
     _same_logs(embedded, out)
-    assert _summary(out) == _summary(embedded)
+    # the node federates run their node blocks (the numpy groups), the embedded master the compiled kernels
+    # where they apply (blocks.estimators.compiled): the same summary to rounding
+    got, want = _summary(out), _summary(embedded)
+    assert sorted(got) == sorted(want)
+    for name in want:
+        assert sorted(got[name]) == sorted(want[name]), name
+        for key, v in want[name].items():
+            assert got[name][key] == (pytest.approx(v, rel=1e-9, nan_ok=True) if isinstance(v, float) else v), \
+                (name, key)
     assert read(out / "logs" / "run0001.mcap").status["status"] == "complete"
 
 
