@@ -7,9 +7,13 @@ A compiled group *is* its numpy group (a subclass): the same state (x (B, L, n) 
 whose covariance stops being positive definite is marked diverged with the same :class:`blocks.ports.Failure`
 and keeps its last accepted estimate), the same diagnostics and ports. Only these stages are compiled:
 
-- ``predict``: a linear process model (``LinearModel``; m = 1 or the ``per_period`` reading);
+- ``predict``: every process model with n <= ``MAX_N`` and m = 1 or the ``per_period`` reading: a
+  ``LinearModel`` entirely compiled; any other (the nonlinear twins, a Model Exchange FMU, a user's Python
+  model) propagates the stacked sigma points of all nodes and runs in one Python call (its ``propagate`` or
+  ``propagate_deviations``) and the kernel does the rest (moments, diagnostics, factorization);
 - ``update``: linear sensors (C known), any number stacked per node (``centralized``: one sensor at a time,
-  in its own order);
+  in its own order); a group with a nonlinear sensor updates through the inherited numpy code (said in
+  ``kernel_note``);
 - ``fuse`` of a fresh round (every message of this tick) with the fixed combination weights (nominal or a
   time-varying graph's): the state combination, the information fusion (both means), the consensus on (x, P).
 
@@ -18,8 +22,8 @@ message round, a node restart, a single node's port inbox. The numbers agree wit
 rounding (tests/blocks/test_compiled_kernel.py: 1e-10 relative over whole runs).
 
 Selection (:func:`select_kernel`): the estimator option ``kernel`` ('auto', 'numpy', 'compiled'), else the
-environment variable ``DCUKF_KERNEL``, else 'auto' = compiled where this module supports the kind, the model,
-the sensors and the fusion rule, numpy otherwise. Asking for 'compiled' where it is not supported is an error
+environment variable ``DCUKF_KERNEL``, else 'auto' = compiled where this module supports the kind, the model
+and the fusion rule, numpy otherwise. Asking for 'compiled' where it is not supported is an error
 that says why (never a silent fallback); with 'auto' the group records its kernel and the reason in
 ``kernel`` and ``kernel_note``.
 """
