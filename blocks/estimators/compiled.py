@@ -14,11 +14,11 @@ and keeps its last accepted estimate), the same diagnostics and ports. Only thes
 - ``update``: linear sensors (C known), any number stacked per node (``centralized``: one sensor at a time,
   in its own order); a group with a nonlinear sensor updates through the inherited numpy code (said in
   ``kernel_note``);
-- ``fuse`` of a fresh round (every message of this tick) with the fixed combination weights (nominal or a
+- ``exchange`` of a fresh round (no delayed link model) with the fixed combination weights (nominal or a
   time-varying graph's): the state combination, the information fusion (both means), the consensus on (x, P).
 
-Everything else runs the inherited numpy code on the same state, so it stays correct: a delayed (stale)
-message round, a node restart, a single node's port inbox. The numbers agree with the numpy reference to
+Everything else runs the inherited numpy code on the same state, so it stays correct: the rounds of a
+delayed link model (stale messages), a node restart, a single node's port inbox. The numbers agree with the numpy reference to
 rounding (tests/blocks/test_compiled_kernel.py: 1e-10 relative over whole runs).
 
 Selection (:func:`select_kernel`): the estimator option ``kernel`` ('auto', 'numpy', 'compiled'), else the
@@ -37,7 +37,6 @@ import numpy as np
 
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators.group import NodeGroup
-from dcukf.blocks.estimators.messages import GroupInbox
 from dcukf.blocks.estimators.centralized import CentralizedGroup
 from dcukf.blocks.estimators.info_diffusion import InfoDiffusionGroup
 from dcukf.blocks.estimators.isolated import IsolatedGroup
@@ -278,14 +277,12 @@ class CompiledStages:
         """The slot weights (K, B L) of this tick (a time-varying graph's, else the nominal ones)."""
         return np.ascontiguousarray(self.slot_weights(self.batch))
 
-    def _k_compiled_round(self, inbox) -> bool:
-        return isinstance(inbox, GroupInbox) and (self.fusion_rule is None or self.fusion_weights == "fixed")
-
     def exchange(self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
-        """As ``NodeGroup.exchange``; a round of this tick's messages with the fixed weights goes straight to
-        the compiled fusion (every node sends: the message fields are the committed state the kernel reads),
-        anything else (delays, another fusion rule) through the numpy path."""
+        """As ``NodeGroup.exchange``; a round of this tick's messages (``ages`` None) with the fixed weights
+        goes straight to the compiled fusion (every node sends: the message fields are the committed state the
+        kernel reads). With a delayed link model (``ages`` given) every round is fused by the numpy code,
+        so a run's numbers do not depend on which other runs of its batch had a late message that tick."""
         if ages is not None or self.rounds == 0 or not (self.fusion_rule is None or self.fusion_weights == "fixed"):
             return super().exchange(tick, round, delivered, ages)
         sent = self.__dict__.setdefault("_k_sent", {})
@@ -295,11 +292,6 @@ class CompiledStages:
         d = np.asarray(delivered, dtype=bool) & self.nbr_valid.T[:, None, :]
         self._k_fuse(tick, round, d)
         return sent[round]
-
-    def fuse(self, tick: int, round: int, inbox) -> None:
-        if not self._k_compiled_round(inbox):
-            return super().fuse(tick, round, inbox)
-        self._k_fuse(tick, round, np.ascontiguousarray(inbox.delivered))
 
     def _k_fusion_arrays(self) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """(the committed state, fresh outputs): x (B, L, n), P, U, L^{-1}, P^{-1} (B, L, n, n) each, views of

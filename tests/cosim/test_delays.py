@@ -169,15 +169,20 @@ def test_isolated_and_centralized_have_no_stale_options():
 
 
 # ------------------------------------------------------------------------------------------------- master
-def test_delay_zero_reproduces_ideal_and_bernoulli_results():
-    ideal = batch(None)
-    zero = batch('{ model = "delay", ticks = 0 }')
-    lossy = batch('{ model = "bernoulli", p = 0.3 }')
-    lossy0 = batch('{ model = "delay", ticks = 0, p = 0.3 }')
-    for name in ideal.estimates:
-        np.testing.assert_array_equal(ideal.estimates[name]["x"], zero.estimates[name]["x"])
-        np.testing.assert_array_equal(ideal.estimates[name]["P"], zero.estimates[name]["P"])
-        np.testing.assert_array_equal(lossy.estimates[name]["x"], lossy0.estimates[name]["x"])
+def test_delay_zero_reproduces_ideal_and_bernoulli_results(monkeypatch):
+    """Exactly with the numpy groups; with the compiled kernels (the default) to rounding: they fuse the rounds
+    of a delayed link model through the numpy code (blocks.estimators.compiled)."""
+    for kernel, rtol in (("numpy", 0.0), ("auto", 1e-10)):
+        monkeypatch.setenv("DCUKF_KERNEL", kernel)
+        ideal = batch(None)
+        zero = batch('{ model = "delay", ticks = 0 }')
+        lossy = batch('{ model = "bernoulli", p = 0.3 }')
+        lossy0 = batch('{ model = "delay", ticks = 0, p = 0.3 }')
+        for name in ideal.estimates:
+            for a, b in ((ideal, zero), (lossy, lossy0)):
+                for key in ("x", "P"):
+                    np.testing.assert_allclose(b.estimates[name][key], a.estimates[name][key], rtol=rtol, atol=0,
+                                               err_msg=f"{kernel} {name} {key}")
 
 
 def test_delays_change_the_estimates_and_policies_differ():
