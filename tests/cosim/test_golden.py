@@ -64,7 +64,9 @@ def test_golden_traces_hold_with_another_cpus_blas_kernels(tmp_path):
 
 
 def _perturb_fusion_weights(monkeypatch) -> None:
-    """Every receiver's combination weights moved by 1e-3 toward its own estimate."""
+    """Every receiver's combination weights moved by 1e-3 toward its own estimate (in the numpy groups, which
+    the run then uses: the compiled kernels compute their weights inside numba)."""
+    monkeypatch.setenv("DCUKF_KERNEL", "numpy")
     original = dcukf.blocks.weights.renormalize
 
     def perturbed(c, delivered, own):
