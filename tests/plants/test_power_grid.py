@@ -5,6 +5,9 @@ data, the twin's equations (equilibrium, matrix form, Jacobian, the invisible co
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
 import zipfile
 
 import numpy as np
@@ -39,6 +42,25 @@ def pe_pairwise(case: pg.Case, x: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------- case data
+
+
+@pytest.mark.parametrize("name", GRID_PLANTS)
+def test_channel_declarations_agree_with_their_functions(name):
+    """Angles and speeds declare their rows (y = row . x exactly), the electrical powers one family whose
+    column j is channel h_pe<j+1>: the declarations give the channels' values bit for bit."""
+    spec = get_plant(name)
+    m = MACHINES[name]
+    x = x_eq(name) + 0.2 * np.random.default_rng(1).standard_normal((4, 3, 2 * m))
+    fams = {id(c.family) for c in spec.channels if c.family is not None}
+    assert len(fams) == 1
+    for c in spec.channels:
+        ref = c.h(x, spec.default_params())
+        if c.name.startswith("h_pe"):
+            assert c.row is None and c.family.names[int(c.name[4:]) - 1] == c.name
+            np.testing.assert_array_equal(c.family.h(x, None)[..., c.family.names.index(c.name)], ref)
+        else:
+            assert c.family is None and len(c.row) == 2 * m
+            np.testing.assert_array_equal(x @ np.array(c.row), ref)
 
 def test_case_data_come_from_andes_with_the_documented_damping():
     c14 = pg.load_case("ieee14")
@@ -110,6 +132,39 @@ def test_a_point_gives_the_same_bits_in_any_batch(name):
     np.testing.assert_array_equal(spec.f(X[3, 17]), batch[3, 17])
     np.testing.assert_array_equal(spec.f(X.reshape(-1, spec.n)).reshape(X.shape), batch)
     np.testing.assert_array_equal(spec.h(spec.channel_names, X[2, :5])[4], spec.h(spec.channel_names, X[2, 4]))
+
+
+@pytest.mark.parametrize("name", GRID_PLANTS)
+def test_compiled_kernel_equals_the_numpy_reference(name):
+    """The numba swing equations (plants/power_grid/compiled.py) against the numpy code to 1e-12 relative, at
+    points far from the equilibrium, with and without noise w and with changed parameters; the same bits in any
+    batch is test_a_point_gives_the_same_bits_in_any_batch (run on the compiled path where numba imports)."""
+    pytest.importorskip("numba")
+    spec = get_plant(name)
+    assert spec.f.kernel == "auto" and spec.f.compiled() is not None
+    ref = pg.SwingEquations(spec.f.case, kernel="numpy")
+    assert ref.compiled() is None
+    rng = np.random.default_rng(11)
+    X = x_eq(name) + rng.normal(scale=1.0, size=(3, 41, spec.n))
+    W = rng.normal(size=X.shape)
+    p = {**spec.default_params(), "M2": 7.0, "D1": 0.3, "Pm3": 1.1}
+    for args in ((X,), (X, None, W), (X, None, None, p), (X[0, 0],)):
+        got, want = spec.f(*args), ref(*args)
+        assert got.shape == want.shape
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    np.testing.assert_allclose(spec.f.electrical_power(X), ref.electrical_power(X), rtol=1e-12,
+                               atol=1e-12 * np.abs(ref.electrical_power(X)).max())
+    with pytest.raises(pg.PlantError, match="kernel = 'fast'.*valid: 'auto', 'numpy'"):
+        pg.SwingEquations(spec.f.case, kernel="fast")
+
+
+def test_environment_selects_the_numpy_reference():
+    """DCUKF_KERNEL=numpy: the twin runs its numpy code."""
+    code = ("import sys; from dcukf.plants.power_grid import twin, compiled; f = twin.spec('power_grid_14').f; "
+            "f(f.case.x0); print(f.compiled() is None, compiled.unavailable_reason())")
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "DCUKF_KERNEL": "numpy"},
+                         capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "True DCUKF_KERNEL=numpy selects the numpy reference"
 
 
 @pytest.mark.parametrize("name", GRID_PLANTS)
