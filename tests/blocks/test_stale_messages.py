@@ -141,15 +141,19 @@ def test_naive_and_propagate_differ_and_both_differ_from_no_delay():
     np.testing.assert_array_equal(xp[0], xn[0])
 
 
-def test_ages_all_zero_give_exactly_the_undelayed_numbers():
-    for kind in ("info_diffusion", "state_diffusion", "wac_ukf", "hinf"):
-        extra = {"theta": 30.0} if kind == "hinf" else {}
-        ga, ys = group("propagate", kind=kind, **extra)
-        gb, _ = group("propagate", kind=kind, **extra)
-        xa, Pa = drive(ga, ys, ages=lambda n: np.zeros((2, B, 2), dtype=np.int64))
-        xb, Pb = drive(gb, ys, ages=None)
-        np.testing.assert_array_equal(xa, xb)
-        np.testing.assert_array_equal(Pa, Pb)
+def test_ages_all_zero_give_exactly_the_undelayed_numbers(monkeypatch):
+    """Exactly with the numpy groups; with the compiled kernels (which fuse the rounds of a delayed link
+    model through the numpy code, blocks.estimators.compiled) to rounding."""
+    for kernel, rtol in (("numpy", 0.0), ("auto", 1e-10)):
+        monkeypatch.setenv("DCUKF_KERNEL", kernel)
+        for kind in ("info_diffusion", "state_diffusion", "wac_ukf", "hinf"):
+            extra = {"theta": 30.0} if kind == "hinf" else {}
+            ga, ys = group("propagate", kind=kind, **extra)
+            gb, _ = group("propagate", kind=kind, **extra)
+            xa, Pa = drive(ga, ys, ages=lambda n: np.zeros((2, B, 2), dtype=np.int64))
+            xb, Pb = drive(gb, ys, ages=None)
+            np.testing.assert_allclose(xa, xb, rtol=rtol, atol=0, err_msg=f"{kernel} {kind}")
+            np.testing.assert_allclose(Pa, Pb, rtol=rtol, atol=0, err_msg=f"{kernel} {kind}")
 
 
 def test_horizon_drops_older_messages():

@@ -1,7 +1,7 @@
 """Every built-in scenario with the compiled node-group kernels (the default where they apply) and with the
 numpy reference (``DCUKF_KERNEL=numpy``): the estimators that get a compiled kernel are the expected ones (the
 others are the numpy groups, said in their ``kernel_note``), and where any does, the whole run (3 s simulated,
-power_grid_14 1 s; 2 runs) gives the same estimates and covariances to 1e-10 relative."""
+power_grid_14 1 s, power_grid_39 0.2 s; 2 runs) gives the same estimates and covariances to 1e-10 relative."""
 
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ FIXED = {"isolated", "state_diffusion", "info_diffusion_dm", "info_diffusion_im"
 #: (the wac and power-grid twins are nonlinear: their sigma points go through the model in Python and their
 #: nonlinear sensors update through the numpy code; NPCC has n = 96 > MAX_N)
 COMPILED = {"three_inertia_single_rate": FIXED, "three_inertia_multirate": FIXED, "wac_single_rate": FIXED,
-            "wac_multirate": FIXED, "power_grid_14": FIXED}
-DURATION = {"power_grid_14": "1"}
+            "wac_multirate": FIXED, "power_grid_14": FIXED, "power_grid_39": FIXED}
+DURATION = {"power_grid_14": "1", "power_grid_39": "0.2"}
 
 
 def run(name: str, kernel: str, monkeypatch, simulate: bool = True):
