@@ -18,8 +18,8 @@ and keeps its last accepted estimate), the same diagnostics and ports. Only thes
   time-varying graph's): the state combination, the information fusion (both means), the consensus on (x, P).
 
 Everything else runs the inherited numpy code on the same state, so it stays correct: the rounds of a
-delayed link model (stale messages), a node restart, a single node's port inbox. The numbers agree with the numpy reference to
-rounding (tests/blocks/test_compiled_kernel.py: 1e-10 relative over whole runs).
+delayed link model (stale messages), a node restart, a single node's port inbox. The numbers agree with the
+numpy reference to rounding (tests/blocks/test_compiled_kernel.py: 1e-10 relative over whole runs).
 
 Selection (:func:`select_kernel`): the estimator option ``kernel`` ('auto', 'numpy', 'compiled'), else the
 environment variable ``DCUKF_KERNEL``, else 'auto' = compiled where this module supports the kind, the model
@@ -258,8 +258,8 @@ class CompiledStages:
         shp = (B, Lg) if diag else (1, 1)
         H, Sig, J = np.empty(shp + (p, n)), np.empty(shp + (p, p)), np.empty(shp + (n, n))
         code = np.empty((B, Lg), dtype=np.int8)
-        update_linear(self._k_dims, plan.pdims, x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wc, s, c, diag,
-                      *out, inno, S, nis, H, Sig, J, code)
+        update_linear(self._k_dims, plan.pdims, x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wc,
+                      s, c, diag, *out, inno, S, nis, H, Sig, J, code)
         idx = plan.idx if Lg < L else None
         d = dict(innovation=inno, S=S, nis=nis)
         if diag:
@@ -364,9 +364,9 @@ class CompiledCentralizedGroup(CompiledStages, CentralizedGroup):
 
 
 #: estimator kind -> its compiled group class
-COMPILED: dict[str, type[NodeGroup]] = {"isolated": CompiledIsolatedGroup, "state_diffusion": CompiledStateDiffusionGroup,
-                                        "info_diffusion": CompiledInfoDiffusionGroup, "wac_ukf": CompiledWACGroup,
-                                        "centralized": CompiledCentralizedGroup}
+COMPILED: dict[str, type[NodeGroup]] = {
+    "isolated": CompiledIsolatedGroup, "state_diffusion": CompiledStateDiffusionGroup,
+    "info_diffusion": CompiledInfoDiffusionGroup, "wac_ukf": CompiledWACGroup, "centralized": CompiledCentralizedGroup}
 
 
 def model_unsupported(model) -> str | None:

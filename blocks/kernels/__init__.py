@@ -63,8 +63,8 @@ def _update_calls(n: int, p: int) -> list:
         unscented.update_linear((0,) * n, (0,) * p, *_state(n), np.zeros(1, dtype=np.int64), 1, np.ones((1, p, n)),
                                 np.eye(p)[None], np.zeros((1, 1, p)), np.zeros((1, 1), dtype=bool),
                                 np.full(2 * n + 1, 1.0 / 3.0), 1.5, 1, True, *_outputs(n), np.empty((1, 1, p)),
-                                np.empty((1, 1, p, p)), np.empty((1, 1)), np.empty((1, 1, p, n)), np.empty((1, 1, p, p)),
-                                np.empty((1, 1, n, n)), np.empty((1, 1), dtype=np.int8))
+                                np.empty((1, 1, p, p)), np.empty((1, 1)), np.empty((1, 1, p, n)),
+                                np.empty((1, 1, p, p)), np.empty((1, 1, n, n)), np.empty((1, 1), dtype=np.int8))
     return [update]
 
 
@@ -73,7 +73,8 @@ def warm_kernels(n: int) -> float:
     process and n; seconds taken (0 when warm)."""
     from dcukf.blocks.kernels import fusion, unscented
     return warm(f"node-group (n = {n})", _node_group_calls(n),
-                [unscented.predict_linear, unscented.predict_images, fusion.fuse_state, fusion.fuse_information, fusion.fuse_moments])
+                [unscented.predict_linear, unscented.predict_images, fusion.fuse_state, fusion.fuse_information,
+                 fusion.fuse_moments])
 
 
 def warm_update(n: int, p: int) -> float:
