@@ -424,7 +424,10 @@ def select_kernel(kind: str, model, sensors: Mapping[str, SensorModel], options:
         return default, "numpy", "asked for"
     why = unsupported(kind, model, sensors, options)
     if why is None:
-        return COMPILED[kind], "compiled", sensors_note(sensors)
+        notes = [] if type(model) is LinearModel else [
+            f"process model '{getattr(model, 'name', type(model).__name__)}' ({type(model).__name__}) propagates "
+            f"the sigma points in Python, one call per prediction"]
+        return COMPILED[kind], "compiled", "; ".join(notes + [n for n in (sensors_note(sensors),) if n])
     if want == "compiled":
         raise BlockError(f"estimator '{kind}': kernel = 'compiled' is not available here: {why} (use kernel = "
                          f"'auto' or 'numpy')")

@@ -277,6 +277,7 @@ def test_the_default_is_compiled_where_supported_and_numpy_otherwise(monkeypatch
     wP0 = {l: np.eye(2)[None] for l in pri}
     g = build_group("info_diffusion", nodes=wn, model=wm, sensors=ws, x0=wx0, P0=wP0)   # twin, nonlinear sensors
     assert g.kernel == "compiled" and "update runs the numpy group's code: sensor 'h1' is not linear" in g.kernel_note
+    assert "(TwinModel) propagates the sigma points in Python" in g.kernel_note
     g = build_group("info_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0)
     assert g.kernel_note == ""
     n = MAX_N + 2                                  # a large linear model: LAPACK's and BLAS's job
