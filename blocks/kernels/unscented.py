@@ -1,14 +1,15 @@
 """The CUKF prediction and update of :mod:`blocks.cukf` for linear process models and linear sensors, as
 numba loops over node-runs (and :func:`predict_images`: the prediction from the sigma points' images that any
-other process model computed in Python): one pass per node-run computes the sigma-point deviations, their images, the
-moments, the diagnostics (F, Sigma^f; H, Sigma, J) and the Cholesky factor, L^{-1} and P^{-1} of the result.
+other process model computed in Python): one pass per node-run computes the sigma-point deviations, their
+images, the moments, the diagnostics (F, Sigma^f; H, Sigma, J) and the Cholesky factor, L^{-1} and P^{-1} of
+the result.
 
 Every kernel's first argument is ``dims`` = (0,) * n, the state dimension as a compile-time constant
-(:mod:`blocks.kernels.small`). The state of M node-runs is five arrays: x (M, n), P (M, n, n), U (M, n, n) the *upper* factor L^T (what
-:class:`blocks.linalg.Factor` keeps contiguous), Li = L^{-1} and Pi = P^{-1} (M, n, n). A kernel reads one
-state and writes a new one (the caller's fresh arrays); a node-run that is skipped (diverged) or fails keeps
-its old values, and its failure code says why (0: accepted). The formulas are those of ``blocks/cukf.py``
-(deviation form: a linear map's images A dX are computed from the deviations dX = +/- s L_i alone, each
+(:mod:`blocks.kernels.small`). The state of M node-runs is five arrays: x (M, n), P (M, n, n), U (M, n, n)
+the *upper* factor L^T (what :class:`blocks.linalg.Factor` keeps contiguous), Li = L^{-1} and Pi = P^{-1}
+(M, n, n). A kernel reads one state and writes a new one (the caller's fresh arrays); a node-run that is
+skipped (diverged) or fails keeps its old values, and its failure code says why (0: accepted). The formulas
+are those of ``blocks/cukf.py`` (deviation form: a linear map's images A dX are computed from the deviations dX = +/- s L_i alone, each
 +/- pair taken together, so the centred images are exactly +/- s A L_i; the posterior information by eq.
 Jinc, P^{-1} + J, where R + Sigma is positive definite), so the numbers agree with the numpy groups to
 rounding (the numpy groups sum the pairs apart and carry a mean of the images of order 1e-16 |A L|).
@@ -194,10 +195,12 @@ def predict_images(dims, x, P, U, Li, Pi, skip, D, base, Q, Wm, Wc, s, c, diag,
 def update_linear(dims, pdims, x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
                   xo, Po, Uo, Lio, Pio, inno, S, nis, H, Sig, J, code):
     """One CUKF update with linear sensors y = C x + v of the nodes ``idx`` (Lg,) of a group of L nodes, in
-    every run (``pdims`` = (0,) * p: the stacked output dimension p as a compile-time constant, like n): node-run m = b L + idx[g]; C (Lg, p, n), R (Lg, p, p), y (B, Lg, p); skip (B, L). The state
-    arrays are the whole group's (M = B L); every node-run of ``idx`` is written (the old state where it is
-    skipped or fails), the outputs of the other nodes must be filled by the caller (a copy of the inputs). Diagnostics (B, Lg, ...): innovation, S, nis, and with ``diag`` H, Sigma, J; the
-    posterior information is P^{-1} + J where R + Sigma is positive definite (else from the new factor)."""
+    every run (``pdims`` = (0,) * p: the stacked output dimension p as a compile-time constant, like n):
+    node-run m = b L + idx[g]; C (Lg, p, n), R (Lg, p, p), y (B, Lg, p); skip (B, L). The state arrays are the
+    whole group's (M = B L); every node-run of ``idx`` is written (the old state where it is skipped or
+    fails), the outputs of the other nodes must be filled by the caller (a copy of the inputs). Diagnostics
+    (B, Lg, ...): innovation, S, nis, and with ``diag`` H, Sigma, J; the posterior information is P^{-1} + J
+    where R + Sigma is positive definite (else from the new factor)."""
     Lg = idx.shape[0]
     B = y.shape[0]
     n = len(dims)
