@@ -5,14 +5,15 @@ images, the moments, the diagnostics (F, Sigma^f; H, Sigma, J) and the Cholesky 
 the result.
 
 Every kernel's first argument is ``dims`` = (0,) * n, the state dimension as a compile-time constant
-(:mod:`blocks.kernels.small`). The state of M node-runs is five arrays: x (M, n), P (M, n, n), U (M, n, n)
-the *upper* factor L^T (what :class:`blocks.linalg.Factor` keeps contiguous), Li = L^{-1} and Pi = P^{-1}
-(M, n, n). A kernel reads one state and writes a new one (the caller's fresh arrays); a node-run that is
-skipped (diverged) or fails keeps its old values, and its failure code says why (0: accepted). The formulas
-are those of ``blocks/cukf.py`` (deviation form: a linear map's images A dX are computed from the deviations dX = +/- s L_i alone, each
-+/- pair taken together, so the centred images are exactly +/- s A L_i; the posterior information by eq.
-Jinc, P^{-1} + J, where R + Sigma is positive definite), so the numbers agree with the numpy groups to
-rounding (the numpy groups sum the pairs apart and carry a mean of the images of order 1e-16 |A L|).
+(:mod:`blocks.kernels.small`). The state of M node-runs is five arrays: x (M, n), P (M, n, n), U (M, n, n) the
+*upper* factor L^T (what :class:`blocks.linalg.Factor` keeps contiguous), Li = L^{-1} and Pi = P^{-1} (M, n,
+n). A kernel reads one state and writes a new one (the caller's fresh arrays); a node-run that is skipped
+(diverged) or fails keeps its old values, and its failure code says why (0: accepted). The formulas are those
+of ``blocks/cukf.py`` (deviation form: a linear map's images A dX are computed from the deviations dX = +/- s
+L_i alone, each +/- pair taken together, so the centred images are exactly +/- s A L_i; the posterior
+information by eq. Jinc, P^{-1} + J, where R + Sigma is positive definite), so the numbers agree with the
+numpy groups to rounding (the numpy groups sum the pairs apart and carry a mean of the images of order 1e-16
+|A L|).
 
 Sigma rule (``blocks.sigma.Layout``): covariance weights Wc (N,), spread s, c = 1 when point 0 is the centre;
 a symmetric rule's off-centre weight is Wc[c] (the centre's image is zero and drops out).
