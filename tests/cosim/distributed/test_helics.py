@@ -119,11 +119,16 @@ needs_helics = pytest.mark.skipif(importlib.util.find_spec("helics") is None,
 
 @pytest.fixture(scope="module")
 def embedded(tmp_path_factory) -> Path:
-    """The embedded master's logs of three_inertia_multirate, SHORT."""
+    """The embedded master's logs of three_inertia_multirate, SHORT, with the numpy groups: the node federates
+    step node blocks, which are the numpy reference, so both engines do the same arithmetic (the compiled
+    kernels equal it to 1e-10, tests/blocks/test_compiled_kernel.py, not to the bit)."""
     from dcukf.cosim.campaign.engines import run_campaign
     from dcukf.commands.run import write_summary
     out = tmp_path_factory.mktemp("embedded")
-    write_summary(run_campaign("three_inertia_multirate", overrides=SHORT, out=out, workers=1), out / "summary.json")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DCUKF_KERNEL", "numpy")
+        result = run_campaign("three_inertia_multirate", overrides=SHORT, out=out, workers=1)
+    write_summary(result, out / "summary.json")
     return out
 
 
@@ -147,15 +152,7 @@ def test_four_node_federates_in_separate_processes_match_the_embedded_master(emb
     assert rc == 0
     assert sorted(p.name for p in (out / "helics").iterdir()) == [f"dcukf_nodes_{v}.log" for v in (1, 2, 3, 4)]
     _same_logs(embedded, out)
-    # the node federates run their node blocks (the numpy groups), the embedded master the compiled kernels
-    # where they apply (blocks.estimators.compiled): the same summary to rounding
-    got, want = _summary(out), _summary(embedded)
-    assert sorted(got) == sorted(want)
-    for name in want:
-        assert sorted(got[name]) == sorted(want[name]), name
-        for key, v in want[name].items():
-            assert got[name][key] == (pytest.approx(v, rel=1e-9, nan_ok=True) if isinstance(v, float) else v), \
-                (name, key)
+    assert _summary(out) == _summary(embedded)
     assert read(out / "logs" / "run0001.mcap").status["status"] == "complete"
 
 

@@ -38,7 +38,9 @@ def test_placements_give_the_documented_ranks(spec):
         Us = observable_bases(sc, est)
         assert [U.shape[1] for U in Us] == RANKS[spec.placement], (spec.key, est)
         v = np.tile([1.0, 0.0], 5) / np.sqrt(5)     # the common angle: invisible at every node
-        assert max(np.abs(U.T @ v).max() for U in Us) < 1e-6
+        # out of every U to the rounding of the decomposition (measured: 1.9e-7 with the numpy swing equations,
+        # 1.06e-6 with the compiled ones, whose sums run in another order); an observable direction would be O(1)
+        assert max(np.abs(U.T @ v).max() for U in Us) < 1e-5
     assert set(placements()) == {s.placement for s in S14_SPECS}
 
 
