@@ -19,7 +19,8 @@ FIXED = {"isolated", "state_diffusion", "info_diffusion_dm", "info_diffusion_im"
 #: (the wac and power-grid twins are nonlinear: their sigma points go through the model in Python and their
 #: nonlinear sensors update through the numpy code; NPCC has n = 96 > MAX_N)
 COMPILED = {"three_inertia_single_rate": FIXED, "three_inertia_multirate": FIXED, "wac_single_rate": FIXED,
-            "wac_multirate": FIXED, "power_grid_14": FIXED, "power_grid_39": FIXED}
+            "wac_multirate": FIXED, "power_grid_14": FIXED, "power_grid_39": FIXED,
+            "three_inertia_ssp": FIXED}
 DURATION = {"power_grid_14": "1", "power_grid_39": "0.2"}
 
 
