@@ -94,7 +94,7 @@ SPECS: tuple[CampaignSpec, ...] = (
 #: the 14-bus subspace study: one campaign per placement (placements.toml order), no MCAP log (records only)
 S14_SPECS: tuple[CampaignSpec, ...] = tuple(
     CampaignSpec(f"s14.{name}", "power_grid_14_subspace", "S14", f"S14 14-bus subspace, placement {name}",
-                 logged=False, placement=name) for name in ("mixed", "speed", "no_speed"))
+                 logged=False, placement=name) for name in ("mixed", "speed", "no_speed", "pmu_all"))
 #: the claims' name of the S14 campaigns pooled over the placements
 S14_KEY = "s14"
 _BY_KEY = {s.key: s for s in (*SPECS, *S14_SPECS)}

@@ -4,7 +4,7 @@ coordinates (the paper's future work), on OUR reconstruction: the IEEE 14-bus sw
 ``power_grid_14`` with the sensor placements of ``placements.toml`` (the paper gives none).
 
 - ``placements()``: the placement table; ``placement_text(base, name)``: the scenario text with its placement
-  block replaced.
+  block replaced (and the placement's ``plant_noise`` lines, if any, added to ``[plant.noise]``).
 - ``reduce_s14(results, plan)``: per placement, local rank and mode (estimator ``subspace_<mode>``) a ``Cell``
   over the runs: the observable-subspace error band (each run's RMSE of U_l^T (x̂_l - x) over the steady window,
   pooled over the nodes of that rank: min-max over runs and the 95 % BCa interval of the pooled RMSE),
@@ -37,28 +37,34 @@ from dcukf.errors import unknown
 from dcukf.studies.reproduce.data import read_toml
 
 __all__ = ["MODES", "S14_SCENARIO", "placements", "placement_text", "Cell", "ModeStats", "S14", "reduce_s14",
-           "render_s14", "s14_notes"]
+           "corollary_reading", "render_s14", "s14_notes"]
 
 S14_SCENARIO = "power_grid_14_subspace"
 #: diffusion mode -> the scenario's estimator
 MODES = {"none": "subspace_none", "full": "subspace_full", "common": "subspace_common"}
 _OPEN = re.compile(r"^# <placement [a-z_0-9]+>\n", re.M)
 _CLOSE = "# </placement>\n"
+_NOISE = re.compile(r"^\[plant\.noise\][^\n]*\n", re.M)
 #: spawn-key offset of the S14 bootstrap streams (after the SPECS campaign indices)
 _BOOT_INDEX = 100
 
 
 def placements(path=None) -> dict[str, dict[str, str]]:
-    """name -> {label, sensors} of ``placements.toml`` (checked: each a table with two strings)."""
+    """name -> {label, sensors[, plant_noise]} of ``placements.toml`` (checked: each a table of strings, the
+    optional ``plant_noise`` holding ``w<i> = std`` lines added to the scenario's ``[plant.noise]``)."""
     f = read_toml(path, "placements.toml")
     table = f.data.get("placements")
     if not isinstance(table, Mapping) or not table:
         raise CosimError(f"{f.name}: needs a [placements.<name>] table per placement")
     out = {}
     for name, p in table.items():
-        if not isinstance(p, Mapping) or set(p) != {"label", "sensors"} or not all(isinstance(v, str) for v in p.values()):
-            raise CosimError(f"{f.name}: placements.{name} must hold exactly the strings 'label' and 'sensors'")
+        if (not isinstance(p, Mapping) or not {"label", "sensors"} <= set(p) <= {"label", "sensors", "plant_noise"}
+                or not all(isinstance(v, str) for v in p.values())):
+            raise CosimError(f"{f.name}: placements.{name} must hold the strings 'label' and 'sensors' (and "
+                             f"optionally 'plant_noise'), got keys {sorted(p) if isinstance(p, Mapping) else p!r}")
         out[name] = {"label": p["label"], "sensors": p["sensors"].lstrip("\n")}
+        if "plant_noise" in p:
+            out[name]["plant_noise"] = p["plant_noise"].strip("\n") + "\n"
     return out
 
 
@@ -73,7 +79,15 @@ def placement_text(base: str, name: str, table: Mapping[str, Mapping[str, str]] 
         raise CosimError(f"reproduce: scenario {S14_SCENARIO}: expected one '# <placement ...>' ... "
                          f"'{_CLOSE.strip()}' block")
     a, b = opens[0].start(), base.index(_CLOSE) + len(_CLOSE)
-    return base[:a] + f"# <placement {name}>\n" + table[name]["sensors"] + _CLOSE + base[b:]
+    text = base[:a] + f"# <placement {name}>\n" + table[name]["sensors"] + _CLOSE + base[b:]
+    extra = table[name].get("plant_noise")
+    if extra:
+        head = list(_NOISE.finditer(text))
+        if len(head) != 1:
+            raise CosimError(f"reproduce: scenario {S14_SCENARIO}: placement {name} adds plant noise but the "
+                             f"scenario has {len(head)} '[plant.noise]' tables (expected one)")
+        text = text[:head[0].end()] + f"# placement {name}:\n" + extra + text[head[0].end():]
+    return text
 
 
 # ---------------------------------------------------------------------------------------------- reduce
@@ -261,6 +275,30 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
     return S14(cells, ranks, modes, thr, window, {p: table[p]["label"] for p in runs}, runs, dur)
 
 
+def corollary_reading(cell: Cell, local: Cell | None) -> str:
+    """What Corollary alg2err says about a diffusing ``cell`` (mode full or common) and what ran, beside the
+    same placement and rank without diffusion (``local``, mode none; its band is the local band): regime (a)
+    when both hypotheses of (ii) hold in every run (the verdict: every usable run's RMSE within the upper edge of
+    the local band, and no injection run), (b) when span-compatibility fails (part (iii): the bound may fail;
+    the injection runs are counted), (c) when the spans are compatible but κ₂ρ̂ >= 1 in some run ((ii) is silent)."""
+    if cell.mode == "none":
+        return "no diffusion: part (i)"
+    inj = int(cell.injected.sum())
+    if cell.compatible[0] != cell.compatible[1]:
+        return f"(b) spans incompatible: (iii), bound may fail; injection runs {inj}/{cell.runs}"
+    if not cell.hypotheses.all():
+        return (f"(c) spans compatible, κ₂ρ̂ >= 1 in {cell.runs - int(cell.hypotheses.sum())}/{cell.runs} runs: "
+                f"(ii) silent")
+    if local is None or not local.usable.any():
+        return "(a) both hypotheses hold; no local band to compare"
+    top = float(np.max(local.rmse[local.usable]))
+    mine = cell.rmse[np.isfinite(cell.rmse)]
+    worst = float(mine.max()) if mine.size else float("nan")
+    ok = inj == 0 and mine.size == cell.runs and worst <= top
+    return (f"(a) both hypotheses hold: bound {'holds' if ok else 'FAILS'} (max RMSE {worst:.3g} vs local band "
+            f"upper edge {top:.3g}; injection runs {inj}/{cell.runs})")
+
+
 # ---------------------------------------------------------------------------------------------- report
 def _g(x: float) -> str:
     return f"{x:.3g}" if np.isfinite(x) else "-"
@@ -321,15 +359,16 @@ def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> lis
       "are min-max over runs.")
     w("")
     w("| placement | rank | mode | span-compatible pairs | κ₂ range | 1 - ρ̂ range | κ₂ρ̂ range | runs with (ii)'s "
-      "hypotheses | injection runs |")
-    w("|---|---|---|---|---|---|---|---|---|")
+      "hypotheses | injection runs | corollary reading |")
+    w("|---|---|---|---|---|---|---|---|---|---|")
+    local = {(c.placement, c.rank): c for c in s14.cells if c.mode == "none"}
     for c in s14.cells:
         if c.kappa is None:
             continue
         ok = np.isfinite(c.kappa_rho)
         w(f"| {c.placement} | {c.rank} | {c.mode} | {c.compatible[0]}/{c.compatible[1]} | {_band(c.kappa, ok)} | "
           f"{_band(1.0 - c.rho, ok)} | {_band(c.kappa_rho, ok)} | {int(c.hypotheses.sum())}/{c.runs} | "
-          f"{int(c.injected.sum())}/{c.runs} |")
+          f"{int(c.injected.sum())}/{c.runs} | {corollary_reading(c, local.get((c.placement, c.rank)))} |")
     w("")
     w("| mode | paper | ours (all placements and ranks) |")
     w("|---|---|---|")
@@ -373,6 +412,7 @@ def s14_notes(s14: S14, paper: Mapping[str, Any]) -> list[str]:
 def s14_json(s14: S14) -> dict[str, Any]:
     """results.json ``s14``: ranks, the window, the injection threshold and every cell's per-run numbers with
     their intervals (NaN as null by the writer)."""
+    local = {(c.placement, c.rank): c for c in s14.cells if c.mode == "none"}
     return {
         "reconstruction": "placements and prior are ours (the paper gives none): studies/reproduce/"
                           "placements.toml, scenario power_grid_14_subspace",
@@ -383,6 +423,8 @@ def s14_json(s14: S14) -> dict[str, Any]:
                    "flagged_per_run": c.flagged, "rmse_ci": c.rmse_ci._asdict(), "lambda_ci": c.lam_ci._asdict(),
                    "injection_ci": list(c.injection_ci), "span_compatible_pairs": list(c.compatible),
                    "kappa2_per_run": c.kappa, "rho_hat_per_run": c.rho, "kappa2_rho_per_run": c.kappa_rho,
-                   "corollary_ii_hypotheses_per_run": c.hypotheses} for c in s14.cells],
+                   "corollary_ii_hypotheses_per_run": c.hypotheses,
+                   "corollary_reading": corollary_reading(c, local.get((c.placement, c.rank)))}
+                  for c in s14.cells],
         "modes": {m.name: {"runs": m.runs, "injection_runs": m.diverged} for m in s14.modes.values()},
     }

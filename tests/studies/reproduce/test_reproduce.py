@@ -527,10 +527,11 @@ def test_the_14_bus_subspace_section(quick: Path) -> None:
     assert "## S14: the 14-bus check of Algorithm 2" in report and "**Our reconstruction.**" in report
     sec = report[report.index("## S14"):report.index("## Which of the paper's claims")]
     for place, ranks in (("mixed", "1: 9, 2: 9, 3: 9, 4: 9, 5: 9, 6: 8, 7: 8, 8: 8"), ("speed", "8: 9"),
-                         ("no_speed", "1: 8")):
+                         ("no_speed", "1: 8"), ("pmu_all", "8: 9")):
         assert re.search(rf"^\| {place}: .*\| 3 x 4 \| .*{ranks}", sec, re.M), place
-    rows = re.findall(r"^\| (mixed|speed|no_speed) \| (\d) \| [\d, ]+ \| (none|full|common) \| ", sec, re.M)
-    assert len(rows) == 3 * (2 + 1 + 1) and {r[2] for r in rows} == {"none", "full", "common"}
+    rows = re.findall(r"^\| (mixed|speed|no_speed|pmu_all) \| (\d) \| [\d, ]+ \| (none|full|common) \| ", sec,
+                      re.M)
+    assert len(rows) == 3 * (2 + 1 + 1 + 1) and {r[2] for r in rows} == {"none", "full", "common"}
     assert "0.035-0.092 rad across all ranks and seeds" in sec and "λmax(P^ob) = 1.08" in sec
     assert re.search(r"\| \d+/3 \[0, 0\.\d+\] \|", sec)                     # injection runs with their interval
     for cid in ("S14-1", "S14-2", "S14-3", "S14-4", "S14-5", "S14-6"):
@@ -538,11 +539,17 @@ def test_the_14_bus_subspace_section(quick: Path) -> None:
     # the corollary's quantities per cell: span-compatible pairs, kappa_2, 1 - rho, kappa_2 rho, runs with (ii)
     assert "| placement | rank | mode | span-compatible pairs | κ₂ range | 1 - ρ̂ range | κ₂ρ̂ range |" in sec
     comp = dict(((p, r, m), (int(a), int(b))) for p, r, m, a, b in re.findall(
-        r"^\| (mixed|speed|no_speed) \| (\d) \| (none|full|common) \| (\d+)/(\d+) \| ", sec, re.M))
+        r"^\| (mixed|speed|no_speed|pmu_all) \| (\d) \| (none|full|common) \| (\d+)/(\d+) \| ", sec, re.M))
     assert len(comp) == len(rows)
     assert comp["speed", "9", "full"][0] == comp["speed", "9", "full"][1]             # equal spans
     assert comp["no_speed", "8", "full"][0] == comp["no_speed", "8", "full"][1]
     assert comp["mixed", "9", "full"][0] < comp["mixed", "9", "full"][1]             # rank 9 listens to rank 8
+    # the corollary's reading per diffusing cell: the three regimes of issue 22
+    reading = dict(((p, r, m), t) for p, r, m, t in re.findall(
+        r"^\| (mixed|speed|no_speed|pmu_all) \| (\d) \| (full|common) \| .* \| ([^|]+) \|$", sec, re.M))
+    assert reading["pmu_all", "9", "full"].startswith("(a) both hypotheses hold: bound holds")
+    assert reading["mixed", "9", "full"].startswith("(b) spans incompatible")
+    assert reading["speed", "9", "full"].startswith("(c) spans compatible, κ₂ρ̂ >= 1")
     notes = report[report.index("## Notes"):]
     assert "14-bus subspace check, mode none" in notes and "paper: 0.035-0.092 rad" in notes
     res = json.loads((quick / "results.json").read_text(), parse_constant=_no_nan)
@@ -555,4 +562,4 @@ def test_the_14_bus_subspace_section(quick: Path) -> None:
         assert len(c["corollary_ii_hypotheses_per_run"]) == 3
     assert res["s14"]["ranks"]["speed"] == {str(v): 9 for v in range(1, 9)}
     keys = [r["campaign"] for r in res["settings"]]
-    assert {"s14.mixed", "s14.speed", "s14.no_speed"} <= set(keys)
+    assert {"s14.mixed", "s14.speed", "s14.no_speed", "s14.pmu_all"} <= set(keys)

@@ -16,7 +16,7 @@ from dcukf.studies.reproduce.subspace14 import MODES, placement_text, placements
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.resolve import load_scenario
 
-RANKS = {"mixed": [9, 9, 9, 9, 9, 8, 8, 8], "speed": [9] * 8, "no_speed": [8] * 8}
+RANKS = {"mixed": [9, 9, 9, 9, 9, 8, 8, 8], "speed": [9] * 8, "no_speed": [8] * 8, "pmu_all": [9] * 8}
 
 
 def test_the_scenarios_own_block_is_the_mixed_placement():
@@ -28,6 +28,16 @@ def test_the_scenarios_own_block_is_the_mixed_placement():
         placement_text(base, "sped")
     with pytest.raises(CosimError, match="placement"):
         placement_text(base.replace("# </placement>\n", ""), "speed")
+
+
+def test_a_placement_adds_its_plant_noise_to_the_scenario():
+    base = load_scenario("power_grid_14_subspace").text
+    sc = scenario_for(next(s for s in S14_SPECS if s.placement == "pmu_all"))
+    assert dict(sc.plant.noise) == {f"w{i}": 0.5 for i in range(1, 11)}       # the speeds' and now the angles'
+    assert dict(load_scenario("power_grid_14_subspace").plant.noise) == {f"w{i}": 0.5 for i in (2, 4, 6, 8, 10)}
+    table = {"x": {"label": "x", "sensors": placements()["speed"]["sensors"], "plant_noise": "w1 = 0.5\n"}}
+    with pytest.raises(CosimError, match=r"2 '\[plant.noise\]' tables"):
+        placement_text(base + "\n[plant.noise]\n", "x", table)
 
 
 @pytest.mark.parametrize("spec", S14_SPECS, ids=[s.key for s in S14_SPECS])
@@ -117,6 +127,45 @@ def test_corollary_hypotheses_per_run():
     np.testing.assert_array_equal(c.hypotheses, [False, False, True, False])   # κ₂ρ̂ < 1 strictly, NaN fails
     c.compatible = (2, 3)                                                        # one pair not compatible
     assert not c.hypotheses.any()
+
+
+def test_corollary_reading_names_the_regime_and_decides_the_band():
+    from dcukf.studies.reproduce.subspace14 import Cell, corollary_reading
+    iv = uncertainty.Interval(1.0, 0.9, 1.1, "BCa", 2000)
+    R = 3
+
+    def cell(mode, rmse, compatible=(4, 4), kr=0.5, injected=0):
+        inj = np.zeros(R, bool)
+        inj[:injected] = True
+        return Cell("p", 9, mode, [1], np.asarray(rmse, float), np.ones(R), inj, np.zeros(R, bool), iv, iv,
+                    (0, 1), compatible, np.full(R, 2.0), np.full(R, kr / 2), np.full(R, kr))
+
+    local = cell("none", [0.02, 0.023, 0.022])
+    assert corollary_reading(local, None).startswith("no diffusion")
+    assert corollary_reading(cell("full", [0.015, 0.014, 0.015]), local).startswith("(a) both hypotheses hold: "
+                                                                                    "bound holds")
+    assert "bound FAILS" in corollary_reading(cell("full", [0.015, 0.03, 0.015]), local)
+    assert "bound FAILS" in corollary_reading(cell("full", [0.015, 0.01, 0.015], injected=1), local)
+    assert corollary_reading(cell("full", [1, 1, 1], compatible=(3, 4)), local).startswith("(b) spans incompatible")
+    assert corollary_reading(cell("full", [1, 1, 1], kr=1.0), local).startswith("(c) spans compatible, κ₂ρ̂ >= 1 "
+                                                                                 "in 3/3 runs")
+
+
+def test_regime_a_placement_meets_both_hypotheses_and_stays_in_the_local_band():
+    """pmu_all (full PMU set at every node, angle noise on the plant): span-compatible everywhere, κ₂ρ̂ < 1 in
+    every run, and the diffused error within the band of the filter without diffusion (2 runs x 1.6 s)."""
+    from dcukf.cosim.campaign.engines import run_campaign
+    from dcukf.studies.reproduce.subspace14 import reduce_s14
+    spec = next(s for s in S14_SPECS if s.placement == "pmu_all")
+    res = run_campaign(scenario_for(spec), overrides={"runs": 2, "duration": "1.6", "log": "none"}, workers=1)
+    s14 = reduce_s14({spec.key: res}, [spec.key], 50, 7)
+    cells = {c.mode: c for c in s14.cells}
+    assert set(cells) == set(MODES) and all(c.rank == 9 for c in cells.values())
+    for mode in ("full", "common"):
+        c = cells[mode]
+        assert c.compatible[0] == c.compatible[1] == 32
+        assert c.hypotheses.all() and np.all(c.kappa_rho < 0.95), c.kappa_rho
+        assert np.all(c.rmse <= cells["none"].rmse.max()) and not c.injected.any()
 
 
 def test_window_contraction_is_the_kalman_error_map():
