@@ -3,7 +3,7 @@
 ``example_dir``: a copy of ``scenarios/examples`` in which the example's own build script (run as the README
 says, ``python build_oscillator_fmu.py``) has produced ``oscillator.fmu`` (pythonfmu, FMI 2.0, Co-Simulation
 only). ``example_dir_fmi3``: the same folder with ``oscillator3.fmu`` added (pythonfmu3, FMI 3.0, Model Exchange
-and Co-Simulation).
+and Co-Simulation). ``example_dir_vanderpol``: the same folder with ``vanderpol.fmu`` (``--model vanderpol``).
 """
 
 from __future__ import annotations
@@ -42,4 +42,12 @@ def example_dir_fmi3(example_dir) -> Path:
     """``example_dir`` with oscillator3.fmu (pythonfmu3, FMI 3.0 ME + CS) built by ``--fmi 3``."""
     if not (example_dir / "oscillator3.fmu").is_file():
         _run_example_build(example_dir, "--fmi", "3")
+    return example_dir
+
+
+@pytest.fixture(scope="session")
+def example_dir_vanderpol(example_dir) -> Path:
+    """``example_dir`` with vanderpol.fmu (pythonfmu, FMI 2.0 CS) built by ``--model vanderpol``."""
+    if not (example_dir / "vanderpol.fmu").is_file():
+        _run_example_build(example_dir, "--model", "vanderpol")
     return example_dir
