@@ -96,6 +96,11 @@ def placement_text(base: str, name: str, table: Mapping[str, Mapping[str, str]] 
 #: observability matrix (1e-6 on power_grid_14): measured sines on the S14 placements are <= 1.3e-6 between
 #: equal spans (no_speed) and 1.0 between different ones (mixed, rank 9 listening to rank 8)
 SPAN_TOL = 1e-4
+#: a runaway run of a diffusing cell: its RMSE of z above this many times the upper edge of the band of the same
+#: placement and rank without diffusion (below the injection threshold). Such runs amplify rounding
+#: (docs/benchmarks.md, S14: a last-bits change moved the `speed` cells from 58.2 to 46.1), so they are counted
+#: apart, not in the band and its interval.
+RUNAWAY = 10.0
 
 
 def span_compatible(U_l: np.ndarray, U_j: np.ndarray, tol: float = SPAN_TOL) -> bool:
@@ -142,6 +147,7 @@ class Cell:
     kappa: np.ndarray | None = None                      # (R,) κ₂ = p̄₂ / p̲₂, worst node
     rho: np.ndarray | None = None                        # (R,) contraction estimate ρ̂, worst node
     kappa_rho: np.ndarray | None = None                  # (R,) max over the cell's nodes of κ₂ ρ̂
+    runaway: np.ndarray | None = None                    # (R,) bool: a runaway run (RUNAWAY), out of the band
 
     @property
     def hypotheses(self) -> np.ndarray:
@@ -157,8 +163,9 @@ class Cell:
 
     @property
     def usable(self) -> np.ndarray:
-        """Runs counted in the error band: finite, no covariance failure, not an injection run."""
-        return np.isfinite(self.rmse) & ~self.flagged & ~self.injected
+        """Runs counted in the error band: finite, no covariance failure, not an injection run, not a runaway."""
+        grow = self.runaway if self.runaway is not None else np.zeros(self.runs, bool)
+        return np.isfinite(self.rmse) & ~self.flagged & ~self.injected & ~grow
 
 
 @dataclass
@@ -213,6 +220,7 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
     pooled: dict[str, dict[str, Any]] = {m: {"runs": 0, "inj": 0, "rmse": [], "lam": [], "cells": [], "lam_runs": []}
                                          for m in MODES}
     thr, window, runs, dur = float("nan"), "", {}, {}
+    top: dict[int, float] = {}                  # rank -> upper edge of the local band (mode none) of a placement
     for ki, key in enumerate(keys):
         if key not in results:
             continue
@@ -240,6 +248,8 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
                 kap = d["ob_lam"] / d["ob_lam_min"]                 # (R, L) κ₂ = p̄₂ / p̲₂ per node
             kr_all = kap * d["ob_rho"]
             rk = d["ob_rank"][0]
+            if mode == "none":
+                top = {}
             ranks[place] = {int(v): int(r) for v, r in zip(nodes, rk)}
             inj_run = (d["ob_peak"] > thr).any(axis=1)
             pooled[mode]["runs"] += R
@@ -250,7 +260,12 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
                 rmse = np.sqrt(mse)
                 lam = np.max(d["ob_lam"][:, sel], axis=1)
                 injected = (d["ob_peak"][:, sel] > thr).any(axis=1)
-                ok = np.isfinite(mse) & ~flagged & ~injected
+                if mode == "none":
+                    base = rmse[np.isfinite(rmse) & ~flagged & ~injected]
+                    top[r] = float(base.max()) if base.size else np.inf
+                with np.errstate(invalid="ignore"):
+                    runaway = (rmse > RUNAWAY * top[r]) & ~injected if mode != "none" else np.zeros(R, bool)
+                ok = np.isfinite(mse) & ~flagged & ~injected & ~runaway
                 lam_ok = np.isfinite(lam) & ~flagged
                 cell = Cell(place, int(r), mode, [v for v, s in zip(nodes, sel) if s], rmse, lam, injected, flagged,
                             _ci(uncertainty.pooled_rmse(np.where(ok, mse, 0.0), ok), R, boot, ok),
@@ -259,7 +274,7 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
                             (sum(pairs[v][0] for v, s_ in zip(nodes, sel) if s_),
                              sum(pairs[v][1] for v, s_ in zip(nodes, sel) if s_)),
                             np.max(kap[:, sel], axis=1), np.max(d["ob_rho"][:, sel], axis=1),
-                            np.max(kr_all[:, sel], axis=1))
+                            np.max(kr_all[:, sel], axis=1), runaway)
                 cells.append(cell)
                 pooled[mode]["cells"].append(f"{place} r={r}")
                 pooled[mode]["rmse"].append((cell.rmse_ci.estimate, cell.rmse_ci.lower, cell.rmse_ci.upper))
@@ -284,6 +299,14 @@ def corollary_reading(cell: Cell, local: Cell | None) -> str:
     if cell.mode == "none":
         return "no diffusion: part (i)"
     inj = int(cell.injected.sum())
+    away = int(cell.runaway.sum()) if cell.runaway is not None else 0
+    if away:
+        return _reading(cell, local, inj) + (f"; {away}/{cell.runs} runaway runs (RMSE > {RUNAWAY:g} x the local "
+                                             f"band; out of the band: they amplify rounding)")
+    return _reading(cell, local, inj)
+
+
+def _reading(cell: Cell, local: Cell | None, inj: int) -> str:
     if cell.compatible[0] != cell.compatible[1]:
         return f"(b) spans incompatible: (iii), bound may fail; injection runs {inj}/{cell.runs}"
     if not cell.hypotheses.all():
@@ -294,7 +317,7 @@ def corollary_reading(cell: Cell, local: Cell | None) -> str:
     top = float(np.max(local.rmse[local.usable]))
     mine = cell.rmse[np.isfinite(cell.rmse)]
     worst = float(mine.max()) if mine.size else float("nan")
-    ok = inj == 0 and mine.size == cell.runs and worst <= top
+    ok = inj == 0 and mine.size == cell.runs and worst <= top and not (cell.runaway is not None and cell.runaway.any())
     return (f"(a) both hypotheses hold: bound {'holds' if ok else 'FAILS'} (max RMSE {worst:.3g} vs local band "
             f"upper edge {top:.3g}; injection runs {inj}/{cell.runs})")
 
@@ -330,7 +353,10 @@ def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> lis
     w(f"Observable-subspace error z = U_l^T (x̂_l - x) (rad and rad/s mixed, as the paper's z̃^ob), steady window "
       f"{s14.window}; per run its RMSE over the window, pooled over the nodes of that rank; λmax(P^ob) is each "
       f"run's maximum over ticks and those nodes. Injection run: ||z|| > {s14.threshold:g} at a node of that rank "
-      f"after the steady start. Band: min-max over the runs without a covariance failure or injection; intervals "
+      f"after the steady start. Runaway run (diffusing modes): RMSE above {RUNAWAY:g} x the upper edge of the band "
+      f"of the same placement and rank without diffusion, no injection; such runs amplify rounding (a last-bits "
+      f"change moved them before) and are counted apart, not as a cell of the band. Band: min-max over the runs "
+      f"without a covariance failure, injection or runaway; intervals "
       f"95 % BCa over runs (pooled RMSE, mean λ), exact binomial for the injection share.")
     w("")
     w("| placement | runs x s | local ranks (node: r) |")
@@ -340,14 +366,15 @@ def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> lis
           + ", ".join(f"{v}: {r}" for v, r in rk.items()) + " |")
     w("")
     w("| placement | rank | nodes | mode | error band (rad) | RMSE [95 %] | λmax(P^ob) range | mean λmax(P^ob) "
-      "[95 %] | injection runs [95 %] | covariance failures |")
-    w("|---|---|---|---|---|---|---|---|---|---|")
+      "[95 %] | injection runs [95 %] | covariance failures | runaway runs (out of the band) |")
+    w("|---|---|---|---|---|---|---|---|---|---|---|")
     for c in s14.cells:
         inj = int(c.injected.sum())
         lam_ok = np.isfinite(c.lam) & ~c.flagged
         w(f"| {c.placement} | {c.rank} | {', '.join(map(str, c.nodes))} | {c.mode} | {_band(c.rmse, c.usable)} | "
           f"{_iv(c.rmse_ci)} | {_band(c.lam, lam_ok)} | {_iv(c.lam_ci)} | {inj}/{c.runs} "
-          f"[{c.injection_ci[0]:.2g}, {c.injection_ci[1]:.2g}] | {int(c.flagged.sum())} |")
+          f"[{c.injection_ci[0]:.2g}, {c.injection_ci[1]:.2g}] | {int(c.flagged.sum())} | "
+          f"{int(c.runaway.sum()) if c.runaway is not None else 0} |")
     w("")
     w("The hypotheses of Corollary alg2err (ii), per cell and run: span-compatibility of the pairs the cell's "
       "nodes listen to (span U_l ⊆ span U_j, principal-angle sine <= 1e-4), κ₂ = p̄₂/p̲₂ from each run's reduced "
@@ -423,7 +450,7 @@ def s14_json(s14: S14) -> dict[str, Any]:
                    "flagged_per_run": c.flagged, "rmse_ci": c.rmse_ci._asdict(), "lambda_ci": c.lam_ci._asdict(),
                    "injection_ci": list(c.injection_ci), "span_compatible_pairs": list(c.compatible),
                    "kappa2_per_run": c.kappa, "rho_hat_per_run": c.rho, "kappa2_rho_per_run": c.kappa_rho,
-                   "corollary_ii_hypotheses_per_run": c.hypotheses,
+                   "corollary_ii_hypotheses_per_run": c.hypotheses, "runaway_per_run": c.runaway,
                    "corollary_reading": corollary_reading(c, local.get((c.placement, c.rank)))}
                   for c in s14.cells],
         "modes": {m.name: {"runs": m.runs, "injection_runs": m.diverged} for m in s14.modes.values()},

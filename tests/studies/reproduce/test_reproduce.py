@@ -550,6 +550,7 @@ def test_the_14_bus_subspace_section(quick: Path) -> None:
     assert reading["pmu_all", "9", "full"].startswith("(a) both hypotheses hold: bound holds")
     assert reading["mixed", "9", "full"].startswith("(b) spans incompatible")
     assert reading["speed", "9", "full"].startswith("(c) spans compatible, κ₂ρ̂ >= 1")
+    assert all(len(c["runaway_per_run"]) == 3 for c in json.loads((quick / "results.json").read_text())["s14"]["cells"])
     notes = report[report.index("## Notes"):]
     assert "14-bus subspace check, mode none" in notes and "paper: 0.035-0.092 rad" in notes
     res = json.loads((quick / "results.json").read_text(), parse_constant=_no_nan)

@@ -149,6 +149,11 @@ def test_corollary_reading_names_the_regime_and_decides_the_band():
     assert corollary_reading(cell("full", [1, 1, 1], compatible=(3, 4)), local).startswith("(b) spans incompatible")
     assert corollary_reading(cell("full", [1, 1, 1], kr=1.0), local).startswith("(c) spans compatible, κ₂ρ̂ >= 1 "
                                                                                  "in 3/3 runs")
+    away = cell("full", [0.015, 30.0, 0.015], kr=1.0)
+    away.runaway = np.array([False, True, False])            # counted apart, named in the reading, not in the band
+    assert corollary_reading(away, local).endswith("; 1/3 runaway runs (RMSE > 10 x the local band; out of the "
+                                                   "band: they amplify rounding)")
+    np.testing.assert_array_equal(away.usable, [True, False, True])
 
 
 def test_regime_a_placement_meets_both_hypotheses_and_stays_in_the_local_band():
