@@ -14,12 +14,15 @@ from dcukf.logs.layout import LayoutSource, foxglove_layout, source_from_log
 
 def source_from_scenario(sc: Scenario) -> LayoutSource:
     """The layout source of a resolved scenario: its state names, every estimator with its nodes (a
-    centralized estimator has the single node 0), diagnostics unless the log level leaves them out."""
+    centralized estimator has the single node 0), diagnostics unless the log level leaves them out, the states'
+    units from its truth FMU."""
     from dcukf.blocks.estimators.registry import estimator_kind
+    from dcukf.cosim.run.assembly import scenario_units
     nodes = {e.name: ((0,) if estimator_kind(e.kind).centralized else tuple(sc.nodes)) for e in sc.estimators}
     with_diag = str(sc.log).split("/")[0] == "full"
     return LayoutSource(name=sc.name, states=tuple(sc.plant.state), estimators=nodes,
-                        diagnostics=frozenset(nodes) if with_diag else frozenset(), network=frozenset(nodes))
+                        diagnostics=frozenset(nodes) if with_diag else frozenset(), network=frozenset(nodes),
+                        units=scenario_units(sc))
 
 
 def layout_json(target: str | os.PathLike[str]) -> str:

@@ -1,10 +1,13 @@
-"""Logs as tidy tables: one column per scalar component (``x[2]``, ``P[1,1]``, ``node1.x[0]``), to CSV or NPZ.
+"""Logs as tidy tables: one column per scalar component (``x.x1``, ``P[1,1]``, ``node1.x.x1``), to CSV or NPZ.
 
-Column names: ``<field>`` for a scalar, ``<field>[i]``, ``<field>[i,j]`` for components; per-node fields get
-``node<id>.`` in front (node ids from the message's ``nodes``), per-link fields ``link<a>-><b>.``. When a
-pattern matches several topics, rows are joined on ``tick`` (outer join, NaN / empty where a topic has no
-message at that tick) and every column is prefixed with the topic without its leading slash and a colon, e.g.
-``estimators/isolated/estimate:node1.x[0]``.
+Column names follow the log's fields: a state vector (``x``, ``sigma``, ``error``, ``lower``, ``upper``) by its
+fields, the state names (``x.th1``, as the message path ``.x.th1`` of the log); another field ``<field>`` for a
+scalar, ``<field>[i]``, ``<field>[i,j]`` for components; per-node fields get ``node<id>.`` in front (node ids
+from the message's ``nodes``), per-link fields ``link<a>-><b>.``. When a pattern matches several topics, rows
+are joined on ``tick`` (outer join, NaN / empty where a topic has no message at that tick) and every column is
+prefixed with the topic without its leading slash and a colon, e.g. ``estimators/isolated/estimate:node1.x.x1``.
+The CSV header adds the unit of a column where the log records one (``t [s]``, ``node1.x.th1 [rad]``; metadata
+``units``, ``logs.units``); NPZ keys are the bare names.
 """
 
 from __future__ import annotations
@@ -22,20 +25,27 @@ import numpy as np
 
 from .errors import LogError
 from .outfiles import check_target, is_stdout, prepare_target, write_error
+from .protospec import field_names
 from .reader import LOG_TIME, LogData, read
+from .units import log_units, with_unit
 
 _SKIP = ("nodes", "links")
+#: the fields whose last axis is the state vector (protobuf message ``State``): named by the state names
+STATE_FIELDS = frozenset({"x", "sigma", "error", "lower", "upper"})
 
 
-def to_table(data: LogData, topic_pattern: str) -> dict[str, np.ndarray]:
+def to_table(data: LogData, topic_pattern: str, units: dict[str, str] | None = None) -> dict[str, np.ndarray]:
     """Columns (name -> 1-D array, one row per message or per tick) of the topics matching ``topic_pattern``
-    (an exact topic or a glob such as ``/estimators/*/estimate``)."""
+    (an exact topic or a glob such as ``/estimators/*/estimate``). A dict passed as ``units`` receives the unit
+    of every column that has one (column name -> unit)."""
     topics = [t for t in data.topics if fnmatchcase(t, topic_pattern)]
     if not topics:
         raise LogError(f"{data.path}: no topic matches {topic_pattern!r}; topics: {', '.join(data.topics)}")
+    found: dict[str, str] = {} if units is None else units
     if len(topics) == 1:
-        return _topic_columns(data, topics[0])
-    tables = {t: _topic_columns(data, t) for t in topics}
+        return _topic_columns(data, topics[0], found)
+    per_topic: dict[str, dict[str, str]] = {t: {} for t in topics}
+    tables = {t: _topic_columns(data, t, per_topic[t]) for t in topics}
     for t, table in tables.items():
         if "tick" not in table:
             raise LogError(f"{data.path}: topic {t!r} has no 'tick' field, so it cannot be joined with "
@@ -49,6 +59,8 @@ def to_table(data: LogData, topic_pattern: str) -> dict[str, np.ndarray]:
             if name == "tick":
                 continue
             out[prefix + name] = _scatter(col, rows, len(ticks))
+            if name in per_topic[t]:
+                found[prefix + name] = per_topic[t][name]
     return out
 
 
@@ -67,13 +79,14 @@ def export(path: str | os.PathLike[str], topic_pattern: str, *, csv: str | os.Pa
     if npz is not None and is_stdout(npz):
         _binary_stdout()  # refuse a terminal before doing any work
     data = read(path, recover=True)
-    table = to_table(data, topic_pattern)
+    units: dict[str, str] = {}
+    table = to_table(data, topic_pattern, units)
     rows = len(next(iter(table.values()))) if table else 0
     lines = [] if data.loss is None else [data.loss.describe()]
     if csv is None and npz is None:
         lines.append(f"{rows} rows, {len(table)} columns (give --csv FILE or --npz FILE to write them):")
         lines.append("  " + ", ".join(table))
-    for target, writer in ((csv, write_csv), (npz, write_npz)):
+    for target, writer in ((csv, lambda tb, tg: write_csv(tb, tg, units)), (npz, write_npz)):
         if target is not None:
             where = writer(table, target)
             lines.append(f"wrote {'standard output' if where is None else where}: {rows} rows, "
@@ -81,12 +94,13 @@ def export(path: str | os.PathLike[str], topic_pattern: str, *, csv: str | os.Pa
     return "\n".join(lines)
 
 
-def write_csv(table: dict[str, np.ndarray], path: str | os.PathLike[str]) -> Path | None:
-    """Write ``table`` as CSV (header row of column names; floats in shortest round-trip form, NaN as
-    ``nan``) to the file ``path`` (missing folders are created) or, for ``-``, to standard output. Returns the
-    path (None for standard output)."""
-    names = list(table)
-    columns = [_strings(table[n]) for n in names]
+def write_csv(table: dict[str, np.ndarray], path: str | os.PathLike[str],
+              units: dict[str, str] | None = None) -> Path | None:
+    """Write ``table`` as CSV (header row of column names, each followed by `` [unit]`` where ``units`` gives
+    one; floats in shortest round-trip form, NaN as ``nan``) to the file ``path`` (missing folders are created)
+    or, for ``-``, to standard output. Returns the path (None for standard output)."""
+    names = [with_unit(n, (units or {}).get(n)) for n in table]
+    columns = [_strings(col) for col in table.values()]
     if is_stdout(path):
         _write_csv_rows(sys.stdout, names, columns)
         sys.stdout.flush()
@@ -139,17 +153,31 @@ def _binary_stdout() -> BinaryIO:
 
 
 # ------------------------------------------------------------------------------------------------ internals
-def _topic_columns(data: LogData, topic: str) -> dict[str, np.ndarray]:
+def _topic_columns(data: LogData, topic: str, units: dict[str, str]) -> dict[str, np.ndarray]:
     fields = data.topics[topic]
     kind = data.kind(topic)
     nodes = _constant(fields, "nodes", topic, data)
     links = _constant(fields, "links", topic, data)
+    states = [s.strip() for s in data.metadata.get("states", "").split(",") if s.strip()]
+    state_fields = field_names(states)
+    unit_of = log_units(data.metadata)
     out: dict[str, np.ndarray] = {}
+
+    def components(name: str, arr: np.ndarray, field: str) -> None:
+        if field in STATE_FIELDS and arr.ndim == 2 and arr.dtype != object and arr.shape[1] == len(states):
+            for i, (state, f) in enumerate(zip(states, state_fields)):
+                out[f"{name}.{f}"] = arr[:, i]
+                if state in unit_of:
+                    units[f"{name}.{f}"] = unit_of[state]
+        else:
+            _components(out, name, arr)
+
     for name, arr in fields.items():
         if name in _SKIP:
             continue
         if name == LOG_TIME:
             out[name] = arr
+            units[name] = "ns"
             continue
         if kind is not None and kind.is_per_node(name) and nodes is not None and arr.dtype == object \
                 and all(v is None or (isinstance(v, list) and len(v) == len(nodes)) for v in arr):
@@ -158,13 +186,15 @@ def _topic_columns(data: LogData, topic: str) -> dict[str, np.ndarray]:
         elif kind is not None and kind.is_per_node(name) and nodes is not None and arr.ndim >= 2 \
                 and arr.shape[1] == len(nodes):
             for k, node in enumerate(nodes):
-                _components(out, f"node{int(node)}.{name}", arr[:, k])
+                components(f"node{int(node)}.{name}", arr[:, k], name)
         elif kind is not None and name in kind.per_link and links is not None and arr.ndim >= 2 \
                 and arr.shape[1] == len(links):
             for k, (a, b) in enumerate(links):
                 _components(out, f"link{int(a)}->{int(b)}.{name}", arr[:, k])
         else:
-            _components(out, name, arr)
+            components(name, arr, name)
+            if name == "t":
+                units[name] = "s"
     return out
 
 

@@ -8,10 +8,11 @@ from pathlib import Path
 from .errors import LogError
 from .reader import read, scan_messages
 from .schemas import TRUTH
+from .units import UNITS_KEY, log_units, with_unit
 from .writer import METADATA_NAME, STATUS_NAME
 
 _SCENARIO_SUFFIXES = (".toml",)
-_SHOWN_ELSEWHERE = ("scenario", "seed", "run", "scenario_text", "log_format")
+_SHOWN_ELSEWHERE = ("scenario", "seed", "run", "scenario_text", "log_format", UNITS_KEY)
 
 
 def summary(path: str | os.PathLike[str], *, scenario: bool = False) -> str:
@@ -41,6 +42,9 @@ def summary(path: str | os.PathLike[str], *, scenario: bool = False) -> str:
     if fmus:
         lines.append("  FMUs:")
         lines.extend(f"    {k[len('fmu.'):]}: {v}" for k, v in sorted(fmus.items()))
+    units = log_units(meta)
+    if units:
+        lines.append("  units: " + ", ".join(with_unit(k, v) for k, v in units.items()))
     others = {k: v for k, v in meta.items()
               if k not in _SHOWN_ELSEWHERE and not k.startswith(("version.", "fmu."))}
     for key, value in sorted(others.items()):

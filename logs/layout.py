@@ -14,13 +14,14 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from .errors import LogError
 from .protospec import field_names
 from .reader import read
 from .schemas import ESTIMATE, TRUTH, topic_parts
+from .units import log_units, with_unit
 
 _COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
            "#17becf")
@@ -30,18 +31,19 @@ _TRUTH_COLOR = "#000000"
 @dataclass(frozen=True)
 class LayoutSource:
     """What a layout shows: ``states`` (names as the scenario gives them), per estimator its node ids in
-    message order, and which estimators have diagnostics (NIS) and network topics."""
+    message order, which estimators have diagnostics (NIS) and network topics, and the states' units."""
 
     name: str
     states: tuple[str, ...]
     estimators: Mapping[str, tuple[int, ...]]
     diagnostics: frozenset[str]
     network: frozenset[str]
+    units: Mapping[str, str] = field(default_factory=dict)  # state name -> unit (axis labels)
 
 
 def source_from_log(path: str | os.PathLike[str]) -> LayoutSource:
-    """The layout source of a run log: its state names (metadata ``states``) and the estimators, nodes and
-    topics it holds."""
+    """The layout source of a run log: its state names (metadata ``states``) and units (``units``), and the
+    estimators, nodes and topics it holds."""
     index = read(path, topics=(), recover=True)
     topics = {t: c for t, c in index.channels.items() if c.message_count}
     ests = [topic_parts(t)["estimator"] for t, c in topics.items() if c.schema == ESTIMATE.name]
@@ -55,7 +57,8 @@ def source_from_log(path: str | os.PathLike[str]) -> LayoutSource:
         states = tuple(f"x{i}" for i in range(n))
     return LayoutSource(name=index.metadata.get("scenario", index.path.stem), states=states, estimators=nodes,
                         diagnostics=frozenset(e for e in ests if f"/estimators/{e}/diagnostics" in topics),
-                        network=frozenset(e for e in ests if f"/estimators/{e}/network" in topics))
+                        network=frozenset(e for e in ests if f"/estimators/{e}/network" in topics),
+                        units=log_units(index.metadata))
 
 
 def _panel_id(kind: str, *parts: object) -> str:
@@ -111,7 +114,8 @@ def foxglove_layout(src: LayoutSource) -> dict[str, Any]:
                 series.append(_series(f"{topic}.nodes[{k}].lower.{f}", f"node {node} -3σ", color, dashed=True))
                 series.append(_series(f"{topic}.nodes[{k}].upper.{f}", f"node {node} +3σ", color, dashed=True))
             pid = _panel_id("Plot", est, "state", f)
-            config[pid] = _plot(f"{est}: {state} (truth, estimates ±3σ)", series, state)
+            config[pid] = _plot(f"{est}: {state} (truth, estimates ±3σ)", series,
+                                with_unit(state, src.units.get(state)))
             ids.append(pid)
         if est in src.diagnostics:
             pid = _panel_id("Plot", est, "nis")

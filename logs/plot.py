@@ -2,7 +2,9 @@
 
 One figure per estimator: a column per node, a row per state (error x̂ − x as a line, ±3σ from the
 diagonal of P as a shaded band, the share of ticks inside the band written in the panel), and a last row with
-the NIS at the update ticks and its two-sided 95% χ² band. When the embedded scenario declares a collectively
+the NIS at the update ticks and its two-sided 95% χ² band, for each update the band of its own innovation
+dimension (a multi-rate node's dimension changes with the sensors that sampled). Error axes carry the state's
+unit where the log records one (metadata ``units``). When the embedded scenario declares a collectively
 invisible subspace V (``[metrics] invisible``), the errors are shown modulo V as the campaign's RMSE measures
 them: Π(x̂ − x) with bands from Π P Π (``logs.quotient``). Every axis and panel is labelled directly, so no
 legend is needed; the title is wrapped to the figure's width. The file format follows the suffix of the output
@@ -26,6 +28,7 @@ from .outfiles import check_target, prepare_target, write_error
 from .quotient import log_quotient
 from .reader import LogData, read
 from .schemas import ESTIMATE, TRUTH, topic_parts
+from .units import log_units, with_unit
 
 FORMATS = ("png", "svg", "pdf")  # figure formats, named by the suffix of the output file
 _ERR = "#1f4e9a"
@@ -115,6 +118,7 @@ def estimator_figure(data: LogData, name: str) -> Figure:
     nodes = [int(k) for k in est["nodes"][0]]
     n = err.shape[-1]
     states = _state_names(data, n)
+    units = log_units(data.metadata)
     rows, cols = n + 1, len(nodes)
     fig = Figure(figsize=(3.0 * cols + 1.0, 1.45 * rows + 1.1), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)  # attaches itself: measures the title, renders PNG (savefig switches for SVG/PDF)
@@ -153,7 +157,7 @@ def estimator_figure(data: LogData, name: str) -> Figure:
             if t_bad is not None:
                 ax.axvline(t_bad, color=_BAD, linewidth=0.8)
             if k == 0:
-                ax.set_ylabel(f"{states[i]} error", fontsize=8)
+                ax.set_ylabel(with_unit(f"{states[i]} error", units.get(states[i])), fontsize=8)
             ax.tick_params(labelsize=7)
         _nis_panel(axes[n, k], diag, k, node, t_bad)
         axes[n, k].set_xlabel("t [s]", fontsize=8)
@@ -173,29 +177,42 @@ def _nis_panel(ax, diag: dict[str, np.ndarray], k: int, node: int, t_bad: float 
     if not have.any():
         ax.text(0.5, 0.5, "no update at this node", transform=ax.transAxes, ha="center", va="center", fontsize=8)
         return
+    dims = _innovation_dims(diag, k)
+    judged = have & (dims > 0)
     ax.plot(t[have], nis[have], ".", color=_NIS, markersize=2.5)
-    p = _innovation_dim(diag, k, have)
-    if p:
-        lo, hi = chi2.ppf([0.025, 0.975], p)
-        for level in (lo, hi):
-            ax.axhline(level, color="0.3", linewidth=0.7, linestyle="--")
-        share = 100.0 * np.mean((nis[have] >= lo) & (nis[have] <= hi))
-        ax.text(0.01, 0.97, f"mean {np.mean(nis[have]):.3g} (E = {p}); {share:.0f}% in 95% χ²({p}) band",
-                transform=ax.transAxes, fontsize=7, va="top", ha="left", color="0.25", bbox=_LABEL_BOX)
-        top = max(hi * 1.6, float(np.nanpercentile(nis[have], 99)) * 1.1)
+    if judged.any():
+        p = dims[judged]
+        lo, hi = chi2.ppf(0.025, p), chi2.ppf(0.975, p)  # the band of each update's own dimension
+        ps = np.unique(p)
+        for level in (lo, hi):  # one p: dashed lines; p changing: a short bar at every update, none between
+            if ps.size == 1:
+                ax.axhline(level[0], color="0.3", linewidth=0.7, linestyle="--")
+            else:
+                ax.plot(t[judged], level, color="0.3", linestyle="none", marker="_", markersize=5,
+                        markeredgewidth=0.9)
+        inside = (nis[judged] >= lo) & (nis[judged] <= hi)
+        share = 100.0 * np.mean(inside)
+        if ps.size == 1:
+            what = f"mean {np.mean(nis[judged]):.3g} (E = {ps[0]}); {share:.0f}% in 95% χ²({ps[0]}) band"
+        else:
+            what = (f"mean {np.mean(nis[judged]):.3g} (E = {np.mean(p):.3g}); {share:.0f}% in 95% χ²(p) band,\n"
+                    f"p = the update's dimension ∈ {{{', '.join(map(str, ps))}}}")
+        ax.text(0.01, 0.97, what, transform=ax.transAxes, fontsize=7, va="top", ha="left", color="0.25",
+                bbox=_LABEL_BOX)
+        top = max(float(np.max(hi)) * 1.6, float(np.nanpercentile(nis[have], 99)) * 1.1)
         ax.set_ylim(0.0, top)
     if t_bad is not None:
         ax.axvline(t_bad, color=_BAD, linewidth=0.8)
 
 
-def _innovation_dim(diag: dict[str, np.ndarray], k: int, have: np.ndarray) -> int:
-    """Most common innovation dimension p of node k at its update ticks (0 if no innovation logged)."""
+def _innovation_dims(diag: dict[str, np.ndarray], k: int) -> np.ndarray:
+    """Innovation dimension p of node k at every diagnostics tick: the finite components of its innovation
+    (0 where none is logged). A multi-rate node's p changes with the sensors that sampled at the tick."""
     inn = diag.get("innovation")
+    ticks = len(diag["nis"])
     if inn is None or inn.ndim != 3 or k >= inn.shape[1]:
-        return 0
-    dims = np.sum(np.isfinite(inn[have, k, :]), axis=-1)
-    dims = dims[dims > 0]
-    return int(np.bincount(dims).argmax()) if dims.size else 0
+        return np.zeros(ticks, dtype=int)
+    return np.sum(np.isfinite(inn[:, k, :]), axis=-1).astype(int)
 
 
 def _robust_ylim(ax, e: np.ndarray, s3: np.ndarray) -> None:

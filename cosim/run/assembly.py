@@ -22,6 +22,7 @@ from dcukf.cosim.core.topology import Topology
 from dcukf.cosim.run.resolve import model_f, model_h
 from dcukf.cosim.run.wiring import link_model_for, node_configs_for, switching_rule, topology_for
 from dcukf.cosim.config.schema import Scenario, Sensor
+from dcukf.logs.units import UNITS_KEY, format_units
 
 _VERSIONED = ("dcukf", "fmpy", "numpy", "scipy", "control", "mcap", "orjson", "zstandard")
 
@@ -48,6 +49,18 @@ def truth_fmu(scenario: Scenario) -> Path:
         from dcukf.plants.build import build_fmu
         return build_fmu(plant.builtin, fmi_version=plant.fmi_version)
     return Path(plant.fmu)
+
+
+def variable_units(fmu_path: Path, names) -> dict[str, str]:
+    """name -> unit of the FMU variables ``names`` that declare a unit (its modelDescription.xml)."""
+    from dcukf.plants.fmi import read_catalogue
+    variables = read_catalogue(fmu_path).variables
+    return {n: variables[n].unit for n in names if n in variables and variables[n].unit}
+
+
+def scenario_units(scenario: Scenario) -> dict[str, str]:
+    """The units of ``scenario``'s states (its truth FMU's declarations; see ``RunSetup.units``)."""
+    return variable_units(truth_fmu(scenario), scenario.plant.state)
 
 
 def process_model(scenario: Scenario, fmu_path: Path) -> ProcessModel:
@@ -333,6 +346,12 @@ class RunSetup:
     def fmu_sha256(self) -> str:
         return sha256_file(self.fmu_path)
 
+    @cached_property
+    def units(self) -> dict[str, str]:
+        """Unit of every state and sensor output, as the truth FMU's model description declares it (for a
+        built-in plant the twin's ``SPEC``, from which its FMU is built); names without a unit are left out."""
+        return variable_units(self.fmu_path, (*self.scenario.plant.state, *self.output_names))
+
     def metadata(self, run: int) -> dict[str, str]:
         """The MCAP metadata record of run ``run`` (all values str)."""
         meta = {"scenario": self.scenario.name, "scenario_file": self.scenario_filename,
@@ -343,6 +362,8 @@ class RunSetup:
                 # the FMU by file name and content, never by its folder: the same run logs the same bytes anywhere
                 f"fmu.{self.fmu_path.name}.sha256": self.fmu_sha256,
                 "overrides": repr(dict(self.scenario.overrides))}
+        if self.units:
+            meta[UNITS_KEY] = format_units(self.units)
         meta.update({f"version.{k}": v for k, v in versions().items()})
         return meta
 

@@ -34,6 +34,7 @@ SENSORS = {
 }
 LINKS = ((1, 2), (2, 1), (2, 3), (3, 2), (3, 4), (4, 3), (4, 1), (1, 4))
 STATES = "th1,omega1,th2,omega2,th3,omega3"
+UNITS = "th1=rad,omega1=rad/s,th2=rad,omega2=rad/s,th3=rad,omega3=rad/s"  # as the three-inertia FMU declares
 SCENARIO_TOML = b'name = "synthetic"\n[plant]\nname = "three_inertia"\n'
 
 Tweak = Callable[[str, int, dict[str, Any]], dict[str, Any]]
@@ -66,7 +67,7 @@ def write_run(path: Path, *, ticks: int = 120, seed: int = 0, estimators: tuple[
     written: dict[str, list[dict[str, Any]]] = {}
     meta = {"scenario": "synthetic", "seed": str(seed), "run": "0", "version.dcukf": "0.1.0",
             "version.numpy": np.__version__, "fmu.three_inertia.sha256": "ab" * 32, "states": STATES,
-            "base_period": str(DT)}
+            "base_period": str(DT), "units": UNITS}
 
     def put(log: RunLog, topic: str, t_ns: int, n: int, msg: dict[str, Any]) -> None:
         if tweak is not None:

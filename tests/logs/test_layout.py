@@ -117,3 +117,13 @@ def test_layout_command_writes_json(real_logs, tmp_path, capsys):
     assert main(["layout", str(real_logs["wac_multirate"]), "--out", str(tmp_path / "l.json")]) == 0
     assert json.loads((tmp_path / "l.json").read_text()) == printed
     assert main(["layout", str(tmp_path / "missing.mcap")]) == 2
+
+
+def test_layout_axes_and_a_real_log_carry_the_fmu_units(real_logs):
+    """The three-inertia FMU declares th in rad and omega in rad/s: the log records them, the layout's state
+    axes show them (from the log and from the scenario alike)."""
+    path = real_logs["three_inertia_multirate"]
+    assert read(path, topics=()).metadata["units"].startswith("th1=rad,omega1=rad/s,")
+    config = json.loads(layout_json(path))["configById"]
+    assert config["Plot!hinf_state_omega2"]["yAxisLabel"] == "omega2 [rad/s]"
+    assert config["Plot!hinf_state_th1"]["yAxisLabel"] == "th1 [rad]"

@@ -38,7 +38,9 @@ def test_export_csv_dash_writes_standard_output_not_a_file(run_log, tmp_path, mo
     out = capsys.readouterr().out
     assert not (tmp_path / "-").exists()
     assert "wrote standard output: 120 rows" in report
-    with open(write_csv(to_table(read(path), "/truth"), tmp_path / "ref.csv"), newline="") as f:
+    units: dict[str, str] = {}
+    table = to_table(read(path), "/truth", units)
+    with open(write_csv(table, tmp_path / "ref.csv", units), newline="") as f:
         assert out == f.read()  # the same bytes as the file, RFC 4180 line ends included
 
 
@@ -48,8 +50,8 @@ def test_cli_export_csv_dash_keeps_the_report_off_the_table(run_log, tmp_path) -
     assert done.returncode == 0, done.stderr.decode()
     assert not (tmp_path / "-").exists()
     rows = list(csv.reader(io.StringIO(done.stdout.decode())))
-    assert rows[0][:3] == ["tick", "t", "x[0]"] and len(rows) == 1 + len(written["/truth"])
-    assert float(rows[5][rows[0].index("x[2]")]) == written["/truth"][4]["x"][2]
+    assert rows[0][:3] == ["tick", "t [s]", "x.th1 [rad]"] and len(rows) == 1 + len(written["/truth"])
+    assert float(rows[5][rows[0].index("x.th2 [rad]")]) == written["/truth"][4]["x"][2]
     assert b"wrote standard output: 120 rows" in done.stderr
 
 

@@ -39,10 +39,11 @@ def test_export_columns_are_named_per_component_and_node(run_log, tmp_path) -> N
     path, written = run_log
     data = read(path)
     truth = to_table(data, "/truth")
-    assert list(truth)[:9] == ["tick", "t", "x[0]", "x[1]", "x[2]", "x[3]", "x[4]", "x[5]", "w[0]"]
-    np.testing.assert_array_equal(truth["x[2]"], [m["x"][2] for m in written["/truth"]])
+    assert list(truth)[:9] == ["tick", "t", "x.th1", "x.omega1", "x.th2", "x.omega2", "x.th3", "x.omega3", "w[0]"]
+    np.testing.assert_array_equal(truth["x.th2"], [m["x"][2] for m in written["/truth"]])
     est = to_table(data, "/estimators/isolated/estimate")
-    assert "node1.x[0]" in est and "node4.x[5]" in est and "node3.P[1,1]" in est and "node2.diverged" in est
+    assert "node1.x.th1" in est and "node4.x.omega3" in est and "node3.P[1,1]" in est and "node2.diverged" in est
+    assert "node2.sigma.th2" in est and "node2.lower.omega1" in est and not any("x[" in c for c in est)
     assert sum(name.startswith("node2.P[") for name in est) == N_STATE * N_STATE
     P_written = np.stack([[nd["P"] for nd in m["nodes"]] for m in written["/estimators/isolated/estimate"]])
     np.testing.assert_array_equal(est["node3.P[1,2]"], P_written[:, NODES.index(3), 1 * N_STATE + 2])
@@ -79,9 +80,28 @@ def test_export_command_writes_files_and_lists_columns(run_log, tmp_path) -> Non
     path, _ = run_log
     text = export(path, "/truth", csv=tmp_path / "t.csv", npz=tmp_path / "t.npz")
     assert "t.csv: 120 rows, 15 columns" in text  # tick, t, x[0..5], w[0..5], log_time and "t.npz: 120 rows" in text
-    assert (tmp_path / "t.csv").read_text().splitlines()[0].startswith("tick,t,x[0],")
+    assert (tmp_path / "t.csv").read_text().splitlines()[0].startswith("tick,t [s],x.th1 [rad],x.omega1 [rad/s],")
     listing = export(path, "/sensors/4")
     assert "y[1]" in listing and "--csv FILE" in listing
+
+
+def test_csv_header_carries_the_units_the_log_records(run_log, tmp_path) -> None:
+    path, _ = run_log
+    export(path, "/estimators/*/estimate", csv=tmp_path / "e.csv")
+    with open(tmp_path / "e.csv", newline="") as f:
+        header = next(csv.reader(f))
+    assert header[:2] == ["tick", "estimators/isolated/estimate:t [s]"]
+    assert "estimators/isolated/estimate:node1.x.th1 [rad]" in header
+    assert "estimators/info_diffusion/estimate:node4.sigma.omega3 [rad/s]" in header
+    assert "estimators/isolated/estimate:node1.nees" in header  # dimensionless: no unit
+    units: dict[str, str] = {}
+    table = to_table(read(path), "/truth", units)
+    assert units["x.omega2"] == "rad/s" and units["t"] == "s" and "w[0]" not in units and "x.omega2" in table
+
+
+def test_inspect_lists_the_units(run_log) -> None:
+    path, _ = run_log
+    assert "  units: th1 [rad], omega1 [rad/s], th2 [rad]," in summary(path)
 
 
 # ------------------------------------------------------------------------------------------------ diff
@@ -176,3 +196,37 @@ def test_plot_marks_a_diverged_node(tmp_path) -> None:
     write_run(path, ticks=40, estimators=("hinf",), diverge=("hinf", 2, 25))
     files = plot_run(path, tmp_path / "div.png")
     assert files == [tmp_path / "div.png"] and files[0].stat().st_size > 20_000
+
+
+def test_plot_labels_carry_the_state_units(run_log) -> None:
+    from dcukf.logs.plot import estimator_figure
+    path, _ = run_log
+    fig = estimator_figure(read(path), "isolated")
+    labels = [ax.get_ylabel() for ax in fig.axes if ax.get_ylabel()]
+    assert labels[:3] == ["th1 error [rad]", "omega1 error [rad/s]", "th2 error [rad]"]
+    assert labels[-1] == "NIS"
+
+
+def test_plot_judges_every_update_by_the_band_of_its_own_innovation_dimension(tmp_path) -> None:
+    from scipy.stats import chi2
+
+    from dcukf.logs.plot import estimator_figure
+    path = tmp_path / "central.mcap"
+    write_run(path, ticks=24, estimators=("centralized",))  # the centre stacks 1+1+1+2 outputs at tick 0,
+    data = read(path)                                          # 1+1 at ticks 2, 4 (mod 6), 1+2 at ticks 3, 9
+    fig = estimator_figure(data, "centralized")
+    nis_ax = fig.axes[-1]
+    diag = data.topics["/estimators/centralized/diagnostics"]
+    updated = np.isfinite(diag["nis"][:, 0])
+    ticks = diag["tick"][updated]
+    want_p = np.array([5 if n % 6 == 0 else 2 if n % 2 == 0 else 3 for n in ticks])
+    bands = [line for line in nis_ax.get_lines() if line.get_marker() == "_"]
+    assert len(bands) == 2
+    lo, hi = (np.asarray(b.get_ydata()) for b in bands)
+    np.testing.assert_allclose(lo, chi2.ppf(0.025, want_p))
+    np.testing.assert_allclose(hi, chi2.ppf(0.975, want_p))
+    nis = diag["nis"][updated, 0]
+    share = 100.0 * np.mean((nis >= lo) & (nis <= hi))
+    [text] = [t.get_text() for t in nis_ax.texts]
+    assert f"{share:.0f}% in 95% χ²(p) band" in text and "dimension ∈ {2, 3, 5}" in text
+    assert f"E = {want_p.mean():.3g}" in text
