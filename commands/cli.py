@@ -33,6 +33,10 @@ def _cmd_fmu_info(args: argparse.Namespace) -> int:
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from dcukf.cosim.config.files import list_builtin
+    if args.json:
+        from dcukf.commands.json_output import emit
+        emit({"scenarios": [{"name": n, "description": d} for n, d in list_builtin()]})
+        return 0
     for name, description in list_builtin():
         print(f"{name:28s} {description}")
     return 0
@@ -40,7 +44,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 def _cmd_estimators(args: argparse.Namespace) -> int:
     from dcukf.commands.estimators import estimators_command
-    return estimators_command(args.kinds, markdown=args.markdown, plugins=args.plugin)
+    return estimators_command(args.kinds, markdown=args.markdown, plugins=args.plugin, as_json=args.json)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -60,7 +64,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                        log=args.log, workers=args.workers, dask=args.dask, resume=args.resume,
                        force=args.force, duration=args.duration, batch=args.batch,
                        fail_on_divergence=args.fail_on_divergence, engine=args.engine, federates=args.federates,
-                       broker=args.broker, timeout=args.timeout, live=args.live, live_wait=args.live_wait)
+                       broker=args.broker, timeout=args.timeout, live=args.live, live_wait=args.live_wait,
+                       as_json=args.json)
 
 
 def _cmd_helics_broker(args: argparse.Namespace) -> int:
@@ -92,6 +97,8 @@ def _positive_int(text: str) -> int:
     return value
 
 
+JSON_HELP = "print the report as one strict JSON document (null for a value that does not exist)"
+
 RUN_EPILOG = """exit status: 0 the campaign finished, including runs in which filters diverged (divergence is a
 result: the summary counts it; --fail-on-divergence turns it into 1); 1 runs failed or their plant FMU
 failed; 2 a bad scenario or argument; 130 interrupted (Ctrl-C: finished runs are kept, summary.json is
@@ -100,11 +107,18 @@ written and marked interrupted, --resume finishes the campaign)."""
 
 def _cmd_check(args: argparse.Namespace) -> int:
     from dcukf.commands.check import check_command
-    return check_command(args.scenario, window=args.window)
+    return check_command(args.scenario, window=args.window, as_json=args.json)
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from dcukf.logs.inspect import scenario_text, summary
+    from dcukf.logs.inspect import scenario_text, summary, summary_data
+    if args.json:
+        from dcukf.commands.json_output import emit
+        doc = summary_data(args.log)
+        if args.scenario:
+            doc["scenario_text"] = scenario_text(args.log)
+        emit(doc)
+        return 0
     print(scenario_text(args.log) if args.scenario else summary(args.log))
     return 0
 
@@ -129,7 +143,11 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 def _cmd_diff(args: argparse.Namespace) -> int:
     from dcukf.logs.diff import diff
     report = diff(args.a, args.b, rtol=args.rtol, atol=args.atol, topics=args.topics)
-    print(report.format())
+    if args.json:
+        from dcukf.commands.json_output import emit
+        emit(report.to_dict())
+    else:
+        print(report.format())
     return 0 if report.ok else 1
 
 
@@ -142,7 +160,7 @@ def _cmd_golden_record(args: argparse.Namespace) -> int:
 def _cmd_golden_check(args: argparse.Namespace) -> int:
     from dcukf.commands.golden import check_command
     return check_command(args.scenarios, args.dir, rtol=args.rtol, atol=args.atol, out=args.out,
-                         verbose=args.verbose)
+                         verbose=args.verbose, as_json=args.json)
 
 
 def _cmd_golden_update(args: argparse.Namespace) -> int:
@@ -188,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.set_defaults(func=_cmd_fmu_info)
 
     s = sub.add_parser("scenarios", help="list the built-in scenarios")
+    s.add_argument("--json", action="store_true", help=JSON_HELP)
     s.set_defaults(func=_cmd_scenarios)
 
     es = sub.add_parser("estimators", help="list the estimator kinds (doc, capabilities, options), fusion rules, "
@@ -197,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                     help="import this plugin module first (the working directory searched first; repeatable); "
                          "installed plugins (entry-point group dcukf.plugins) are always loaded")
+    es.add_argument("--json", action="store_true", help=JSON_HELP)
     es.set_defaults(func=_cmd_estimators)
 
     r = sub.add_parser("run", help="run a scenario (built-in name or TOML path)", epilog=RUN_EPILOG)
@@ -231,6 +251,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                                 "(default: one per node)")
     r.add_argument("--broker", default=None, help="HELICS: join this broker (tcp://HOST:PORT) instead of starting one")
     r.add_argument("--timeout", type=float, default=None, help="HELICS: longest wait for any step [s] (default 30)")
+    r.add_argument("--json", action="store_true",
+                   help="print the summary (the document of summary.json) as JSON on standard output instead of "
+                        "the table; the other lines go to standard error")
     r.set_defaults(func=_cmd_run)
 
     hx = sub.add_parser("helics", help="start the parts of a HELICS federation by hand (needs dcukf[helics])"
@@ -270,11 +293,13 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="print detectability figures of a scenario without running it")
     c.add_argument("scenario")
     c.add_argument("--window", type=int, default=8, help="Gramian window N [ticks]")
+    c.add_argument("--json", action="store_true", help=JSON_HELP)
     c.set_defaults(func=_cmd_check)
 
     ins = sub.add_parser("inspect", help="summarize an MCAP log")
     ins.add_argument("log")
     ins.add_argument("--scenario", action="store_true", help="print the embedded scenario file")
+    ins.add_argument("--json", action="store_true", help=JSON_HELP + " (with --scenario: its text included)")
     ins.set_defaults(func=_cmd_inspect)
 
     e = sub.add_parser("export", help="export signals of a log as CSV or NPZ")
@@ -302,6 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--rtol", type=float, default=1e-9)
     d.add_argument("--atol", type=float, default=1e-12)
     d.add_argument("--topics", nargs="*")
+    d.add_argument("--json", action="store_true", help=JSON_HELP)
     d.set_defaults(func=_cmd_diff)
 
     g = sub.add_parser("golden", help="golden traces: record a scenario's runs, check them later").add_subparsers(
@@ -326,6 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     gc.add_argument("--atol", type=float, default=None, help="absolute tolerance (default: the manifest's)")
     gc.add_argument("--out", default=None, help="keep the new runs' logs here (default: a temporary folder)")
     gc.add_argument("-v", "--verbose", action="store_true", help="print every differing run's per-topic report")
+    gc.add_argument("--json", action="store_true", help=JSON_HELP)
     gc.set_defaults(func=_cmd_golden_check)
     gu = g.add_parser("update", help="re-record dcukf's own fixtures in tests/golden/ (only those that changed)")
     gu.add_argument("scenarios", nargs="*", help="built-in scenario names (default: all)")

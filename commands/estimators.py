@@ -154,11 +154,33 @@ def markdown_text() -> str:
     return "\n\n".join(f"{BEGIN.format(name)}\n{body}\n{END}" for name, body in markdown_sections().items())
 
 
-def estimators_command(kinds: Sequence[str] = (), markdown: bool = False, plugins: Sequence[str] = ()) -> int:
+def param_data(p: Param) -> dict[str, str]:
+    """One declared option as plain data: name, type, default, valid values, doc (as the tables show them)."""
+    return {"name": p.name, "type": p.type_text(), "default": p.default_text(), "valid": p.valid(), "doc": p.doc}
+
+
+def registries_data(kinds: Sequence[EstimatorKind]) -> dict:
+    """``kinds`` (each with its doc, capabilities and options) and, when every kind is listed, the fusion
+    rules, process models and link models, as plain data (``dcukf estimators --json``)."""
+    doc: dict = {"estimators": [{"kind": e.kind, "summary": e.summary, "capabilities": list(e.capabilities()),
+                                 "options": [param_data(p) for p in e.params]} for e in kinds]}
+    if len(kinds) == len(list(ESTIMATORS)):
+        doc["fusion_rules"] = [{"name": c.name, "summary": c.summary,
+                                "applies_to": [t for t in ("state", "information") if t in c.applies_to],
+                                "parameters": [param_data(p) for p in c.params]} for c in FUSION_RULES]
+        doc["process_models"] = [{"kind": k.kind, "summary": k.summary, "keys": [param_data(p) for p in k.params]}
+                                 for k in PROCESS_MODELS]
+        doc["link_models"] = [{"kind": c.kind, "summary": link_summary(c), "keys": [param_data(p) for p in c.params]}
+                              for c in LINK_MODELS]
+    return doc
+
+
+def estimators_command(kinds: Sequence[str] = (), markdown: bool = False, plugins: Sequence[str] = (),
+                       as_json: bool = False) -> int:
     """Print the estimator kinds (all, or those named), then the fusion rules, process models and link models,
     the installed plugins' (entry-point group ``dcukf.plugins``) and those of the modules ``plugins``
     (imported, the working directory searched first) included; ``markdown``: the doc tables of the built-in
-    ones."""
+    ones; ``as_json``: the same as one JSON document (``registries_data``)."""
     if not markdown:
         from pathlib import Path
 
@@ -175,6 +197,10 @@ def estimators_command(kinds: Sequence[str] = (), markdown: bool = False, plugin
             from dcukf.errors import unknown
             raise CosimError(unknown(k, ESTIMATORS.kinds(), "estimator kind"))
         chosen.append(ESTIMATORS.get(k))
+    if as_json:
+        from dcukf.commands.json_output import emit
+        emit(registries_data(chosen or list(ESTIMATORS)))
+        return 0
     print("\n\n".join(describe_estimator(e) for e in (chosen or list(ESTIMATORS))))
     if not kinds:
         print()

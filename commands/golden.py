@@ -65,12 +65,15 @@ def record_command(scenarios: list[str], directory: str | os.PathLike[str], *, r
 
 
 def check_command(scenarios: list[str], directory: str | os.PathLike[str], *, rtol: float | None = None,
-                  atol: float | None = None, out: str | None = None, verbose: bool = False) -> int:
+                  atol: float | None = None, out: str | None = None, verbose: bool = False,
+                  as_json: bool = False) -> int:
     """``dcukf golden check``: re-run and compare every scenario with its golden set. Returns 0 when all agree
     within tolerance, 1 when one differs (its first difference printed), 2 when one could not be checked
     (the error printed; the others are still checked). ``out`` keeps the new logs (``out/<scenario name>/``
-    when several scenarios are checked)."""
+    when several scenarios are checked). ``as_json``: one JSON document on standard output, ``ok``, the exit
+    code and per scenario its check (``CheckResult.to_dict``) or its error."""
     worst = 0
+    checked: dict[str, dict] = {}
     for s in scenarios:
         try:
             sc = as_scenario(s)
@@ -79,10 +82,17 @@ def check_command(scenarios: list[str], directory: str | os.PathLike[str], *, rt
         except DcukfError as exc:
             print(f"dcukf: error: {exc}", file=sys.stderr, flush=True)
             worst = 2
+            checked[s] = {"ok": False, "error": str(exc)}
             continue
-        print(result.format(verbose=verbose), flush=True)
+        if as_json:
+            checked[s] = result.to_dict()
+        else:
+            print(result.format(verbose=verbose), flush=True)
         if not result.ok:
             worst = max(worst, 1)
+    if as_json:
+        from dcukf.commands.json_output import emit
+        emit({"ok": worst == 0, "exit_code": worst, "scenarios": checked})
     return worst
 
 

@@ -38,10 +38,10 @@ def log_sizes(result: CampaignResult) -> tuple[int, int]:
     return len(paths), sum(p.stat().st_size for p in paths)
 
 
-def write_summary(result: CampaignResult, path: Path) -> None:
-    """``summary.json``: the campaign's identity, finished / failed / retried runs, events and the
-    per-estimator summary (strict JSON: a value that does not exist, e.g. the RMSE of an estimator that
-    diverged in every run, is null). ``interrupted``: Ctrl-C stopped the campaign after ``finished_runs``."""
+def summary_doc(result: CampaignResult) -> dict:
+    """The document of ``summary.json`` (and of ``dcukf run --json``): the campaign's identity, finished /
+    failed / retried runs, events and the per-estimator summary. ``interrupted``: Ctrl-C stopped the campaign
+    after ``finished_runs``."""
     sc = result.scenario
     n_logs, size = log_sizes(result)
     doc = {"scenario": sc.name, "scenario_sha256": sc.hash, "seed": sc.seed, "runs": sc.runs,
@@ -54,7 +54,13 @@ def write_summary(result: CampaignResult, path: Path) -> None:
            "log_level": str(sc.log), "log_files": n_logs, "log_bytes": size,
            "log_bytes_per_run": size / n_logs if n_logs else 0,
            "estimators": result.summary()}
-    path.write_text(json.dumps(strict_json(doc), indent=2, allow_nan=False))
+    return doc
+
+
+def write_summary(result: CampaignResult, path: Path) -> None:
+    """``summary.json``: ``summary_doc`` as strict JSON (a value that does not exist, e.g. the RMSE of an
+    estimator that diverged in every run, is null)."""
+    path.write_text(json.dumps(strict_json(summary_doc(result)), indent=2, allow_nan=False))
 
 
 def _runs_text(runs: list[int]) -> str:
@@ -66,9 +72,11 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
                 dask: str | None = None, resume: bool = False, force: bool = False, duration: str | None = None,
                 batch: int | None = None, fail_on_divergence: bool = False, engine: str | None = None,
                 federates: int | None = None, broker: str | None = None, timeout: float | None = None,
-                live: int | None = None, live_wait: float = 0.0) -> int:
+                live: int | None = None, live_wait: float = 0.0, as_json: bool = False) -> int:
     """Run a campaign from the command line; returns the exit code (module docstring). ``live``: serve the
-    running batch to Foxglove on that port (the campaign then runs in this process)."""
+    running batch to Foxglove on that port (the campaign then runs in this process). ``as_json``: standard
+    output gets the summary document (``summary_doc``, as in summary.json) instead of the table; every other
+    line goes to standard error."""
     from contextlib import nullcontext
 
     from tqdm import tqdm
@@ -111,7 +119,11 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
               f"in {out_dir}, partial summary in {out_dir / 'summary.json'}; rerun with --resume to finish",
               file=sys.stderr)
         return EXIT_INTERRUPTED
-    print(format_summary(result))
+    if as_json:
+        from dcukf.commands.json_output import emit
+        emit(summary_doc(result))
+    else:
+        print(format_summary(result))
     n_logs, size = log_sizes(result)
     logs = "no logs (log level none)"
     if n_logs:
@@ -119,7 +131,8 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
         layout = write_layout(result.scenario, out_dir / "layout.json")
         logs = (f"logs in {result.log_dir} ({n_logs} files, {size / 1e6:.1f} MB, {size / n_logs / 1e6:.2f} MB per "
                 f"run at log level {result.scenario.log}), Foxglove layout {layout}")
-    print(f"\n{len(result.records)} runs in {result.wall:.1f} s; {logs}, summary in {out_dir / 'summary.json'}")
+    print(f"{'' if as_json else chr(10)}{len(result.records)} runs in {result.wall:.1f} s; {logs}, summary in "
+          f"{out_dir / 'summary.json'}", file=sys.stderr if as_json else sys.stdout)
     if result.retried:
         retried = sorted(result.retried)
         print(f"note: a worker process died; runs {_runs_text(retried)} were rerun (listed under retried_runs in "

@@ -51,6 +51,13 @@ class Difference:
         comp = f"[{','.join(map(str, self.component))}]" if self.component else ""
         return (f"node{self.node} " if self.node is not None else "") + f"{self.field}{comp}"
 
+    def to_dict(self) -> dict[str, Any]:
+        """The difference as plain data (``--json``): where, both values, the deviation, the note."""
+        return {"topic": self.topic, "field": self.field, "kind": self.kind, "label": self.label,
+                "message": self.message, "tick": self.tick, "t": self.t, "node": self.node,
+                "component": list(self.component), "a": _plain(self.a), "b": _plain(self.b),
+                "deviation": self.deviation, "note": self.note, "text": self.describe()}
+
     def describe(self) -> str:
         where = f"{self.topic} {self.label}"
         if self.kind != "value":
@@ -95,6 +102,18 @@ class DiffReport:
     def ok(self) -> bool:
         return all(t.ok for t in self.topics.values())
 
+    def to_dict(self) -> dict[str, Any]:
+        """The report as plain data (``dcukf diff --json``; non-finite floats are left for
+        ``strict_json`` to null)."""
+        return {"a": str(self.a), "b": str(self.b), "rtol": self.rtol, "atol": self.atol, "ok": self.ok,
+                "first": None if self.first is None else self.first.to_dict(),
+                "topics": {name: {"ok": t.ok, "compared": t.compared, "differing": t.differing,
+                                  "structural": [d.to_dict() for d in t.structural],
+                                  "first": None if t.first is None else t.first.to_dict(),
+                                  "largest": None if t.largest is None else t.largest.to_dict(),
+                                  "not_compared": list(t.skipped)}
+                           for name, t in self.topics.items()}}
+
     def format(self) -> str:
         """Human-readable report for the CLI."""
         lines = [f"A: {self.a}", f"B: {self.b}", f"tolerance: |A-B| <= {self.atol:g} + {self.rtol:g} * |B|"]
@@ -126,6 +145,11 @@ class DiffReport:
             if t.first is not None and t.first.kind == "value":
                 lines.append(f"      first: {t.first.describe()}")
         return "\n".join(lines)
+
+
+def _plain(value: Any) -> Any:
+    """A compared value as JSON-ready data (numpy scalars and arrays made plain)."""
+    return value.tolist() if hasattr(value, "tolist") else value
 
 
 def diff(a: str | os.PathLike[str] | LogData, b: str | os.PathLike[str] | LogData,

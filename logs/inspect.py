@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 from .errors import LogError
 from .reader import read, scan_messages
@@ -76,6 +77,29 @@ def summary(path: str | os.PathLike[str], *, scenario: bool = False) -> str:
         lines.append("")
         lines.append(scenario_text_from(meta, attachments, path))
     return "\n".join(lines)
+
+
+def summary_data(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """What ``summary`` shows, as plain data (``dcukf inspect --json``): path, metadata record ``dcukf`` with
+    its units parsed (``units``: name -> unit), the status record, the other metadata records, attachments
+    (name -> bytes), time span, truth ticks, and per channel the topic, schema, message count, first / last log
+    time and rate; ``damage`` the loss report of a damaged log (None when intact)."""
+    path = Path(path)
+    data = read(path, topics=[TRUTH.example], recover=True)
+    counted = [c for c in data.channels.values() if c.message_count]
+    truth = data.topics.get(TRUTH.example, {}).get("tick")
+    return {"path": str(path), "metadata": dict(data.metadata), "units": log_units(data.metadata),
+            "status": dict(data.status) if data.status else None,
+            "other_metadata": {k: dict(v) for k, v in data.other_metadata.items()},
+            "attachments": {n: len(d) for n, d in data.attachments.items()},
+            "time_span_s": ([min(c.first_ns for c in counted) * 1e-9, max(c.last_ns for c in counted) * 1e-9]
+                            if counted else None),
+            "ticks": ([int(truth[0]), int(truth[-1]), len(truth)] if truth is not None and len(truth) else None),
+            "channels": [{"topic": c.topic, "schema": c.schema, "messages": c.message_count,
+                          "first_ns": c.first_ns if c.message_count else None,
+                          "last_ns": c.last_ns if c.message_count else None,
+                          "rate_hz": c.rate_hz if c.message_count > 1 else None} for c in data.channels.values()],
+            "damage": None if data.loss is None else data.loss.describe()}
 
 
 def scenario_text(path: str | os.PathLike[str]) -> str:

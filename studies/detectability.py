@@ -19,7 +19,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -52,6 +52,14 @@ class CheckReport:
     radii_note: str = ""
     topologies: list["TopologyFloor"] = field(default_factory=list)
     topology_note: str = ""
+
+    def to_dict(self) -> dict:
+        """The figures as plain data (``dcukf check --json``; ``invisible`` as a list of directions, floats
+        that do not exist left for ``strict_json`` to null)."""
+        doc = asdict(self)
+        doc["invisible"] = [list(col) for col in np.asarray(self.invisible).T] if self.invisible.size else []
+        doc["assumptions"] = {name: {"kind": kind, "text": text} for name, (kind, text) in self.assumptions.items()}
+        return doc
 
     def format(self) -> str:
         lines = [f"scenario {self.scenario}: n = {self.n}",

@@ -192,6 +192,17 @@ class CheckResult:
         return (f"{where} at {at}: new {_show(d.a)}, golden {_show(d.b)} (|new - golden| = {d.deviation:.3g}; "
                 f"tolerance {self.tolerance})")
 
+    def to_dict(self) -> dict:
+        """The check as plain data (``dcukf golden check --json``): scenario, folder, tolerances, ``ok``, the
+        provenance notes, the manifest, the first difference (its line and the difference) and each run's
+        diff report."""
+        first = self.first
+        return {"scenario": self.name, "folder": str(self.folder), "ok": self.ok, "rtol": self.rtol,
+                "atol": self.atol, "notes": list(self.notes), "manifest": asdict(self.manifest),
+                "first_difference": None if first is None else {"run": first[0], "text": self.first_difference(),
+                                                                  **first[1].to_dict()},
+                "runs": {str(k): r.to_dict() for k, r in self.reports.items()}}
+
     def format(self, verbose: bool = False) -> str:
         """The check's report: provenance notes, then OK or the first difference and the per-run summary;
         ``verbose`` adds every differing run's per-topic report."""
