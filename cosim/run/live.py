@@ -1,6 +1,9 @@
 """A live view of a running campaign: an observer of the tick loop that serves one run of every batch to
-Foxglove over its WebSocket protocol (``foxglove-sdk``), on the same channels and schemas as the file log
-(log format 2), so the layout of ``dcukf layout`` works on the live connection too.
+Foxglove over its WebSocket protocol (``foxglove-sdk``), on the same channels, schemas and ticks as the file log
+(log format 2; the log level's ``LogSelection``: ``estimates/5`` sends no diagnostics and every 5th tick only;
+level ``none``, with no file, sends what ``full`` would), so the layout of ``dcukf layout`` works on the live
+connection too. Clients may speak ``foxglove.sdk.v1`` or ``foxglove.websocket.v1``: the public port is a
+``live_relay.SubprotocolRelay`` in front of the SDK's server on a private loopback port.
 
 ``LiveServer(port)`` serves (``foxglove-sdk``, the optional extra ``dcukf[live]``, is imported only here; the
 server starts with the first batch, once its channels exist); ``server.observers(setup, runs)`` gives the ``Observer`` of one batch (``run_batch(observers=...)``,
@@ -21,9 +24,9 @@ import numpy as np
 
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.assembly import RunSetup
-from dcukf.cosim.run.log_writer import SignalEncoder
+from dcukf.cosim.run.log_writer import LogSelection, SignalEncoder
 from dcukf.cosim.run.observers import EstimatorTick, Observer
-from dcukf.logs.schemas import DIAGNOSTICS, ESTIMATE, EVENTS, NETWORK, PROTO_ENCODING, SENSOR, TRUTH
+from dcukf.logs.schemas import EVENTS, PROTO_ENCODING, TRUTH
 
 DEFAULT_PORT = 8765
 
@@ -68,6 +71,7 @@ class LiveServer:
         self.backlog = int(backlog)
         self.announce = announce
         self.server = None
+        self.relay = None
         self._channels: dict[str, object] = {}
         self._waited = False
 
@@ -77,12 +81,18 @@ class LiveServer:
         they are still being advertised one by one can fail with 'Unknown channel ID' in foxglove-sdk 0.30)."""
         if self.server is not None:
             return
-        try:
-            self.server = self._fg.start_server(name="dcukf", host=self.host, port=self.port, context=self.context,
+        from dcukf.cosim.run.live_relay import SubprotocolRelay
+        try:   # the SDK on a private port; the public one takes both subprotocols (live_relay)
+            self.server = self._fg.start_server(name="dcukf", host="127.0.0.1", port=0, context=self.context,
                                                 message_backlog_size=self.backlog, server_listener=self._subscribed)
+            self.relay = SubprotocolRelay(f"ws://127.0.0.1:{int(self.server.port)}", self.host, self.port)
+            self.relay.start()
         except Exception as exc:
+            if self.server is not None:
+                self.server.stop()
+                self.server = None
             raise CosimError(f"cannot start the live view on {self.host}:{self.port}: {exc}") from None
-        self.port = int(self.server.port)
+        self.port = int(self.relay.port)
         if self.announce is not None:
             self.announce(self.url)
 
@@ -130,6 +140,9 @@ class LiveServer:
         if self.server is not None:
             self.server.stop()
             self.server = None
+        if self.relay is not None:
+            self.relay.stop()
+            self.relay = None
 
     def __enter__(self) -> "LiveServer":
         return self
@@ -158,17 +171,11 @@ class LiveView(Observer):
         self.run = min(runs) if runs else 0
         self.b = list(runs).index(self.run) if runs else 0
         self.encoder = SignalEncoder(setup)
+        level = setup.log_level if str(setup.log_level) != "none" else "full"
+        self.selection = LogSelection.of(str(level))   # the file's channels and ticks
         schema = self.encoder.protocol.descriptor_set()
-
-        def chan(topic: str, kind) -> object:
-            return server.channel(topic, kind.name, PROTO_ENCODING, PROTO_ENCODING, schema)
-        self._ch = {TRUTH.example: chan(TRUTH.example, TRUTH)}
-        for node in setup.sensors_by_node():
-            self._ch[f"/sensors/{node}"] = chan(f"/sensors/{node}", SENSOR)
-        for spec in setup.estimators:
-            for leaf, kind in (("estimate", ESTIMATE), ("diagnostics", DIAGNOSTICS), ("network", NETWORK)):
-                topic = f"/estimators/{spec.name}/{leaf}"
-                self._ch[topic] = chan(topic, kind)
+        self._ch = {topic: server.channel(topic, kind, PROTO_ENCODING, PROTO_ENCODING, schema)
+                    for topic, kind in self.selection.topics(setup)}
         self._events = server.channel(EVENTS.example, EVENTS.name, "json", "jsonschema", EVENTS.schema_bytes())
         server.start()
         server.wait_for_subscribers()
@@ -187,9 +194,14 @@ class LiveView(Observer):
 
     def truth(self, tick: int, x: np.ndarray, w: np.ndarray, u: np.ndarray) -> None:
         b = self.b
+        if not self.selection.logged(tick):
+            self.encoder.remember_truth(x[b:b + 1])
+            return
         self._log(TRUTH.example, tick, self.encoder.truth(tick, x[b:b + 1], w[b:b + 1], u[b:b + 1])[0])
 
     def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray]) -> None:
+        if not self.selection.logged(tick):
+            return
         b = self.b
         one = {k: v[b:b + 1] for k, v in samples.items()}
         one_clean = {k: v[b:b + 1] for k, v in clean.items()}
@@ -197,6 +209,8 @@ class LiveView(Observer):
             self._log(topic, tick, data[0])
 
     def estimator(self, tick: int, step: EstimatorTick) -> None:
+        if not self.selection.logged(tick):
+            return
         b = self.b
         one = replace(step, x=step.x[b:b + 1], P=step.P[b:b + 1], diverged=step.diverged[b:b + 1],
                       exceeded=step.exceeded[b:b + 1],
@@ -205,7 +219,7 @@ class LiveView(Observer):
                       counter=_Counter(step.counter, b))
         name = step.name
         self._log(f"/estimators/{name}/estimate", tick, self.encoder.estimate(tick, one)[0])
-        diag = self.encoder.diagnostics(tick, one)
+        diag = self.encoder.diagnostics(tick, one) if self.selection.diagnostics else None
         if diag is not None:
             self._log(f"/estimators/{name}/diagnostics", tick, diag[0])
         self._log(f"/estimators/{name}/network", tick, self.encoder.network(tick, one)[0])

@@ -10,6 +10,7 @@ Levels (``parse_level``): ``full`` (truth, sensors, estimates, diagnostics, netw
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,45 @@ def parse_level(level: str) -> tuple[str, int]:
         raise CosimError(f"log level '{level}' is not valid; valid: full, estimates, none, or full/K, estimates/K "
                          "(every K-th tick, K >= 1)")
     return base, int(every) if every else 1
+
+
+@dataclass(frozen=True)
+class LogSelection:
+    """What a log level records (``parse_level``): ``content`` (``full``: with diagnostics; ``estimates``:
+    without) at every ``every``-th tick. The one rule of the file log and the live view, so both get the same
+    channels at the same ticks."""
+
+    content: str
+    every: int
+
+    @classmethod
+    def of(cls, level: str) -> "LogSelection":
+        """The selection of log level ``level`` (``none`` gives ``('none', 1)``: nothing is recorded)."""
+        return cls(*parse_level(level))
+
+    @property
+    def diagnostics(self) -> bool:
+        return self.content == "full"
+
+    def logged(self, tick: int) -> bool:
+        """Whether tick ``tick`` is recorded (ticks 0, K, 2K, ...; events are recorded at any tick)."""
+        return self.every == 1 or tick % self.every == 0
+
+    def topics(self, setup: RunSetup) -> list[tuple[str, str]]:
+        """(topic, kind name) of every channel the logs of ``setup`` get: the truth, the sensors of every node
+        that samples at a recorded tick, per estimator its estimate, diagnostics (``full`` only) and network."""
+        from dcukf.logs.schemas import DIAGNOSTICS, ESTIMATE, NETWORK, SENSOR, TRUTH
+        out = [(TRUTH.example, TRUTH.name)]
+        ticks = range(0, setup.ticks, self.every)
+        for node, sensors in setup.sensors_by_node().items():
+            if any(s.samples_at(n) for s in sensors for n in ticks):
+                out.append((f"/sensors/{node}", SENSOR.name))
+        for spec in setup.estimators:
+            out.append((f"/estimators/{spec.name}/estimate", ESTIMATE.name))
+            if self.diagnostics:
+                out.append((f"/estimators/{spec.name}/diagnostics", DIAGNOSTICS.name))
+            out.append((f"/estimators/{spec.name}/network", NETWORK.name))
+        return out
 
 
 class SignalEncoder:
@@ -131,7 +171,7 @@ class LogWriter(Observer):
         sc = setup.scenario
         self.runs = list(runs)
         self.level = level
-        self.content, self.every = parse_level(level)
+        self.selection = LogSelection.of(level)
         self.paths: list[Path] = []
         self._logs: list[RunLog | None] = []
         self.encoder = SignalEncoder(setup)
@@ -149,7 +189,7 @@ class LogWriter(Observer):
         write_batch(self._logs, topic, t_ns, data)
 
     def _logged(self, tick: int) -> bool:
-        return self.every == 1 or tick % self.every == 0
+        return self.selection.logged(tick)
 
     def truth(self, tick: int, x: np.ndarray, w: np.ndarray, u: np.ndarray) -> None:
         if not self._logged(tick):
@@ -168,7 +208,7 @@ class LogWriter(Observer):
             return
         t_ns, name = self.encoder.tns[tick], step.name
         self._write(f"/estimators/{name}/estimate", t_ns, self.encoder.estimate(tick, step))
-        if self.content == "full":
+        if self.selection.diagnostics:
             data = self.encoder.diagnostics(tick, step)
             if data is not None:
                 self._write(f"/estimators/{name}/diagnostics", t_ns, data)

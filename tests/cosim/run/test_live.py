@@ -30,14 +30,13 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-async def _watch(port: int, proc: subprocess.Popen, limit: float = 120.0):
-    """Connect, subscribe to every advertised channel, collect (log time, payload) per topic until the
-    server goes away."""
+async def _watch(port: int, proc: subprocess.Popen, limit: float = 120.0, subprotocol: str = "foxglove.sdk.v1"):
+    """Connect speaking ``subprotocol``, subscribe to every advertised channel, collect (log time, payload)
+    per topic until the server goes away."""
     deadline = time.monotonic() + limit
     while True:
         try:
-            ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"],
-                                          max_size=None)
+            ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[subprotocol], max_size=None)
             break
         except OSError:
             if proc.poll() is not None or time.monotonic() > deadline:
@@ -47,7 +46,7 @@ async def _watch(port: int, proc: subprocess.Popen, limit: float = 120.0):
     subs: dict[int, int] = {}
     got: dict[str, list[tuple[int, bytes]]] = {}
     async with ws:
-        assert ws.subprotocol == "foxglove.sdk.v1"
+        assert ws.subprotocol == subprotocol
         while time.monotonic() < deadline:
             try:
                 frame = await asyncio.wait_for(ws.recv(), 10)
@@ -69,13 +68,13 @@ async def _watch(port: int, proc: subprocess.Popen, limit: float = 120.0):
     return channels, got
 
 
-def _live_session(out):
+def _live_session(out, *extra: str, subprotocol: str = "foxglove.sdk.v1", duration: str = "1"):
     port = _free_port()
     proc = subprocess.Popen([sys.executable, "-m", "dcukf.commands.cli", "run", "wac_single_rate",
-                             "--runs", "2", "--duration", "1", "--out", str(out), "--live", str(port),
-                             "--live-wait", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--runs", "2", "--duration", duration, "--out", str(out), "--live", str(port),
+                             "--live-wait", "60", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        channels, got = asyncio.run(_watch(port, proc))
+        channels, got = asyncio.run(_watch(port, proc, subprotocol=subprotocol))
         assert proc.wait(120) == 0, proc.stderr.read()
     finally:
         proc.kill()
@@ -128,3 +127,35 @@ def test_live_refuses_worker_processes(tmp_path):
     from dcukf.commands.cli import main
     assert main(["run", "wac_single_rate", "--runs", "1", "--duration", "0.5", "--out", str(tmp_path),
                  "--live", "0", "--workers", "2"]) == 2
+
+
+def _file_messages(path):
+    """topic -> [(log time, payload bytes)] of an MCAP file, as written."""
+    from mcap.reader import make_reader
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append((message.log_time, bytes(message.data)))
+    return out
+
+
+@pytest.mark.parametrize("subprotocol", ["foxglove.sdk.v1", "foxglove.websocket.v1"])
+def test_live_view_sends_exactly_the_file_at_its_log_level_to_either_subprotocol(tmp_path, subprotocol):
+    """At ``--log estimates/5`` the file has no diagnostics and every 5th tick: a client of either subprotocol
+    gets exactly the file's channels and, on each, exactly its messages (the same bytes at the same log
+    times), plus the /events line naming the run shown."""
+    out = tmp_path / "out"
+    channels, got = _live_session(out, "--log", "estimates/5", subprotocol=subprotocol, duration="2")
+    if not got:   # a heavily loaded machine can miss the whole short run once
+        out = tmp_path / "again"
+        channels, got = _live_session(out, "--log", "estimates/5", subprotocol=subprotocol, duration="2")
+    path = out / "logs" / "run0000.mcap"
+    file_msgs = _file_messages(path)
+    log = read(path, topics=())
+    assert {c["topic"] for c in channels.values()} == set(log.channels) | {"/events"}
+    assert not any(t.endswith("/diagnostics") for t in got)
+    assert got["/truth"] and [t for t, _ in got["/truth"]] == [n * 500_000_000 for n in range(5)]  # ticks 0, 5, .., 20
+    for topic, messages in file_msgs.items():
+        if topic != "/events":
+            assert got[topic] == messages, topic
+    assert set(got) - set(file_msgs) <= {"/events"}
