@@ -32,6 +32,48 @@ def format_summary(result: CampaignResult) -> str:
     return "\n".join(lines)
 
 
+#: the built-in scenarios whose state-only and subspace filters cross the divergence threshold in the transient
+#: of their prior P0 = I (docs/studies.md, docs/benchmarks.md "Reproducing the paper": campaigns b2.p0_small and
+#: b2.long rerun them with P0 = 0.01 I and over 300 s)
+P0_TRANSIENT_SCENARIOS = ("three_inertia_multirate", "three_inertia_single_rate")
+
+DASH_MEANING = ("'-' in the RMSE column: no steady-state RMSE, because the estimator diverged in every run (its "
+                "error passed metrics.diverge_threshold after metrics.steady_after ticks, became non-finite, or its "
+                "covariance stopped being positive definite) or because no tick lies after metrics.steady_after")
+
+
+def divergence_notes(result: CampaignResult) -> list[str]:
+    """The lines ``dcukf run`` prints about divergence: how many (run, estimator) pairs diverged, what a '-'
+    means, and for a built-in three-inertia scenario whose estimators diverged in every run where the
+    reproduction shows that this is the P0 = I transient."""
+    summary = result.summary()
+    diverged = sum(int(s["diverged"]) for s in summary.values())
+    lines = []
+    every = [n for n, s in summary.items() if s["runs"] and s["diverged"] == s["runs"]]
+    if diverged:
+        m = result.scenario.metrics
+        lines.append(f"note: {diverged} (run, estimator) pairs diverged (error above {m.diverge_threshold:g} after "
+                     f"step {m.steady_after}, non-finite, or a covariance failure); they are left out of the RMSE"
+                     + (f" ('-': {', '.join(every)} diverged in every run)" if every else ""))
+    if any(s["steady_state_rmse"] != s["steady_state_rmse"] for s in summary.values()):
+        lines.append(f"note: {DASH_MEANING}")
+    if every and _builtin(result.scenario) and result.scenario.name in P0_TRANSIENT_SCENARIOS:
+        lines.append(f"note: on {result.scenario.name} this is the transient of the prior P0 = I, not a filter "
+                     f"that cannot converge: `dcukf check {result.scenario.name}` shows their error maps contract "
+                     f"(spectral radius below 1), and `dcukf reproduce` reruns them on three_inertia_multirate with "
+                     f"P0 = 0.01 I and over 300 s "
+                     f"(report.md, 'B2 beyond the paper's setting: P0 and the horizon'; docs/benchmarks.md, "
+                     f"'Reproducing the paper')")
+    return lines
+
+
+def _builtin(scenario) -> bool:
+    """Whether ``scenario`` is one of dcukf's built-in scenario files (not a user's copy of one)."""
+    from dcukf.cosim.config.files import SCENARIO_DIR
+    path = getattr(scenario, "path", None)
+    return path is not None and SCENARIO_DIR is not None and Path(path).resolve().parent == SCENARIO_DIR.resolve()
+
+
 def log_sizes(result: CampaignResult) -> tuple[int, int]:
     """(number of MCAP logs, their total bytes) of the finished runs."""
     paths = list(result.logs.values())
@@ -143,14 +185,9 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
     for k in result.plant_failed:
         why = [e for e in events.get(k, []) if e.startswith("FMU ")]
         print(f"run {k} stopped: {why[0] if why else 'the plant FMU failed'} (its log is kept)", file=sys.stderr)
-    summary = result.summary()
-    diverged = sum(int(s["diverged"]) for s in summary.values())
-    if diverged:
-        m = result.scenario.metrics
-        every = [n for n, s in summary.items() if s["runs"] and s["diverged"] == s["runs"]]
-        print(f"note: {diverged} (run, estimator) pairs diverged (error above {m.diverge_threshold:g} after step "
-              f"{m.steady_after}, non-finite, or a covariance failure); they are left out of the RMSE"
-              + (f" ('-': {', '.join(every)} diverged in every run)" if every else ""), file=sys.stderr)
+    for line in divergence_notes(result):
+        print(line, file=sys.stderr)
+    diverged = sum(int(s["diverged"]) for s in result.summary().values())
     if result.failed or result.plant_failed:
         return EXIT_FAILED
     if fail_on_divergence and diverged:
