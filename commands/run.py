@@ -121,7 +121,7 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
     line goes to standard error."""
     from contextlib import nullcontext
 
-    from tqdm import tqdm
+    from dcukf.cosim.campaign.progress import RunProgress
 
     try:
         sc = load_scenario(scenario)
@@ -129,7 +129,6 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
                                            log=log).items() if v is not None}
         sc = sc.with_overrides(**overrides)
         out_dir = Path(out) if out else Path("runs") / sc.name
-        total = sc.runs * sc.grid.ticks
         server = None
         if live is not None:
             from dcukf.cosim.errors import CosimError
@@ -139,17 +138,18 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
             workers = 1
             server = LiveServer(port=live, wait=live_wait, announce=lambda url: print(
                 f"live view on {url}: in Foxglove, Open connection → Foxglove WebSocket → {url}", file=sys.stderr))
-        with tqdm(total=total, unit="tick", desc=f"{sc.name} ({sc.runs} runs)", file=sys.stderr,
-                  disable=None) as bar, (server if server is not None else nullcontext()):
+        with RunProgress(f"{sc.name} ({sc.runs} runs)", sc.runs, sc.grid.ticks) as bar, \
+                (server if server is not None else nullcontext()):
             try:
                 if (engine or sc.engine.kind) == "helics":   # federates in separate processes (cosim.distributed)
                     from dcukf.commands.helics import run_helics_campaign
                     result = run_helics_campaign(scenario, overrides=overrides, out=out_dir, federates=federates,
-                                                 broker=broker, timeout=timeout, progress=bar.update)
+                                                 broker=broker, timeout=timeout, progress=bar.ticks)
                 else:
                     result = run_campaign(scenario, overrides=overrides, out=out_dir, workers=workers, dask=dask,
-                                          batch=batch, resume=resume, force=force, progress=bar.update,
-                                          observers=None if server is None else server.observers)
+                                          batch=batch, resume=resume, force=force, progress=bar.ticks,
+                                          observers=None if server is None else server.observers,
+                                          on_runs=bar.finished)
             except CampaignInterrupted as stop:
                 result = stop.result
     except KeyboardInterrupt:   # before the campaign started: nothing ran, nothing to keep

@@ -217,7 +217,8 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
                  workers: int | None = 1, dask: str | None = None, batch: int | None = None,
                  log_level: str | None = None, resume: bool = False, force: bool = False,
                  gramian_window: int | None = None,
-                 progress: Callable[[int], None] | None = None, observers: Callable | None = None) -> CampaignResult:
+                 progress: Callable[[int], None] | None = None, observers: Callable | None = None,
+                 on_runs: Callable[[list[int], int, int], None] | None = None) -> CampaignResult:
     """Run every run of ``scenario`` (a ``Scenario``, a built-in scenario name or a path to a TOML file) and
     return the records.
 
@@ -229,7 +230,8 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
     folder that already holds runs needs ``resume`` (keep the runs made with the same settings, refuse
     others: ``cosim.campaign.folder``) or ``force`` (delete them first). Without ``out`` the records stay in
     memory. ``progress`` is called with the number of run-ticks done (per tick in this process, per run
-    elsewhere). ``observers(setup, runs)`` returns more observers of each batch
+    elsewhere); ``on_runs(runs, done, total)`` after every batch that finished, with its runs and the runs
+    of the campaign done now (resumed ones included) of ``total`` (``cosim.campaign.progress``). ``observers(setup, runs)`` returns more observers of each batch
     (``cosim.run.observers.Observer``, e.g. the live view); they need the batches in this process, so they
     require ``workers=1`` and no ``dask``.
 
@@ -293,6 +295,8 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
             acc.add(recs)
         if progress is not None and not ticks_reported:
             progress(scenario.grid.ticks * len(recs))
+        if on_runs is not None and recs:
+            on_runs([r.run for r in recs], len(finished), scenario.runs)
 
     outcomes = Outcomes(accept)
     todo: Iterator[int] = (k for k in range(scenario.runs) if not is_done[k])

@@ -28,7 +28,6 @@ them.
 from __future__ import annotations
 
 import re
-import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from dcukf.cosim.campaign.engines import CampaignResult, run_campaign
+from dcukf.cosim.campaign.progress import OverallProgress
 from dcukf.cosim.errors import CosimError
 
 __all__ = ["Plan", "plans", "CampaignSpec", "CAMPAIGNS", "SPECS", "S14_SPECS", "B1_SCENARIOS", "B2_SCENARIO",
@@ -270,9 +270,8 @@ def campaign_overrides(spec: CampaignSpec, plan: Plan) -> dict:
 
 
 def _campaign(spec: CampaignSpec, plan: Plan, folder: Path, workers: int | None, log: str,
-              gramian_window: int | None, echo: Callable[[str], None], resume: bool) -> CampaignResult:
-    from tqdm import tqdm
-
+              gramian_window: int | None, echo: Callable[[str], None], resume: bool,
+              overall: OverallProgress) -> CampaignResult:
     if not resume:
         _clear_stale(folder)
     overrides = campaign_overrides(spec, plan)
@@ -280,10 +279,12 @@ def _campaign(spec: CampaignSpec, plan: Plan, folder: Path, workers: int | None,
     sc = base.with_overrides(**overrides)
     level = log if spec.logged else "none"
     label = f"{spec.key} ({spec.scenario}, {plan.runs(spec.key)} runs x {plan.duration_s(spec.key):g} s)"
-    with tqdm(total=sc.runs * sc.grid.ticks, unit="tick", desc=spec.key, file=sys.stderr, disable=None,
-              leave=False) as bar:
+    overall.start(label)
+    with overall.inner(spec.key, sc.runs, sc.grid.ticks) as bar:
         res = run_campaign(base, overrides=overrides, out=folder, workers=workers, log_level=level, resume=resume,
-                           gramian_window=gramian_window if spec.gramian else None, progress=bar.update)
+                           gramian_window=gramian_window if spec.gramian else None, progress=bar.ticks,
+                           on_runs=bar.finished)
+    overall.done()
     echo(f"reproduce: {label}: {len(res.records)} runs in {res.wall:.1f} s"
          + (f", {len(res.failed)} failed" if res.failed else ""))
     return res
@@ -301,10 +302,11 @@ def run_study(plan: Plan, folder: Path, workers: int | None, log: str, gramian_w
     scenario text, overrides and seed, and run only the missing runs.
     """
     results: dict[str, CampaignResult] = {}
-    for spec in (*SPECS, *S14_SPECS):
-        if keys is not None and spec.key not in keys:
-            continue
-        results[spec.key] = _campaign(spec, plan, folder / spec.key, workers, log, gramian_window, echo, resume)
+    chosen = [spec for spec in (*SPECS, *S14_SPECS) if keys is None or spec.key in keys]
+    with OverallProgress("reproduce", len(chosen)) as overall:
+        for spec in chosen:
+            results[spec.key] = _campaign(spec, plan, folder / spec.key, workers, log, gramian_window, echo, resume,
+                                          overall)
     return results
 
 

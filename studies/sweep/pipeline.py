@@ -12,6 +12,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from dcukf.cosim.campaign.progress import OverallProgress
 from dcukf.cosim.errors import CosimError
 from dcukf.studies.sweep.definition import StudyDef, read_study
 from dcukf.studies.sweep.plots import plot_scenario
@@ -69,12 +70,14 @@ def study(name: str | Path, scenarios: Sequence[str] | None = None, *, runs: int
     t0 = time.perf_counter()
     all_points = build_points(sd, out, echo)
     done = []
-    for i, sp in enumerate(all_points):
-        points = run_scenario(sp, i, workers, resume, echo)
-        verdicts = {n: verdict(points, n, sd.graceful_factor, sd.numeric) for n in sp.estimators}
-        plot = f"{sp.name}.png"
-        plot_scenario(out / plot, sp.name, sd.label, sd.values, sd.numeric, points, sp.estimators)
-        done.append({"settings": scenario_settings(sp), "points": points, "verdicts": verdicts, "plot": plot})
+    overall = OverallProgress(f"study {sd.name}", sum(1 for sp in all_points for p in sp.points if p.file is not None))
+    with overall:   # closed also when a point fails or Ctrl-C stops the study
+        for i, sp in enumerate(all_points):
+            points = run_scenario(sp, i, workers, resume, echo, overall)
+            verdicts = {n: verdict(points, n, sd.graceful_factor, sd.numeric) for n in sp.estimators}
+            plot = f"{sp.name}.png"
+            plot_scenario(out / plot, sp.name, sd.label, sd.values, sd.numeric, points, sp.estimators)
+            done.append({"settings": scenario_settings(sp), "points": points, "verdicts": verdicts, "plot": plot})
     from dcukf import __version__
     from dcukf.plants.build import checkout_root
     from dcukf.studies.provenance import git_commit

@@ -11,7 +11,6 @@ the same truth and noise at every swept value and two points are resampled joint
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from dcukf.cosim.campaign.engines import CampaignResult, run_campaign
+from dcukf.cosim.campaign.progress import OverallProgress, RunProgress
 from dcukf.studies.stats import campaign_resamples, estimator_stats
 from dcukf.studies.sweep.points import Point, ScenarioPoints
 
@@ -34,7 +34,9 @@ class Figures:
     percentile); ``diverged`` of ``runs`` with the exact 95 % interval of the count (``div_lo``, ``div_hi``, in
     runs); mean NEES over converged runs, window ticks and nodes with its 95 % bootstrap interval, ``nees_dof``
     its expected value for a consistent filter, ``band_lo``/``band_hi`` the two-sided 95 % chi-square band of a
-    run-averaged NEES per tick, ``in_band`` the share of window ticks whose run average lies in it."""
+    run-averaged NEES per tick, ``in_band`` the share of window ticks whose run average lies in it;
+    ``rmse_start`` the RMSE at tick 0 over the same converged runs (the prior's error, which convergence is
+    measured against)."""
 
     name: str
     na: str | None = None
@@ -53,6 +55,7 @@ class Figures:
     band_lo: float = NAN
     band_hi: float = NAN
     in_band: float = NAN
+    rmse_start: float = NAN
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -70,17 +73,22 @@ class PointResult:
     failed: dict[int, str]
 
 
-def run_point(point: Point, workers: int | None, resume: bool, label: str) -> CampaignResult:
+def run_point(point: Point, workers: int | None, resume: bool, label: str,
+              overall: OverallProgress | None = None) -> CampaignResult:
     """Run the campaign of ``point``'s variant file into its folder (``resume``: keep the runs an earlier study
     left there for the same variant and run only the missing ones; otherwise they are deleted first). No MCAP
     log is written (the per-run records are kept; rerun the variant with ``dcukf run`` for logs)."""
-    from tqdm import tqdm
-
     sc = quiet_load(point.file)
-    with tqdm(total=sc.runs * sc.grid.ticks, unit="tick", desc=label, file=sys.stderr, disable=None,
-              leave=False) as bar:
-        return run_campaign(sc, out=point.folder, workers=workers, log_level="none", resume=resume,
-                            force=not resume, progress=bar.update)
+    if overall is not None:
+        overall.start(label)
+    inner = (overall.inner(label, sc.runs, sc.grid.ticks) if overall is not None
+             else RunProgress(label, sc.runs, sc.grid.ticks, leave=False))
+    with inner as bar:
+        res = run_campaign(sc, out=point.folder, workers=workers, log_level="none", resume=resume,
+                           force=not resume, progress=bar.ticks, on_runs=bar.finished)
+    if overall is not None:
+        overall.done()
+    return res
 
 
 def quiet_load(path) -> Any:
@@ -117,7 +125,8 @@ def reduce_point(result: CampaignResult, point: Point, names: tuple[str, ...], b
             rmse_method=st.rmse_ci.method if math.isfinite(st.rmse_ci.lower) else "",
             nees=_f(st.nees_ci.estimate), nees_lo=_f(st.nees_ci.lower), nees_hi=_f(st.nees_ci.upper),
             nees_dof=int(st.nees_dof), band_lo=_f(st.nees_band[0]), band_hi=_f(st.nees_band[1]),
-            in_band=_f(st.nees_share[1]))
+            in_band=_f(st.nees_share[1]),
+            rmse_start=_f(st.rmse_over_time[0]) if len(st.rmse_over_time) else NAN)
     wall = result.wall if result is not None else 0.0
     failed = dict(result.failed) if result is not None else {}
     return PointResult(point.value, point.index, figs, wall, failed)
@@ -141,8 +150,9 @@ def scenario_settings(sp: ScenarioPoints) -> dict[str, Any]:
 
 
 def run_scenario(sp: ScenarioPoints, index: int, workers: int | None, resume: bool,
-                 echo: Callable[[str], None]) -> list[PointResult]:
-    """Run and reduce every point of one scenario, in value order."""
+                 echo: Callable[[str], None], overall: OverallProgress | None = None) -> list[PointResult]:
+    """Run and reduce every point of one scenario, in value order (``overall``: the study's progress over its
+    points)."""
     settings = scenario_settings(sp)
     boot = scenario_boot(settings["seed"], settings["runs"], index)
     out = []
@@ -151,7 +161,7 @@ def run_scenario(sp: ScenarioPoints, index: int, workers: int | None, resume: bo
             out.append(reduce_point(None, p, sp.estimators, boot))
             echo(f"study: {sp.name} value {p.value!r}: no estimator takes it, nothing to run")
             continue
-        res = run_point(p, workers, resume, f"{sp.name} = {p.value!r}")
+        res = run_point(p, workers, resume, f"{sp.name} = {p.value!r}", overall)
         b = boot if len(res.records) == settings["runs"] else None
         out.append(reduce_point(res, p, sp.estimators, b))
         echo(f"study: {sp.name} value {p.value!r}: {len(res.records)} runs in {res.wall:.1f} s"

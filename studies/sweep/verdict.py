@@ -6,7 +6,14 @@ rules) the value with the largest RMSE. An estimator *degrades gracefully* when 
 RMSE at the harshest point is at most ``factor`` times its nominal RMSE and no run diverged at any point it
 took part in. It is *not judged* when it is n/a at the nominal or harshest point, when runs already diverge
 at the nominal point (the sweep cannot show a degradation it starts from; the tables still show what the
-perturbation does), or when it has no nominal or harshest RMSE.
+perturbation does), when it does not work at the nominal point, or when it has no nominal or harshest RMSE.
+
+Working at the nominal point means converged and not overconfident: its steady-state RMSE is at most
+``CONVERGED_FRACTION`` of its RMSE at tick 0 (the prior's error: a filter that never learns the state, e.g.
+isolated nodes that each see too little, keeps an RMSE near it), and its mean NEES is not above the 95 %
+chi-square band of a consistent filter (the lower end of its 95 % interval at most the band's upper edge: an
+overconfident covariance, e.g. a mean NEES of hundreds, makes the RMSE ratio meaningless as a sign of health).
+A conservative filter (NEES below the band) is judged; the NEES table shows it.
 """
 
 from __future__ import annotations
@@ -17,9 +24,12 @@ from dataclasses import dataclass
 
 from dcukf.studies.sweep.runner import PointResult
 
-__all__ = ["Verdict", "verdict", "rule_text", "GRACEFUL", "NOT_GRACEFUL", "NOT_JUDGED"]
+__all__ = ["Verdict", "verdict", "nominal_problem", "rule_text", "GRACEFUL", "NOT_GRACEFUL", "NOT_JUDGED",
+           "CONVERGED_FRACTION"]
 
 GRACEFUL, NOT_GRACEFUL, NOT_JUDGED = "degrades gracefully", "does not degrade gracefully", "not judged"
+#: converged at the nominal point: steady-state RMSE at most this share of the RMSE at tick 0
+CONVERGED_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -43,8 +53,22 @@ def rule_text(factor: float, numeric: bool) -> str:
             f"steady-state quotient RMSE at the harshest value is at most {factor:g} x its nominal RMSE and none "
             f"of its runs diverged at any swept value it took part in; otherwise it **does not degrade "
             f"gracefully**. It is **not judged** when it is n/a at the nominal or harshest value, when some of "
-            f"its runs already diverge at the nominal value (there is no nominal to degrade from), or when it has "
-            f"no nominal or harshest RMSE.")
+            f"its runs already diverge at the nominal value (there is no nominal to degrade from), when it does not "
+            f"work at the nominal value (not converged: steady-state RMSE above {CONVERGED_FRACTION:g} x its RMSE at "
+            f"tick 0; or overconfident: mean NEES above the 95 % chi-square band, its interval's lower end above "
+            f"the band's upper edge), or when it has no nominal or harshest RMSE.")
+
+
+def nominal_problem(f) -> str | None:
+    """Why the estimator with figures ``f`` does not work at the nominal point (module docstring), or None."""
+    if math.isfinite(f.rmse) and math.isfinite(f.rmse_start) and f.rmse > CONVERGED_FRACTION * f.rmse_start:
+        return (f"not converged (steady-state RMSE {f.rmse:.3g} against {f.rmse_start:.3g} at tick 0, above "
+                f"{CONVERGED_FRACTION:g} x)")
+    low = f.nees_lo if math.isfinite(f.nees_lo) else f.nees
+    if math.isfinite(low) and math.isfinite(f.band_hi) and low > f.band_hi:
+        return (f"overconfident (mean NEES {f.nees:.3g} above the 95 % band [{f.band_lo:.3g}, {f.band_hi:.3g}] of "
+                f"{f.nees_dof} degrees of freedom)")
+    return None
 
 
 def verdict(points: Sequence[PointResult], name: str, factor: float, numeric: bool) -> Verdict:
@@ -69,6 +93,9 @@ def verdict(points: Sequence[PointResult], name: str, factor: float, numeric: bo
         return Verdict(NOT_JUDGED, ratio, value, diverged,
                        f"{nominal.diverged} of {nominal.runs} runs diverge already at the nominal value "
                        f"{points[0].value!r}")
+    unfit = nominal_problem(nominal)
+    if unfit is not None:
+        return Verdict(NOT_JUDGED, ratio, value, diverged, f"{unfit} at the nominal value {points[0].value!r}")
     if diverged:
         where = [repr(p.value) for p, f in zip(points, figs) if f.na is None and f.diverged]
         runs = "run" if diverged == 1 else "runs"

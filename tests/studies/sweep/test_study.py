@@ -208,6 +208,26 @@ def test_verdict_rule() -> None:
     assert names.label == NOT_GRACEFUL and names.harshest == "b"
 
 
+def test_graceful_needs_a_converged_filter_that_is_not_overconfident_at_nominal() -> None:
+    """The issue's cases (`dcukf study loss three_inertia_multirate --quick`): isolated keeps RMSE 1.006 of an
+    initial 1.0 (never converges), info_diffusion_dm has mean NEES 857 against the band [2.09, 9.16] of 5
+    degrees of freedom: neither is called graceful; a conservative filter (NEES below the band) still is."""
+    band = dict(nees_dof=5, band_lo=2.09, band_hi=9.16)
+
+    def fig(rmse, nees, lo, start=1.0):
+        return Figures("e", runs=3, rmse=rmse, rmse_start=start, nees=nees, nees_lo=lo, nees_hi=nees * 1.1, **band)
+    isolated = verdict([_pt(0.0, 0, e=fig(1.006, 3.96, 3.5)), _pt(0.5, 1, e=fig(1.006, 3.9, 3.4))], "e", 2.0, True)
+    assert isolated.label == NOT_JUDGED and isolated.why.startswith("not converged (steady-state RMSE 1.01 against 1")
+    dm = verdict([_pt(0.0, 0, e=fig(0.34, 857.0, 800.0)), _pt(0.5, 1, e=fig(0.5, 900.0, 850.0))], "e", 2.0, True)
+    assert dm.label == NOT_JUDGED and "overconfident (mean NEES 857 above the 95 % band [2.09, 9.16]" in dm.why
+    edge = verdict([_pt(0.0, 0, e=fig(0.34, 12.0, 9.0)), _pt(0.5, 1, e=fig(0.5, 12.0, 9.0))], "e", 2.0, True)
+    assert edge.label == GRACEFUL                     # its interval reaches into the band: not shown overconfident
+    wac = verdict([_pt(0.0, 0, e=fig(0.095, 0.47, 0.4)), _pt(0.5, 1, e=fig(0.12, 0.5, 0.4))], "e", 2.0, True)
+    assert wac.label == GRACEFUL                      # conservative, converged: judged
+    assert verdict([_pt(0.0, 0, e=fig(0.6, 4.0, 3.0)), _pt(0.5, 1, e=fig(0.7, 4.0, 3.0))], "e", 2.0,
+                   True).label == NOT_JUDGED          # 0.6 of the initial error: above CONVERGED_FRACTION
+
+
 # ------------------------------------------------------------------------------------------- end to end
 TINY = f"""description = "tiny loss sweep for the tests"
 sweep = "network.links.p"
