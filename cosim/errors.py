@@ -11,6 +11,21 @@ from pathlib import Path
 from dcukf.errors import DcukfError
 
 
+def file_label(file: str | Path) -> str:
+    """How a message names a scenario file: a built-in scenario by its name (``built-in scenario
+    'wac_multirate'``), never by the folder dcukf happens to be installed in (site-packages, a checkout); any
+    other file by its path as given."""
+    p = Path(file)
+    if p.suffix == ".toml":
+        from dcukf.cosim.config.files import SCENARIO_DIR
+        try:
+            if SCENARIO_DIR is not None and p.resolve().parent == SCENARIO_DIR.resolve():
+                return f"built-in scenario '{p.stem}'"
+        except OSError:
+            pass
+    return str(file)
+
+
 class ScenarioError(DcukfError, ValueError):
     """An invalid scenario. ``str(err)`` reads ``<file>: <key path>: <detail>``.
 
@@ -26,7 +41,7 @@ class ScenarioError(DcukfError, ValueError):
         super().__init__(self._compose())
 
     def _compose(self) -> str:
-        parts = [p for p in (self.file, self.key) if p]
+        parts = [p for p in (None if self.file is None else file_label(self.file), self.key) if p]
         return ": ".join([*parts, self.detail])
 
     def at(self, file: str | Path | None = None, key: str | None = None) -> "ScenarioError":
@@ -46,5 +61,5 @@ class ScenarioWarning(UserWarning):
 def warn_scenario(detail: str, *, file: str | Path | None = None, key: str | None = None) -> None:
     """Emit a ``ScenarioWarning`` reading ``<file>: <key>: <detail>``."""
     import warnings
-    parts = [str(p) for p in (file, key) if p]
+    parts = [str(p) for p in (None if file is None else file_label(file), key) if p]
     warnings.warn(": ".join([*parts, detail]), ScenarioWarning, stacklevel=3)
