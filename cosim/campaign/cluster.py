@@ -53,7 +53,8 @@ def run_on_dask(address: str, task: Callable, batches: Iterator[list[int]], args
         with sigint_blocked():
             from distributed import Client, LocalCluster, as_completed
     except ImportError:
-        raise CosimError("--dask needs the Dask extra: pip install 'dcukf[dask]'") from None
+        from dcukf.cosim.install_hint import install_hint
+        raise CosimError(f"--dask needs the Dask extra: {install_hint('dask')}") from None
     cluster = client = None
     futures: dict = {}
     try:

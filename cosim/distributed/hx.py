@@ -22,7 +22,8 @@ from dcukf.cosim.errors import CosimError
 try:
     import helics as h
 except ImportError:   # pragma: no cover - the [helics] extra is missing
-    raise CosimError("the HELICS engine needs the helics package: pip install 'dcukf[helics]'") from None
+    from dcukf.cosim.install_hint import install_hint
+    raise CosimError(f"the HELICS engine needs the helics package: {install_hint('helics')}") from None
 
 DEFAULT_PORT = 23404
 HEARTBEAT_MS = 500   # HELICS's tick (heartbeat period)

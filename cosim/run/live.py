@@ -35,8 +35,8 @@ def _foxglove():
     try:
         import foxglove
     except ImportError as exc:  # pragma: no cover - depends on the installation
-        raise CosimError("the live view needs foxglove-sdk: pip install 'dcukf[live]' "
-                         f"(import failed: {exc})") from None
+        from dcukf.cosim.install_hint import install_hint
+        raise CosimError(f"the live view needs foxglove-sdk: {install_hint('live')} (import failed: {exc})") from None
     return foxglove
 
 
