@@ -55,9 +55,10 @@ class SubprotocolRelay:
 
     async def _serve(self) -> None:
         from websockets.asyncio.server import serve
+        from websockets.typing import Subprotocol
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
-        async with serve(self._client, self.host, self.port, subprotocols=list(SUBPROTOCOLS), max_size=None,
+        async with serve(self._client, self.host, self.port, subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS], max_size=None,
                          compression=None) as server:
             self.port = int(next(iter(server.sockets)).getsockname()[1])
             self._ready.set()
@@ -67,7 +68,8 @@ class SubprotocolRelay:
     async def _client(self, client) -> None:
         from websockets.asyncio.client import connect
         from websockets.exceptions import ConnectionClosed
-        async with connect(self.upstream, subprotocols=[SUBPROTOCOLS[0]], max_size=None, compression=None) as up:
+        from websockets.typing import Subprotocol
+        async with connect(self.upstream, subprotocols=[Subprotocol(SUBPROTOCOLS[0])], max_size=None, compression=None) as up:
             async def pump(source, sink) -> None:
                 try:
                     async for frame in source:
