@@ -51,7 +51,9 @@ def test_builtin_plant_log_names_the_fmu_file_only(tmp_path):
     meta = read(res.logs[0]).metadata
     (key,) = [k for k in meta if k.startswith("fmu.")]
     assert re.fullmatch(r"fmu\.wac-fmi2-[0-9a-f]{16}\.fmu\.sha256", key) and re.fullmatch(r"[0-9a-f]{64}", meta[key])
-    assert not [v for v in meta.values() if "/" in v and v != meta["base_period"]]
+    # no folder anywhere: the only values with a '/' are the exact base period and units such as rad/s
+    assert not [v for k, v in meta.items() if "/" in v and k not in ("base_period", "units")]
+    assert meta["units"] == "x1=rad,x2=rad/s,h1=rad,h3=rad2/s2,h4=rad/s"
 
 
 def test_same_text_in_two_folders_uses_each_folder_s_fmu(tmp_path, monkeypatch):

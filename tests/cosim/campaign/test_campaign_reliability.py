@@ -394,6 +394,9 @@ def test_runs_beyond_the_bound_are_refused_at_load(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------------------------ Ctrl-C
+PROGRESS_LINE = re.compile(r".+: run \d+ finished \(\d+/\d+ runs, [\d.]+ s\)")
+
+
 @needs_proc
 def test_ctrl_c_stops_queued_batches_and_writes_a_partial_summary(tmp_path):
     out = tmp_path / "I"
@@ -409,7 +412,8 @@ def test_ctrl_c_stops_queued_batches_and_writes_a_partial_summary(tmp_path):
     took = time.monotonic() - t0
     assert p.returncode == 130
     assert took < 20, f"took {took:.1f} s to stop"
-    lines = [line for line in err.splitlines() if line.strip()]
+    # off a terminal the progress is a line per finished run (cosim.campaign.progress); besides them, one line
+    lines = [line for line in err.splitlines() if line.strip() and not PROGRESS_LINE.fullmatch(line)]
     assert len(lines) == 1 and lines[0].startswith("interrupted: "), err
     summary = json.loads((out / "summary.json").read_text())
     records = sorted(int(f.stem[3:]) for f in (out / "records").glob("run*.npz"))
