@@ -54,7 +54,11 @@ STALE = Param("stale", "string", "propagate", "what a node does with a message t
               "(delayed links): 'propagate' predicts it d steps with the receiver's process model and Q first, "
               "'naive' fuses it as received", choices=STALE_POLICIES)
 HORIZON = Param("horizon", "integer", 5, "messages older than this many ticks are dropped (delayed links)", lo=0)
-COMMON = (RULE, DIAGNOSTICS)
+KERNEL = Param("kernel", "string", None, "node-group implementation: 'compiled' (numba kernels, "
+               "blocks.estimators.compiled), 'numpy' (the reference) or 'auto' (compiled where the kind, model, "
+               "sensors and fusion rule allow it, else numpy)", choices=("auto", "numpy", "compiled"),
+               derived="$DCUKF_KERNEL, else 'auto'")
+COMMON = (RULE, DIAGNOSTICS, KERNEL)
 EXCHANGE = (WEIGHTS, STALE, HORIZON)   # the options of every kind that fuses (exchanges messages)
 
 FUSION_NAMES = ("fusion_weights", "fusion_params")
@@ -124,6 +128,9 @@ class EstimatorKind:
         if self.fusion:
             out.append(f"fuses {'information pairs' if self.fusion == 'information' else 'states'}: fusion_weights "
                        f"= {' | '.join(self.fusion_rules())}")
+        flags = {"supports_weights": self.supports_weights, "supports_restart": self.supports_restart,
+                 "supports_delays": self.supports_delays}
+        out.append("node group: " + ", ".join(f"{k} = {'yes' if v else 'no'}" for k, v in flags.items()))
         return out
 
     def options(self, given: Mapping[str, Any] | None) -> dict[str, Any]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib.metadata as md
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -15,11 +15,12 @@ import numpy as np
 
 from dcukf.blocks.estimators import build_estimator, build_group
 from dcukf.blocks.models.base import ProcessModel
-from dcukf.blocks.sensors import SensorModel
+from dcukf.blocks.sensors import SensorModel, SharedOutputs
 from dcukf.cosim.errors import ScenarioError
 from dcukf.cosim.core.links import LinkState, NetworkLinks
 from dcukf.cosim.core.topology import Topology
 from dcukf.cosim.run.resolve import model_f, model_h
+from dcukf.cosim.run.threads import blas_limited
 from dcukf.cosim.run.wiring import link_model_for, node_configs_for, switching_rule, topology_for
 from dcukf.cosim.config.schema import Scenario, Sensor
 from dcukf.logs.units import UNITS_KEY, format_units
@@ -43,8 +44,11 @@ def sha256_file(path: Path) -> str:
 
 
 def truth_fmu(scenario: Scenario) -> Path:
-    """The Co-Simulation FMU of the truth: a built-in plant (built on first use) or the scenario's file."""
+    """The Co-Simulation FMU of the truth: a built-in plant (built on first use) or the scenario's file; for an
+    SSP system its ``.ssp`` / ``.ssd`` file (the run's provenance names it and its hash)."""
     plant = scenario.plant
+    if plant.ssp is not None:
+        return Path(plant.ssp)
     if plant.builtin is not None:
         from dcukf.plants.build import build_fmu
         return build_fmu(plant.builtin, fmi_version=plant.fmi_version)
@@ -52,8 +56,11 @@ def truth_fmu(scenario: Scenario) -> Path:
 
 
 def variable_units(fmu_path: Path, names) -> dict[str, str]:
-    """name -> unit of the FMU variables ``names`` that declare a unit (its modelDescription.xml)."""
+    """name -> unit of the FMU variables ``names`` that declare a unit (its modelDescription.xml); empty for an
+    SSP system (``.ssp`` / ``.ssd``: its components' units are not collected yet)."""
     from dcukf.plants.fmi import read_catalogue
+    if fmu_path.suffix.lower() in (".ssp", ".ssd"):
+        return {}
     variables = read_catalogue(fmu_path).variables
     return {n: variables[n].unit for n in names if n in variables and variables[n].unit}
 
@@ -61,6 +68,18 @@ def variable_units(fmu_path: Path, names) -> dict[str, str]:
 def scenario_units(scenario: Scenario) -> dict[str, str]:
     """The units of ``scenario``'s states (its truth FMU's declarations; see ``RunSetup.units``)."""
     return variable_units(truth_fmu(scenario), scenario.plant.state)
+
+
+def system_plant(scenario: Scenario, batch: int, outputs: tuple[str, ...]):
+    """The truth of an SSP-system plant: B runs of its components coupled as ``[plant]`` says
+    (``cosim.core.coupling``)."""
+    from dcukf.cosim.core.coupling import SystemPlant, plan_coupling
+    from dcukf.plants.ssp import read_system
+    pl = scenario.plant
+    system = read_system(pl.ssp)
+    plan = plan_coupling(system, pl.coupling, pl.order, dict(pl.steps))
+    return SystemPlant(system, plan, batch, scenario.delta, states=pl.state, initial=pl.initial_state,
+                       noise=pl.noise_names, inputs=dict(pl.inputs), outputs=outputs, parameters=dict(pl.parameters))
 
 
 def process_model(scenario: Scenario, fmu_path: Path) -> ProcessModel:
@@ -136,6 +155,32 @@ def _python_h(scenario: Scenario, sensor: Sensor) -> Callable[[np.ndarray], np.n
     return hs
 
 
+def _python_family(scenario: Scenario, outputs: Sequence[str]) -> dict:
+    """The python model's h as one family: every sensor of the model reads columns of one vectorized function
+    (``blocks.sensors.SharedOutputs``, all outputs h returns, in name order), so a node group evaluates it once
+    for all the nodes of a signature group instead of once per sensor. h declares it is vectorized by its
+    contract (``h(x (..., n), params) -> {name: (...,)}``) and by returning, at two points, an array with that
+    leading shape for every output; otherwise (or with names that are not strings) {}: h is called per sensor.
+    """
+    m = scenario.model
+    h, params = model_h(m), dict(m.parameters)
+    x = np.repeat(_probe_point(scenario)[0], 2, axis=0)
+    try:
+        vals = h(x, params)
+        names = tuple(sorted(vals))
+        if not all(isinstance(k, str) and np.shape(vals[k]) == (2,) for k in names):
+            return {}
+    except Exception:   # _python_h reports a failing h at one point; a plain h here
+        return {}
+
+    def every(x: np.ndarray, names=names) -> np.ndarray:
+        vals = h(x, params)
+        return np.stack([np.asarray(vals[k], dtype=np.float64) for k in names], axis=-1)
+
+    key = ("python model h", m.get("h"), str(m.base_dir), tuple(sorted(params.items())))
+    return {"shared": SharedOutputs(key, every, len(names)), "columns": tuple(names.index(o) for o in outputs)}
+
+
 def fmu_output_model(scenario: Scenario, fmu_path: Path, model: ProcessModel):
     """The Model Exchange FMU that evaluates the sensors' h on an FMU file, or None when no sensor needs it.
 
@@ -169,7 +214,8 @@ def sensor_model(scenario: Scenario, sensor: Sensor, fmu=None) -> SensorModel:
     if m.get("C") is not None:    # output rows C (a linear model)
         return SensorModel.linear(sensor.name, np.stack([m.get("C")[o] for o in sensor.outputs]), sensor.R)
     if m.get("h") is not None:    # a python h
-        return SensorModel(sensor.name, _python_h(scenario, sensor), sensor.R)
+        return SensorModel(sensor.name, _python_h(scenario, sensor), sensor.R,
+                           **_python_family(scenario, sensor.outputs))
     if plant.spec is not None:
         return SensorModel.from_plant(plant.spec, sensor.outputs, sensor.R, name=sensor.name, params=m.parameters)
     if fmu is not None:
@@ -240,6 +286,9 @@ class RunSetup:
         from dcukf.cosim.core.plant_driver import FmuPlant
         if batch not in self._plants:
             pl = self.scenario.plant
+            if pl.ssp is not None:
+                self._plants[batch] = system_plant(self.scenario, batch, self.output_names)
+                return self._plants[batch]
             self._plants[batch] = FmuPlant(self.fmu_path, batch, self.scenario.delta, states=pl.state,
                                            initial=pl.initial_state, noise=pl.noise_names, inputs=dict(pl.inputs),
                                            outputs=self.output_names, parameters=dict(pl.parameters))
@@ -426,6 +475,7 @@ def assemble(scenario: Scenario) -> RunSetup:
     return setup
 
 
+@blas_limited   # the builds factorize n x n matrices (subspace: SVDs); in the campaign's process too
 def check_options(setup: RunSetup) -> None:
     """Build every estimator once for B = 1 so option errors surface before anything runs."""
     for e in setup.estimators:

@@ -29,13 +29,24 @@ import numpy as np
 from dcukf.cosim.campaign import uncertainty
 from dcukf.declare import Param, Registry
 from dcukf.studies.reproduce.reduce import order_key
-from dcukf.studies.stats import finite
+from dcukf.studies.stats import NEES_MAJORITY, finite
 
 __all__ = ["Operand", "Outcome", "Criterion", "KINDS", "SCALAR_QUANTITIES", "NODE_QUANTITIES", "orders_below",
-           "ratio_interval", "HOLDS", "FAILS", "TIE", "UNDECIDABLE", "VERDICTS"]
+           "ratio_interval", "HOLDS", "FAILS", "TIE", "UNDECIDABLE", "TOO_FEW", "VERDICTS", "MIN_RUNS",
+           "RUN_FREE_QUANTITIES"]
 
 HOLDS, FAILS, TIE, UNDECIDABLE = "holds", "does not hold", "tie", "not decidable"
-VERDICTS = (HOLDS, FAILS, TIE, UNDECIDABLE)
+#: the verdict of a claim on Monte Carlo numbers from fewer than ``MIN_RUNS`` runs (its numbers are printed)
+TOO_FEW = "too few runs to decide"
+VERDICTS = (HOLDS, FAILS, TIE, UNDECIDABLE, TOO_FEW)
+#: fewest runs a verdict on Monte Carlo numbers is given from: R runs have at most C(2R-1, R) distinct bootstrap
+#: resamples (R = 3: 10; R = 10: 92378), so below ~10 the BCa endpoints sit on the sample's extremes (a
+#: 3-run interval such as "0.0941 [0.0698, 0.0941]") and a verdict on them means nothing
+MIN_RUNS = 10
+#: quantities that do not vary from run to run here (communication, covariance-only and noise-free figures):
+#: decided whatever the number of runs
+RUN_FREE_QUANTITIES = ("scalars_per_node_per_tick", "final_projected_eigenvalue", "gramian_floor",
+                       "gramian_floor_median", "error_map_radius")
 
 #: per-estimator numbers a scalar criterion may compare (attributes of ``studies.stats.EstimatorStats``)
 SCALAR_QUANTITIES = ("steady_state_rmse", "median_run_rmse", "scalars_per_node_per_tick",
@@ -55,7 +66,8 @@ class Operand:
     """One estimator's numbers in one campaign: ``value`` the claim's quantity (float, or (L,) per node; NaN
     when it does not exist), ``diverged`` of ``runs`` runs, the graph ``nodes``; for a quantity that varies
     from run to run ``stat`` (bootstrap statistic idx (K, R) -> (K,)) and ``boot`` (B, R) the campaign's
-    resamples; for ``mean_nees`` ``interval`` (its bootstrap interval) and ``band`` (the chi-square band)."""
+    resamples; for ``mean_nees`` ``interval`` (its bootstrap interval), ``band`` (the chi-square band of the grand mean) and
+    ``share`` (the shares of window ticks below / in / above the per-tick band)."""
 
     name: str
     value: Any
@@ -66,6 +78,7 @@ class Operand:
     boot: np.ndarray | None = None
     interval: uncertainty.Interval | None = None
     band: tuple[float, float] | None = None
+    share: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -289,7 +302,8 @@ def argmin_node(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
 SIDES = ("above", "below", "not_above", "not_below", "within")
 
 
-@_register("nees_side", "the mean NEES of a (95 % interval) lies on `side` of its chi-square band",
+@_register("nees_side", "the mean NEES of a (95 % interval) lies on `side` of the chi-square band of the mean, "
+           "or most window ticks lie on that side of the per-tick band",
            (("a", False),), (Param("side", "string", doc="above (overconfident), below (conservative), not_above, "
                                                           "not_below or within the band", choices=SIDES),),
            NEES_QUANTITIES)
@@ -301,13 +315,21 @@ def nees_side(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     lo, hi = band
     place = ("above" if iv.lower > hi else "below" if iv.upper < lo else
              "within" if (iv.lower >= lo and iv.upper <= hi) else "straddles")
+    share = a.share
+    if share is not None and all(finite(x) for x in share):
+        # most ticks on one side of the per-tick band decide, whatever a heavy tail does to the interval
+        if share[2] > NEES_MAJORITY:
+            place = "above (most ticks)"
+        elif share[0] > NEES_MAJORITY:
+            place = "below (most ticks)"
+    place_side = place.split(" ")[0]
     side = params["side"]
     if side in ("above", "below", "within"):
-        verdict = HOLDS if place == side else (TIE if place == "straddles" else FAILS)
+        verdict = HOLDS if place_side == side else (TIE if place == "straddles" else FAILS)
     else:
         bad = "above" if side == "not_above" else "below"
         straddle_bad = (iv.upper > hi) if bad == "above" else (iv.lower < lo)
-        verdict = FAILS if place == bad else (TIE if (place == "straddles" and straddle_bad) else HOLDS)
+        verdict = FAILS if place_side == bad else (TIE if (place == "straddles" and straddle_bad) else HOLDS)
     return Outcome(verdict, {"place": place})
 
 
@@ -340,21 +362,49 @@ def _cell_verdict(lo_iv: float, hi_iv: float, lo: float, hi: float) -> str:
     return TIE
 
 
+def _per_cell(ops: Ops, width: int, decide) -> tuple[list[str], list[tuple]]:
+    """(verdicts, cells) over every estimator's (C, width) cell rows: ``decide(row)`` per row, UNDECIDABLE for
+    an estimator without a cell; cells (name, *row)."""
+    verdicts, cells = [], []
+    for o in ops["estimators"]:
+        v = np.asarray(o.value, dtype=np.float64).reshape(-1, width)
+        if not len(v):
+            verdicts.append(UNDECIDABLE)
+        for row in v:
+            verdicts.append(decide(row))
+            cells.append((o.name, *row))
+    return verdicts, cells
+
+
 @_register("band_within", "every cell's 95 % interval lies inside [lo, hi] (S14 cells of each estimator)",
            (("estimators", True),),
            (Param("lo", "number", doc="lower edge of the band"), Param("hi", "number", doc="upper edge of the band")),
            S14_QUANTITIES)
 def band_within(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     lo, hi = float(params["lo"]), float(params["hi"])
-    verdicts, cells = [], []
-    for o in ops["estimators"]:
-        v = np.asarray(o.value, dtype=np.float64).reshape(-1, 3)
-        if not len(v):
-            verdicts.append(UNDECIDABLE)
-        for row in v:
-            verdicts.append(_cell_verdict(row[1], row[2], lo, hi))
-            cells.append((o.name, *row))
+    verdicts, cells = _per_cell(ops, 3, lambda row: _cell_verdict(row[1], row[2], lo, hi))
     return Outcome(_combine(verdicts), {"cells": cells, "verdicts": verdicts})
+
+
+#: per-run numbers of the S14 modes: (C, 2) rows (min over runs, max over runs) of each cell
+S14_RUN_QUANTITIES = ("ob_lam_runs",)
+
+
+@_register("runs_within", "every run of every cell lies inside [lo, hi] (S14 cells of each estimator; the "
+           "paper speaks per run)", (("estimators", True),),
+           (Param("lo", "number", doc="lower edge of the band"), Param("hi", "number", doc="upper edge of the band")),
+           S14_RUN_QUANTITIES)
+def runs_within(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
+    lo, hi = float(params["lo"]), float(params["hi"])
+    verdicts, cells = _per_cell(ops, 2, lambda row: UNDECIDABLE if not (finite(row[0]) and finite(row[1]))
+                                else _v(lo <= row[0] and row[1] <= hi))
+    if FAILS in verdicts:
+        verdict = FAILS
+    elif UNDECIDABLE in verdicts:
+        verdict = UNDECIDABLE
+    else:
+        verdict = HOLDS
+    return Outcome(verdict, {"cells": cells})
 
 
 @_register("none_injected", "no run of any estimator is an injection run (S14)", (("estimators", True),), (), ())

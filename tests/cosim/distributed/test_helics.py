@@ -119,11 +119,16 @@ needs_helics = pytest.mark.skipif(importlib.util.find_spec("helics") is None,
 
 @pytest.fixture(scope="module")
 def embedded(tmp_path_factory) -> Path:
-    """The embedded master's logs of three_inertia_multirate, SHORT."""
+    """The embedded master's logs of three_inertia_multirate, SHORT, with the numpy groups: the node federates
+    step node blocks, which are the numpy reference, so both engines do the same arithmetic (the compiled
+    kernels equal it to 1e-10, tests/blocks/test_compiled_kernel.py, not to the bit)."""
     from dcukf.cosim.campaign.engines import run_campaign
     from dcukf.commands.run import write_summary
     out = tmp_path_factory.mktemp("embedded")
-    write_summary(run_campaign("three_inertia_multirate", overrides=SHORT, out=out, workers=1), out / "summary.json")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DCUKF_KERNEL", "numpy")
+        result = run_campaign("three_inertia_multirate", overrides=SHORT, out=out, workers=1)
+    write_summary(result, out / "summary.json")
     return out
 
 

@@ -120,9 +120,18 @@ def test_claims_follow_the_numbers(quick: Path) -> None:
     doc = json.loads((quick / "results.json").read_text())
     claims = {c["id"]: c for c in doc["claims"]}
     assert set(claims) >= {"B1-1", "B1-5", "B1-6", "B1-7", "B2-1", "B2-4", "B2-6"}
-    assert all(c["verdict"] in ("holds", "does not hold", "tie", "not decidable") for c in claims.values())
-    im = doc["b1"]["multirate"]["estimators"]["info_diffusion_im"]
-    assert claims["B1-6"]["verdict"] == ("holds" if im["diverged"] == 0 else "does not hold")
+    assert all(c["verdict"] in rp.criteria.VERDICTS for c in claims.values())
+    # 3 runs per campaign: no verdict on Monte Carlo numbers (their numbers are still shown), the run-free
+    # quantities (communication, error-map radii, Gramian floors, covariances) are decided
+    assert claims["B1-6"]["verdict"] == "too few runs to decide" and "(from 3 runs; a verdict needs at least 10)" \
+        in claims["B1-6"]["ours"]
+    spec = {c.id: c for c in rp.CLAIMS.specs}
+    for cid, c in claims.items():
+        run_free = spec[cid].quantity in rp.criteria.RUN_FREE_QUANTITIES
+        assert (c["verdict"] == "too few runs to decide") == (not run_free), cid
+    # the criterion texts follow the plan that ran (15 s, its last 5 s), not the paper's 300 s
+    assert "last 5 s of 15 s" in claims["B2-1l"]["criterion"] and "300 s" not in claims["B2-8"]["criterion"]
+    assert "is the smallest of isolated, state_diffusion and state_diffusion_ci" in claims["B2-8"]["criterion"]
     text = (quick / "report.md").read_text()
     for c in claims.values():
         assert f"**{c['id']}**" in text and f"**{c['verdict']}**" in text
@@ -154,6 +163,16 @@ def test_settings_radii_and_supplementary_rows(quick: Path) -> None:
         if d["runs"] - d["diverged"] >= 2:
             lo, hi = d["nees_band"]
             assert d["nees_dof"] == 2 and 0 < lo < 2 < hi and d["mean_nees"]["estimate"] > 0
+            # the band of the grand mean (R T N samples) is narrower than the per-tick band (R samples)
+            mlo, mhi = d["nees_mean_band"]
+            assert lo < mlo < 2 < mhi < hi
+            assert sum(d["nees_runs_below_in_above"]) == pytest.approx(1.0)
+            share = d["nees_share_below_in_above"]
+            if share[2] > 0.5:
+                assert d["nees_reading"] == "overconfident"
+            assert d["nees_reading"] in ("overconfident", "conservative", "consistent") or \
+                d["nees_reading"].startswith("inconsistent")
+    assert "χ² 95 % band of the mean" in text and "at the band edge" not in text
     assert (quick / "b2_settings.png").is_file()
 
 
@@ -182,6 +201,21 @@ def test_b1_comminution_rows(quick: Path) -> None:
         assert re.search(rf"^\| `{name}` \| [^|]*div\.\) \|( [^|]*div\.\) \|){{5}}$", text, re.M), name
 
 
+def test_settings_state_the_subspace_reading() -> None:
+    """The Settings row of a campaign with ``subspace`` at m > 1 says which reading it ran in its reduced
+    coordinates (issue 22: it ran per period whatever the scenario said, and the row claimed Appendix A)."""
+    from types import SimpleNamespace
+    from dcukf.studies.reproduce.settings import comminution_reading
+    for reading, says in (("per_substep", "fresh reduced sigma points every sub-step"),
+                          ("per_period", "reduced points carried through the period")):
+        model = SimpleNamespace(substeps=2, comminution=reading, kind="fmu")
+        text = comminution_reading(model, {"subspace", "isolated"})
+        assert text.startswith(f"m = 2, {reading}") and "; subspace: " in text and says in text
+        assert "subspace" not in comminution_reading(model, {"isolated"})
+    assert "subspace" not in comminution_reading(SimpleNamespace(substeps=1, comminution="per_substep",
+                                                                 kind="fmu"), {"subspace"})
+
+
 def test_model_variant_text_sets_the_model_keys() -> None:
     text = load_scenario("wac_multirate").text
     var = rp.study.model_variant_text(text, 4, "per_period", "wac_multirate")
@@ -206,6 +240,7 @@ def _stats(name: str, rmse: float, diverged: int = 0, runs: int = 30, comm: floa
                              rmse_over_time=np.full(T, rmse), eig_median=eig, filter_wall_s=0.0,
                              gramian_floor=floor, nodes=[1, 2, 3, 4],
                              nees_ci=Interval(nees, 0.9 * nees, 1.1 * nees, "BCa", 2000), nees_band=(1.2, 2.9),
+                             nees_mean_band=(1.9, 2.1),
                              error_map_radius=radius)
 
 
@@ -251,8 +286,10 @@ def test_claim_verdicts_flip_with_the_numbers() -> None:
     assert bad["B2-9"] == "does not hold"           # radius 0.992 < 1: asymptotically stable
     none = {c.id: c.verdict for c in _synthetic(30, 0.5, 0.04)}
     assert none["B1-7"] == "not decidable"          # no multi-rate RMSE of the information mean
-    edge = {c.id: c.verdict for c in _synthetic(0, 0.5, 0.04, wac_nees=2.8)}
-    assert edge["B1-8"] == "tie"                    # [2.52, 3.08] straddles the band's upper edge 2.9
+    edge = {c.id: c.verdict for c in _synthetic(0, 0.5, 0.04, wac_nees=2.0)}
+    assert edge["B1-8"] == "tie"                    # [1.8, 2.2] straddles the upper edge 2.1 of the band of the mean
+    above = {c.id: c.verdict for c in _synthetic(0, 0.5, 0.04, wac_nees=2.8)}
+    assert above["B1-8"] == "holds"                 # [2.52, 3.08]: inside the per-tick band, above the mean's
 
 
 def test_bad_arguments(tmp_path: Path) -> None:
@@ -497,12 +534,25 @@ def test_the_14_bus_subspace_section(quick: Path) -> None:
     assert "0.035-0.092 rad across all ranks and seeds" in sec and "λmax(P^ob) = 1.08" in sec
     assert re.search(r"\| \d+/3 \[0, 0\.\d+\] \|", sec)                     # injection runs with their interval
     for cid in ("S14-1", "S14-2", "S14-3", "S14-4", "S14-5", "S14-6"):
-        assert re.search(rf"^\| {cid} \| (holds|does not hold|tie|not decidable) \|$", report, re.M), cid
+        assert re.search(rf"^\| {cid} \| too few runs to decide \|$", report, re.M), cid   # 3 runs
+    # the corollary's quantities per cell: span-compatible pairs, kappa_2, 1 - rho, kappa_2 rho, runs with (ii)
+    assert "| placement | rank | mode | span-compatible pairs | κ₂ range | 1 - ρ̂ range | κ₂ρ̂ range |" in sec
+    comp = dict(((p, r, m), (int(a), int(b))) for p, r, m, a, b in re.findall(
+        r"^\| (mixed|speed|no_speed) \| (\d) \| (none|full|common) \| (\d+)/(\d+) \| ", sec, re.M))
+    assert len(comp) == len(rows)
+    assert comp["speed", "9", "full"][0] == comp["speed", "9", "full"][1]             # equal spans
+    assert comp["no_speed", "8", "full"][0] == comp["no_speed", "8", "full"][1]
+    assert comp["mixed", "9", "full"][0] < comp["mixed", "9", "full"][1]             # rank 9 listens to rank 8
     notes = report[report.index("## Notes"):]
     assert "14-bus subspace check, mode none" in notes and "paper: 0.035-0.092 rad" in notes
     res = json.loads((quick / "results.json").read_text(), parse_constant=_no_nan)
     cells = res["s14"]["cells"]
     assert len(cells) == len(rows) and all(len(c["rmse_per_run"]) == 3 for c in cells)
+    for c in cells:
+        kr = np.array(c["kappa2_rho_per_run"], dtype=float)
+        bound = np.array(c["kappa2_per_run"], dtype=float) * np.array(c["rho_hat_per_run"], dtype=float)
+        assert np.all((kr > 0) & (kr <= bound * (1 + 1e-12)))   # max of the products <= product of the maxima
+        assert len(c["corollary_ii_hypotheses_per_run"]) == 3
     assert res["s14"]["ranks"]["speed"] == {str(v): 9 for v in range(1, 9)}
     keys = [r["campaign"] for r in res["settings"]]
     assert {"s14.mixed", "s14.speed", "s14.no_speed"} <= set(keys)
