@@ -32,16 +32,58 @@ def format_summary(result: CampaignResult) -> str:
     return "\n".join(lines)
 
 
+#: the built-in scenarios whose state-only and subspace filters cross the divergence threshold in the transient
+#: of their prior P0 = I (docs/studies.md, docs/benchmarks.md "Reproducing the paper": campaigns b2.p0_small and
+#: b2.long rerun them with P0 = 0.01 I and over 300 s)
+P0_TRANSIENT_SCENARIOS = ("three_inertia_multirate", "three_inertia_single_rate")
+
+DASH_MEANING = ("'-' in the RMSE column: no steady-state RMSE, because the estimator diverged in every run (its "
+                "error passed metrics.diverge_threshold after metrics.steady_after ticks, became non-finite, or its "
+                "covariance stopped being positive definite) or because no tick lies after metrics.steady_after")
+
+
+def divergence_notes(result: CampaignResult) -> list[str]:
+    """The lines ``dcukf run`` prints about divergence: how many (run, estimator) pairs diverged, what a '-'
+    means, and for a built-in three-inertia scenario whose estimators diverged in every run where the
+    reproduction shows that this is the P0 = I transient."""
+    summary = result.summary()
+    diverged = sum(int(s["diverged"]) for s in summary.values())
+    lines = []
+    every = [n for n, s in summary.items() if s["runs"] and s["diverged"] == s["runs"]]
+    if diverged:
+        m = result.scenario.metrics
+        lines.append(f"note: {diverged} (run, estimator) pairs diverged (error above {m.diverge_threshold:g} after "
+                     f"step {m.steady_after}, non-finite, or a covariance failure); they are left out of the RMSE"
+                     + (f" ('-': {', '.join(every)} diverged in every run)" if every else ""))
+    if any(s["steady_state_rmse"] != s["steady_state_rmse"] for s in summary.values()):
+        lines.append(f"note: {DASH_MEANING}")
+    if every and _builtin(result.scenario) and result.scenario.name in P0_TRANSIENT_SCENARIOS:
+        lines.append(f"note: on {result.scenario.name} this is the transient of the prior P0 = I, not a filter "
+                     f"that cannot converge: `dcukf check {result.scenario.name}` shows their error maps contract "
+                     f"(spectral radius below 1), and `dcukf reproduce` reruns them on three_inertia_multirate with "
+                     f"P0 = 0.01 I and over 300 s "
+                     f"(report.md, 'B2 beyond the paper's setting: P0 and the horizon'; docs/benchmarks.md, "
+                     f"'Reproducing the paper')")
+    return lines
+
+
+def _builtin(scenario) -> bool:
+    """Whether ``scenario`` is one of dcukf's built-in scenario files (not a user's copy of one)."""
+    from dcukf.cosim.config.files import SCENARIO_DIR
+    path = getattr(scenario, "path", None)
+    return path is not None and SCENARIO_DIR is not None and Path(path).resolve().parent == SCENARIO_DIR.resolve()
+
+
 def log_sizes(result: CampaignResult) -> tuple[int, int]:
     """(number of MCAP logs, their total bytes) of the finished runs."""
     paths = list(result.logs.values())
     return len(paths), sum(p.stat().st_size for p in paths)
 
 
-def write_summary(result: CampaignResult, path: Path) -> None:
-    """``summary.json``: the campaign's identity, finished / failed / retried runs, events and the
-    per-estimator summary (strict JSON: a value that does not exist, e.g. the RMSE of an estimator that
-    diverged in every run, is null). ``interrupted``: Ctrl-C stopped the campaign after ``finished_runs``."""
+def summary_doc(result: CampaignResult) -> dict:
+    """The document of ``summary.json`` (and of ``dcukf run --json``): the campaign's identity, finished /
+    failed / retried runs, events and the per-estimator summary. ``interrupted``: Ctrl-C stopped the campaign
+    after ``finished_runs``."""
     sc = result.scenario
     n_logs, size = log_sizes(result)
     doc = {"scenario": sc.name, "scenario_sha256": sc.hash, "seed": sc.seed, "runs": sc.runs,
@@ -54,7 +96,13 @@ def write_summary(result: CampaignResult, path: Path) -> None:
            "log_level": str(sc.log), "log_files": n_logs, "log_bytes": size,
            "log_bytes_per_run": size / n_logs if n_logs else 0,
            "estimators": result.summary()}
-    path.write_text(json.dumps(strict_json(doc), indent=2, allow_nan=False))
+    return doc
+
+
+def write_summary(result: CampaignResult, path: Path) -> None:
+    """``summary.json``: ``summary_doc`` as strict JSON (a value that does not exist, e.g. the RMSE of an
+    estimator that diverged in every run, is null)."""
+    path.write_text(json.dumps(strict_json(summary_doc(result)), indent=2, allow_nan=False))
 
 
 def _runs_text(runs: list[int]) -> str:
@@ -66,12 +114,14 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
                 dask: str | None = None, resume: bool = False, force: bool = False, duration: str | None = None,
                 batch: int | None = None, fail_on_divergence: bool = False, engine: str | None = None,
                 federates: int | None = None, broker: str | None = None, timeout: float | None = None,
-                live: int | None = None, live_wait: float = 0.0) -> int:
+                live: int | None = None, live_wait: float = 0.0, as_json: bool = False) -> int:
     """Run a campaign from the command line; returns the exit code (module docstring). ``live``: serve the
-    running batch to Foxglove on that port (the campaign then runs in this process)."""
+    running batch to Foxglove on that port (the campaign then runs in this process). ``as_json``: standard
+    output gets the summary document (``summary_doc``, as in summary.json) instead of the table; every other
+    line goes to standard error."""
     from contextlib import nullcontext
 
-    from tqdm import tqdm
+    from dcukf.cosim.campaign.progress import RunProgress
 
     try:
         sc = load_scenario(scenario)
@@ -79,7 +129,6 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
                                            log=log).items() if v is not None}
         sc = sc.with_overrides(**overrides)
         out_dir = Path(out) if out else Path("runs") / sc.name
-        total = sc.runs * sc.grid.ticks
         server = None
         if live is not None:
             from dcukf.cosim.errors import CosimError
@@ -89,17 +138,18 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
             workers = 1
             server = LiveServer(port=live, wait=live_wait, announce=lambda url: print(
                 f"live view on {url}: in Foxglove, Open connection → Foxglove WebSocket → {url}", file=sys.stderr))
-        with tqdm(total=total, unit="tick", desc=f"{sc.name} ({sc.runs} runs)", file=sys.stderr,
-                  disable=None) as bar, (server if server is not None else nullcontext()):
+        with RunProgress(f"{sc.name} ({sc.runs} runs)", sc.runs, sc.grid.ticks) as bar, \
+                (server if server is not None else nullcontext()):
             try:
                 if (engine or sc.engine.kind) == "helics":   # federates in separate processes (cosim.distributed)
                     from dcukf.commands.helics import run_helics_campaign
                     result = run_helics_campaign(scenario, overrides=overrides, out=out_dir, federates=federates,
-                                                 broker=broker, timeout=timeout, progress=bar.update)
+                                                 broker=broker, timeout=timeout, progress=bar.ticks)
                 else:
                     result = run_campaign(scenario, overrides=overrides, out=out_dir, workers=workers, dask=dask,
-                                          batch=batch, resume=resume, force=force, progress=bar.update,
-                                          observers=None if server is None else server.observers)
+                                          batch=batch, resume=resume, force=force, progress=bar.ticks,
+                                          observers=None if server is None else server.observers,
+                                          on_runs=bar.finished)
             except CampaignInterrupted as stop:
                 result = stop.result
     except KeyboardInterrupt:   # before the campaign started: nothing ran, nothing to keep
@@ -111,7 +161,11 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
               f"in {out_dir}, partial summary in {out_dir / 'summary.json'}; rerun with --resume to finish",
               file=sys.stderr)
         return EXIT_INTERRUPTED
-    print(format_summary(result))
+    if as_json:
+        from dcukf.commands.json_output import emit
+        emit(summary_doc(result))
+    else:
+        print(format_summary(result))
     n_logs, size = log_sizes(result)
     logs = "no logs (log level none)"
     if n_logs:
@@ -119,7 +173,8 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
         layout = write_layout(result.scenario, out_dir / "layout.json")
         logs = (f"logs in {result.log_dir} ({n_logs} files, {size / 1e6:.1f} MB, {size / n_logs / 1e6:.2f} MB per "
                 f"run at log level {result.scenario.log}), Foxglove layout {layout}")
-    print(f"\n{len(result.records)} runs in {result.wall:.1f} s; {logs}, summary in {out_dir / 'summary.json'}")
+    print(f"{'' if as_json else chr(10)}{len(result.records)} runs in {result.wall:.1f} s; {logs}, summary in "
+          f"{out_dir / 'summary.json'}", file=sys.stderr if as_json else sys.stdout)
     if result.retried:
         retried = sorted(result.retried)
         print(f"note: a worker process died; runs {_runs_text(retried)} were rerun (listed under retried_runs in "
@@ -130,14 +185,9 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
     for k in result.plant_failed:
         why = [e for e in events.get(k, []) if e.startswith("FMU ")]
         print(f"run {k} stopped: {why[0] if why else 'the plant FMU failed'} (its log is kept)", file=sys.stderr)
-    summary = result.summary()
-    diverged = sum(int(s["diverged"]) for s in summary.values())
-    if diverged:
-        m = result.scenario.metrics
-        every = [n for n, s in summary.items() if s["runs"] and s["diverged"] == s["runs"]]
-        print(f"note: {diverged} (run, estimator) pairs diverged (error above {m.diverge_threshold:g} after step "
-              f"{m.steady_after}, non-finite, or a covariance failure); they are left out of the RMSE"
-              + (f" ('-': {', '.join(every)} diverged in every run)" if every else ""), file=sys.stderr)
+    for line in divergence_notes(result):
+        print(line, file=sys.stderr)
+    diverged = sum(int(s["diverged"]) for s in result.summary().values())
     if result.failed or result.plant_failed:
         return EXIT_FAILED
     if fail_on_divergence and diverged:

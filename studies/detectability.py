@@ -19,7 +19,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -60,6 +60,14 @@ class CheckReport:
         """Nodes whose projected floor is zero to working precision relative to the Gramian's scale
         (``floor_is_zero``): collective detectability is not shown over this window."""
         return [v for v in self.nodes if v in self.floor_scale and floor_is_zero(self.floor[v], self.floor_scale[v])]
+
+    def to_dict(self) -> dict:
+        """The figures as plain data (``dcukf check --json``; ``invisible`` as a list of directions, floats
+        that do not exist left for ``strict_json`` to null)."""
+        doc = asdict(self)
+        doc["invisible"] = [list(col) for col in np.asarray(self.invisible).T] if self.invisible.size else []
+        doc["assumptions"] = {name: {"kind": kind, "text": text} for name, (kind, text) in self.assumptions.items()}
+        return doc
 
     def format(self) -> str:
         lines = [f"scenario {self.scenario}: n = {self.n}",

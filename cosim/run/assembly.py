@@ -23,6 +23,7 @@ from dcukf.cosim.run.resolve import model_f, model_h
 from dcukf.cosim.run.threads import blas_limited
 from dcukf.cosim.run.wiring import link_model_for, node_configs_for, switching_rule, topology_for
 from dcukf.cosim.config.schema import Scenario, Sensor
+from dcukf.logs.units import UNITS_KEY, format_units
 
 _VERSIONED = ("dcukf", "fmpy", "numpy", "scipy", "control", "mcap", "orjson", "zstandard")
 
@@ -52,6 +53,21 @@ def truth_fmu(scenario: Scenario) -> Path:
         from dcukf.plants.build import build_fmu
         return build_fmu(plant.builtin, fmi_version=plant.fmi_version)
     return Path(plant.fmu)
+
+
+def variable_units(fmu_path: Path, names) -> dict[str, str]:
+    """name -> unit of the FMU variables ``names`` that declare a unit (its modelDescription.xml); empty for an
+    SSP system (``.ssp`` / ``.ssd``: its components' units are not collected yet)."""
+    from dcukf.plants.fmi import read_catalogue
+    if fmu_path.suffix.lower() in (".ssp", ".ssd"):
+        return {}
+    variables = read_catalogue(fmu_path).variables
+    return {n: variables[n].unit for n in names if n in variables and variables[n].unit}
+
+
+def scenario_units(scenario: Scenario) -> dict[str, str]:
+    """The units of ``scenario``'s states (its truth FMU's declarations; see ``RunSetup.units``)."""
+    return variable_units(truth_fmu(scenario), scenario.plant.state)
 
 
 def system_plant(scenario: Scenario, batch: int, outputs: tuple[str, ...]):
@@ -379,6 +395,12 @@ class RunSetup:
     def fmu_sha256(self) -> str:
         return sha256_file(self.fmu_path)
 
+    @cached_property
+    def units(self) -> dict[str, str]:
+        """Unit of every state and sensor output, as the truth FMU's model description declares it (for a
+        built-in plant the twin's ``SPEC``, from which its FMU is built); names without a unit are left out."""
+        return variable_units(self.fmu_path, (*self.scenario.plant.state, *self.output_names))
+
     def metadata(self, run: int) -> dict[str, str]:
         """The MCAP metadata record of run ``run`` (all values str)."""
         meta = {"scenario": self.scenario.name, "scenario_file": self.scenario_filename,
@@ -389,6 +411,8 @@ class RunSetup:
                 # the FMU by file name and content, never by its folder: the same run logs the same bytes anywhere
                 f"fmu.{self.fmu_path.name}.sha256": self.fmu_sha256,
                 "overrides": repr(dict(self.scenario.overrides))}
+        if self.units:
+            meta[UNITS_KEY] = format_units(self.units)
         meta.update({f"version.{k}": v for k, v in versions().items()})
         return meta
 
