@@ -14,12 +14,18 @@ from dcukf.logs.layout import LayoutSource, foxglove_layout, source_from_log
 
 def source_from_scenario(sc: Scenario) -> LayoutSource:
     """The layout source of a resolved scenario: its state names, every estimator with its nodes (a
-    centralized estimator has the single node 0), diagnostics unless the log level leaves them out."""
+    centralized estimator has the single node 0), diagnostics unless the log level leaves them out, and an
+    SSP plant's connections."""
     from dcukf.blocks.estimators.registry import estimator_kind
     nodes = {e.name: ((0,) if estimator_kind(e.kind).centralized else tuple(sc.nodes)) for e in sc.estimators}
     with_diag = str(sc.log).split("/")[0] == "full"
+    connections: tuple[tuple[str, str], ...] = ()
+    if sc.plant.ssp is not None:   # an SSP system: its connections are logged on /plant/connections
+        from dcukf.plants.ssp import read_system
+        connections = tuple((c.label, c.unit) for c in read_system(sc.plant.ssp).connections)
     return LayoutSource(name=sc.name, states=tuple(sc.plant.state), estimators=nodes,
-                        diagnostics=frozenset(nodes) if with_diag else frozenset(), network=frozenset(nodes))
+                        diagnostics=frozenset(nodes) if with_diag else frozenset(), network=frozenset(nodes),
+                        connections=connections)
 
 
 def layout_json(target: str | os.PathLike[str]) -> str:

@@ -4,7 +4,8 @@ config), ``layout`` (the mosaic tree of panel ids), ``globalVariables``, ``userN
 
 Each estimator's tab has, for every state, the truth with every node's estimate and its ±3σ band (the
 message's ``lower`` / ``upper`` fields, dashed), then the NIS of every node, its NEES, and the scalars the
-network carried per tick (in total and per node). Series use message paths into log format 2, e.g.
+network carried per tick (in total and per node). A plant made of several FMUs (an SSP system) adds a tab
+``plant`` with the value of every connection (``/plant/connections.value[k]``, titled with its unit). Series use message paths into log format 2, e.g.
 ``/estimators/hinf/estimate.nodes[2].x.omega1``; ``message_paths`` lists them and ``logs.paths.evaluate``
 evaluates one on a decoded message. The same layout serves a file and the live view (``dcukf run --live``).
 """
@@ -20,7 +21,7 @@ from typing import Any
 from .errors import LogError
 from .protospec import field_names
 from .reader import read
-from .schemas import ESTIMATE, TRUTH, topic_parts
+from .schemas import ESTIMATE, PLANT, TRUTH, topic_parts
 
 _COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
            "#17becf")
@@ -37,6 +38,7 @@ class LayoutSource:
     estimators: Mapping[str, tuple[int, ...]]
     diagnostics: frozenset[str]
     network: frozenset[str]
+    connections: tuple[tuple[str, str], ...] = ()   # an SSP plant's connections: (label, unit) in log order
 
 
 def source_from_log(path: str | os.PathLike[str]) -> LayoutSource:
@@ -49,13 +51,18 @@ def source_from_log(path: str | os.PathLike[str]) -> LayoutSource:
         raise LogError(f"{index.path}: no /estimators/<name>/estimate topic: nothing to lay out")
     data = read(path, topics=[f"/estimators/{e}/estimate" for e in ests], recover=True)
     nodes = {e: tuple(int(k) for k in data.topics[f"/estimators/{e}/estimate"]["nodes"][0]) for e in ests}
+    connections: tuple[tuple[str, str], ...] = ()
+    if PLANT.example in topics:
+        plant = read(path, topics=[PLANT.example], recover=True).topics[PLANT.example]
+        connections = tuple(zip(map(str, plant["connections"][0]), map(str, plant["units"][0])))
     states = tuple(s.strip() for s in index.metadata.get("states", "").split(",") if s.strip())
     n = data.topics[f"/estimators/{ests[0]}/estimate"]["x"].shape[-1]
     if len(states) != n:
         states = tuple(f"x{i}" for i in range(n))
     return LayoutSource(name=index.metadata.get("scenario", index.path.stem), states=states, estimators=nodes,
                         diagnostics=frozenset(e for e in ests if f"/estimators/{e}/diagnostics" in topics),
-                        network=frozenset(e for e in ests if f"/estimators/{e}/network" in topics))
+                        network=frozenset(e for e in ests if f"/estimators/{e}/network" in topics),
+                        connections=connections)
 
 
 def _panel_id(kind: str, *parts: object) -> str:
@@ -133,6 +140,14 @@ def foxglove_layout(src: LayoutSource) -> dict[str, Any]:
                 for k, node in enumerate(nodes)], "scalars")
             ids.append(pid)
         tabs.append({"title": est, "layout": _grid(ids)})
+    if src.connections:
+        ids = []
+        for k, (label, unit) in enumerate(src.connections):
+            pid = _panel_id("Plot", "plant", "connection", k)
+            config[pid] = _plot(f"plant: {label}" + (f" [{unit}]" if unit else ""),
+                                [_series(f"{PLANT.example}.value[{k}]", label, _TRUTH_COLOR)], unit)
+            ids.append(pid)
+        tabs.append({"title": "plant", "layout": _grid(ids, 3)})
     root = _panel_id("Tab", "estimators")
     config[root] = {"activeTabIdx": 0, "tabs": tabs}
     return {"configById": config, "layout": root, "globalVariables": {}, "userNodes": {},

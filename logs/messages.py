@@ -1,5 +1,5 @@
 """Builders of the message of every channel kind of log format 2 (see ``docs/log-format.md``), one message at a
-time (``truth``, ``sensor``, ``estimate``, ``diagnostics``, ``network``: dicts that ``RunLog.write`` encodes)
+time (``truth``, ``sensor``, ``estimate``, ``diagnostics``, ``network``, ``plant``: dicts that ``RunLog.write`` encodes)
 or for a batch of B runs at once (``*_batch``: what ``protowire.BatchEncoder`` takes), and the derived
 estimate fields (``estimate_fields``: σ, the ±3σ band, the error against the truth and the NEES).
 
@@ -307,3 +307,23 @@ def sensor_batch(tick: int, t: float, y: np.ndarray, y_clean: np.ndarray, sensor
     def first() -> dict[str, Any]:
         return sensor(tick, t, y[0], y_clean[0], sensors, outputs)
     return (tuple(sensors), None if outputs is None else tuple(outputs), y.shape[-1]), first, cols
+
+
+def plant(tick: int, t: float, value: np.ndarray, connections: Sequence[str], units: Sequence[str]) -> dict[str, Any]:
+    """``/plant/connections``: the value (K,) every connection of an SSP system carries, in its input's unit,
+    with the connections' names and units (K,)."""
+    value = np.asarray(value, np.float64).reshape(-1)
+    if not len(value) == len(connections) == len(units):
+        raise LogError(f"plant message at tick {tick}: {len(value)} values for {len(connections)} connections "
+                       f"and {len(units)} units")
+    return {"tick": int(tick), "t": float(t), "value": value, "connections": list(connections), "units": list(units)}
+
+
+def plant_batch(tick: int, t: float, value: np.ndarray, connections: Sequence[str], units: Sequence[str]) -> Batch:
+    """The plant messages of B runs: value (B, K); names and units shared by the runs."""
+    cols = {"I": [(False, int(tick))], "d": [(False, float(t)), (True, np.asarray(value, np.float64))],
+            "i": [], "b": []}
+
+    def first() -> dict[str, Any]:
+        return plant(tick, t, value[0], connections, units)
+    return (tuple(connections), tuple(units)), first, cols

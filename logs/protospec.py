@@ -182,7 +182,16 @@ def _fixed_messages() -> tuple[MessageSpec, ...]:
         FieldSpec("links", 4, "Link", True, doc="one entry per directed link, fixed order"),
         FieldSpec("total_scalars", 5, "fixed32", doc="scalars broadcast by all nodes together this tick")),
         doc="communication of one estimator at one tick, summed over its exchange rounds")
-    return (matrix, array, truth, sensor, node_estimate, estimate, node_diag, diagnostics, node_net, link, network)
+    plant = MessageSpec("Plant", (
+        _tick(), _t(),
+        FieldSpec("value", 3, "double", True, doc="value every connection of an SSP system carries at this tick, "
+                                                  "converted to its input's unit (K,)"),
+        FieldSpec("connections", 4, "string", True, doc="every connection (K,): 'component.output -> "
+                                                        "component.input'"),
+        FieldSpec("units", 5, "string", True, doc="unit of every value (K,), the input's (empty: none given)")),
+        doc="the connections of a plant made of several FMUs (an SSP system), at every base tick")
+    return (matrix, array, truth, sensor, node_estimate, estimate, node_diag, diagnostics, node_net, link, network,
+            plant)
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The channel kinds of a dcukf run log, which topic uses which kind, and the schema of each.
 
-Log format 2 (written now) encodes the five signal kinds in protobuf (the messages of ``logs.protospec``, one
+Log format 2 (written now) encodes the six signal kinds in protobuf (the messages of ``logs.protospec``, one
 FileDescriptorSet per log because the state vector's fields are the scenario's state names) and ``/events`` in
 JSON with the JSON Schema below. Format 1 (read only) was JSON for every kind. A topic is matched to a kind by
 its name (``kind_for_topic``). Each kind also tells the reader and the exporters how to interpret its fields:
@@ -80,6 +80,9 @@ NETWORK = Kind(name="dcukf.Network", pattern=r"/estimators/(?P<estimator>[^/]+)/
                per_node=frozenset({"scalars"}),
                per_link=frozenset({"delivered", "lost", "age", "in_flight", "dropped", "up"}))
 
+PLANT = Kind(name="dcukf.Plant", pattern=r"/plant/(?P<part>[^/]+)", example="/plant/connections", message="Plant",
+             required=("tick", "t", "value", "connections", "units"))
+
 EVENTS = Kind(
     name="dcukf.Event",
     pattern=r"/events",
@@ -114,7 +117,7 @@ ADDED_TO_FORMAT_2: dict[str, frozenset[str]] = {
     NETWORK.name: frozenset({"age", "in_flight", "dropped"}),
 }
 
-KINDS: tuple[Kind, ...] = (TRUTH, SENSOR, ESTIMATE, DIAGNOSTICS, NETWORK, EVENTS)
+KINDS: tuple[Kind, ...] = (TRUTH, SENSOR, ESTIMATE, DIAGNOSTICS, NETWORK, PLANT, EVENTS)
 _COMPILED = tuple((re.compile(k.pattern + r"\Z"), k) for k in KINDS)
 _BY_NAME = {k.name: k for k in KINDS}
 

@@ -23,7 +23,9 @@ algebraic loop) is refused when the plan is made, the loop named (``component.va
 rolled back to iterate it.
 
 ``SystemPlant`` has the interface of :class:`dcukf.cosim.core.plant_driver.FmuPlant` (``reset``, ``step``,
-``set_values``, ``x``, ``y``, ``failed``, ``failures``, ``close``), so the master drives a system exactly as one FMU. Process
+``set_values``, ``x``, ``y``, ``failed``, ``failures``, ``close``), so the master drives a system exactly as one FMU;
+besides, ``connection_names``, ``connection_units`` and ``connection_values`` (B, K) give what every
+connection carries at the last tick (the log's ``/plant/connections``). Process
 noise inputs (``component.variable``) are set before each step of their component, with the value of the
 base period ending at that tick. State names, outputs, inputs and parameters are ``component.variable``.
 """
@@ -209,6 +211,11 @@ class SystemPlant:
         self.x = np.full((self.batch, len(self.state_names)), np.nan)
         self.y = np.full((self.batch, len(self.output_names)), np.nan)
         self._vals = np.full((self.batch, len(self._read)), np.nan)
+        #: every connection in SSD order: its label, the unit of its input, and the value (B, K) it carries
+        #: at the last tick read (factor * start + offset: in the input's unit; NaN in a failed run)
+        self.connection_names = tuple(c.label for c in system.connections)
+        self.connection_units = tuple(c.unit for c in system.connections)
+        self.connection_values = np.full((self.batch, len(system.connections)), np.nan)
 
     @property
     def name(self) -> str:
@@ -245,6 +252,8 @@ class SystemPlant:
 
     def _read_all(self, b: int, inst) -> None:
         self._vals[b] = [inst[c].get_reals(self._ref[(c, v)])[0] for c, v in self._read]
+        self.connection_values[b] = [k.factor * inst[k.start[0]].get_reals(self._ref[k.start])[0] + k.offset
+                                     for k in self.system.connections]
 
     def _publish(self, tick: int) -> None:
         vals = self._vals
@@ -253,6 +262,7 @@ class SystemPlant:
             names = [f"{c}.{v}" for (c, v), x in zip(self._read, vals[b]) if not np.isfinite(x)]
             self._fail(b, tick, "getReal", f"non-finite values of {names}")
         vals[self.failed] = np.nan
+        self.connection_values[self.failed] = np.nan
         ns = len(self.state_names)
         self.x[:] = vals[:, :ns]
         self.y[:] = vals[:, ns:]

@@ -87,6 +87,10 @@ class FmuPlant:
         self.failures: list[PlantFailure] = []
         self.x = np.full((self.batch, len(self.state_names)), np.nan)
         self.y = np.full((self.batch, len(self.output_names)), np.nan)
+        # one FMU has no connections (an SSP system's, ``cosim.core.coupling.SystemPlant``, has)
+        self.connection_names: tuple[str, ...] = ()
+        self.connection_units: tuple[str, ...] = ()
+        self.connection_values = np.zeros((self.batch, 0))
 
     @property
     def name(self) -> str:

@@ -45,8 +45,10 @@ class FederationStats:
 class _Tick:
     """What the plant saw at one tick, held until the filter federates' reports of it arrive."""
 
-    def __init__(self, tick: int, events: list, x: np.ndarray, w: np.ndarray, samples: dict, clean: dict):
+    def __init__(self, tick: int, events: list, x: np.ndarray, w: np.ndarray, samples: dict, clean: dict,
+                 connections: np.ndarray):
         self.tick, self.events, self.x, self.w, self.samples, self.clean = tick, events, x, w, samples, clean
+        self.connections = connections
 
 
 def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, timeout: float,
@@ -93,6 +95,8 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
             obs.event(b, t, text, "error")
         t0 = clock()
         obs.truth(t, seen.x, seen.w, u)
+        if plant.connection_names:
+            obs.plant(t, plant.connection_names, plant.connection_units, seen.connections)
         obs.sensors(t, seen.samples, seen.clean)
         timing["logging"] += clock() - t0
         for name, nodes in order.items():
@@ -186,7 +190,8 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
             samples, clean = sampling.frames(tick, plant.y, streams.sensor(tick), ~plant.failed)
             for name in samples:
                 fed.publish(pubs[name], samples[name].ravel())
-            held = _Tick(tick, events, plant.x.copy(), streams.process(tick), samples, clean)
+            held = _Tick(tick, events, plant.x.copy(), streams.process(tick), samples, clean,
+                         plant.connection_values.copy())
         t0 = clock()
         fed.request(tl.end, f"the end: waiting for the reports of tick {T - 1}", check)
         timing["wait"] += clock() - t0

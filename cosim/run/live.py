@@ -23,7 +23,7 @@ from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.assembly import RunSetup
 from dcukf.cosim.run.log_writer import SignalEncoder
 from dcukf.cosim.run.observers import EstimatorTick, Observer
-from dcukf.logs.schemas import DIAGNOSTICS, ESTIMATE, EVENTS, NETWORK, PROTO_ENCODING, SENSOR, TRUTH
+from dcukf.logs.schemas import DIAGNOSTICS, ESTIMATE, EVENTS, NETWORK, PLANT, PROTO_ENCODING, SENSOR, TRUTH
 
 DEFAULT_PORT = 8765
 
@@ -163,6 +163,8 @@ class LiveView(Observer):
         def chan(topic: str, kind) -> object:
             return server.channel(topic, kind.name, PROTO_ENCODING, PROTO_ENCODING, schema)
         self._ch = {TRUTH.example: chan(TRUTH.example, TRUTH)}
+        if setup.scenario.plant.ssp is not None:   # an SSP system's connections
+            self._ch[PLANT.example] = chan(PLANT.example, PLANT)
         for node in setup.sensors_by_node():
             self._ch[f"/sensors/{node}"] = chan(f"/sensors/{node}", SENSOR)
         for spec in setup.estimators:
@@ -188,6 +190,11 @@ class LiveView(Observer):
     def truth(self, tick: int, x: np.ndarray, w: np.ndarray, u: np.ndarray) -> None:
         b = self.b
         self._log(TRUTH.example, tick, self.encoder.truth(tick, x[b:b + 1], w[b:b + 1], u[b:b + 1])[0])
+
+    def plant(self, tick: int, connections: Sequence[str], units: Sequence[str], values: np.ndarray) -> None:
+        if PLANT.example in self._ch:
+            b = self.b
+            self._log(PLANT.example, tick, self.encoder.plant(tick, connections, units, values[b:b + 1])[0])
 
     def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray]) -> None:
         b = self.b

@@ -1,8 +1,8 @@
 """The log writer: an observer of the tick loop that hands every signal of a lockstep batch to one MCAP log
 per run (``logs.writer.RunLog``), encoding the B runs of a tick at once (``logs.protowire.BatchEncoder``).
 
-Levels (``parse_level``): ``full`` (truth, sensors, estimates, diagnostics, network, events), ``estimates``
-(truth, sensors, estimates, network, events: no diagnostics), ``none`` (no file), and ``full/K`` /
+Levels (``parse_level``): ``full`` (truth, an SSP plant's connections, sensors, estimates, diagnostics, network,
+events), ``estimates`` (the same without diagnostics), ``none`` (no file), and ``full/K`` /
 ``estimates/K``: the same at every K-th tick only (ticks 0, K, 2K, ...; events always). Topics and fields:
 ``docs/log-format.md``.
 """
@@ -46,7 +46,7 @@ class SignalEncoder:
         self.protocol: Protocol = protocol(tuple(sc.plant.state))
         types = self.protocol.messages
         self._enc = {k: BatchEncoder(types, types[k]) for k in ("Truth", "Sensor", "Estimate", "Diagnostics",
-                                                                "Network")}
+                                                                "Network", "Plant")}
         self.tns = [sc.grid.t_ns(n) for n in range(sc.grid.ticks)]
         self.t = [float(n * sc.delta) for n in range(sc.grid.ticks)]
         self._node_sensors = setup.sensors_by_node()
@@ -60,6 +60,11 @@ class SignalEncoder:
         """One ``/truth`` message per run; remembers x (B, n) for the estimation errors of this tick."""
         self._x_true = x
         return self._enc["Truth"].encode(*M.truth_batch(tick, self.t[tick], x, w, u), len(x))
+
+    def plant(self, tick: int, connections: Sequence[str], units: Sequence[str], values: np.ndarray) -> list[bytes]:
+        """One ``/plant/connections`` message per run: values (B, K) of the connections, their names and units."""
+        return self._enc["Plant"].encode(*M.plant_batch(tick, self.t[tick], values, connections, units),
+                                         len(values))
 
     def remember_truth(self, x: np.ndarray) -> None:
         """Keep x (B, n) for the errors of a tick whose truth is not encoded."""
@@ -156,6 +161,11 @@ class LogWriter(Observer):
             self.encoder.remember_truth(x)
             return
         self._write("/truth", self.encoder.tns[tick], self.encoder.truth(tick, x, w, u))
+
+    def plant(self, tick: int, connections: Sequence[str], units: Sequence[str], values: np.ndarray) -> None:
+        if self._logged(tick):
+            self._write("/plant/connections", self.encoder.tns[tick],
+                        self.encoder.plant(tick, connections, units, values))
 
     def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray]) -> None:
         if not self._logged(tick):

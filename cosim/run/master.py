@@ -76,6 +76,8 @@ def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = No
             samples, clean = sampling.frames(tick, plant.y, streams.sensor(tick), ~plant.failed)
             with timed("logging"):
                 obs.truth(tick, plant.x, streams.process(tick), u)  # w: the noise held over [tΔ, (t+1)Δ)
+                if plant.connection_names:
+                    obs.plant(tick, plant.connection_names, plant.connection_units, plant.connection_values)
                 obs.sensors(tick, samples, clean)
             up = manipulator.links_up(tick)
             for est in estimators:

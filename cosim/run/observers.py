@@ -41,12 +41,16 @@ class EstimatorTick:
 
 
 class Observer:
-    """Sees a batch's signals in tick order. Hooks: ``truth``, ``sensors``, ``estimator``, ``event`` (a
+    """Sees a batch's signals in tick order. Hooks: ``truth``, ``plant``, ``sensors``, ``estimator``, ``event`` (a
     run's event: ``kind`` 'error' means the run's plant failed and the run stops there), ``stopped`` (the whole
     batch ends early: Ctrl-C or an exception) and ``close`` (the batch is over, always called)."""
 
     def truth(self, tick: int, x: np.ndarray, w: np.ndarray, u: np.ndarray) -> None:
         """True state x (B, n), the process noise w (B, n_w) held over [tΔ, (t+1)Δ), known inputs u (B, n_u)."""
+
+    def plant(self, tick: int, connections: Sequence[str], units: Sequence[str], values: np.ndarray) -> None:
+        """A plant made of several FMUs: the value (B, K) every connection carries at ``tick``, in the unit of
+        its input; ``connections`` and ``units`` (K,) name them. Not called for a single-FMU plant."""
 
     def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray]) -> None:
         """Per sensor that sampled: the noisy sample and the clean output, (B, p) each."""
@@ -73,6 +77,10 @@ class Observers(Observer):
     def truth(self, tick: int, x: np.ndarray, w: np.ndarray, u: np.ndarray) -> None:
         for o in self.parts:
             o.truth(tick, x, w, u)
+
+    def plant(self, tick: int, connections: Sequence[str], units: Sequence[str], values: np.ndarray) -> None:
+        for o in self.parts:
+            o.plant(tick, connections, units, values)
 
     def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray]) -> None:
         for o in self.parts:

@@ -22,6 +22,10 @@ N_STATE = 6
 DT = Fraction(1, 100)
 
 
+PLANT_CONNECTIONS = ("shaft1.twist -> meter.in", "inertia1.omega -> gain.u")   # as an SSP plant's
+PLANT_UNITS = ("rad", "rad/s")
+
+
 def tick_ns(n: int) -> int:
     """Log time of tick n in integer nanoseconds (n * DT exactly)."""
     return int(n * DT * 1_000_000_000)
@@ -82,6 +86,8 @@ def write_run(path: Path, *, ticks: int = 120, seed: int = 0, estimators: tuple[
             t_ns, t = tick_ns(n), float(n * DT)
             w = L @ rng.standard_normal(N_STATE)
             put(log, "/truth", t_ns, n, M.truth(n, t, x.copy(), w, None))
+            put(log, "/plant/connections", t_ns, n, M.plant(n, t, [x[0] - x[2], -x[1]], PLANT_CONNECTIONS,
+                                                            PLANT_UNITS))
             sampled = {}
             for node, (period, outputs, C) in SENSORS.items():
                 if n % period == 0:

@@ -74,7 +74,12 @@ def test_every_layout_path_resolves_to_a_number_in_a_real_log(name, real_logs):
     # the panels: one tab per estimator, every panel of a tab is configured
     config = layout["configById"]
     tabs = config[layout["layout"]]["tabs"]
-    assert [t["title"] for t in tabs] == [e.name for e in sc.estimators]
+    plant_tab = ["plant"] if sc.plant.ssp is not None else []   # an SSP system's connections
+    assert [t["title"] for t in tabs] == [e.name for e in sc.estimators] + plant_tab
+    if plant_tab:
+        assert "/plant/connections" in messages
+        k = len(messages["/plant/connections"][0].connections)
+        assert k > 0 and {f"/plant/connections.value[{i}]" for i in range(k)} <= set(paths)
     leaves = panel_ids(layout["layout"], config)
     assert set(leaves) == set(config) and len(leaves) == len(set(leaves))
     per_state = [k for k in config if k.startswith(f"Plot!{sc.estimators[0].name}_state_")]

@@ -17,7 +17,7 @@ from dcukf.logs.errors import LogError
 from dcukf.logs.reader import read, stack
 from dcukf.logs.schemas import EVENTS, KINDS, kind_for_topic
 from dcukf.logs.writer import RunLog
-from logs_synthetic import LINKS, NODES, N_STATE, SCENARIO_TOML, STATES, write_run
+from logs_synthetic import LINKS, NODES, N_STATE, PLANT_CONNECTIONS, PLANT_UNITS, SCENARIO_TOML, STATES, write_run
 
 
 def _descriptor_pool(data: bytes):
@@ -156,6 +156,9 @@ def test_plain_mcap_reader_with_the_protobuf_runtime_decodes_every_message(run_l
     assert diag.nodes[3].H.rows == 2 and diag.nodes[3].nis == diag_w["nodes"][3]["nis"]
     quiet = seen["/estimators/isolated/diagnostics"][4].nodes[1]  # node 2 does not sample at tick 4
     assert not quiet.HasField("H") and np.isnan(quiet.nis) and quiet.HasField("F")
+    plant, plant_w = seen["/plant/connections"][5], written["/plant/connections"][5]
+    assert list(plant.connections) == list(PLANT_CONNECTIONS) and list(plant.units) == list(PLANT_UNITS)
+    assert list(plant.value) == list(plant_w["value"])
     net = seen["/estimators/isolated/network"][0]
     assert [(lk.sender, lk.receiver) for lk in net.links] == list(LINKS)
     assert net.total_scalars == sum(n.scalars for n in net.nodes) == 27 * len(NODES)
@@ -206,6 +209,10 @@ def test_read_returns_stacked_arrays_equal_to_what_was_written(run_log) -> None:
     np.testing.assert_array_equal(net["links"][0], LINKS)
     assert (net["total_scalars"] == 27 * 4).all()
     assert data.topics["/events"]["text"][0] == "halfway"
+    plant = data.topics["/plant/connections"]     # an SSP plant's connections, (ticks, K), names and units
+    np.testing.assert_array_equal(plant["value"], np.stack([m["value"] for m in written["/plant/connections"]]))
+    np.testing.assert_array_equal(plant["value"][:, 0], truth["x"][:, 0] - truth["x"][:, 2])
+    assert list(plant["connections"][3]) == list(PLANT_CONNECTIONS) and list(plant["units"][0]) == list(PLANT_UNITS)
     # channel information
     info = data.channels["/sensors/1"]
     assert info.schema == "dcukf.Sensor" and info.message_count == ticks // 2

@@ -131,7 +131,7 @@ def test_diff_names_topic_field_node_tick_and_both_values_of_a_single_change(sho
     assert topic.differing == 1 and topic.largest.deviation == pytest.approx(1e-6, rel=1e-6)
     assert all(t.ok for name, t in report.topics.items() if name != "/estimators/info_diffusion/estimate")
     text = report.format()
-    assert "DIFFERENT: 1 of 12 topic(s) differ" in text
+    assert "DIFFERENT: 1 of 13 topic(s) differ" in text   # /plant/connections is the 13th
     assert "first difference: /estimators/info_diffusion/estimate node3 x[2] at tick 37 (t=0.37 s)" in text
     assert f"A={first.a!r} B={first.b!r}" in text
 

@@ -22,3 +22,4 @@ def test_helics_federation_on_an_ssp_plant_matches_the_embedded_master(tmp_path)
                   rtol=0.0, atol=0.0)
     assert report.ok, report.format()
     assert len(report.topics) >= 10
+    assert "/plant/connections" in report.topics   # the plant federate logs every connection too

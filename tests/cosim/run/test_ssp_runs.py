@@ -31,6 +31,18 @@ def test_three_inertia_ssp_runs_and_its_truth_is_the_monolithic_one_up_to_the_co
     ticks = log.get("/sensors/1", "tick")
     np.testing.assert_allclose(log.get("/sensors/1", "y_clean")[:, 0], x_ssp[ticks, 0] - x_ssp[ticks, 2],
                                rtol=0, atol=1e-12)
+    # every connection's value at every tick on /plant/connections, with its input's unit
+    names = list(log.get("/plant/connections", "connections")[0])
+    units = dict(zip(names, log.get("/plant/connections", "units")[0]))
+    value = log.get("/plant/connections", "value")
+    assert value.shape == (61, 12) and len(names) == 12
+    assert units["inertia1.th -> shaft1.th_a"] == "rad" and units["shaft1.tau_b -> inertia2.tau_l"] == "N.m"
+    np.testing.assert_array_equal(value[:, names.index("inertia1.th -> shaft1.th_a")], x_ssp[:, 0])
+    np.testing.assert_array_equal(value[:, names.index("inertia3.omega -> shaft2.omega_b")], x_ssp[:, 5])
+    tau = value[:, names.index("shaft1.tau_b -> inertia2.tau_l")]   # k twist + d (omega1 - omega2), k = 1, d = 0.05
+    np.testing.assert_allclose(tau, (x_ssp[:, 0] - x_ssp[:, 2]) + 0.05 * (x_ssp[:, 1] - x_ssp[:, 3]), atol=1e-12)
+    np.testing.assert_array_equal(value[:, names.index("shaft1.tau_a -> inertia1.tau_r")], -tau)
+    assert "/plant/connections" not in logs["three_inertia_multirate"].topics   # one FMU: no connections
 
 
 def test_a_timed_event_on_a_component_parameter_reaches_the_system(tmp_path):
