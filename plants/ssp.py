@@ -20,6 +20,8 @@ parameters). Only geometry, graphical notes and annotations are skipped: they do
 from __future__ import annotations
 
 import hashlib
+import re
+import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
@@ -157,9 +159,17 @@ def _safe_member(name: str) -> bool:
     return not (name.startswith("/") or "\\" in name or ":" in name or ".." in name.split("/"))
 
 
+def extraction_dir() -> Path:
+    """Where ``.ssp`` archives are extracted: ``ssp/`` in the FMU cache (:func:`dcukf.plants.build.default_cache_dir`:
+    ``$DCUKF_FMU_CACHE``, the checkout's ``fmus/`` or the per-user cache), one folder per archive content."""
+    from dcukf.plants.build import default_cache_dir
+    return default_cache_dir() / "ssp"
+
+
 def _unpack(path: Path) -> Path:
-    """The folder holding the archive's members, extracted once per archive content (a cache folder named by
-    the archive's SHA-256 under the system's temporary directory)."""
+    """The folder holding the archive's members, extracted once per archive content: ``<extraction_dir>/
+    <archive stem>-<SHA-256 prefix>/`` (written beside it first and renamed into place, so a reader never sees
+    a half-extracted folder; a temporary folder left by a failed extraction is removed)."""
     try:
         digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
         zf = zipfile.ZipFile(path)
@@ -172,17 +182,30 @@ def _unpack(path: Path) -> Path:
         bad = [n for n in names if not _safe_member(n)]
         if bad:
             raise PlantError(f"{path}: archive member {bad[0]!r} leaves the archive or is not a relative path")
-        folder = Path(tempfile.gettempdir()) / f"dcukf-ssp-{digest}"
-        if not (folder / ".complete").is_file():
-            tmp = Path(tempfile.mkdtemp(prefix=f"dcukf-ssp-{digest}-"))
+        root = extraction_dir()
+        stem = re.sub(r"[^A-Za-z0-9_.-]", "_", path.stem)[:60] or "system"
+        folder = root / f"{stem}-{digest}"
+        if (folder / ".complete").is_file():
+            return folder
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{stem}-{digest}-", dir=root))
+        except OSError as exc:
+            raise PlantError(f"{path}: cannot extract the SSP archive into '{root}': {exc}") from None
+        try:
             zf.extractall(tmp)
             (tmp / ".complete").write_text("")
             try:
                 tmp.rename(folder)
             except OSError:   # another process extracted it first
                 pass
-            if not (folder / ".complete").is_file():
-                return tmp
+        except OSError as exc:
+            raise PlantError(f"{path}: cannot extract the SSP archive into '{root}': {exc}") from None
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+        if not (folder / ".complete").is_file():
+            raise PlantError(f"{path}: the SSP archive was not extracted into '{folder}'")
     return folder
 
 

@@ -154,3 +154,31 @@ def test_fmu_info_describes_a_system(archive, capsys):
     assert "shaft1.tau_b -> inertia2.tau_l" in out and "inertia2.J" in out
     shaft = next(line for line in out.splitlines() if line.strip().startswith("shaft1 "))
     assert "tau_a, tau_b, twist" in shaft   # its feed-through outputs
+
+
+def test_an_archive_is_extracted_once_into_the_cache_keyed_by_its_hash(archive, tmp_path, private_tmp, monkeypatch):
+    """Extraction goes to <FMU cache>/ssp/<stem>-<sha256 prefix>/, never to the temporary folder; the same
+    content reuses its folder, another content gets its own, and no half-extracted folder is left."""
+    import hashlib
+
+    from dcukf.plants.ssp import extraction_dir
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("DCUKF_FMU_CACHE", str(cache))
+    assert extraction_dir() == cache / "ssp"
+    first = read_system(archive)
+    digest = hashlib.sha256(archive.read_bytes()).hexdigest()[:16]
+    folder = cache / "ssp" / f"{archive.stem}-{digest}"
+    assert first.component("inertia1").fmu.parent.parent == folder and (folder / ".complete").is_file()
+    copy = tmp_path / "same.ssp"
+    shutil.copyfile(archive, copy)
+    assert read_system(copy).component("shaft1").fmu.parent.parent == cache / "ssp" / f"same-{digest}"
+    assert read_system(archive).component("inertia1").fmu == first.component("inertia1").fmu   # reused
+    other = tmp_path / "other.ssp"
+    with zipfile.ZipFile(archive) as src, zipfile.ZipFile(other, "w") as dst:
+        for name in src.namelist():
+            dst.writestr(name, src.read(name))
+        dst.writestr("documentation/readme.txt", "another content, another hash")
+    read_system(other)
+    assert sorted(p.name for p in (cache / "ssp").iterdir()) == sorted(
+        [folder.name, f"same-{digest}", f"other-{hashlib.sha256(other.read_bytes()).hexdigest()[:16]}"])
+    assert list(private_tmp.iterdir()) == []          # nothing left in the temporary folder
