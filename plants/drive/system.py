@@ -1,5 +1,7 @@
-"""The built-in SSP system ``three_inertia_drive``: the component FMUs of ``plants/drive`` (built like every
-built-in FMU by ``plants/build.py``) packed with ``three_inertia_drive.ssd`` into an ``.ssp`` archive.
+"""The built-in SSP systems: ``three_inertia_drive`` (the component FMUs of ``plants/drive`` packed with
+``three_inertia_drive.ssd``) and ``power_grid_14_governor`` (those of ``plants/grid_governor`` with
+``power_grid_14_governor.ssd``), each component built like every built-in FMU by ``plants/build.py`` and packed
+with its SSD into an ``.ssp`` archive.
 
 The archive lands in the FMU cache (:func:`dcukf.plants.build.default_cache_dir`) under a name carrying a hash
 of its members, so a changed component or SSD rebuilds it and an unchanged one does not.
@@ -13,13 +15,27 @@ import secrets
 import zipfile
 from pathlib import Path
 
+from collections.abc import Callable, Mapping
+
 from dcukf.plants.build import build_spec_fmu, default_cache_dir, user_cache_dir
 from dcukf.plants.drive.components import COMPONENTS
 from dcukf.plants.errors import PlantError
+from dcukf.plants.spec import PlantSpec
 
 SSD_FILE = Path(__file__).parent / "three_inertia_drive.ssd"
-#: the built-in SSP systems by name
-BUILTIN_SYSTEMS = ("three_inertia_drive",)
+GRID_GOVERNOR_SSD = Path(__file__).parents[1] / "grid_governor" / "power_grid_14_governor.ssd"
+
+
+def _grid_governor_components() -> Mapping[str, PlantSpec]:
+    from dcukf.plants.grid_governor.components import components
+    return components()
+
+
+#: the built-in SSP systems by name: (SSD file, the component specs by FMU name)
+BUILTIN_SYSTEMS: dict[str, tuple[Path, Callable[[], Mapping[str, PlantSpec]]]] = {
+    "three_inertia_drive": (SSD_FILE, lambda: COMPONENTS),
+    "power_grid_14_governor": (GRID_GOVERNOR_SSD, _grid_governor_components),
+}
 _ZIP_DATE = (2020, 1, 1, 0, 0, 0)
 
 
@@ -29,8 +45,9 @@ def build_system(name: str = "three_inertia_drive", fmi_version: int = 2, cache_
     if name not in BUILTIN_SYSTEMS:
         raise PlantError(f"unknown built-in SSP system '{name}'; valid: {', '.join(BUILTIN_SYSTEMS)}")
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    members = {"SystemStructure.ssd": SSD_FILE.read_bytes()}
-    for comp, spec in sorted(COMPONENTS.items()):
+    ssd, component_specs = BUILTIN_SYSTEMS[name]
+    members = {"SystemStructure.ssd": ssd.read_bytes()}
+    for comp, spec in sorted(component_specs().items()):
         members[f"resources/{comp}.fmu"] = build_spec_fmu(spec, fmi_version, cache_dir=cache).read_bytes()
     h = hashlib.sha256()
     for nm, content in sorted(members.items()):

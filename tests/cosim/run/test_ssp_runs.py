@@ -58,3 +58,24 @@ def test_a_timed_event_on_a_component_parameter_reaches_the_system(tmp_path):
         logs[label] = read(tmp_path / label / "logs" / "run0000.mcap").get("/truth", "x")
     np.testing.assert_array_equal(logs["plain"][:11], logs["event"][:11])   # until t = 0.5 s: the same truth
     assert np.abs(logs["plain"][12:] - logs["event"][12:]).max() > 1e-3     # a stiffer shaft 1 afterwards
+
+
+def test_power_grid_14_governor_runs_every_estimator_on_the_feedback_system(tmp_path):
+    """A short run of the grid + governor system (1.2 s, steady state after 1 s): every estimator runs on the
+    composed process model, none diverges, the centralized filter's steady RMSE is below the initial spread
+    (0.05 per state), and the logged connections carry machine 1's speed and the governor's power."""
+    assert main(["run", "power_grid_14_governor", "--runs", "1", "--duration", "1.2", "--workers", "1",
+                 "--out", str(tmp_path)]) == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["ticks"] == 61 and not s["plant_failed_runs"]
+    for name, e in s["estimators"].items():
+        assert e["diverged"] == 0, name
+        assert np.isfinite(e["steady_state_rmse"]), name
+    assert s["estimators"]["centralized"]["steady_state_rmse"] < 0.05
+    log = read(tmp_path / "logs" / "run0000.mcap")
+    x = log.get("/truth", "x")
+    assert x.shape == (61, 11) and np.abs(x[:, 10]).max() > 1e-4    # the governor acts
+    names = list(log.get("/plant/connections", "connections")[0])
+    value = log.get("/plant/connections", "value")
+    np.testing.assert_array_equal(value[:, names.index("grid.omega1 -> governor.omega")], x[:, 1])
+    np.testing.assert_array_equal(value[:, names.index("governor.Pg -> grid.Pm_gov")], x[:, 10])
