@@ -142,7 +142,9 @@ def test_wheel_holds_the_package_data_and_no_local_builds(installed):
               "dcukf/studies/reproduce/claims.toml", "dcukf/studies/stats.py", "dcukf/studies/sweep/runner.py",
               "dcukf/commands/cli.py", "dcukf/blocks/models/linear_kind.py", "dcukf/cosim/campaign/uncertainty.py",
               "dcukf/plants/drive/three_inertia_drive.ssd", "dcukf/plants/drive/inertia/model.c",
-              "dcukf/plants/drive/shaft/model.c", "dcukf/plants/ssp.py", "dcukf/cosim/core/coupling.py"):
+              "dcukf/plants/drive/shaft/model.c", "dcukf/plants/ssp.py", "dcukf/cosim/core/coupling.py",
+              "dcukf/plants/grid_governor/power_grid_14_governor.ssd", "dcukf/plants/grid_governor/grid/model.c",
+              "dcukf/plants/grid_governor/governor/model.c"):
         assert c in names
     # the console script is the CLI layer on top (dcukf.commands), not a module inside cosim
     (eps,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
