@@ -25,6 +25,7 @@ __all__ = ["ATOL", "GOLDEN_DURATIONS", "GOLDEN_EXCLUDED", "RTOL", "check_command
 
 GOLDEN_DURATIONS = {"wac_single_rate": "3", "wac_multirate": "3", "three_inertia_single_rate": "1",
                     "three_inertia_multirate": "1.5", "three_inertia_ssp": "1.5", "power_grid_14": "0.1",
+                    "power_grid_14_governor": "0.1",
                     "power_grid_39": "0.06"}
 #: built-in scenarios without a golden set, and why
 GOLDEN_EXCLUDED = {"power_grid_npcc": "its full log holds twelve 96 x 96 covariances per estimator and tick "
