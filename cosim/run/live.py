@@ -26,7 +26,7 @@ from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.assembly import RunSetup
 from dcukf.cosim.run.log_writer import LogSelection, SignalEncoder
 from dcukf.cosim.run.observers import EstimatorTick, Observer
-from dcukf.logs.schemas import EVENTS, PROTO_ENCODING, TRUTH
+from dcukf.logs.schemas import EVENTS, PLANT, PROTO_ENCODING, TRUTH
 
 DEFAULT_PORT = 8765
 
@@ -198,6 +198,11 @@ class LiveView(Observer):
             self.encoder.remember_truth(x[b:b + 1])
             return
         self._log(TRUTH.example, tick, self.encoder.truth(tick, x[b:b + 1], w[b:b + 1], u[b:b + 1])[0])
+
+    def plant(self, tick: int, connections: Sequence[str], units: Sequence[str], values: np.ndarray) -> None:
+        if PLANT.example in self._ch and self.selection.logged(tick):
+            b = self.b
+            self._log(PLANT.example, tick, self.encoder.plant(tick, connections, units, values[b:b + 1])[0])
 
     def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray]) -> None:
         if not self.selection.logged(tick):
