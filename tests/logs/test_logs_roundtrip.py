@@ -223,12 +223,14 @@ def test_read_returns_stacked_arrays_equal_to_what_was_written(run_log) -> None:
 
 
 FORMAT1 = Path(__file__).parent / "data" / "format1_wac_multirate.mcap"
-FORMAT2 = Path(__file__).parents[1] / "golden" / "wac_multirate" / "run0000.mcap"
+# the format-2 log of the same run, recorded by the same code as FORMAT1 (the wac_multirate golden fixture of that
+# time, kept here: the fixture itself is re-recorded when the numbers move, this pair must stay one run)
+FORMAT2 = Path(__file__).parent / "data" / "format2_wac_multirate.mcap"
 
 
 def test_format_1_logs_read_as_the_same_arrays_as_format_2() -> None:
-    """A log written in format 1 (JSON) and the format-2 log of the same run (the golden fixture, recorded
-    from the same scenario, seed and code) give the same arrays for every field format 1 has."""
+    """A log written in format 1 (JSON) and the format-2 log of the same run (recorded from the same scenario,
+    seed and code) give the same arrays for every field format 1 has."""
     old, new = logs.read(FORMAT1), logs.read(FORMAT2)
     assert old.metadata["log_format"] == "1" and new.metadata["log_format"] == "2"
     assert set(old.topics) == set(new.topics)
