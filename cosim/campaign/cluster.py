@@ -2,7 +2,8 @@
 ``local`` for a ``LocalCluster`` of two worker processes on this machine).
 
 At most twice the cluster's threads of batches are in flight (the next is submitted when one finishes), so
-Ctrl-C cancels little; an unreachable scheduler is one clear error within ``CONNECT_S`` seconds (a refused
+Ctrl-C (or SIGTERM / SIGHUP) cancels little: the running batches are stopped through a Dask event
+(``batch_stop``), their logs finalized as interrupted, before the cluster is closed; an unreachable scheduler is one clear error within ``CONNECT_S`` seconds (a refused
 TCP connection at once); a batch larger than a worker's memory limit is refused before anything runs.
 """
 
@@ -11,18 +12,41 @@ from __future__ import annotations
 import logging
 import socket
 import time
+import uuid
 from collections.abc import Callable, Iterator
 from multiprocessing import resource_tracker
 from urllib.parse import urlsplit
 
 from dcukf.cosim.campaign.memory import CampaignMemoryError, human_bytes
 from dcukf.cosim.campaign.outcomes import Outcomes
-from dcukf.cosim.campaign.interrupts import sigint_blocked
-from dcukf.cosim.campaign.processes import _detail, _stop_tracker, _tracker_pid
+from dcukf.cosim.campaign.batch_stop import DaskStop
+from dcukf.cosim.campaign.interrupts import ctrl_c_deferred, sigint_blocked
+from dcukf.cosim.campaign.processes import GRACE_S, WATCH_S, _detail, _stop_tracker, _tracker_pid
 from dcukf.cosim.errors import CosimError
 
 #: seconds to wait for a Dask scheduler before giving up
 CONNECT_S = 10.0
+
+
+def _stop_running(client, stop: DaskStop, futures: dict, outcomes: Outcomes) -> None:
+    """Set the stop event, give the batches in flight ``GRACE_S`` to stop (their logs finalized as
+    interrupted), keep those that finished meanwhile, cancel the rest."""
+    from distributed import Event, wait
+    try:
+        Event(stop.name, client=client).set()
+        wait(list(futures), timeout=GRACE_S)
+    except Exception:
+        pass
+    for fut, b in list(futures.items()):
+        if fut.status == "finished":
+            try:
+                outcomes.done(b, fut.result())
+            except BaseException:
+                pass
+    try:
+        client.cancel(list(futures))
+    except Exception:
+        pass
 
 
 def check_reachable(address: str) -> None:
@@ -51,10 +75,10 @@ def run_on_dask(address: str, task: Callable, batches: Iterator[list[int]], args
     resource_tracker.ensure_running()
     try:
         with sigint_blocked():
-            from distributed import Client, LocalCluster, as_completed
+            from distributed import Client, LocalCluster, wait as dask_wait
     except ImportError:
         raise CosimError("--dask needs the Dask extra: pip install 'dcukf[dask]'") from None
-    cluster = client = None
+    cluster = client = stop = None
     futures: dict = {}
     try:
         if address == "local":
@@ -81,34 +105,37 @@ def run_on_dask(address: str, task: Callable, batches: Iterator[list[int]], args
                     f"--dask {address}: worker {addr} has a memory limit of {human_bytes(limit)}, and "
                     f"{w.get('nthreads', 1)} batch(es) at once need about {human_bytes(need)}; use a smaller --batch")
         source = iter(batches)
+        stop = DaskStop(f"dcukf-stop-{uuid.uuid4().hex}")
 
-        def submit_next(ac=None) -> bool:
+        def submit_next() -> bool:
             b = next(source, None)
             if b is None:
                 return False
-            fut = client.submit(task, *args_of(b), pure=False)
-            futures[fut] = b
-            if ac is not None:
-                ac.add(fut)
+            futures[client.submit(task, *args_of(b), observers=stop, pure=False)] = b
             return True
 
         for _ in range(2 * threads):
             if not submit_next():
                 break
-        ac = as_completed(list(futures))
-        for fut in ac:
-            b = futures.pop(fut)
+        while futures:
+            # a bounded wait: a signal the kernel hands to another thread is acted on within WATCH_S
+            # (iterating ``as_completed`` blocks the main thread without a timeout, and Ctrl-C then waits for
+            # the next batch to finish)
             try:
-                outcomes.done(b, fut.result())
-            except Exception as exc:
-                outcomes.fail(b, f"Dask task failed on runs {b}: {_detail(exc)}")
-            submit_next(ac)
+                dask_wait(list(futures), timeout=WATCH_S, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                continue
+            for fut in [f for f in futures if f.done()]:
+                b = futures.pop(fut)
+                try:
+                    outcomes.done(b, fut.result())
+                except Exception as exc:
+                    outcomes.fail(b, f"Dask task failed on runs {b}: {_detail(exc)}")
+                submit_next()
     except KeyboardInterrupt:
-        if client is not None and futures:
-            try:
-                client.cancel(list(futures))
-            except Exception:
-                pass
+        if client is not None and futures and stop is not None:
+            with ctrl_c_deferred():    # a second Ctrl-C must not cut the running batches' logs short
+                _stop_running(client, stop, futures, outcomes)
         raise
     finally:
         if client is not None:

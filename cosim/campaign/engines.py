@@ -25,7 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from dcukf.cosim.campaign import folder as campaign_folder
+from dcukf.cosim.campaign.batch_stop import TickStop
 from dcukf.cosim.campaign.interrupts import ctrl_c_deferred
+from dcukf.cosim.campaign.signals import end_batch
 from dcukf.cosim.campaign.memory import plan_memory
 from dcukf.cosim.campaign.outcomes import Outcomes
 from dcukf.cosim.campaign.preflight import check_plant_fmu
@@ -83,10 +85,14 @@ def run_batch_task(source: ScenarioSource, runs: Sequence[int], log_dir: str | N
     from dcukf.cosim.run.master import run_batch
     scenario = source.load()
     setup = _setup_for(scenario, source.overrides)
-    result = run_batch(setup, runs, log_dir=Path(log_dir) if log_dir else None, log_level=log_level,
-                       keep=("F", "J") if gramian_window else (),
-                       progress=None if progress is None else (lambda k: progress(k * len(runs))),
-                       observers=list(observers(setup, list(runs))) if observers is not None else ())
+    try:    # from here to the end of the tick loop a stop signal stops the batch at a tick (batch_stop)
+        watchers = [TickStop(), *(observers(setup, list(runs)) if observers is not None else ())]
+        result = run_batch(setup, runs, log_dir=Path(log_dir) if log_dir else None, log_level=log_level,
+                           keep=("F", "J") if gramian_window else (),
+                           progress=None if progress is None else (lambda k: progress(k * len(runs))),
+                           observers=watchers)
+    finally:
+        end_batch()
     return _reduce(scenario, result, gramian_window)
 
 

@@ -9,7 +9,9 @@
 - Ctrl-C: the workers are started with SIGINT blocked (the terminal's SIGINT reaches the whole process
   group, and a worker interrupted while it starts up prints a traceback), so only this process sees it;
   it then stops the workers' batches with SIGTERM (which a worker turns into KeyboardInterrupt, so its
-  logs are finalized as interrupted), joins every worker and re-raises.
+  logs are finalized as interrupted), joins every worker and re-raises. SIGTERM and SIGHUP to this process
+  do the same (``signals``); a worker that gets one itself (``kill`` of the process group) stops its batch the
+  same way, and a worker whose parent died stops by itself.
 - Every worker process is joined (or killed after a grace period) whatever happens, and the multiprocessing
   resource tracker this engine started is stopped, so nothing is left in the process group.
 - The workers' temporary files (FMU extractions) go to one scratch folder of this engine, removed when the
@@ -37,6 +39,7 @@ from multiprocessing.connection import wait as wait_sentinels
 
 from dcukf.cosim.campaign.interrupts import sigint_blocked
 from dcukf.cosim.campaign.outcomes import Outcomes
+from dcukf.cosim.campaign.signals import STOP_SIGNALS, request_stop
 
 #: seconds the workers get to stop their batch and exit before they are killed
 GRACE_S = 10.0
@@ -45,6 +48,7 @@ WATCH_S = 1.0
 
 
 _busy = False   # in a worker: a batch is running
+_stops = 0      # in a worker: stop signals received during the running batch
 
 
 def _worker_init(scratch: str | None = None) -> None:
@@ -59,10 +63,18 @@ def _worker_init(scratch: str | None = None) -> None:
     def stop(signum, frame):
         if _busy:
             stopped.append(signum)
-            raise KeyboardInterrupt(f"worker stopped by signal {signum}")
+            if request_stop():   # the tick loop is running: it stops at its next tick, logs finalized
+                return
+            global _stops
+            _stops += 1
+            if _stops == 1:   # a second signal (the group's, then the parent's) must not cut the logs short
+                raise KeyboardInterrupt(f"worker stopped by signal {signum}")
+            return
         signal.signal(signum, signal.SIG_DFL)
         os.kill(os.getpid(), signum)
     signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGHUP, stop)     # a closed terminal: the same as SIGTERM
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="dcukf-parent-watch").start()
     default_hook = sys.unraisablehook
 
     def unraisable(info):
@@ -73,10 +85,21 @@ def _worker_init(scratch: str | None = None) -> None:
     sys.unraisablehook = unraisable
 
 
+def _watch_parent(parent: int) -> None:
+    """In each worker: once the parent process is gone (killed with SIGKILL, so it could not stop its
+    workers), stop as on SIGTERM (the running batch's logs are finalized), and exit after ``GRACE_S`` at the
+    latest: a worker never outlives its campaign."""
+    while os.getppid() == parent:
+        time.sleep(WATCH_S)
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(GRACE_S)
+    os._exit(1)
+
+
 def _call(task: Callable, *args):
     """Run one batch in a worker (marked busy meanwhile, see ``_worker_init``)."""
-    global _busy
-    _busy = True
+    global _busy, _stops
+    _busy, _stops = True, 0
     try:
         return task(*args)
     finally:
@@ -241,16 +264,26 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
         if pool is not None:
             old = None
             if interrupted and threading.current_thread() is threading.main_thread():
-                old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not stop the cleanup
+                # a second Ctrl-C (or SIGTERM, SIGHUP) must not stop the cleanup
+                old = {s: signal.signal(s, signal.SIG_IGN) for s in STOP_SIGNALS}
             try:
                 pool.close(stop=stopping)
+                if interrupted:   # batches that finished while the workers stopped are kept (their logs are)
+                    _keep_finished(in_flight, outcomes)
             finally:
-                if old is not None:
-                    signal.signal(signal.SIGINT, old)
+                for s, h in (old or {}).items():
+                    signal.signal(s, h)
             pool = None
         if tracker_before is None and _tracker_pid() is not None:
             _stop_tracker()
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _keep_finished(in_flight: dict[Future, tuple[list[int], bool]], outcomes: Outcomes) -> None:
+    """Report the batches in flight that finished after all (the others are dropped: their runs did not)."""
+    for fut, (b, _) in list(in_flight.items()):
+        if fut.done() and not fut.cancelled() and fut.exception() is None:
+            outcomes.done(b, fut.result())
 
 
 def _collect(finished, in_flight: dict[Future, tuple[list[int], bool]],

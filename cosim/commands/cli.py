@@ -46,9 +46,9 @@ def _cmd_estimators(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     try:
         from dcukf.cosim.commands.run import run_command
-    except KeyboardInterrupt:   # Ctrl-C while loading: nothing ran
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:   # Ctrl-C while loading: nothing ran
+        from dcukf.cosim.commands.interrupted import report_interrupted
+        return report_interrupted(exc)
     if args.engine == "helics":
         given = [f"--{k}" for k in ("workers", "batch", "dask", "resume") if getattr(args, k)]
         if given:
@@ -95,7 +95,7 @@ def _positive_int(text: str) -> int:
 RUN_EPILOG = """exit status: 0 the campaign finished, including runs in which filters diverged (divergence is a
 result: the summary counts it; --fail-on-divergence turns it into 1); 1 runs failed or their plant FMU
 failed; 2 a bad scenario or argument; 130 interrupted (Ctrl-C: finished runs are kept, summary.json is
-written and marked interrupted, --resume finishes the campaign)."""
+written and marked interrupted, --resume finishes the campaign); 143 / 129 the same for SIGTERM / SIGHUP."""
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -164,9 +164,9 @@ def _cmd_study(args: argparse.Namespace) -> int:
         study(args.name, args.scenarios or None, runs=args.runs, quick=args.quick, out=args.out,
               workers=args.workers, resume=args.resume,
               values=[parse_cli_value(v) for v in args.values] if args.values else None)
-    except KeyboardInterrupt:   # the finished runs of every point are kept in --out
-        print("interrupted: rerun with --resume to keep the finished runs and run the rest", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:   # the finished runs of every point are kept in --out
+        from dcukf.cosim.commands.interrupted import report_interrupted
+        return report_interrupted(exc, "rerun with --resume to keep the finished runs and run the rest")
     return 0
 
 
@@ -362,12 +362,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``dcukf`` console script; returns the exit code."""
+    from dcukf.cosim.campaign.signals import stop_signals_as_interrupt
     args = build_parser().parse_args(argv)
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), stop_signals_as_interrupt():
         warnings.simplefilter("always", ScenarioWarning)
         warnings.showwarning = _one_line_warning
         try:
             return int(args.func(args) or 0)
+        except KeyboardInterrupt as exc:   # Ctrl-C, SIGTERM or SIGHUP (signals.stop_signals_as_interrupt)
+            from dcukf.cosim.commands.interrupted import report_interrupted
+            return report_interrupted(exc)
         except DcukfError as exc:
             print(f"dcukf: error: {exc}", file=sys.stderr)
             return 2

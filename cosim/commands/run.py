@@ -2,7 +2,8 @@
 
 Exit codes: 0 the campaign finished (runs whose filters diverged included: divergence is a result, counted in
 the summary; ``fail_on_divergence`` makes it 1); 1 runs failed or their plant FMU failed; 2 a bad scenario or
-argument (``dcukf.cosim.commands.cli``); 130 interrupted (Ctrl-C), with a partial summary.
+argument (``dcukf.cosim.commands.cli``); 130 interrupted (Ctrl-C), 143 stopped by SIGTERM, 129 by SIGHUP, each
+with a partial summary.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from dcukf.cosim.campaign.engines import CampaignInterrupted, CampaignResult, run_campaign
+from dcukf.cosim.campaign.signals import exit_code, stopped_by
 from dcukf.cosim.run.resolve import load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
@@ -118,14 +120,14 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
             except CampaignInterrupted as stop:
                 result = stop.result
     except KeyboardInterrupt:   # before the campaign started: nothing ran, nothing to keep
-        print("interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(f"interrupted{stopped_by()}", file=sys.stderr)
+        return exit_code()
     write_summary(result, out_dir / "summary.json")
     if result.interrupted:
-        print(f"interrupted: {len(result.records)} of {sc.runs} runs finished; their records and logs are kept "
+        print(f"interrupted{stopped_by()}: {len(result.records)} of {sc.runs} runs finished; their records and logs are kept "
               f"in {out_dir}, partial summary in {out_dir / 'summary.json'}; rerun with --resume to finish",
               file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return exit_code()
     print(format_summary(result))
     n_logs, size = log_sizes(result)
     logs = "no logs (log level none)"

@@ -17,7 +17,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from dcukf.cosim.campaign.engines import CampaignResult, RunRecord, _reduce
+from dcukf.cosim.campaign.engines import CampaignInterrupted, CampaignResult, RunRecord, _reduce
+from dcukf.cosim.campaign.interrupts import ctrl_c_deferred
 from dcukf.cosim.campaign.records import record_path
 from dcukf.cosim.config.schema import Scenario
 from dcukf.cosim.distributed.plan import federate_name, split_nodes
@@ -74,7 +75,10 @@ class _Children:
         out = self.folder / f"{name}.log"
         env = {**os.environ, "TMPDIR": self.scratch}
         with open(out, "wb") as fh:
-            proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
+            # in a session of its own: the terminal's Ctrl-C / SIGHUP and a `timeout` or `kill` of our process
+            # group reach only this process, which stops the federation (``stop``)
+            proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                                    start_new_session=True)
         self.procs[name] = (proc, out, nodes)
 
     def last_line(self, name: str) -> str:
@@ -163,37 +167,43 @@ def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None =
     address = broker or eng.broker
     own_broker = None
     children = _Children(folder)
-    try:
-        if address is None:
-            own_broker = hx.Broker(len(groups) + 1, "127.0.0.1", hx.free_port(), timeout)
-            address = own_broker.address
-        ref = scenario_ref(scenario)
-        for group in groups:
-            cmd = [python, "-m", "dcukf.cosim.commands.cli", "helics", "federate", ref,
-                   "--nodes", ",".join(map(str, group)), "--broker", address, "--timeout", f"{timeout:g}",
-                   *override_args(overrides), *extra_args]
-            children.start(federate_name(group), group, cmd)
+    try:   # Ctrl-C, SIGTERM, SIGHUP: every process stopped, the logs finalized as interrupted
         try:
-            batch, stats = run_plant_federate(setup, range(sc.runs), address, timeout=timeout, log_dir=log_dir,
-                                              progress=progress, check=children.check)
-        except CosimError as exc:
-            time.sleep(0.2)   # a filter process that died: its own exit is the better reason
+            if address is None:
+                own_broker = hx.Broker(len(groups) + 1, "127.0.0.1", hx.free_port(), timeout)
+                address = own_broker.address
+            ref = scenario_ref(scenario)
+            for group in groups:
+                cmd = [python, "-m", "dcukf.cosim.commands.cli", "helics", "federate", ref,
+                       "--nodes", ",".join(map(str, group)), "--broker", address, "--timeout", f"{timeout:g}",
+                       *override_args(overrides), *extra_args]
+                children.start(federate_name(group), group, cmd)
             try:
-                children.check()
-            except CosimError as child:
-                if str(child) not in str(exc):
-                    raise CosimError(f"{child} (the plant federate then stopped: {exc})") from exc
-            raise
-        children.wait(timeout)
-        children.check()
-    finally:
-        children.stop()
-        if own_broker is not None:
-            own_broker.wait(min(timeout, 5.0))
-            own_broker.close()
-        if tmp is not None:
-            tmp.cleanup()
-        setup.close()
+                batch, stats = run_plant_federate(setup, range(sc.runs), address, timeout=timeout, log_dir=log_dir,
+                                                  progress=progress, check=children.check)
+            except CosimError as exc:
+                time.sleep(0.2)   # a filter process that died: its own exit is the better reason
+                try:
+                    children.check()
+                except CosimError as child:
+                    if str(child) not in str(exc):
+                        raise CosimError(f"{child} (the plant federate then stopped: {exc})") from exc
+                raise
+            children.wait(timeout)
+            children.check()
+        finally:
+            with ctrl_c_deferred():   # a second Ctrl-C must not leave a process running
+                children.stop()
+                if own_broker is not None:
+                    own_broker.wait(min(timeout, 5.0))
+                    own_broker.close()
+                if tmp is not None:
+                    tmp.cleanup()
+                setup.close()
+    except KeyboardInterrupt:
+        camp = CampaignResult(scenario=sc, records=[], failed={}, wall=time.perf_counter() - t_start, out=out,
+                              log_dir=log_dir, interrupted=True, runs=sc.runs)
+        raise CampaignInterrupted(camp) from None
     records = _reduce(sc, batch, None)
     if out is not None:
         save_records(out, records)
