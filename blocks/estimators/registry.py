@@ -44,7 +44,8 @@ STALE_POLICIES = ("propagate", "naive")
 STALE = Param("stale", "string", "propagate", "what a node does with a message that arrives d > 0 ticks late "
               "(delayed links): 'propagate' predicts it d steps with the receiver's process model and Q first, "
               "'naive' fuses it as received", choices=STALE_POLICIES)
-HORIZON = Param("horizon", "integer", 5, "messages older than this many ticks are dropped (delayed links)", lo=0)
+HORIZON = Param("horizon", "integer", 5, "messages older than this many ticks are dropped (delayed links)", lo=0,
+                hi=100_000)   # the longest link delay (cosim.core.delays.MAX_DELAY_TICKS; blocks do not import cosim)
 COMMON = (RULE, DIAGNOSTICS)
 EXCHANGE = (WEIGHTS, STALE, HORIZON)   # the options of every kind that fuses (exchanges messages)
 

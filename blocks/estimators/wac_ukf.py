@@ -42,8 +42,13 @@ class WACGroup(NodeGroup):
         self._commit(tick, x, P.reshape(-1, self.n, self.n), stage=f"consensus{round}")
 
 
+#: most consensus rounds per tick (each is one exchange of (x, P) with every neighbour; the paper compares
+#: L = 1..10, and beyond a few dozen the nodes agree to rounding)
+MAX_ROUNDS = 1000
+
+
 @register_estimator("wac_ukf", params=(
-    Param("rounds", "integer", 5, "consensus rounds L per tick, each carrying (x, P)", lo=1),))
+    Param("rounds", "integer", 5, "consensus rounds L per tick, each carrying (x, P)", lo=1, hi=MAX_ROUNDS),))
 class WACNode(FilterNode):
     """Local UKF followed by ``rounds`` consensus rounds on (x, P)."""
 

@@ -74,7 +74,7 @@ class BatchMemory:
     """Bytes one batch of ``batch`` runs allocates, by part: ``results`` (every estimator's arrays),
     ``truth`` (true states and drawn noise), ``reduction`` (the largest estimator's temporaries), ``logs``
     (open MCAP logs and the per-tick hand-off), ``setup`` (the batch's other Python objects), ``process``
-    (the worker itself)."""
+    (the worker itself), ``delays`` (the in-flight and message-history buffers of delayed links)."""
 
     batch: int
     results: int
@@ -83,16 +83,17 @@ class BatchMemory:
     logs: int
     setup: int
     process: int
+    delays: int = 0
 
     @property
     def total(self) -> int:
-        return self.results + self.truth + self.reduction + self.logs + self.setup + self.process
+        return self.results + self.truth + self.reduction + self.logs + self.setup + self.process + self.delays
 
     def describe(self) -> str:
         """The parts in words, largest first."""
         parts = {"estimator results (x, P per tick and node)": self.results, "truth and noise": self.truth,
                  "metric reduction": self.reduction, "logs": self.logs, "blocks and messages": self.setup,
-                 "process": self.process}
+                 "process": self.process, "message delay buffers": self.delays}
         return ", ".join(f"{k} {human_bytes(v)}" for k, v in sorted(parts.items(), key=lambda kv: -kv[1]))
 
 
@@ -112,7 +113,28 @@ def batch_memory(scenario: Scenario, batch: int, *, log_level: str | None = None
     truth = B * T * (n + len(scenario.plant.noise) + outputs) * F64 + B * n * F64
     logs = T * LOG_BYTES_PER_TICK + (B * LOG_BYTES_PER_RUN if level != "none" else 0)
     return BatchMemory(batch=B, results=results, truth=truth, reduction=reduction, logs=logs,
-                       setup=BATCH_FIXED_BYTES, process=PROCESS_BYTES)
+                       setup=BATCH_FIXED_BYTES, process=PROCESS_BYTES, delays=delay_bytes(scenario, B))
+
+
+def delay_bytes(scenario: Scenario, batch: int) -> int:
+    """Bytes of a batch's delayed-link buffers (``cosim.run.delayed``, ``cosim.core.links``): per directed link
+    and run, the arrival and in-flight counts of the last ``max_delay`` + 1 ticks (int64 each), and per
+    estimator node the message history it keeps, min(horizon, max_delay) + 1 ticks of (x, P) per run."""
+    from dcukf.cosim.core.links import link_model
+    net = scenario.network
+    try:
+        D = int(getattr(link_model(net.links, net.link_values), "max_delay", 0) or 0)
+    except Exception:     # a bad link model is reported by the scenario checks, not here
+        return 0
+    if D <= 0:
+        return 0
+    B, n, links = int(batch), scenario.n, 2 * len(net.graph.edges)
+    total = 2 * (D + 1) * links * B * 8
+    for e, L in zip(scenario.estimators, estimator_nodes(scenario).values()):
+        horizon = e.options.get("horizon", 5)
+        depth = min(int(horizon) if isinstance(horizon, int) else 5, D) + 1
+        total += depth * L * B * (n + n * n) * F64
+    return total
 
 
 def record_bytes(scenario: Scenario, *, gramian_window: int | None = None) -> int:
@@ -206,6 +228,7 @@ def plan_memory(scenario: Scenario, todo: int, *, workers: int, workers_given: b
         while k > 1 and not fits(k, 1):
             k -= 1
     if batch is not None:
+        batch = max(1, min(int(batch), todo))   # a batch holds at most the runs there are
         if not fits(k, batch):
             most = max(0, (budget - main) // k - fixed) // per_run
             need = batch_memory(scenario, batch, **kw)

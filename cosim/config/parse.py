@@ -34,6 +34,9 @@ from dcukf.cosim.core.graph import Graph
 from dcukf.cosim.core.grid import Grid, base_period, positive_fraction, ticks_of, to_fraction
 from dcukf.cosim.errors import ScenarioError, warn_scenario
 
+#: most integration sub-steps per base period a filter's process model may take (each costs one model
+#: evaluation per sigma point; more than this is a mistake, not a finer integration)
+MAX_SUBSTEPS = 10_000
 _TOP = ("name", "description", "duration", "runs", "seed", "log", "base_period", "plugins", "plant", "model",
         "initial", "estimate", "sensors", "sensor_groups", "network", "estimators", "metrics", "engine")
 _PLANT = ("builtin", "fmu", "fmi_version", "parameters", "inputs", "noise", "state", "initial_state")
@@ -134,7 +137,7 @@ def _plant(t: Table, base_dir: Path) -> tuple[Plant, Catalogue]:
 def _model(t: Table, plant: Plant, cat: Catalogue, grid: Grid, base_dir: Path) -> Model:
     kind = as_choice(t.get("kind"), t.path("kind"), MODEL_KINDS)
     n = plant.n
-    substeps = as_int(t.get("substeps", 1), t.path("substeps"), lo=1)
+    substeps = as_int(t.get("substeps", 1), t.path("substeps"), lo=1, hi=MAX_SUBSTEPS)
     comminution = as_choice(t.get("comminution", COMMINUTIONS[0]), t.path("comminution"), COMMINUTIONS)
     mparams_t = t.get("parameters", {})
     if not isinstance(mparams_t, dict):

@@ -30,6 +30,10 @@ from dcukf.cosim.core.links import LinkModel, register_link_model
 from dcukf.declare import Param, ParamError
 
 DISTRIBUTIONS = ("geometric", "pmf")
+#: the longest delay a link model accepts (ticks): each tick of delay is a slot of the receivers' message
+#: history and of the in-flight buffers (``cosim.run.delayed``), counted in the memory estimate
+#: (``cosim.campaign.memory``); a delay longer than a run only loses every message
+MAX_DELAY_TICKS = 100_000
 
 
 def _loss(p: float, n_links: int, rngs) -> np.ndarray:
@@ -83,7 +87,7 @@ class FixedDelay(_Comparable):
 
     params = (
         Param("ticks", "integer", 0, "delay d of every directed link (ticks): a message sent at tick s arrives at "
-              "s + d", lo=0),
+              "s + d", lo=0, hi=MAX_DELAY_TICKS),
         Param("per_link", "table", None, "delays per undirected edge, \"a-b\" = ticks (both directions); edges not "
               "named keep 'ticks'", derived="none"),
         Param("p", "number", 0.0, "loss probability per directed link per tick (on top of the delay)", lo=0.0,
@@ -98,8 +102,9 @@ class FixedDelay(_Comparable):
         table: dict[tuple[int, int], int] = {}
         for key, v in dict(self.per_link or {}).items():
             edge = _edge_key(key)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                raise ParamError(f"delay of edge '{key}' must be an integer >= 0 (ticks), got {v!r}", "per_link")
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v <= MAX_DELAY_TICKS:
+                raise ParamError(f"delay of edge '{key}' must be an integer from 0 to {MAX_DELAY_TICKS:,} (ticks), "
+                                 f"got {v!r}", "per_link")
             if frozenset(edge) in {frozenset(e) for e in table}:
                 raise ParamError(f"edge '{key}' is given twice", "per_link")
             table[edge] = int(v)
@@ -138,7 +143,8 @@ class RandomDelay(_Comparable):
         Param("distribution", "string", "geometric", "law of the delay d (ticks) of each message: 'geometric' "
               "P(d = k) ~ q (1 - q)^k for k = 0..max, or 'pmf' P(d = k) = pmf[k]", choices=DISTRIBUTIONS),
         Param("q", "number", 0.5, "geometric: success probability (1: no delay)", lo=0.0, hi=1.0, lo_open=True),
-        Param("max", "integer", 5, "geometric: the largest delay (ticks; the law is truncated there)", lo=0),
+        Param("max", "integer", 5, "geometric: the largest delay (ticks; the law is truncated there)", lo=0,
+              hi=MAX_DELAY_TICKS),
         Param("pmf", "vector", None, "pmf: the probabilities of d = 0, 1, ..., len - 1 (non-negative, sum 1)",
               derived="none (required for 'pmf')"),
         Param("p", "number", 0.0, "loss probability per directed link per tick (on top of the delay)", lo=0.0,
@@ -156,6 +162,8 @@ class RandomDelay(_Comparable):
             if self.pmf is None:
                 raise ParamError("distribution 'pmf' needs the key 'pmf' (probabilities of d = 0, 1, ...)", "pmf")
             w = np.asarray(self.pmf, dtype=np.float64)
+            if w.size > MAX_DELAY_TICKS + 1:
+                raise ParamError(f"has {w.size:,} entries; delays up to {MAX_DELAY_TICKS:,} ticks are accepted", "pmf")
             if w.size == 0 or (w < 0).any() or abs(w.sum() - 1.0) > 1e-9:
                 raise ParamError(f"must be non-negative probabilities summing to 1, got {w.tolist()} "
                                  f"(sum {w.sum():g})", "pmf")
