@@ -26,6 +26,7 @@ from dcukf.cosim.config.schema import Model, Scenario, frozen
 from dcukf.errors import unknown
 from dcukf.cosim.core.links import LINK_MODELS, link_model
 from dcukf.cosim.errors import ScenarioError, warn_scenario
+from dcukf.cosim.run.degenerate import check_degenerate
 from dcukf.cosim.run.entry_points import import_scenario_module, resolve_entry_point
 from dcukf.cosim.run.process_noise import process_noise, twin_functions
 from dcukf.cosim.run.wiring import combination_weights, switching_rule
@@ -51,6 +52,7 @@ def resolve(scenario: Scenario) -> Scenario:
         check_estimators(scenario)
         check_links(scenario)
         check_topology(scenario)
+        check_degenerate(scenario)
         model = _resolve_model(scenario)
         net = scenario.network
         key = "network.matrix" if net.weight_rule == "matrix" else "network.weights"

@@ -13,7 +13,7 @@ from dcukf import logs
 from dcukf.cosim.core.delays import FixedDelay, RandomDelay
 from dcukf.cosim.core.graph import Graph
 from dcukf.cosim.core.links import BernoulliLinks, NetworkLinks, link_model
-from dcukf.cosim.errors import ScenarioError
+from dcukf.cosim.errors import ScenarioError, ScenarioWarning
 from dcukf.cosim.run.assembly import assemble
 from dcukf.cosim.run.master import run_batch
 from dcukf.cosim.run.resolve import parse_scenario
@@ -119,10 +119,12 @@ def test_random_delay_law():
 
 
 @pytest.mark.parametrize("kind, values, key, text", [
-    ("delay", {"ticks": -1}, "ticks", "must be >= 0, got -1; valid: an integer >= 0"),
+    ("delay", {"ticks": -1}, "ticks", "must be >= 0, got -1; valid: an integer in [0, 100000]"),
+    ("delay", {"ticks": 1_000_000_000}, "ticks", "must be <= 100000, got 1000000000"),          # issue 21 item 4
+    ("random_delay", {"max": 100_000_000}, "max", "must be <= 100000, got 100000000"),          # issue 21 item 3
     ("delay", {"ticks": 1.5}, "ticks", "expected an integer, got float 1.5"),
     ("delay", {"per_link": {"1_2": 1}}, "per_link", "edge '1_2' must be written 'a-b'"),
-    ("delay", {"per_link": {"1-2": 0.5}}, "per_link", "delay of edge '1-2' must be an integer >= 0"),
+    ("delay", {"per_link": {"1-2": 0.5}}, "per_link", "delay of edge '1-2' must be an integer from 0 to 100,000"),
     ("delay", {"p": 2}, "p", "must be <= 1, got 2"),
     ("random_delay", {"q": 0}, "q", "must be > 0, got 0; valid: a number in (0, 1]"),
     ("random_delay", {"distribution": "poisson"}, "distribution", "'poisson' is not valid; valid: geometric, pmf"),
@@ -200,8 +202,9 @@ def test_random_delays_deterministic_per_run_whatever_the_batch():
 def test_accounting_and_logged_ages(tmp_path):
     """Fixed delay 2, no loss: from tick 2 on every link delivers one message of age 2 per round, and two
     ticks' messages are in flight; before, nothing arrives. Horizon 1 drops them all instead."""
-    res = batch('{ model = "delay", ticks = 2 }', runs=(0,), estimators=("state_diffusion", "wac_ukf"),
-                options={"state_diffusion": "{ horizon = 1 }"}, log_dir=tmp_path)
+    with pytest.warns(ScenarioWarning, match="drops every message"):   # issue 21 item 8
+        res = batch('{ model = "delay", ticks = 2 }', runs=(0,), estimators=("state_diffusion", "wac_ukf"),
+                    options={"state_diffusion": "{ horizon = 1 }"}, log_dir=tmp_path)
     data = logs.read(res.logs[0])
     T = 11
     for name, rounds, fused in (("wac_ukf", 5, True), ("state_diffusion", 1, False)):

@@ -61,7 +61,7 @@ CASES = {
     "hinf theta zero": (BASE + '[[estimators]]\nname = "h"\nkind = "hinf"\noptions = { theta = 0 }\n',
                         "estimators[2].options.theta", "must be > 0, got 0; valid: a number > 0 (inf allowed)"),
     "negative rounds": (BASE + '[[estimators]]\nname = "w"\nkind = "wac_ukf"\noptions = { rounds = -5 }\n',
-                        "estimators[2].options.rounds", "must be >= 1, got -5; valid: an integer >= 1"),
+                        "estimators[2].options.rounds", "must be >= 1, got -5; valid: an integer in [1, 1000]"),
     "unknown mean": (edit(BASE, 'options = { mean = "information" }', 'options = { mean = "median" }'),
                      "estimators[1].options.mean", "'median' is not valid; valid: diffusion, information"),
 }
