@@ -20,6 +20,7 @@ from urllib.parse import urlsplit
 from dcukf.cosim.campaign.memory import CampaignMemoryError, human_bytes
 from dcukf.cosim.campaign.outcomes import Outcomes
 from dcukf.cosim.campaign.batch_stop import DaskStop
+from dcukf.cosim.campaign.diskspace import is_disk_full
 from dcukf.cosim.campaign.interrupts import ctrl_c_deferred, sigint_blocked
 from dcukf.cosim.campaign.processes import GRACE_S, WATCH_S, _detail, _stop_tracker, _tracker_pid
 from dcukf.cosim.errors import CosimError
@@ -130,6 +131,8 @@ def run_on_dask(address: str, task: Callable, batches: Iterator[list[int]], args
                 try:
                     outcomes.done(b, fut.result())
                 except Exception as exc:
+                    if is_disk_full(exc):   # every batch would fail so: the campaign stops
+                        raise
                     outcomes.fail(b, f"Dask task failed on runs {b}: {_detail(exc)}")
                 submit_next()
     except KeyboardInterrupt:

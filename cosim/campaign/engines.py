@@ -14,6 +14,7 @@ Run k is the same whatever the batch size, worker count or engine: its randomnes
 
 from __future__ import annotations
 
+import gc
 import os
 import time
 import warnings
@@ -26,6 +27,8 @@ import numpy as np
 
 from dcukf.cosim.campaign import folder as campaign_folder
 from dcukf.cosim.campaign.batch_stop import TickStop
+from dcukf.cosim.campaign.diskspace import (DiskFullError, check_log_space, disk_full_error, is_disk_full,
+                                            tidy_unfinished_logs)
 from dcukf.cosim.campaign.interrupts import ctrl_c_deferred
 from dcukf.cosim.campaign.signals import end_batch
 from dcukf.cosim.campaign.memory import plan_memory
@@ -137,8 +140,10 @@ class CampaignResult:
     when there is one), failures of the runs that did not finish (``failed``: run index -> reason), runs that
     were rerun because a worker process died (``retried``: run index -> why), the wall time (``wall``, s),
     the output folder (``out``), the folder of the MCAP logs (``log_dir``, None when nothing was logged),
-    ``interrupted`` (Ctrl-C stopped the campaign: the records are those finished by then) and ``runs``, the
-    number of runs the campaign was asked for (None: the scenario's)."""
+    ``interrupted`` (Ctrl-C stopped the campaign: the records are those finished by then), ``runs``, the
+    number of runs the campaign was asked for (None: the scenario's), ``stopped`` why the campaign stopped
+    early otherwise (a full disk; None: it did not) and ``unfinished_logs_removed`` the runs whose logs could
+    not be finished and were removed then (``diskspace.tidy_unfinished_logs``)."""
 
     scenario: Scenario
     records: Sequence[RunRecord]
@@ -149,6 +154,8 @@ class CampaignResult:
     retried: dict[int, str] = field(default_factory=dict)
     interrupted: bool = False
     runs: int | None = None
+    stopped: str | None = None
+    unfinished_logs_removed: list[int] = field(default_factory=list)
     _facts: SummaryAccumulator | None = field(default=None, repr=False)
     _summary: dict[str, dict] | None = field(default=None, repr=False)
 
@@ -197,6 +204,15 @@ class CampaignResult:
         if self._summary is None:
             self._summary = self._accumulated().finish(self.records)
         return self._summary
+
+
+class CampaignDiskFull(DiskFullError):
+    """The disk of the output folder filled up: the campaign stopped, its finished runs kept, the logs it could
+    not finish removed. ``result`` holds the runs finished until then (``stopped`` says why)."""
+
+    def __init__(self, message: str, result: CampaignResult):
+        super().__init__(message)
+        self.result = result
 
 
 class CampaignInterrupted(KeyboardInterrupt):
@@ -278,6 +294,8 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
             is_done[rec.run] = True
     todo_count = scenario.runs - len(finished)
     chosen = plan(todo_count)
+    if out is not None:
+        check_log_space(scenario, todo_count, level, out)
     log_dir = out / "logs" if (out is not None and level != "none") else None
 
     def accept(recs: list[RunRecord], ticks_reported: bool = False) -> None:
@@ -302,6 +320,7 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
         return (source, b, None if log_dir is None else str(log_dir), level, gramian_window)
 
     interrupted = False
+    full = False
     try:
         if dask is not None:
             from dcukf.cosim.campaign.cluster import run_on_dask
@@ -313,12 +332,18 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
                 except (KeyboardInterrupt, CosimError):
                     raise
                 except Exception as exc:
+                    if is_disk_full(exc):
+                        raise
                     outcomes.fail(b, f"{type(exc).__name__}: {exc}")
         else:
             run_on_processes(run_batch_task, batches, args_of, outcomes,
                              min(chosen.workers, -(-todo_count // chosen.batch)))
     except KeyboardInterrupt:
         interrupted = True
+    except Exception as exc:
+        if out is None or not is_disk_full(exc):
+            raise
+        full = True    # not the exception: its traceback holds the batch's open log files (their space)
     records = RecordList(finished, folder=out) if out is not None else RecordList(finished, memory=memory)
     result = CampaignResult(scenario=scenario, records=records, failed=outcomes.failed, wall=time.perf_counter() - t0,
                             out=out, log_dir=log_dir, retried=outcomes.retried, interrupted=interrupted,
@@ -326,4 +351,14 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
     result._summary = acc.finish(records)
     if interrupted:
         raise CampaignInterrupted(result)
+    if full:
+        gc.collect()   # the failed batch's log files are closed, so that removing them frees their space
+        error = disk_full_error(out)    # the free space when it filled up
+        result.unfinished_logs_removed = tidy_unfinished_logs(out, set(result._run_indices()))
+        removed = result.unfinished_logs_removed
+        error = DiskFullError(f"{error} while the campaign ran: {len(records)} of {scenario.runs} runs finished and "
+                              f"are kept" + (f", the unfinished logs of runs {removed} were removed" if removed
+                                             else "") + "; free space and rerun with --resume to finish")
+        result.stopped = str(error)
+        raise CampaignDiskFull(str(error), result) from None
     return result

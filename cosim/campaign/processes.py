@@ -37,6 +37,7 @@ from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import resource_tracker
 from multiprocessing.connection import wait as wait_sentinels
 
+from dcukf.cosim.campaign.diskspace import is_disk_full
 from dcukf.cosim.campaign.interrupts import sigint_blocked
 from dcukf.cosim.campaign.outcomes import Outcomes
 from dcukf.cosim.campaign.signals import STOP_SIGNALS, request_stop
@@ -301,6 +302,8 @@ def _collect(finished, in_flight: dict[Future, tuple[list[int], bool]],
             outcomes.fail(b, f"worker process was stopped by a signal while running runs {b}")
             continue
         except Exception as exc:    # the batch raised: report its runs, the others go on
+            if is_disk_full(exc):   # except on a full disk: every batch would fail so, the campaign stops
+                raise
             outcomes.fail(b, f"batch of runs {b} failed: {_detail(exc)}")
             continue
         outcomes.done(b, records)

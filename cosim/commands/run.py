@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
 
-from dcukf.cosim.campaign.engines import CampaignInterrupted, CampaignResult, run_campaign
+from dcukf.cosim.campaign.diskspace import disk_full_error, is_disk_full
+from dcukf.cosim.campaign.engines import CampaignDiskFull, CampaignInterrupted, CampaignResult, run_campaign
 from dcukf.cosim.campaign.signals import exit_code, stopped_by
 from dcukf.cosim.run.resolve import load_scenario
 
@@ -58,7 +60,9 @@ def strict_json(value: Any) -> Any:
 def write_summary(result: CampaignResult, path: Path) -> None:
     """``summary.json``: the campaign's identity, finished / failed / retried runs, events and the
     per-estimator summary (strict JSON: a value that does not exist, e.g. the RMSE of an estimator that
-    diverged in every run, is null). ``interrupted``: Ctrl-C stopped the campaign after ``finished_runs``."""
+    diverged in every run, is null). ``interrupted``: Ctrl-C stopped the campaign after ``finished_runs``;
+    ``stopped``: why it stopped early otherwise (a full disk), ``unfinished_logs_removed`` the runs whose logs
+    could not be finished. Replaced atomically (a temporary file, then a rename)."""
     sc = result.scenario
     n_logs, size = log_sizes(result)
     doc = {"scenario": sc.name, "scenario_sha256": sc.hash, "seed": sc.seed, "runs": sc.runs,
@@ -70,8 +74,16 @@ def write_summary(result: CampaignResult, path: Path) -> None:
            "events": {str(k): v for k, v in result.events.items()},
            "log_level": str(sc.log), "log_files": n_logs, "log_bytes": size,
            "log_bytes_per_run": size / n_logs if n_logs else 0,
+           "stopped": result.stopped, "unfinished_logs_removed": list(result.unfinished_logs_removed),
            "estimators": result.summary()}
-    path.write_text(json.dumps(strict_json(doc), indent=2, allow_nan=False))
+    text = json.dumps(strict_json(doc), indent=2, allow_nan=False)
+    tmp = path.with_name(path.name + ".tmp")
+    try:     # replaced atomically: a full disk leaves the previous summary (or none), never a truncated one
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _runs_text(runs: list[int]) -> str:
@@ -119,10 +131,25 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
                                           observers=None if server is None else server.observers)
             except CampaignInterrupted as stop:
                 result = stop.result
+    except CampaignDiskFull as full:
+        try:
+            write_summary(full.result, out_dir / "summary.json")
+            where = f"; partial summary in {out_dir / 'summary.json'}"
+        except OSError as exc:
+            where = f"; the partial summary could not be written either ({exc.strerror or exc})"
+        print(f"dcukf: error: {full}{where}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:   # before the campaign started: nothing ran, nothing to keep
         print(f"interrupted{stopped_by()}", file=sys.stderr)
         return exit_code()
-    write_summary(result, out_dir / "summary.json")
+    try:
+        write_summary(result, out_dir / "summary.json")
+    except OSError as exc:
+        if not is_disk_full(exc):
+            raise
+        raise disk_full_error(out_dir, f"the summary could not be written to {out_dir / 'summary.json'}; the "
+                                       f"{len(result.records)} finished runs are kept: free space and rerun with "
+                                       f"--resume") from None
     if result.interrupted:
         print(f"interrupted{stopped_by()}: {len(result.records)} of {sc.runs} runs finished; their records and logs are kept "
               f"in {out_dir}, partial summary in {out_dir / 'summary.json'}; rerun with --resume to finish",

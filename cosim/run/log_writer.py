@@ -189,15 +189,28 @@ class LogWriter(Observer):
         """The batch stopped at ``tick`` (Ctrl-C or an exception): record it and finalize every log."""
         tns = self.encoder.tns
         t_ns = tns[min(tick, len(tns) - 1)] if tns else 0
-        for b in range(len(self.runs)):
-            log = self._logs[b]
-            if log is not None:
+
+        def finish(log: RunLog) -> None:
+            try:
                 log.event(t_ns, text, kind="interruption", tick=tick)
+            finally:
                 log.close("interrupted", text)
-                self._logs[b] = None
+        self._close_each(finish)
 
     def close(self) -> None:
+        self._close_each(lambda log: log.close("complete"))
+
+    def _close_each(self, finish) -> None:
+        """``finish(log)`` for every open log, each even when another failed (a full disk fails them all: each
+        must still let go of its file and writer thread); the first failure is raised afterwards."""
+        first: BaseException | None = None
         for b, log in enumerate(self._logs):
-            if log is not None:
-                log.close("complete")
-        self._logs = [None] * len(self.runs)
+            if log is None:
+                continue
+            self._logs[b] = None
+            try:
+                finish(log)
+            except BaseException as exc:
+                first = first or exc
+        if first is not None:
+            raise first
