@@ -10,6 +10,8 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+from dcukf.cosim.commands.arguments import (names_list, non_negative_float, non_negative_int, path_error, port,
+                                             positive_float, positive_int)
 from dcukf.cosim.errors import ScenarioWarning
 from dcukf.errors import DcukfError
 
@@ -49,18 +51,23 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as exc:   # Ctrl-C while loading: nothing ran
         from dcukf.cosim.commands.interrupted import report_interrupted
         return report_interrupted(exc)
+    from dcukf.cosim.errors import CosimError
     if args.engine == "helics":
         given = [f"--{k}" for k in ("workers", "batch", "dask", "resume") if getattr(args, k)]
         if given:
-            from dcukf.cosim.errors import CosimError
             raise CosimError(f"{', '.join(given)}: not with --engine helics (one federation runs every run as one "
                              f"lockstep batch); drop them, or use the embedded engine")
+    if args.live is None and args.live_wait is not None:
+        raise CosimError("--live-wait holds the first tick for the live view's subscribers: give --live too")
+    if args.engine != "helics":   # the scenario's [engine] kind may still be helics: run_command checks it
+        args.helics_flags = [f"--{k}" for k in ("federates", "broker", "timeout") if getattr(args, k) is not None]
     return run_command(args.scenario, runs=args.runs, seed=args.seed, out=args.out,
-                       estimators=args.estimators.split(",") if args.estimators else None,
+                       estimators=args.estimators,
                        log=args.log, workers=args.workers, dask=args.dask, resume=args.resume,
                        force=args.force, duration=args.duration, batch=args.batch,
                        fail_on_divergence=args.fail_on_divergence, engine=args.engine, federates=args.federates,
-                       broker=args.broker, timeout=args.timeout, live=args.live, live_wait=args.live_wait)
+                       broker=args.broker, timeout=args.timeout, live=args.live, live_wait=args.live_wait or 0.0,
+                       helics_flags=getattr(args, "helics_flags", []))
 
 
 def _cmd_helics_broker(args: argparse.Namespace) -> int:
@@ -71,7 +78,7 @@ def _cmd_helics_broker(args: argparse.Namespace) -> int:
 def _cmd_helics_federate(args: argparse.Namespace) -> int:
     from dcukf.cosim.commands.helics import federate_command
     overrides = dict(runs=args.runs, seed=args.seed, duration=args.duration, log=args.log,
-                     estimators=args.estimators.split(",") if args.estimators else None)
+                     estimators=args.estimators)
     return federate_command(args.scenario, nodes=args.nodes, plant=args.plant, broker=args.broker,
                             timeout=args.timeout, overrides=overrides, out=args.out)
 
@@ -79,17 +86,6 @@ def _cmd_helics_federate(args: argparse.Namespace) -> int:
 def _cmd_layout(args: argparse.Namespace) -> int:
     from dcukf.cosim.commands.layout import layout_command
     return layout_command(args.target, out=args.out)
-
-
-def _positive_int(text: str) -> int:
-    """An argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
-    return value
 
 
 RUN_EPILOG = """exit status: 0 the campaign finished, including runs in which filters diverged (divergence is a
@@ -120,8 +116,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 def _cmd_plot(args: argparse.Namespace) -> int:
     from dcukf.logs.plot import plot_run
-    estimators = args.estimators.split(",") if args.estimators else None
-    for path in plot_run(args.log, args.out, estimators=estimators):
+    for path in plot_run(args.log, args.out, estimators=args.estimators):
         print(path)
     return 0
 
@@ -170,10 +165,18 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a usage error as one line (``dcukf run: error: ...; see dcukf run --help``), exit 2; its
+    subcommand parsers are of this class too."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}; see {self.prog} --help\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``dcukf`` (every subcommand maps to one library function)."""
     from dcukf import __version__
-    p = argparse.ArgumentParser(prog="dcukf", description="Multi-rate distributed UKFs on FMU plants.")
+    p = _Parser(prog="dcukf", description="Multi-rate distributed UKFs on FMU plants.")
     p.add_argument("--version", action="version", version=f"dcukf {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -197,17 +200,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run a scenario (built-in name or TOML path)", epilog=RUN_EPILOG)
     r.add_argument("scenario")
-    r.add_argument("--runs", type=int)
-    r.add_argument("--seed", type=int)
+    r.add_argument("--runs", type=positive_int)
+    r.add_argument("--seed", type=non_negative_int)
     r.add_argument("--out", default=None, help="output folder (default runs/<scenario>); one that already holds "
                                                "runs needs --resume or --force")
-    r.add_argument("--estimators", help="comma-separated subset of the scenario's estimator names")
+    r.add_argument("--estimators", type=names_list, help="comma-separated subset of the scenario's estimator names")
     r.add_argument("--log", metavar="LEVEL",
                    help="what the MCAP logs hold: full (default), estimates (no diagnostics), none; full/K or "
                         "estimates/K: every K-th tick only (docs/log-format.md lists the size of each)")
     r.add_argument("--duration", type=str, help="override the simulated duration [s]")
-    r.add_argument("--workers", type=_positive_int, default=None, help="local worker processes (default: cores)")
-    r.add_argument("--batch", type=_positive_int, default=None,
+    r.add_argument("--workers", type=positive_int, default=None, help="local worker processes (default: cores)")
+    r.add_argument("--batch", type=positive_int, default=None,
                    help="runs per lockstep batch (default: the runs split over the workers, at most 50, fewer "
                         "when the batches would not fit in memory)")
     r.add_argument("--dask", default=None, help="Dask scheduler address, or 'local' for a LocalCluster")
@@ -223,19 +226,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--engine", choices=("embedded", "helics"), default=None,
                    help="embedded master (default) or HELICS federates in separate processes (needs dcukf[helics]; "
                         "default: the scenario's [engine] kind)")
-    r.add_argument("--federates", type=int, default=None, help="HELICS: filter federates, each a group of nodes "
+    r.add_argument("--federates", type=positive_int, default=None, help="HELICS: filter federates, each a group of nodes "
                                                                 "(default: one per node)")
     r.add_argument("--broker", default=None, help="HELICS: join this broker (tcp://HOST:PORT) instead of starting one")
-    r.add_argument("--timeout", type=float, default=None, help="HELICS: longest wait for any step [s] (default 30)")
+    r.add_argument("--timeout", type=positive_float, default=None, help="HELICS: longest wait for any step [s] (default 30)")
     r.set_defaults(func=_cmd_run)
 
     hx = sub.add_parser("helics", help="start the parts of a HELICS federation by hand (needs dcukf[helics])"
                         ).add_subparsers(dest="helics_command", required=True)
     hb = hx.add_parser("broker", help="run a HELICS broker until its federates finish")
-    hb.add_argument("--federates", type=int, required=True,
+    hb.add_argument("--federates", type=positive_int, required=True,
                     help="federates that will join: the filter federates + 1 (the plant federate)")
     hb.add_argument("--address", default="tcp://127.0.0.1:23404", help="listen here (default tcp://127.0.0.1:23404)")
-    hb.add_argument("--timeout", type=float, default=30.0, help="connection timeout [s]")
+    hb.add_argument("--timeout", type=positive_float, default=30.0, help="connection timeout [s]")
     hb.set_defaults(func=_cmd_helics_broker)
     hf = hx.add_parser("federate", help="run one federate of a scenario: the filter federate of --nodes, or --plant")
     hf.add_argument("scenario")
@@ -244,18 +247,18 @@ def build_parser() -> argparse.ArgumentParser:
     who.add_argument("--plant", action="store_true", help="the plant federate (FMU, logs, summary)")
     hf.add_argument("--broker", default=None,
                     help="broker address (default: the scenario's [engine] broker, else tcp://127.0.0.1:23404)")
-    hf.add_argument("--timeout", type=float, default=None, help="longest wait for any step [s] (default 30)")
+    hf.add_argument("--timeout", type=positive_float, default=None, help="longest wait for any step [s] (default 30)")
     hf.add_argument("--out", default=None, help="plant: output folder (default runs/<scenario>)")
-    hf.add_argument("--runs", type=int)
-    hf.add_argument("--seed", type=int)
+    hf.add_argument("--runs", type=positive_int)
+    hf.add_argument("--seed", type=non_negative_int)
     hf.add_argument("--duration", type=str)
-    hf.add_argument("--estimators")
+    hf.add_argument("--estimators", type=names_list)
     hf.add_argument("--log", choices=("full", "estimates", "none"))
     hf.set_defaults(func=_cmd_helics_federate)
-    r.add_argument("--live", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+    r.add_argument("--live", type=port, nargs="?", const=8765, default=None, metavar="PORT",
                    help="serve the running batch to Foxglove over its WebSocket protocol on 127.0.0.1:PORT "
                         "(default 8765; needs dcukf[live]); the campaign then runs in this process")
-    r.add_argument("--live-wait", type=float, default=0.0, metavar="SECONDS",
+    r.add_argument("--live-wait", type=non_negative_float, default=None, metavar="SECONDS",
                    help="with --live: hold the first tick until every channel has a subscriber, at most SECONDS")
 
     lay = sub.add_parser("layout", help="print the Foxglove layout of a scenario or an MCAP log")
@@ -265,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("check", help="print detectability figures of a scenario without running it")
     c.add_argument("scenario")
-    c.add_argument("--window", type=int, default=8, help="Gramian window N [ticks]")
+    c.add_argument("--window", type=positive_int, default=8, help="Gramian window N [ticks]")
     c.set_defaults(func=_cmd_check)
 
     ins = sub.add_parser("inspect", help="summarize an MCAP log")
@@ -285,7 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser("plot", help="plot errors, ±3σ bands and NIS of a log")
     pl.add_argument("log")
-    pl.add_argument("--estimators", help="comma-separated subset of the log's estimators (default: all)")
+    pl.add_argument("--estimators", type=names_list, help="comma-separated subset of the log's estimators (default: all)")
     pl.add_argument("--out", required=True, metavar="FILE",
                     help="figure file; its suffix sets the format: .png, .svg or .pdf. With several "
                          "estimators one file each, FILE's stem + .<estimator> + suffix (p.svg -> "
@@ -295,8 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("diff", help="compare two logs signal by signal (exit 1 if they differ)")
     d.add_argument("a")
     d.add_argument("b")
-    d.add_argument("--rtol", type=float, default=1e-9)
-    d.add_argument("--atol", type=float, default=1e-12)
+    d.add_argument("--rtol", type=non_negative_float, default=1e-9)
+    d.add_argument("--atol", type=non_negative_float, default=1e-12)
     d.add_argument("--topics", nargs="*")
     d.set_defaults(func=_cmd_diff)
 
@@ -305,12 +308,12 @@ def build_parser() -> argparse.ArgumentParser:
     gr = g.add_parser("record", help="record the golden traces of scenarios (built-in names or TOML paths)")
     gr.add_argument("scenarios", nargs="+", metavar="SCENARIO")
     gr.add_argument("--dir", required=True, help="golden folder; each scenario's set goes to DIR/<scenario name>/")
-    gr.add_argument("--runs", type=int, help="runs to record (default: the scenario's, at most 2)")
-    gr.add_argument("--seed", type=int, help="root seed (default: the scenario's)")
+    gr.add_argument("--runs", type=positive_int, help="runs to record (default: the scenario's, at most 2)")
+    gr.add_argument("--seed", type=non_negative_int, help="root seed (default: the scenario's)")
     gr.add_argument("--duration", type=str, help="simulated time [s] (default: the scenario's, at most 50 "
                                                   "base periods)")
-    gr.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance a check uses (default 1e-6)")
-    gr.add_argument("--atol", type=float, default=1e-9, help="absolute tolerance a check uses (default 1e-9)")
+    gr.add_argument("--rtol", type=non_negative_float, default=1e-6, help="relative tolerance a check uses (default 1e-6)")
+    gr.add_argument("--atol", type=non_negative_float, default=1e-9, help="absolute tolerance a check uses (default 1e-9)")
     gr.add_argument("--keep-unchanged", action="store_true",
                     help="leave a set untouched when its runs, seed, duration and tolerances are the same and its "
                          "traces agree within tolerance (other changes, e.g. of an FMU's sha256, are reported)")
@@ -318,8 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
     gc = g.add_parser("check", help="re-run scenarios and compare with their golden traces (exit 1 if they differ)")
     gc.add_argument("scenarios", nargs="+", metavar="SCENARIO")
     gc.add_argument("--dir", required=True, help="golden folder given to 'golden record'")
-    gc.add_argument("--rtol", type=float, default=None, help="relative tolerance (default: the manifest's)")
-    gc.add_argument("--atol", type=float, default=None, help="absolute tolerance (default: the manifest's)")
+    gc.add_argument("--rtol", type=non_negative_float, default=None, help="relative tolerance (default: the manifest's)")
+    gc.add_argument("--atol", type=non_negative_float, default=None, help="absolute tolerance (default: the manifest's)")
     gc.add_argument("--out", default=None, help="keep the new runs' logs here (default: a temporary folder)")
     gc.add_argument("-v", "--verbose", action="store_true", help="print every differing run's per-topic report")
     gc.set_defaults(func=_cmd_golden_check)
@@ -331,10 +334,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("reproduce", help="reproduce the paper's studies into a report")
     rp.add_argument("--out", default="reproduction")
     rp.add_argument("--quick", action="store_true", help="a reduced version (few runs), for CI")
-    rp.add_argument("--workers", type=int, default=None)
+    rp.add_argument("--workers", type=positive_int, default=None)
     rp.add_argument("--log", choices=("full", "estimates", "none"), default="full",
                     help="MCAP log level of every run")
-    rp.add_argument("--runs", type=int, default=None, metavar="K",
+    rp.add_argument("--runs", type=positive_int, default=None, metavar="K",
                     help="runs of every campaign (default: the paper's 30 for B1, 20 for B2)")
     rp.add_argument("--resume", action="store_true",
                     help="keep the run records a previous reproduction left in --out; run only the missing ones")
@@ -346,13 +349,13 @@ def build_parser() -> argparse.ArgumentParser:
                                                   "loss) or a path to a study TOML file")
     st.add_argument("scenarios", nargs="*", metavar="SCENARIO",
                     help="built-in scenario names or TOML paths (default: the study's)")
-    st.add_argument("--runs", type=int, default=None, metavar="K", help="runs per point (>= 2; default: the study's)")
+    st.add_argument("--runs", type=positive_int, default=None, metavar="K", help="runs per point (>= 2; default: the study's)")
     st.add_argument("--values", nargs="+", default=None, metavar="V",
                     help="swept values instead of the study's, each read as a TOML value (2, 0.5, true) or "
                          "else as a string (ci_det)")
     st.add_argument("--quick", action="store_true", help="the study's [quick] runs and duration, for CI")
     st.add_argument("--out", default=None, help="output folder (default studies/<name>)")
-    st.add_argument("--workers", type=_positive_int, default=None, help="local worker processes (default: cores)")
+    st.add_argument("--workers", type=positive_int, default=None, help="local worker processes (default: cores)")
     st.add_argument("--resume", action="store_true",
                     help="keep the runs an earlier study left in --out for the same variants; run only the "
                          "missing ones")
@@ -379,12 +382,28 @@ def main(argv: Sequence[str] | None = None) -> int:
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, sys.stdout.fileno())   # so the interpreter's final flush does not fail again
             return 128 + signal.SIGPIPE
+        except OSError as exc:    # a path that cannot be made, read or written: one line, no traceback
+            print(f"dcukf: error: {path_error(exc)}", file=sys.stderr)
+            return 2
+        except Exception as exc:  # a bug of ours: still one line (DCUKF_TRACEBACK=1 shows where)
+            if os.environ.get("DCUKF_TRACEBACK"):
+                raise
+            print(f"dcukf: internal error: {type(exc).__name__}: {exc} (please report it; set DCUKF_TRACEBACK=1 "
+                  f"for the traceback)", file=sys.stderr)
+            return 1
+
+
+_warned: set[str] = set()
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """dcukf's own warnings as one line each; others in Python's usual form."""
+    """dcukf's own warnings as one line each, each text once (a scenario is loaded more than once on its way
+    to the campaign); others in Python's usual form."""
     if issubclass(category, ScenarioWarning):
-        print(f"dcukf: warning: {message}", file=sys.stderr)
+        text = f"dcukf: warning: {message}"
+        if text not in _warned:
+            _warned.add(text)
+            print(text, file=sys.stderr)
     else:
         print(warnings.formatwarning(message, category, filename, lineno, line), file=sys.stderr, end="")
 

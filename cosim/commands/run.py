@@ -95,9 +95,10 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
                 dask: str | None = None, resume: bool = False, force: bool = False, duration: str | None = None,
                 batch: int | None = None, fail_on_divergence: bool = False, engine: str | None = None,
                 federates: int | None = None, broker: str | None = None, timeout: float | None = None,
-                live: int | None = None, live_wait: float = 0.0) -> int:
+                live: int | None = None, live_wait: float = 0.0, helics_flags: list[str] | None = None) -> int:
     """Run a campaign from the command line; returns the exit code (module docstring). ``live``: serve the
-    running batch to Foxglove on that port (the campaign then runs in this process)."""
+    running batch to Foxglove on that port (the campaign then runs in this process). ``helics_flags``: the
+    HELICS-only options given without ``--engine helics`` (refused unless the scenario's engine is HELICS)."""
     from contextlib import nullcontext
 
     from tqdm import tqdm
@@ -107,6 +108,10 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
         overrides = {k: v for k, v in dict(runs=runs, seed=seed, estimators=estimators, duration=duration,
                                            log=log).items() if v is not None}
         sc = sc.with_overrides(**overrides)
+        if helics_flags and (engine or sc.engine.kind) != "helics":
+            from dcukf.cosim.errors import CosimError
+            raise CosimError(f"{', '.join(helics_flags)}: only with --engine helics (or [engine] kind = \"helics\" "
+                             f"in the scenario); drop {'them' if len(helics_flags) > 1 else 'it'}, or add --engine helics")
         out_dir = Path(out) if out else Path("runs") / sc.name
         total = sc.runs * sc.grid.ticks
         server = None
