@@ -67,8 +67,16 @@ def export(path: str | os.PathLike[str], topic_pattern: str, *, csv: str | os.Pa
     if npz is not None and is_stdout(npz):
         _binary_stdout()  # refuse a terminal before doing any work
     data = read(path, recover=True)
+    if data.loss is not None and not any(len(next(iter(t.values()), ())) for t in data.topics.values()):
+        first = data.loss.describe().splitlines()[0]
+        raise LogError(f"{first}; no message of it could be read, so there is nothing to export")
     table = to_table(data, topic_pattern)
     rows = len(next(iter(table.values()))) if table else 0
+    if rows == 0:
+        claimed = str(data.status.get("messages", ""))
+        damaged = (f" though the log says it holds {claimed} messages: its data is damaged (dcukf inspect "
+                   f"{path} shows what could be read)") if claimed.isdigit() and int(claimed) > 0 else ""
+        raise LogError(f"{data.path}: no message of {topic_pattern!r} could be read{damaged}; nothing to export")
     lines = [] if data.loss is None else [data.loss.describe()]
     if csv is None and npz is None:
         lines.append(f"{rows} rows, {len(table)} columns (give --csv FILE or --npz FILE to write them):")

@@ -52,10 +52,10 @@ def non_negative_float(text: str) -> float:
 
 
 def port(text: str) -> int:
-    """A TCP port, 1..65535."""
-    value = _number(text, int, "a TCP port (1 to 65535)")
-    if not 1 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"expected a TCP port (1 to 65535), got {value}")
+    """A TCP port, 0..65535 (0: any free port)."""
+    value = _number(text, int, "a TCP port (0 to 65535; 0: any free one)")
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a TCP port (0 to 65535; 0: any free one), got {value}")
     return value
 
 

@@ -55,7 +55,7 @@ def read_scenario(path_or_name: str | Path) -> Scenario:
         if not p.is_file():
             raise ScenarioError("scenario file not found", file=p)
         try:
-            text = p.read_text(encoding="utf-8")
+            text = p.read_text(encoding="utf-8-sig")   # a byte-order mark some editors write is dropped
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(f"cannot read the scenario file ({exc})", file=p) from None
     else:

@@ -10,6 +10,7 @@ row-major, id = row * cols + col + 1); a graph that is not connected is refused.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -109,6 +110,18 @@ def generate_graph(raw: object, key: str) -> tuple[list[int], list[tuple[int, in
     return nodes, edges, described
 
 
+_NUMBERS = re.compile(r"[0-9\s,.+\-eE#]*")
+
+
+def _shown(line: str) -> str:
+    """A line of an edge-list file as an error shows it: itself when it holds only numbers (a malformed edge),
+    else only its length (a file that is not an edge list, e.g. a system file, is not echoed)."""
+    text = line.strip()
+    if len(text) <= 80 and _NUMBERS.fullmatch(text):
+        return repr(text)
+    return f"a line of {len(text)} characters that is not numbers (is this file an edge list?)"
+
+
 def read_edge_list(value: object, key: str, base_dir: Path,
                    nodes: list[int] | None) -> tuple[list[int], list[tuple[int, int]], str]:
     """The nodes, edges and a description of an edge-list file (``value``: its path relative to the
@@ -134,11 +147,11 @@ def read_edge_list(value: object, key: str, base_dir: Path,
         where = f"{path.name} line {lineno}"
         fields = line.split()
         if len(fields) != 2:
-            raise ScenarioError(f"{where}: expected one edge 'a b' (two node ids), got {raw.strip()!r}", key=key)
+            raise ScenarioError(f"{where}: expected one edge 'a b' (two node ids), got {_shown(raw)}", key=key)
         try:
             a, b = (int(f) for f in fields)
         except ValueError:
-            raise ScenarioError(f"{where}: node ids are integers >= 1, got {raw.strip()!r}", key=key) from None
+            raise ScenarioError(f"{where}: node ids are integers >= 1, got {_shown(raw)}", key=key) from None
         for v in (a, b):
             if v < 1:
                 raise ScenarioError(f"{where}: node ids are integers >= 1 (0 is the centralized filter), got {v}",

@@ -37,6 +37,9 @@ from dcukf.cosim.errors import ScenarioError, warn_scenario
 #: most integration sub-steps per base period a filter's process model may take (each costs one model
 #: evaluation per sigma point; more than this is a mistake, not a finer integration)
 MAX_SUBSTEPS = 10_000
+#: the largest noise standard deviation (process and sensor): its variance, and the covariance products of the
+#: filters, stay far inside float64 (a larger std overflowed to inf and NaN in the process-noise covariance)
+MAX_STD = 1e50
 _TOP = ("name", "description", "duration", "runs", "seed", "log", "base_period", "plugins", "plant", "model",
         "initial", "estimate", "sensors", "sensor_groups", "network", "estimators", "metrics", "engine")
 _PLANT = ("builtin", "fmu", "fmi_version", "parameters", "inputs", "noise", "state", "initial_state")
@@ -89,7 +92,7 @@ def _plant(t: Table, base_dir: Path) -> tuple[Plant, Catalogue]:
     noise = {}
     for nm, v in noise_t.items():
         k = f"{t.path('noise')}.{nm}"
-        noise[cat.check(nm, "noise", k)] = as_float(v, k, lo=0.0)
+        noise[cat.check(nm, "noise", k)] = as_float(v, k, lo=0.0, hi=MAX_STD)
         if nm in inputs:
             raise ScenarioError(f"'{nm}' is both a known input (plant.inputs) and a noise input", key=k)
     if has_b:
@@ -263,9 +266,10 @@ def _sensors(tables: list[Table], periods: dict[str, Fraction], grid: Grid, cat:
             if len(std_v) != len(outs):
                 raise ScenarioError(f"{len(std_v)} stds for {len(outs)} outputs; give one number or one per output",
                                     key=s.path("std"))
-            std = np.array([as_float(x, f"{s.path('std')}[{j}]", positive=True) for j, x in enumerate(std_v)])
+            std = np.array([as_float(x, f"{s.path('std')}[{j}]", positive=True, hi=MAX_STD)
+                            for j, x in enumerate(std_v)])
         else:
-            std = np.full(len(outs), as_float(std_v, s.path("std"), positive=True))
+            std = np.full(len(outs), as_float(std_v, s.path("std"), positive=True, hi=MAX_STD))
         period = periods[s.path("period")]
         every = ticks_of(period, grid.delta, s.path("period"))
         offset = as_int(s.get("offset", 0), s.path("offset"), lo=0)
@@ -455,6 +459,10 @@ def _metrics(t: Table, n: int, steps: int) -> Metrics:
         V = np.stack(vecs, axis=1)
         if np.linalg.matrix_rank(V) < V.shape[1]:
             raise ScenarioError("the invisible-subspace vectors are linearly dependent (or zero)",
+                                key=t.path("invisible"))
+        if V.shape[1] >= n:
+            raise ScenarioError(f"{V.shape[1]} vectors span the whole state space (n = {n}): nothing would be "
+                                f"visible to the quotient metrics; give a proper subspace (at most {n - 1} vectors)",
                                 key=t.path("invisible"))
         inv = frozen(V)
     given = t.has("steady_after")

@@ -145,7 +145,8 @@ def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None =
                          f"network.membership (a time-varying graph) need the in-process engine (dcukf run)")
     eng = sc.engine
     timeout = float(timeout if timeout is not None else eng.timeout)
-    groups = split_nodes(sc.nodes, federates if federates is not None else eng.federates)
+    groups = split_nodes(sc.nodes, federates if federates is not None else eng.federates,
+                         "--federates" if federates is not None else f"{sc.path or sc.name}: engine.federates")
     setup = assemble(sc)
     check_options(setup)
     if getattr(setup.network.model.model, "max_delay", 0):

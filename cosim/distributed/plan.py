@@ -42,12 +42,13 @@ def federate_name(group: Sequence[int]) -> str:
     return "dcukf_nodes_" + "_".join(str(v) for v in group)
 
 
-def split_nodes(nodes: Sequence[int], federates: int | None) -> list[tuple[int, ...]]:
-    """``nodes`` in K contiguous groups of sizes differing by at most one (K None: one group per node)."""
+def split_nodes(nodes: Sequence[int], federates: int | None, given_as: str = "--federates") -> list[tuple[int, ...]]:
+    """``nodes`` in K contiguous groups of sizes differing by at most one (K None: one group per node);
+    ``given_as``: where K was given, for the error (``--federates`` or ``engine.federates``)."""
     nodes = list(nodes)
     k = len(nodes) if federates is None else federates
     if not 1 <= k <= len(nodes):
-        raise CosimError(f"--federates {k}: the network has {len(nodes)} nodes, so 1 .. {len(nodes)} filter "
+        raise CosimError(f"{given_as} = {k}: the network has {len(nodes)} nodes, so 1 .. {len(nodes)} filter "
                          f"federates are possible")
     size, extra = divmod(len(nodes), k)
     out, i = [], 0
