@@ -165,10 +165,17 @@ def _nominal(setup: RunSetup) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndar
     default estimate."""
     sc = setup.scenario
     x = sc.estimates[0].mean
-    F = np.asarray(setup.model.linearize(x), dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):   # an overflow is reported below, by its matrix
+        F = np.asarray(setup.model.linearize(x), dtype=np.float64)
+        H = {s.name: np.atleast_2d(setup.sensor_models[s.name].jacobian(x)) for s in sc.sensors}
+    if not np.isfinite(F).all():
+        raise ValueError(f"the process model linearized at the default estimate over one base period has non-finite "
+                         f"entries (an overflow: check plant.parameters, model.parameters and base_period)")
+    for name, h in H.items():
+        if not np.isfinite(h).all():
+            raise ValueError(f"the Jacobian of sensor '{name}' at the default estimate has non-finite entries")
     A = getattr(setup.model, "A_c", None)
     A = F if A is None else np.asarray(A)
-    H = {s.name: np.atleast_2d(setup.sensor_models[s.name].jacobian(x)) for s in sc.sensors}
     J = {name: h.T @ np.linalg.solve(setup.sensor_models[name].R, h) for name, h in H.items()}
     C = {v: np.vstack([H[s.name] for s in sc.sensors_of(v)] or [np.zeros((0, sc.n))]) for v in sc.nodes}
     return A, F, C, J
@@ -178,46 +185,79 @@ def check_scenario(source: str, window: int = 8, error_map: bool = True) -> Chec
     """Compute the detectability figures of scenario ``source`` (name or path); ``error_map``: also the
     quotient spectral radius of every estimator's error map when the model is linear."""
     sc = load_scenario(source)
+    check_cost(sc, len(sc.nodes), math.lcm(*[s.every for s in sc.sensors]) if sc.sensors else 1, window)
     setup = assemble(sc)
     try:
-        A, F, C, J = _nominal(setup)
-        nodes = list(sc.nodes)
-        ranks, coll = metrics.local_and_collective_ranks(A, [C[v] for v in nodes], rtol=1e-9)
-        null = metrics.nullspace(A, np.vstack([C[v] for v in nodes]), rtol=1e-9)
-        V = sc.metrics.invisible
-        Pi = metrics.projector(V if V is not None else (null if null.size else None), n=sc.n)
-        # J^col over a horizon of the window plus two full sampling cycles
-        cycle = math.lcm(*[s.every for s in sc.sensors]) if sc.sensors else 1
-        T = window + 2 * cycle + window
-        Jt = np.zeros((T, len(nodes), sc.n, sc.n))
-        for i, v in enumerate(nodes):
-            for s in sc.sensors_of(v):
-                for n in range(T):
-                    if s.samples_at(n):
-                        Jt[n, i] += J[s.name]
-        graph = sc.network.graph
-        nbr = [[graph.index(j) for j in graph.neighbours(v)] for v in nodes]
-        Jcol = np.moveaxis(metrics.collective_information(Jt, nbr), 1, 0)    # (L, T, n, n)
-        Ft = np.broadcast_to(F, (len(nodes), T, sc.n, sc.n))
-        G = metrics.windowed_gramian(Ft, Jcol, window)
-        floor = metrics.gramian_floor(G, Pi, window)
-        floor_full = metrics.gramian_floor(G, np.eye(sc.n), window)
-        report = CheckReport(sc.name, nodes, dict(zip(nodes, ranks)), coll, sc.n, null, window,
-                             dict(zip(nodes, map(float, floor))), dict(zip(nodes, map(float, floor_full))),
-                             sc.estimates[0].mean)
-        report.topologies, report.topology_note = topology_floors(sc, Jt, F, window, Pi)
-        for e in sc.estimators:
-            if e.kind == "hinf":
-                report.hinf[e.name] = _hinf_margin(setup, e.name, F, C, float(min(floor_full)), window)
-        if error_map:
-            if sc.model.kind == "linear":
-                report.radii = error_map_radii(setup, at_tick=sc.grid.ticks - 1)
-            else:
-                report.radii_note = (f"not computed: the model is '{sc.model.kind}', not linear (the map of a "
-                                     "nonlinear filter depends on the estimates)")
-        return report
+        return _figures(sc, setup, window, error_map)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # a scenario whose figures do not exist
+        raise CosimError(f"{sc.path or sc.name}: the detectability figures of dcukf check do not exist: {exc}") from None
     finally:
         setup.close()
+
+
+def _figures(sc, setup: RunSetup, window: int, error_map: bool) -> CheckReport:
+    """The figures of ``check_scenario`` (``sc`` assembled as ``setup``)."""
+    A, F, C, J = _nominal(setup)
+    nodes = list(sc.nodes)
+    ranks, coll = metrics.local_and_collective_ranks(A, [C[v] for v in nodes], rtol=1e-9)
+    null = metrics.nullspace(A, np.vstack([C[v] for v in nodes]), rtol=1e-9)
+    V = sc.metrics.invisible
+    Pi = metrics.projector(V if V is not None else (null if null.size else None), n=sc.n)
+    # J^col over a horizon of the window plus two full sampling cycles
+    cycle = math.lcm(*[s.every for s in sc.sensors]) if sc.sensors else 1
+    T = window + 2 * cycle + window
+    Jt = np.zeros((T, len(nodes), sc.n, sc.n))
+    for i, v in enumerate(nodes):
+        for s in sc.sensors_of(v):
+            for n in range(T):
+                if s.samples_at(n):
+                    Jt[n, i] += J[s.name]
+    graph = sc.network.graph
+    nbr = [[graph.index(j) for j in graph.neighbours(v)] for v in nodes]
+    Jcol = np.moveaxis(metrics.collective_information(Jt, nbr), 1, 0)    # (L, T, n, n)
+    Ft = np.broadcast_to(F, (len(nodes), T, sc.n, sc.n))
+    G = metrics.windowed_gramian(Ft, Jcol, window)
+    floor = metrics.gramian_floor(G, Pi, window)
+    floor_full = metrics.gramian_floor(G, np.eye(sc.n), window)
+    report = CheckReport(sc.name, nodes, dict(zip(nodes, ranks)), coll, sc.n, null, window,
+                         dict(zip(nodes, map(float, floor))), dict(zip(nodes, map(float, floor_full))),
+                         sc.estimates[0].mean)
+    report.topologies, report.topology_note = topology_floors(sc, Jt, F, window, Pi)
+    for e in sc.estimators:
+        if e.kind == "hinf":
+            report.hinf[e.name] = _hinf_margin(setup, e.name, F, C, float(min(floor_full)), window)
+    if error_map:
+        if sc.model.kind == "linear":
+            at = min(sc.grid.ticks - 1, MAX_MAP_TICKS)
+            report.radii = error_map_radii(setup, at_tick=at)
+            if at < sc.grid.ticks - 1:
+                report.radii_note = (f"the error map is followed up to tick {at:,} at most (the run has "
+                                     f"{sc.grid.ticks:,} ticks), to keep dcukf check bounded in time")
+        else:
+            report.radii_note = (f"not computed: the model is '{sc.model.kind}', not linear (the map of a "
+                                 "nonlinear filter depends on the estimates)")
+    return report
+
+
+#: operations (L T N n^3: the windowed Gramian's matrix products) dcukf check spends at most, a few seconds
+CHECK_BUDGET = 2e9
+#: the last tick at which the error map of a linear model is computed at most (its ticks are run in Python)
+MAX_MAP_TICKS = 20_000
+
+
+def check_cost(sc, nodes: int, cycle: int, window: int) -> None:
+    """CosimError when the Gramian window N over ``2 N + 2 cycle`` ticks costs more than ``CHECK_BUDGET``
+    operations, naming the largest window that fits (``dcukf check`` stays bounded in time)."""
+    def cost(w: int) -> float:
+        return float(nodes) * (2 * w + 2 * cycle) * w * float(sc.n) ** 3
+    if cost(window) <= CHECK_BUDGET:
+        return
+    w = window
+    while w > 1 and cost(w) > CHECK_BUDGET:
+        w = max(1, w // 2)
+    raise CosimError(f"--window {window}: the Gramian of scenario '{sc.name}' over {2 * window + 2 * cycle:,} ticks "
+                     f"on {nodes} nodes (n = {sc.n}) needs about {cost(window):.2g} operations, too many for dcukf "
+                     f"check (at most {CHECK_BUDGET:.0g}, a few seconds); use --window {w} or less")
 
 
 def _hinf_margin(setup: RunSetup, name: str, F: np.ndarray, C: dict[int, np.ndarray], beta: float,
