@@ -8,7 +8,9 @@ raises KeyboardInterrupt at the next tick, inside the loop; a second signal rais
 
 On Dask a batch runs in a thread of a worker, where no signal reaches it: the campaign sets a named
 ``distributed.Event`` and each batch checks it (``DaskStop``): before it starts (a batch that never started
-leaves no log) and at most every ``POLL_S`` seconds of its tick loop.
+leaves no log) and at most every ``POLL_S`` seconds of its tick loop (``BatchStopped``). The cluster's
+processes are started with the stop signals blocked (``cluster``), so that a signal to the whole process group
+(``timeout``, ``kill -- -PGID``, a terminal) reaches only the campaign, which stops them in order.
 """
 
 from __future__ import annotations
@@ -49,8 +51,13 @@ def _is_set(name: str) -> bool:
         return True
 
 
+class BatchStopped(Exception):
+    """A Dask batch stopped by its campaign: an Exception, not a KeyboardInterrupt, which would end the Dask
+    worker itself (the tick loop finalizes its logs as interrupted either way)."""
+
+
 class DaskStopObserver(Observer):
-    """Raises KeyboardInterrupt at the first tick after the campaign's stop event ``name`` was set."""
+    """Raises ``BatchStopped`` at the first tick after the campaign's stop event ``name`` was set."""
 
     def __init__(self, name: str):
         self.name = name
@@ -61,7 +68,7 @@ class DaskStopObserver(Observer):
         if now >= self._next:
             self._next = now + POLL_S
             if _is_set(self.name):
-                raise KeyboardInterrupt(f"the Dask campaign was stopped (event {self.name})")
+                raise BatchStopped(f"the Dask campaign was stopped (event {self.name})")
 
 
 @dataclass(frozen=True)
@@ -73,5 +80,5 @@ class DaskStop:
 
     def __call__(self, setup, runs) -> list[Observer]:
         if _is_set(self.name):
-            raise KeyboardInterrupt(f"the Dask campaign was stopped before runs {list(runs)} started")
+            raise BatchStopped(f"the Dask campaign was stopped before runs {list(runs)} started")
         return [DaskStopObserver(self.name)]

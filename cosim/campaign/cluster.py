@@ -21,7 +21,7 @@ from dcukf.cosim.campaign.memory import CampaignMemoryError, human_bytes
 from dcukf.cosim.campaign.outcomes import Outcomes
 from dcukf.cosim.campaign.batch_stop import DaskStop
 from dcukf.cosim.campaign.diskspace import is_disk_full
-from dcukf.cosim.campaign.interrupts import ctrl_c_deferred, sigint_blocked
+from dcukf.cosim.campaign.interrupts import ctrl_c_deferred, sigint_blocked, stop_signals_blocked
 from dcukf.cosim.campaign.processes import GRACE_S, WATCH_S, _detail, _stop_tracker, _tracker_pid
 from dcukf.cosim.errors import CosimError
 
@@ -83,7 +83,7 @@ def run_on_dask(address: str, task: Callable, batches: Iterator[list[int]], args
     futures: dict = {}
     try:
         if address == "local":
-            with sigint_blocked():
+            with stop_signals_blocked():
                 cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                        silence_logs=logging.CRITICAL)  # failures come back with the tasks
                 client = Client(cluster)

@@ -39,6 +39,19 @@ def ctrl_c_deferred() -> Iterator[None]:
 
 
 @contextmanager
+def stop_signals_blocked() -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGHUP blocked in this thread and deferred meanwhile: a process spawned now (a Dask
+    nanny and, through it, its worker) inherits the mask, so only this process sees a signal sent to the whole
+    process group, and it stops them in order."""
+    with ctrl_c_deferred():
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextmanager
 def sigint_blocked() -> Iterator[None]:
     """SIGINT blocked in this thread meanwhile, and Ctrl-C deferred: a process spawned now inherits the
     mask, so the terminal's Ctrl-C never reaches it. The mask alone does not hold Ctrl-C back, since the
