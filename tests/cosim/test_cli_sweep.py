@@ -100,6 +100,20 @@ def test_dcukf_check_on_a_scenario_with_one_bad_value_is_one_line_or_runs(tmp_pa
         assert "S.toml" in err, err      # the file is named
 
 
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(path=st.sampled_from(PATHS), value=VALUES)
+def test_dcukf_run_on_a_scenario_with_one_bad_value_is_one_line_or_runs(tmp_path_factory, path, value):
+    folder = tmp_path_factory.mktemp("sweep")
+    scenario = folder / "S.toml"
+    try:
+        scenario.write_text(mutated(path, value))
+    except (ValueError, TypeError):
+        return
+    code, err, _ = dcukf(["run", str(scenario), "--runs", "1", "--duration", "0.3", "--workers", "1",
+                          "--log", "none", "--out", str(folder / "o")])
+    one_line_or_success(code, err)
+
+
 TEXTS = {   # whole files that are not scenarios
     "empty": "", "binary": "\x00\x01\x02", "bom": "\ufeff" + BASE_TEXT, "not toml": "[[[", "a list": "a = [1,",
     "no plant": 'name = "x"\n', "unknown key": BASE_TEXT + "\nbogus = 1\n",
