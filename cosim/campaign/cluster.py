@@ -3,8 +3,9 @@
 
 At most twice the cluster's threads of batches are in flight (the next is submitted when one finishes), so
 Ctrl-C (or SIGTERM / SIGHUP) cancels little: the running batches are stopped through a Dask event
-(``batch_stop``), their logs finalized as interrupted, before the cluster is closed; an unreachable scheduler is one clear error within ``CONNECT_S`` seconds (a refused
-TCP connection at once); a batch larger than a worker's memory limit is refused before anything runs.
+(``batch_stop``), their logs finalized as interrupted, before the cluster is closed; an unreachable scheduler
+is one clear error within ``CONNECT_S`` seconds (a refused TCP connection at once); a batch larger than a
+worker's memory limit is refused before anything runs.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def _stop_running(client, stop: DaskStop, futures: dict, outcomes: Outcomes) -> 
         if fut.status == "finished":
             try:
                 outcomes.done(b, fut.result())
-            except BaseException:
+            except Exception:     # its record could not be kept: the run is rerun by --resume
                 pass
     try:
         client.cancel(list(futures))

@@ -83,7 +83,8 @@ def _handler(signum, frame) -> None:
 @contextmanager
 def stop_signals_as_interrupt() -> Iterator[None]:
     """SIGINT, SIGTERM and SIGHUP raise KeyboardInterrupt (``Stopped`` for the last two) meanwhile; the
-    previous handlers are restored at the end; one that was ignored stays ignored. Outside the main thread nothing changes."""
+    previous handlers are restored at the end; one that was ignored stays ignored. Outside the main thread
+    nothing changes."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return

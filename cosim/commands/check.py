@@ -190,7 +190,8 @@ def check_scenario(source: str, window: int = 8, error_map: bool = True) -> Chec
     try:
         return _figures(sc, setup, window, error_map)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # a scenario whose figures do not exist
-        raise CosimError(f"{sc.path or sc.name}: the detectability figures of dcukf check do not exist: {exc}") from None
+        raise CosimError(f"{sc.path or sc.name}: the detectability figures of dcukf check do not exist: "
+                         f"{exc}") from None
     finally:
         setup.close()
 

@@ -110,8 +110,9 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
         sc = sc.with_overrides(**overrides)
         if helics_flags and (engine or sc.engine.kind) != "helics":
             from dcukf.cosim.errors import CosimError
+            them = "them" if len(helics_flags) > 1 else "it"
             raise CosimError(f"{', '.join(helics_flags)}: only with --engine helics (or [engine] kind = \"helics\" "
-                             f"in the scenario); drop {'them' if len(helics_flags) > 1 else 'it'}, or add --engine helics")
+                             f"in the scenario); drop {them}, or add --engine helics")
         out_dir = Path(out) if out else Path("runs") / sc.name
         total = sc.runs * sc.grid.ticks
         server = None
@@ -156,8 +157,8 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
                                        f"{len(result.records)} finished runs are kept: free space and rerun with "
                                        f"--resume") from None
     if result.interrupted:
-        print(f"interrupted{stopped_by()}: {len(result.records)} of {sc.runs} runs finished; their records and logs are kept "
-              f"in {out_dir}, partial summary in {out_dir / 'summary.json'}; rerun with --resume to finish",
+        print(f"interrupted{stopped_by()}: {len(result.records)} of {sc.runs} runs finished; their records and logs "
+              f"are kept in {out_dir}, partial summary in {out_dir / 'summary.json'}; rerun with --resume to finish",
               file=sys.stderr)
         return exit_code()
     print(format_summary(result))

@@ -45,7 +45,8 @@ def one_line_or_success(code: int, err: str) -> None:
     assert "Traceback" not in err and "internal error" not in err, err
     errors = [line for line in err.splitlines() if "error:" in line]
     if code == 2:
-        assert len(errors) == 1 and len([ln for ln in err.splitlines() if ln.strip() and "warning:" not in ln]) == 1, err
+        other = [ln for ln in err.splitlines() if ln.strip() and "warning:" not in ln]
+        assert len(errors) == 1 and len(other) == 1, err
     else:
         assert code in (0, 1) and not errors, (code, err)
 
