@@ -164,6 +164,17 @@ class _Pool:
                 _signal(p, signal.SIGKILL)
         if manager is not None:
             manager.join(timeout=grace)   # it joins the workers and closes the queues
+            if manager.is_alive():
+                # stuck reading a result that a killed worker left half written (seen once after SIGTERM to
+                # the group: the process then hung at exit, joining this thread): every worker is gone, so
+                # closing our end of the result pipe ends its read with EOF, and the thread with it
+                writer = getattr(getattr(self.executor, "_result_queue", None), "_writer", None)
+                if writer is not None:
+                    try:
+                        writer.close()
+                    except OSError:
+                        pass
+                manager.join(timeout=grace)
         for p in procs:
             p.join(timeout=1.0)
         self.processes.clear()
