@@ -53,6 +53,27 @@ class Prediction:
     Sigma_f: np.ndarray | None = None
 
 
+#: the largest NIS computed as is; an NIS beyond (an innovation of ~1e150 standard deviations, from a plant
+#: that blows up) would overflow float64 and is +inf, the value it saturates to (the divergence watch reports
+#: such a run)
+NIS_MAX = 1e300
+
+
+def _nis(e: np.ndarray, Sinv: np.ndarray) -> np.ndarray:
+    """(B,) NIS e^T S^-1 e (e (B, p), S^-1 (B, p, p)); +inf where it would exceed ``NIS_MAX`` (bounded by
+    p max|e|^2 max|S^-1|, compared in logarithms, so nothing overflows)."""
+    m = np.max(np.abs(e), axis=-1)
+    s = np.max(np.abs(Sinv), axis=(-2, -1)) * e.shape[-1]
+    tiny = np.finfo(np.float64).tiny
+    big = 2.0 * np.log(np.maximum(m, tiny)) + np.log(np.maximum(s, tiny)) > np.log(NIS_MAX)
+    e = np.where(big[:, None], 0.0, e)
+    if e.shape[-1] == 1:
+        nis = e[:, 0] * Sinv[:, 0, 0] * e[:, 0]
+    else:
+        nis = np.matmul(e[:, None, :], np.matmul(Sinv, e[..., None]))[:, 0, 0]
+    return np.where(big, np.inf, nis)
+
+
 def _centred(propagate: Map, deviations: DeviationMap | None, rule: SigmaRule, x: np.ndarray, L: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray]:
     """(mean (B, n), deviations of the images from it (B, N, n), a fresh array) of the sigma points of
@@ -210,12 +231,11 @@ def update(h: Map, R: np.ndarray, rule: SigmaRule, x: np.ndarray, fac: Factor, y
         K = Pxy * Sinv
         xn = x + K[..., 0] * e
         Pn = sym(fac.P - K * _T(Pxy))
-        nis = e[:, 0] * Sinv[:, 0, 0] * e[:, 0]
     else:
         K = np.matmul(Pxy, Sinv)
         xn = x + np.matmul(K, e[..., None])[..., 0]
         Pn = sym(fac.P - np.matmul(K, _T(Pxy)))
-        nis = np.matmul(e[:, None, :], np.matmul(Sinv, e[..., None]))[:, 0, 0]
+    nis = _nis(e, Sinv)
     out = Correction(xn, Pn, z, e, S, nis, Pxy, ok)
     if diagnostics:
         H = g * np.matmul(_T(dZ), fac.Linv)  # (P^xy)^T P^{-1} = g dZ^T L^T L^{-T} L^{-1}

@@ -110,16 +110,17 @@ def generate_graph(raw: object, key: str) -> tuple[list[int], list[tuple[int, in
     return nodes, edges, described
 
 
-_NUMBERS = re.compile(r"[0-9\s,.+\-eE#]*")
+_EDGE_LIKE = re.compile(r"[\w\s,.+\-#]*")
 
 
 def _shown(line: str) -> str:
-    """A line of an edge-list file as an error shows it: itself when it holds only numbers (a malformed edge),
-    else only its length (a file that is not an edge list, e.g. a system file, is not echoed)."""
+    """A line of an edge-list file as an error shows it: itself when it looks like a malformed edge (a few short
+    words or numbers), else only its length (a file that is not an edge list, e.g. a system file, is not
+    echoed)."""
     text = line.strip()
-    if len(text) <= 80 and _NUMBERS.fullmatch(text):
+    if len(text) <= 32 and len(text.split()) <= 4 and _EDGE_LIKE.fullmatch(text):
         return repr(text)
-    return f"a line of {len(text)} characters that is not numbers (is this file an edge list?)"
+    return f"a line of {len(text)} characters that is not an edge (is this file an edge list?)"
 
 
 def read_edge_list(value: object, key: str, base_dir: Path,

@@ -105,3 +105,19 @@ def test_statistical_linearization_identities_nonlinear(rule):
     # H is the regression of the measurement on the state: Sigma = S - R - H P^- H^T
     H = d["H"]
     np.testing.assert_allclose(d["Sigma"], d["S"] - sensors["h1"].R - H @ P_pred @ np.swapaxes(H, 1, 2), atol=1e-12)
+
+
+def test_an_nis_beyond_float64_is_inf_without_an_overflow_warning():
+    """Issue 21 item 9: a plant that blows up gave innovations of ~1e200 and an overflow RuntimeWarning at the
+    NIS; it saturates to +inf now, and an ordinary NIS is the plain formula, bit for bit."""
+    import warnings
+
+    from dcukf.blocks.cukf import _nis
+    e = np.array([[3.0, -1.0], [1e200, 0.0], [np.nan, 1.0]])
+    Sinv = np.broadcast_to(np.array([[2.0, 0.5], [0.5, 1.0]]), (3, 2, 2)).copy()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        nis = _nis(e, Sinv)
+    assert nis[0] == e[0] @ Sinv[0] @ e[0] and nis[1] == np.inf and np.isnan(nis[2])
+    scalar = _nis(np.array([[2.0], [1e160]]), np.array([[[0.25]], [[4.0]]]))
+    assert scalar.tolist() == [1.0, np.inf]

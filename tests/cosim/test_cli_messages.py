@@ -64,7 +64,7 @@ def test_a_file_that_is_not_an_edge_list_is_not_echoed(tmp_path, capsys):
     path = write(tmp_path, BASE.replace("edges = [[1, 2], [1, 3], [2, 3], [3, 4]]", f'edge_list = "{secret}"'))
     assert main(["check", str(path)]) == 2
     err = error_line(capsys)
-    assert "network.edge_list" in err and "root:" not in err and "not numbers" in err, err
+    assert "network.edge_list" in err and "root:" not in err and "not an edge" in err, err
 
 
 def test_metrics_invisible_spanning_the_state_is_refused_by_check_and_run(tmp_path, capsys):

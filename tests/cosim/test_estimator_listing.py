@@ -32,7 +32,7 @@ def test_tables_list_every_kind_option_and_link_key():
         for p in e.own:
             assert f"| `{e.kind}` | `{p.name}` | {p.type_text()} | {p.default_text()} | {p.valid()} |" in est
     assert "| `hinf` | `theta` | number | required | a number > 0 (inf allowed) |" in est
-    assert "| `wac_ukf` | `rounds` | integer | 5 | an integer >= 1 |" in est
+    assert "| `wac_ukf` | `rounds` | integer | 5 | an integer in [1, 1000] |" in est
     assert "| all | `rule` | string | 'scaled' |" in est
     for cls in LINK_MODELS:
         assert f"| `{cls.kind}` |" in links

@@ -42,7 +42,10 @@ def cli(*args: object, cwd: Path) -> tuple[int, str, str]:
     try:
         os.chdir(cwd)
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            code = main([str(a) for a in args])
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as exc:      # a bad flag value, refused by the argument parser
+                code = exc.code
     finally:
         os.chdir(old)
     return code, out.getvalue(), err.getvalue()

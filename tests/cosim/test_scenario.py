@@ -460,6 +460,7 @@ def test_distributions(tmp_path):
     np.testing.assert_array_equal(s.estimates[0].mean, [0, 0])
 
 
+@pytest.mark.filterwarnings("ignore:.*the filter's Q is zero:dcukf.cosim.errors.ScenarioWarning")  # expected here
 def test_plant_section(tmp_path):
     fails(tmp_path, edit(BASE, 'builtin = "wac"', 'builtin = "wacc"'), "plant.builtin", "did you mean 'wac'?")
     fails(tmp_path, edit(BASE, 'builtin = "wac"', 'builtin = "wac"\nfmi_version = 4'), "plant.fmi_version",

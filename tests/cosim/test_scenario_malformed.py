@@ -96,6 +96,7 @@ def test_no_process_noise_warns_that_q_is_zero(tmp_path):
                                                  f"process-noise inputs")
 
 
+@pytest.mark.filterwarnings("ignore:.*the filter's Q is zero:dcukf.cosim.errors.ScenarioWarning")  # expected here
 def test_built_in_inputs_default_to_their_start_values(tmp_path):
     """A three-inertia scenario without plant.inputs gets every torque at its default (0), in the plant's
     order, so every run has the (1, 3) input the model expects."""

@@ -155,6 +155,7 @@ def test_pythonfmu_in_worker_processes(example_dir, osc_a, tmp_path):
         assert diff(out / "logs" / f"run{k:04d}.mcap", osc_a / "logs" / f"run{k:04d}.mcap") == 0
 
 
+@pytest.mark.filterwarnings("ignore:.*the filter's Q is zero:dcukf.cosim.errors.ScenarioWarning")  # expected here
 def test_pythonfmu_linear_model_without_noise(example_dir, tmp_path, capsys):
     """Linear filter model (A, B, C) on the CS-only FMU, no process-noise input at all (Q = 0 derived)."""
     text = (example_dir / "oscillator.toml").read_text()
