@@ -90,7 +90,7 @@ def _cmd_layout(args: argparse.Namespace) -> int:
 
 RUN_EPILOG = """exit status: 0 the campaign finished, including runs in which filters diverged (divergence is a
 result: the summary counts it; --fail-on-divergence turns it into 1); 1 runs failed or their plant FMU
-failed; 2 a bad scenario or argument; 130 interrupted (Ctrl-C: finished runs are kept, summary.json is
+failed, or the disk filled up (finished runs kept: --resume once space is freed); 2 a bad scenario or argument; 130 interrupted (Ctrl-C: finished runs are kept, summary.json is
 written and marked interrupted, --resume finishes the campaign); 143 / 129 the same for SIGTERM / SIGHUP."""
 
 

@@ -1,7 +1,8 @@
 """``dcukf run``: load a scenario, run its campaign, write ``summary.json`` and print the summary table.
 
 Exit codes: 0 the campaign finished (runs whose filters diverged included: divergence is a result, counted in
-the summary; ``fail_on_divergence`` makes it 1); 1 runs failed or their plant FMU failed; 2 a bad scenario or
+the summary; ``fail_on_divergence`` makes it 1); 1 runs failed or their plant FMU failed, or the disk filled up
+(``cosim.campaign.diskspace``: the finished runs kept, ``--resume`` finishes); 2 a bad scenario or
 argument (``dcukf.cosim.commands.cli``); 130 interrupted (Ctrl-C), 143 stopped by SIGTERM, 129 by SIGHUP, each
 with a partial summary.
 """
