@@ -367,6 +367,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``dcukf`` console script; returns the exit code."""
     from dcukf.cosim.campaign.signals import stop_signals_as_interrupt
     args = build_parser().parse_args(argv)
+    _warned.clear()    # each text once per command
     with warnings.catch_warnings(), stop_signals_as_interrupt():
         warnings.simplefilter("always", ScenarioWarning)
         warnings.showwarning = _one_line_warning
