@@ -19,9 +19,14 @@ Run: ``.venv/bin/python benchmarks/scale.py [--quick] [--json out.json] [--plot 
   (the same for every N: no Python loop over nodes in the tick path) and the top functions.
   ``--profile-master N``: the same for the whole co-simulation master (``run_batch``) on an N-node
   three-inertia scenario (FMU plant, sensors, links, the estimator, the result store).
+- ``--memory N``: the resident memory of campaign runs (``run_campaign``, ``--log none``, each in a fresh
+  process) of the N-node three-inertia scenario lasting 5, 30 and 60 s simulated: at the last tick and the
+  process's peak, metrics included (issue 19: at most 500 MB for N = 1,000 and flat in the run length).
 
-Targets (issue 11): n = 6, B = 1: N = 64 at most 15 us per node-step, N = 1,000 at most 10 us; N = 4,
-B = 1,000: at most 2 us.
+Targets (issue 19, the compiled kernels of ``blocks.estimators.compiled``): n = 6, B = 1: N = 64 at most 3 us
+per node-step, N = 1,000 at most 1.5 us; N = 4, B = 1,000: at most 1.5 us. ``--kernel numpy`` measures the
+sweeps with the numpy reference groups (the targets are printed for both). The first run of a state dimension
+compiles its kernels (announced on stderr) before anything is timed.
 """
 
 from __future__ import annotations
@@ -86,6 +91,9 @@ def network(N: int, n: int):
     return model, sensors, nodes
 
 
+KERNEL = "auto"   # the node-group implementation measured (--kernel): 'auto' (compiled where it applies), 'numpy'
+
+
 def _group(N: int, n: int, B: int, kind: str = "info_diffusion", opts=None):
     model, sensors, nodes = network(N, n)
     ids = [c.node for c in nodes]
@@ -93,7 +101,7 @@ def _group(N: int, n: int, B: int, kind: str = "info_diffusion", opts=None):
     x0 = {l: np.zeros((B, n)) for l in ids}
     P0 = {l: np.tile(np.eye(n), (B, 1, 1)) for l in ids}
     group = build_group(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                        options=opts if opts is not None else {"mean": "information"})
+                        options=opts if opts is not None else {"mean": "information", "kernel": KERNEL})
     truth = rng.standard_normal((B, n))
     names = list(sensors)
     Y = np.concatenate([sensors[s].h(truth) + 0.02 * rng.standard_normal((B, 1)) for s in names], axis=1)
@@ -103,10 +111,12 @@ def _group(N: int, n: int, B: int, kind: str = "info_diffusion", opts=None):
     return group, ys, delivered
 
 
-def time_group(N: int, n: int, B: int, ticks: int, repeats: int) -> tuple[float, float]:
-    """Best (wall, CPU) time per node-step [us] of info_diffusion (information mean) over ``repeats`` runs.
-    The CPU time of the process is less sensitive to other work on the machine than the wall time."""
-    return best_group_tick(lambda: _group(N, n, B), B, ticks, repeats)
+def time_group(N: int, n: int, B: int, ticks: int, repeats: int, kernel: str | None = None) -> tuple[float, float]:
+    """Best (wall, CPU) time per node-step [us] of info_diffusion (information mean) over ``repeats`` runs,
+    with ``kernel`` (default: ``KERNEL``). The CPU time of the process is less sensitive to other work on the
+    machine than the wall time."""
+    opts = {"mean": "information", "kernel": kernel or KERNEL}
+    return best_group_tick(lambda: _group(N, n, B, opts=opts), B, ticks, repeats)
 
 
 def memory_group(N: int, n: int, B: int, ticks: int = 3) -> float:
@@ -209,6 +219,61 @@ def profile_master(N: int) -> None:
     pstats.Stats(last).sort_stats("tottime").print_stats(10)
 
 
+def _rss_mb() -> float:
+    """This process's resident memory [MB] (Linux /proc; the peak from getrusage elsewhere)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1e3
+    except OSError:
+        pass
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
+
+
+def _peak_rss_mb() -> float:
+    """This process's peak resident memory [MB] (getrusage; kB on Linux)."""
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
+
+
+def memory_one(N: int, duration: float) -> dict[str, float]:
+    """One ``--log none`` campaign run (in this process) of the N-node three-inertia scenario lasting
+    ``duration`` s: the resident memory [MB] at its last tick and the process's peak (metrics included)."""
+    import tempfile
+    from dcukf.cosim.campaign.engines import run_campaign
+    from dcukf.cosim.run.observers import Observer
+    seen: dict[str, float] = {}
+    last = round(duration / DT)
+
+    class Rss(Observer):
+        def truth(self, tick, x, w, u):
+            if tick == last:
+                seen["last_tick"] = _rss_mb()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"scale_{N}.toml"
+        path.write_text(master_scenario(N, duration))
+        run_campaign(path, workers=1, log_level="none", observers=lambda setup, runs: [Rss()])
+    seen["peak"] = _peak_rss_mb()
+    return seen
+
+
+def memory_run(N: int, durations: tuple[float, ...] = (5.0, 30.0, 60.0)) -> dict[float, dict[str, float]]:
+    """Resident memory [MB] of ``--log none`` runs of the N-node three-inertia scenario lasting each of
+    ``durations`` [s], each in a fresh process (``memory_one``): at the run's last tick and the peak."""
+    import subprocess
+    out = {}
+    for d in durations:
+        code = (f"import sys, json; sys.path.insert(0, {str(Path(__file__).parent)!r}); import scale; "
+                f"print(json.dumps(scale.memory_one({N}, {d})))")
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        out[d] = json.loads(p.stdout.strip().splitlines()[-1])
+        print(f"  {d:>5g} s simulated: resident {out[d]['last_tick']:7.0f} MB at the last tick, peak "
+              f"{out[d]['peak']:7.0f} MB", flush=True)
+    return out
+
+
 def _ticks(N: int, B: int, quick: bool) -> int:
     """About 2 * 10^4 node-run-ticks per measurement (at least 3 ticks, at most 200)."""
     target = 2000 if quick else 20000
@@ -224,16 +289,27 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--markdown", type=Path, help="print the tables of a --json file as markdown and stop")
     ap.add_argument("--profile-master", type=int, metavar="N",
                     help="profile the co-simulation master on an N-node three-inertia scenario and stop")
+    ap.add_argument("--memory", type=int, metavar="N",
+                    help="resident memory of an N-node three-inertia run (--log none) at 5, 30, 60 s simulated, and stop")
     ap.add_argument("--sizes", type=int, nargs="*", default=[4, 16, 64, 256, 1024])
     ap.add_argument("--dims", type=int, nargs="*", default=[2, 6, 20, 96])
     ap.add_argument("--dims-nodes", type=int, default=16, help="N of the sweep over n (default 16)")
+    ap.add_argument("--kernel", choices=("auto", "numpy"), default="auto",
+                    help="node groups of the sweeps: 'auto' (the default: compiled where it applies, n <= 24) or "
+                         "'numpy' (the reference); the targets are printed for both")
     args = ap.parse_args(argv)
+    global KERNEL
+    KERNEL = args.kernel
     if args.profile:
         profile(args.profile)
         return {}
     if args.profile_master:
         profile_master(args.profile_master)
         return {}
+    if args.memory:
+        print(f"resident memory, N = {args.memory} three-inertia nodes, info_diffusion (information mean), B = 1, "
+              f"--log none (load average {os.getloadavg()[0]:.2f})")
+        return {"memory_mb": memory_run(args.memory)}
     if args.markdown:
         print(markdown(json.loads(args.markdown.read_text()), args.dims_nodes))
         return {}
@@ -271,16 +347,17 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"  {n:>6}{row['us_B1']:>10.2f} ({row['cpu_B1']:5.2f}){row['us_B100']:>10.2f} ({row['cpu_B100']:6.2f})"
               f"{row['mem_B1'] / N / 1e3:>14.1f}{row['mem_B100'] / N / 100 / 1e3:>19.2f}"
               f"{fp if fp is not None else float('nan'):>13.1f}")
-    print("\ntargets (issue 11, n = 6, information mean): wall (CPU) us per node-step")
+    print("\ntargets (issue 19, n = 6, information mean): wall (CPU) us per node-step, compiled and numpy groups")
     t = out["targets"]
-    t["N64_B1"] = time_group(64, 6, 1, _ticks(64, 1, args.quick), rep)
-    t["N1000_B1"] = time_group(1000, 6, 1, _ticks(1000, 1, args.quick), rep)
-    t["N4_B1000"] = time_group(4, 6, 1000, _ticks(4, 1000, args.quick), rep)
-    for key, label, goal in (("N64_B1", "N = 64, B = 1", 15.0), ("N1000_B1", "N = 1,000, B = 1", 10.0),
-                             ("N4_B1000", "N = 4, B = 1,000", 2.0)):
-        w, c = t[key]
-        print(f"  {label:<18} {w:8.2f} ({c:5.2f}) (target <= {goal:g}: wall {'met' if w <= goal else 'NOT met'}, "
-              f"CPU {'met' if c <= goal else 'NOT met'})")
+    for kern in ("compiled", "numpy"):
+        t[f"N64_B1_{kern}"] = time_group(64, 6, 1, _ticks(64, 1, args.quick), rep, kern)
+        t[f"N1000_B1_{kern}"] = time_group(1000, 6, 1, _ticks(1000, 1, args.quick), rep, kern)
+        t[f"N4_B1000_{kern}"] = time_group(4, 6, 1000, _ticks(4, 1000, args.quick), rep, kern)
+    for key, label, goal in (("N64_B1", "N = 64, B = 1", 3.0), ("N1000_B1", "N = 1,000, B = 1", 1.5),
+                             ("N4_B1000", "N = 4, B = 1,000", 1.5)):
+        (w, c), (wn, cn) = t[f"{key}_compiled"], t[f"{key}_numpy"]
+        print(f"  {label:<18} compiled {w:8.2f} ({c:5.2f}) (target <= {goal:g}: wall {'met' if w <= goal else 'NOT met'}, "
+              f"CPU {'met' if c <= goal else 'NOT met'}); numpy {wn:8.2f} ({cn:5.2f})")
     out["filterpy"]["n6"] = fp6
     out["load_end"] = os.getloadavg()[0]
     print(f"(load average at end {out['load_end']:.2f})")

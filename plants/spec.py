@@ -24,14 +24,32 @@ class Variable:
     positive: bool = False
 
 
+@dataclass(frozen=True, eq=False)
+class ChannelFamily:
+    """Channels computed together by one vectorized function: ``h(x (..., n), params) -> (..., k)``, output j
+    being channel ``names[j]`` (e.g. every machine's electrical power from one evaluation of the network
+    equations). A filter evaluates the channels of one family for many sensors in one call."""
+
+    name: str
+    h: Callable[[np.ndarray, Mapping[str, float] | None], np.ndarray]
+    names: tuple[str, ...]
+
+
 @dataclass(frozen=True)
 class Channel:
-    """One scalar sensor output y = h(x): ``h`` maps states (..., n) to values (...,)."""
+    """One scalar sensor output y = h(x): ``h`` maps states (..., n) to values (...,).
+
+    A channel may declare how it is computed, so that a filter evaluates it for many sensors at once:
+    ``row`` (n,): it is linear in the state, y = row . x (for every parameter value); ``family``: it is
+    output ``family.names.index(name)`` of a vectorized function shared with other channels. ``h`` stays the
+    reference (and the only description of a channel that declares neither)."""
 
     name: str
     h: SensorFunction
     unit: str = ""
     description: str = ""
+    row: tuple[float, ...] | None = None
+    family: ChannelFamily | None = None
 
 
 @dataclass(frozen=True)
@@ -42,6 +60,8 @@ class PlantSpec:
     x (..., n), u (..., n_u) or None (zero), w (..., n) or None (zero) process noise added to dx/dt.
     ``generated_sources``: C files made from data (file name -> text, e.g. a case table), compiled with those
     of ``source_dir`` into the FMU (and part of its source hash); None when the plant has none.
+    ``feedthrough``: the sensor outputs depend directly on the inputs u (a component of a system whose outputs
+    are algebraic in its inputs, e.g. a shaft's torques); the model description then declares it.
     """
 
     name: str
@@ -53,6 +73,7 @@ class PlantSpec:
     source_dir: Path
     description: str = ""
     generated_sources: Callable[[], Mapping[str, str]] | None = None
+    feedthrough: bool = False
 
     @property
     def n(self) -> int:

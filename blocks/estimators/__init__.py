@@ -2,8 +2,9 @@
 
 ``build_estimator(kind, *, nodes, model, sensors, x0, P0, options) -> list[NodeBlock]``: one node block per node
 (the port protocol of ``blocks/ports.py``: unit tests, a master of one's own);
-``build_group(kind, ...)`` (same arguments): the estimator as one node group (``blocks.estimators.group``), what
-the co-simulation master steps: the kind's vectorized group when its class declares ``group_class``, else the
+``build_group(kind, ...)`` (same arguments): the estimator as one node group (the protocol of
+``blocks.estimators.protocol``, implemented by ``blocks.estimators.group.NodeGroup``), what the co-simulation
+master steps: the kind's vectorized group when its class declares ``group_class``, else the
 per-node blocks behind ``BlocksGroup`` (a kind written node by node outside dcukf).
 
 Every kind is registered with its options and capabilities (:mod:`blocks.estimators.registry`); the factory
@@ -31,7 +32,10 @@ import numpy as np
 
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators.base import FilterNode
-from dcukf.blocks.estimators.group import BlocksGroup, NodeGroup, RunChunks
+from dcukf.blocks.estimators.blocks_group import BlocksGroup
+from dcukf.blocks.estimators.chunks import RunChunks
+from dcukf.blocks.estimators.group import NodeGroup
+from dcukf.blocks.estimators.protocol import NodeGroupProtocol
 # registration order is the listing order
 from dcukf.blocks.estimators.isolated import IsolatedNode
 from dcukf.blocks.estimators.state_diffusion import StateDiffusionNode
@@ -40,6 +44,7 @@ from dcukf.blocks.estimators.info_diffusion import InfoDiffusionNode
 from dcukf.blocks.estimators.hinf import HinfNode, hinf_constants, prefix_check
 from dcukf.blocks.estimators.wac_ukf import WACNode
 from dcukf.blocks.estimators.centralized import CentralizedNode
+from dcukf.blocks.estimators.compiled import select_kernel
 from dcukf.blocks.estimators.registry import (ESTIMATORS, EstimatorKind, accepted_fusion_rules, estimator_kind,
                                               estimator_kinds, fusion_acceptance, register_estimator,
                                               unregister_estimator)
@@ -170,7 +175,7 @@ def build_estimator(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: M
                       **common, **own) for l, nb, w, ss, x, P in specs]
 
 
-CHUNK = 16384   # node-runs per part of a vectorized group (blocks.estimators.group.RunChunks): bounds the memory of a step
+CHUNK = 16384   # node-runs per part of a vectorized group (blocks.estimators.chunks.RunChunks): bounds the memory of a step
 
 
 def build_group(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mapping[str, SensorModel],
@@ -180,10 +185,10 @@ def build_group(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mappi
 
     A kind whose class declares its own ``group_class`` is built as that vectorized group over every node
     (numbers identical to its node blocks); any other kind (written node by node) as its node blocks behind
-    :class:`blocks.estimators.group.BlocksGroup`. A batch of more than ``chunk`` (default ``CHUNK``) node-runs
+    :class:`blocks.estimators.blocks_group.BlocksGroup`. A batch of more than ``chunk`` (default ``CHUNK``) node-runs
     is split over its runs into parts (``RunChunks``) when the group class allows it (``chunkable``)."""
     entry = estimator_kind(kind)
-    if "group_class" not in vars(entry.cls):
+    if not entry.vectorized:
         return BlocksGroup(build_estimator(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
                                            options=options))
     entry, common, own, specs, stale = _prepare(kind, nodes, model, sensors, x0, P0, options)
@@ -191,19 +196,27 @@ def build_group(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mappi
     used = {s: sensors[s] for _, _, _, ss, _, _ in specs for s in ss}
     x = np.stack([sp[4] for sp in specs], axis=1)
     P = np.stack([sp[5] for sp in specs], axis=1)
-    cls = entry.cls.group_class
+    chosen = estimator_options(kind, options)["kernel"]
+    cls, kernel, note = select_kernel(kind, model, used, {**own, "kernel": chosen}, entry.cls.group_class)
     B, L = x.shape[0], x.shape[1]
     per = max(1, int(CHUNK if chunk is None else chunk) // L)
     if B <= per or not getattr(cls, "chunkable", True):
-        return cls(configs=configs, sensors=used, x0=x, P0=P, **common, **own).set_stale_policy(*stale)
-    bounds = [(a, min(B, a + per)) for a in range(0, B, per)]
-    parts = [cls(configs=configs, sensors=used, x0=x[a:b], P0=P[a:b], **common, **own).set_stale_policy(*stale)
-             for a, b in bounds]
-    return RunChunks(parts, bounds)
+        parts, bounds = [cls(configs=configs, sensors=used, x0=x, P0=P, **common, **own)], [(0, B)]
+    else:
+        bounds = [(a, min(B, a + per)) for a in range(0, B, per)]
+        parts = [cls(configs=configs, sensors=used, x0=x[a:b], P0=P[a:b], **common, **own) for a, b in bounds]
+    for g in parts:
+        g.set_stale_policy(*stale)
+        g.kernel, g.kernel_note = kernel, note
+    if len(parts) == 1:
+        return parts[0]
+    chunks = RunChunks(parts, bounds)
+    chunks.kernel, chunks.kernel_note = kernel, note
+    return chunks
 
 
-__all__ = ["build_estimator", "build_group", "NodeGroup", "BlocksGroup", "estimator_options", "estimator_kind",
-           "estimator_kinds", "accepted_fusion_rules", "fusion_acceptance", "register_estimator",
+__all__ = ["build_estimator", "build_group", "NodeGroup", "NodeGroupProtocol", "BlocksGroup", "RunChunks",
+           "estimator_options", "estimator_kind", "estimator_kinds", "accepted_fusion_rules", "fusion_acceptance", "register_estimator",
            "unregister_estimator", "EstimatorKind", "ESTIMATORS", "FilterNode", "IsolatedNode",
            "StateDiffusionNode", "SubspaceNode", "InfoDiffusionNode", "HinfNode", "WACNode", "CentralizedNode",
            "hinf_constants", "prefix_check"]

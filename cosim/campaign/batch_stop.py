@@ -19,14 +19,15 @@ import threading
 import time
 from dataclasses import dataclass
 
-from dcukf.cosim.campaign.signals import begin_batch, end_batch, stop_requested
+from dcukf.cosim.campaign.signals import begin_batch, end_batch, stop_requested, stop_signal
+from dcukf.cosim.run.interruption import interrupt_for
 from dcukf.cosim.run.observers import Observer
 
 #: seconds between two looks at the Dask stop event from a running batch
 POLL_S = 0.5
 
 class TickStop(Observer):
-    """Raises KeyboardInterrupt at the first tick after ``request_stop``; from its creation to ``close`` a stop
+    """Raises KeyboardInterrupt (``Stopped`` for SIGTERM and SIGHUP) at the first tick after ``request_stop``; from its creation to ``close`` a stop
     signal is deferred to that tick. In the main thread only (a batch on a Dask thread sees no signal)."""
 
     def __init__(self):
@@ -36,7 +37,7 @@ class TickStop(Observer):
 
     def truth(self, tick, x, w, u) -> None:
         if self._active and stop_requested():
-            raise KeyboardInterrupt(f"stopped by a signal at tick {tick}")
+            raise interrupt_for(stop_signal(), f" at tick {tick}")
 
     def close(self) -> None:
         if self._active:

@@ -41,6 +41,7 @@ from dcukf.cosim.campaign.diskspace import is_disk_full
 from dcukf.cosim.campaign.interrupts import sigint_blocked
 from dcukf.cosim.campaign.outcomes import Outcomes
 from dcukf.cosim.campaign.signals import STOP_SIGNALS, request_stop
+from dcukf.cosim.run.interruption import interrupt_for
 
 #: seconds the workers get to stop their batch and exit before they are killed
 GRACE_S = 10.0
@@ -52,24 +53,27 @@ _busy = False   # in a worker: a batch is running
 _stops = 0      # in a worker: stop signals received during the running batch
 
 
-def _worker_init(scratch: str | None = None) -> None:
+def _worker_init(scratch: str | None = None, reason=None) -> None:
     """In each worker: SIGTERM stops the running batch as Ctrl-C would (the master finalizes its logs);
     between batches it ends the worker at once, as it would without this handler. ``scratch``: the worker's
     temporary folder (FMU extractions go there), which the parent removes once every worker is gone, so a
-    worker that is killed, crashes or is ended between batches leaves nothing behind."""
+    worker that is killed, crashes or is ended between batches leaves nothing behind. ``reason``: a shared
+    integer in which the parent puts the signal that stopped the campaign before it signals its workers (their
+    logs name that signal, not the SIGTERM it forwards: a worker never gets SIGINT, ``sigint_blocked``)."""
     if scratch is not None:
         tempfile.tempdir = scratch
     stopped: list[int] = []
 
     def stop(signum, frame):
         if _busy:
-            stopped.append(signum)
-            if request_stop():   # the tick loop is running: it stops at its next tick, logs finalized
+            told = (reason.value if reason is not None else 0) or signum
+            stopped.append(told)
+            if request_stop(told):   # the tick loop is running: it stops at its next tick, logs finalized
                 return
             global _stops
             _stops += 1
             if _stops == 1:   # a second signal (the group's, then the parent's) must not cut the logs short
-                raise KeyboardInterrupt(f"worker stopped by signal {signum}")
+                raise interrupt_for(told, " (a worker)")
             return
         signal.signal(signum, signal.SIG_DFL)
         os.kill(os.getpid(), signum)
@@ -115,8 +119,9 @@ class _Pool:
     """One ProcessPoolExecutor and the worker processes it started (joined by ``close``)."""
 
     def __init__(self, workers: int, ctx, scratch: str | None = None):
+        self.reason = ctx.Value("i", 0, lock=False)   # the stop signal, for the workers (``_worker_init``)
         self.executor: ProcessPoolExecutor | None = ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(scratch,))
+            max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(scratch, self.reason))
         self.processes: dict[int, mp.Process] = {}
 
     def submit(self, fn: Callable, *args) -> Future:
@@ -142,15 +147,18 @@ class _Pool:
             except (OSError, ValueError):
                 pass
 
-    def close(self, *, stop: bool = False, grace: float = GRACE_S) -> None:
-        """Shut the pool down and join every worker; ``stop``: end their running batches first (SIGTERM).
-        A worker still alive after ``grace`` seconds is killed. Closing twice does nothing."""
+    def close(self, *, stop: bool = False, grace: float = GRACE_S, reason: int | None = None) -> None:
+        """Shut the pool down and join every worker; ``stop``: end their running batches first (SIGTERM; their
+        logs name ``reason``, the signal that stopped the campaign, when given). A worker still alive after
+        ``grace`` seconds is killed. Closing twice does nothing."""
         if self.executor is None:
             return
         self._know_workers()
         procs = list(self.processes.values())
         manager = getattr(self.executor, "_executor_manager_thread", None)  # shutdown(wait=False) forgets it
         if stop:
+            if reason is not None:
+                self.reason.value = reason
             for p in procs:
                 _signal(p, signal.SIGTERM)
         self.executor.shutdown(wait=False, cancel_futures=True)
@@ -225,6 +233,7 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
     source = iter(batches)
     pool: _Pool | None = None
     interrupted = stopping = False
+    reason: int | None = None     # the stop signal, when one stopped the campaign
     scratch = tempfile.mkdtemp(prefix="dcukf-workers-")
     try:
         pool = _Pool(workers, ctx, scratch)
@@ -270,6 +279,7 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
                         suspects.append(b)
     except BaseException as exc:   # Ctrl-C, or an error here: the batches still running are abandoned
         interrupted = isinstance(exc, KeyboardInterrupt)
+        reason = getattr(exc, "signum", signal.SIGINT) if interrupted else None   # Stopped: SIGTERM, SIGHUP
         stopping = True
         raise
     finally:
@@ -279,7 +289,7 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
                 # a second Ctrl-C (or SIGTERM, SIGHUP) must not stop the cleanup
                 old = {s: signal.signal(s, signal.SIG_IGN) for s in STOP_SIGNALS}
             try:
-                pool.close(stop=stopping)
+                pool.close(stop=stopping, reason=reason)
                 if interrupted:   # batches that finished while the workers stopped are kept (their logs are)
                     _keep_finished(in_flight, outcomes)
             finally:

@@ -12,18 +12,15 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+from dcukf.cosim.run.interruption import Stopped
+
+__all__ = ["STOP_SIGNALS", "Stopped", "begin_batch", "end_batch", "exit_code", "last_signal", "request_stop",
+           "stop_requested", "stop_signal", "stop_signals_as_interrupt", "stopped_by"]
+
 #: the signals that stop a campaign as Ctrl-C does
 STOP_SIGNALS: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 _received: list[int] = []
-
-
-class Stopped(KeyboardInterrupt):
-    """KeyboardInterrupt raised for SIGTERM or SIGHUP (``signum``)."""
-
-    def __init__(self, signum: int):
-        super().__init__(f"stopped by {signal.Signals(signum).name}")
-        self.signum = signum
 
 
 def last_signal() -> int | None:
@@ -42,38 +39,46 @@ def stopped_by() -> str:
     return "" if sig in (None, signal.SIGINT) else f" by {signal.Signals(sig).name}"
 
 
-_batch = {"deferring": False, "requested": False}
+_batch: dict[str, bool | int | None] = {"deferring": False, "requested": False, "signal": None}
 
 
 def begin_batch() -> None:
     """A batch's tick loop is about to run in this thread (``batch_stop.TickStop``): a stop signal now only
     asks it to stop at its next tick (``request_stop``)."""
     if threading.current_thread() is threading.main_thread():
-        _batch["deferring"], _batch["requested"] = True, False
+        _batch["deferring"], _batch["requested"], _batch["signal"] = True, False, None
 
 
 def end_batch() -> None:
     """The batch is over: a stop signal raises at once again."""
     _batch["deferring"] = _batch["requested"] = False
+    _batch["signal"] = None
 
 
-def request_stop() -> bool:
-    """Ask the running batch of this process to stop at its next tick. True: a tick loop is running and will
-    stop there (the signal handler returns); False: none is running (the handler raises KeyboardInterrupt)."""
+def request_stop(signum: int | None = None) -> bool:
+    """Ask the running batch of this process to stop at its next tick, for stop signal ``signum`` (None: not
+    known). True: a tick loop is running and will stop there (the signal handler returns); False: none is
+    running (the handler raises KeyboardInterrupt)."""
     if _batch["deferring"] and threading.current_thread() is threading.main_thread():
-        _batch["requested"] = True
+        _batch["requested"], _batch["signal"] = True, signum
         return True
     return False
 
 
 def stop_requested() -> bool:
     """A stop was asked for the running batch."""
-    return _batch["requested"]
+    return bool(_batch["requested"])
+
+
+def stop_signal() -> int | None:
+    """The signal the running batch was asked to stop for (``request_stop``; None: not known or not asked)."""
+    sig = _batch["signal"]
+    return sig if isinstance(sig, int) and not isinstance(sig, bool) else None
 
 
 def _handler(signum, frame) -> None:
     _received.append(signum)
-    if not stop_requested() and request_stop():   # the tick loop stops at its next tick; a second signal: now
+    if not stop_requested() and request_stop(signum):   # the tick loop stops at its next tick; a second signal: now
         return
     if signum == signal.SIGINT:
         raise KeyboardInterrupt

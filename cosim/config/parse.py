@@ -5,8 +5,8 @@ node that is not in the graph, an FMU file that is missing, not an FMU, has no b
 lacks the interface asked for) raises ``ScenarioError`` naming the file and the key path. Data only: the
 values derived from code (weights, Q, a built-in linear model's matrices, python entry points) are filled
 and checked by ``dcukf.cosim.run.resolve``, which ``load_scenario`` calls; so are the estimator kinds and
-options and the link model, which their registries declare (here they are only checked to be a string and
-tables).
+options, the process-model kind and its own keys, and the link model, which their registries declare (here
+they are only checked to be a string and tables).
 """
 
 from __future__ import annotations
@@ -22,17 +22,19 @@ import numpy as np
 
 from dcukf.cosim.config.catalogue import Catalogue, builtin_catalogue, fmu_catalogue
 from dcukf.cosim.config.networks import generate_graph, read_edge_list
-from dcukf.cosim.config.schema import (COMMINUTIONS, MAX_RUNS, MODEL_KINDS, WEIGHT_RULES, EstimatorSpec, Gaussian, as_log_level,
-                                       Metrics, Model, Network, OutageSpec, Plant, Scenario, Sensor, check_ticks,
+from dcukf.cosim.config.schema import (COMMINUTIONS, MAX_RUNS, WEIGHT_RULES, EstimatorSpec, Gaussian, as_log_level,
+                                       Metrics, ModelSpec, Network, OutageSpec, Plant, Scenario, Sensor, check_ticks,
                                        default_steady_after, frozen)
 from dcukf.cosim.config.engine import ENGINE_KEYS, engine_table
+from dcukf.cosim.config.events import EVENT_KEYS, events_tables
 from dcukf.cosim.config.sensor_groups import GROUP_KEYS, expand_groups, group_periods
 from dcukf.cosim.config.topology import membership_tables, topology_table
-from dcukf.cosim.config.values import (Table, as_bool, as_choice, as_cov, as_float, as_int, as_list, as_matrix,
+from dcukf.cosim.config.values import (Table, as_choice, as_cov, as_float, as_int, as_list, as_matrix,
                                        as_name, as_str, as_vector, str_list, type_name)
 from dcukf.cosim.core.graph import Graph
 from dcukf.cosim.core.grid import Grid, base_period, positive_fraction, ticks_of, to_fraction
 from dcukf.cosim.errors import ScenarioError, warn_scenario
+from dcukf.errors import unknown
 
 #: most integration sub-steps per base period a filter's process model may take (each costs one model
 #: evaluation per sigma point; more than this is a mistake, not a finer integration)
@@ -41,9 +43,12 @@ MAX_SUBSTEPS = 10_000
 #: filters, stay far inside float64 (a larger std overflowed to inf and NaN in the process-noise covariance)
 MAX_STD = 1e50
 _TOP = ("name", "description", "duration", "runs", "seed", "log", "base_period", "plugins", "plant", "model",
-        "initial", "estimate", "sensors", "sensor_groups", "network", "estimators", "metrics", "engine")
-_PLANT = ("builtin", "fmu", "fmi_version", "parameters", "inputs", "noise", "state", "initial_state")
-_MODEL = ("kind", "substeps", "comminution", "Q", "parameters", "A", "B", "C", "G", "discrete", "f", "h")
+        "initial", "estimate", "sensors", "sensor_groups", "network", "estimators", "metrics", "engine", "events")
+_PLANT = ("builtin", "fmu", "ssp", "fmi_version", "parameters", "inputs", "noise", "state", "initial_state",
+          "coupling", "order", "steps")
+_SYSTEM_ONLY = ("coupling", "order", "steps")
+#: the keys of [model] every process-model kind shares (blocks.models.registry.SHARED_KEYS; the kinds declare the rest)
+_MODEL_SHARED = ("kind", "substeps", "comminution", "Q", "parameters")
 _SENSOR = ("name", "node", "outputs", "std", "period", "offset")
 _NETWORK = ("nodes", "edges", "generate", "edge_list", "weights", "matrix", "links", "outages", "topology",
             "membership")
@@ -52,14 +57,69 @@ _ESTIMATOR = ("name", "kind", "options")
 _METRICS = ("invisible", "steady_after", "diverge_threshold")
 
 
+def _system(t: Table, base_dir: Path):
+    """The SSP system of ``[plant] ssp``: a built-in system's name (its archive built on first use) or a path
+    (``.ssp`` / ``.ssd``, relative to the scenario file); with its catalogue and its checked coupling keys."""
+    from dcukf.cosim.config.catalogue import system_catalogue
+    from dcukf.cosim.core.coupling import COUPLINGS, plan_coupling
+    from dcukf.cosim.errors import CosimError
+    from dcukf.plants.drive.system import BUILTIN_SYSTEMS, build_system
+    from dcukf.plants.errors import PlantError
+    from dcukf.plants.ssp import read_system
+    given = as_str(t.get("ssp"), t.path("ssp"))
+    try:
+        if given in BUILTIN_SYSTEMS:
+            path = build_system(given)
+        elif given.lower().endswith((".ssp", ".ssd")):
+            path = (base_dir / given).resolve()
+        else:
+            raise ScenarioError(f"'{given}' is neither a built-in SSP system ({', '.join(BUILTIN_SYSTEMS)}) nor "
+                                f"an .ssp / .ssd file", key=t.path("ssp"))
+        system = read_system(path)
+    except PlantError as exc:
+        raise ScenarioError(str(exc), key=t.path("ssp")) from None
+    coupling = as_choice(t.get("coupling", "gauss_seidel"), t.path("coupling"), list(COUPLINGS))
+    order = tuple(str_list(t.get("order"), t.path("order"))) if t.has("order") else None
+    steps_t = t.get("steps", {})
+    if not isinstance(steps_t, dict):
+        raise ScenarioError(f"expected a table of component = multiple of the base period, got "
+                            f"{type_name(steps_t)}", key=t.path("steps"))
+    names = system.component_names
+    if order is not None and sorted(order) != sorted(names):
+        raise ScenarioError(f"the coupling order {list(order)} must name every component of {path.name} once: "
+                            f"{list(names)}", key=t.path("order"))
+    steps = {}
+    for nm, v in steps_t.items():
+        if nm not in names:
+            raise ScenarioError(unknown(nm, list(names), f"component of {path.name}"), key=f"{t.path('steps')}.{nm}")
+        steps[nm] = as_int(v, f"{t.path('steps')}.{nm}", lo=1)
+    try:   # algebraic loops are refused here, when the scenario loads
+        plan_coupling(system, coupling, order, steps)
+    except CosimError as exc:
+        raise ScenarioError(str(exc), key=t.path("ssp")) from None
+    return path, system, system_catalogue(system), coupling, order, steps
+
+
 def _plant(t: Table, base_dir: Path) -> tuple[Plant, Catalogue]:
-    has_b, has_f = t.has("builtin"), t.has("fmu")
+    has_b, has_f, has_s = t.has("builtin"), t.has("fmu"), t.has("ssp")
     from dcukf.plants.registry import builtin_plants
-    if has_b == has_f:
+    if has_b + has_f + has_s != 1:
         raise ScenarioError(f"name the plant with exactly one of builtin = "
-                            f"{' | '.join(repr(nm) for nm in sorted(builtin_plants()))} or fmu = 'path/to/model.fmu'",
-                            key="plant")
-    if has_b:
+                            f"{' | '.join(repr(nm) for nm in sorted(builtin_plants()))}, fmu = 'path/to/model.fmu' "
+                            f"or ssp = 'path/to/system.ssp'", key="plant")
+    if not has_s:
+        for k in _SYSTEM_ONLY:
+            if t.has(k):
+                raise ScenarioError(f"'{k}' is only for SSP systems (plant.ssp): it says how their components "
+                                    f"are coupled", key=t.path(k))
+    ssp_path, system, coupling, order, steps = None, None, "gauss_seidel", None, {}
+    if has_s:
+        if t.has("fmi_version"):
+            raise ScenarioError("fmi_version is only for built-in plants; an SSP system's FMUs carry their own",
+                                key=t.path("fmi_version"))
+        ssp_path, system, cat, coupling, order, steps = _system(t, base_dir)
+        name, fmu_path, version = None, None, cat.fmi_version
+    elif has_b:
         name = as_choice(t.get("builtin"), t.path("builtin"), sorted(builtin_plants()))
         version = as_int(t.get("fmi_version", 2), t.path("fmi_version"))
         if version not in (2, 3):
@@ -103,10 +163,10 @@ def _plant(t: Table, base_dir: Path) -> tuple[Plant, Catalogue]:
                                     key=t.path("state"))
         state = cat.states
     else:
-        if not t.has("state"):
+        if not t.has("state") and system is None:
             raise ScenarioError("missing required key 'state': the FMU variables that form the true state x",
                                 key="plant")
-        given = str_list(t.get("state"), t.path("state"))
+        given = str_list(t.get("state"), t.path("state")) if t.has("state") else list(system.states)
         state = tuple(cat.check(nm, "state", f"{t.path('state')}[{i}]") for i, nm in enumerate(given))
     if t.has("initial_state"):
         if has_b:
@@ -133,104 +193,34 @@ def _plant(t: Table, base_dir: Path) -> tuple[Plant, Catalogue]:
                     f"plant.initial_state", key=f"{init_key}[{i}]")
     plant = Plant(builtin=name, fmu=fmu_path, fmi_version=version, parameters=MappingProxyType(params),
                   inputs=MappingProxyType(inputs), noise=MappingProxyType(noise), state=tuple(state),
-                  initial_state=tuple(init), outputs=cat.outputs, model_exchange=cat.model_exchange)
-    return plant, cat
+                  initial_state=tuple(init), outputs=cat.outputs, model_exchange=cat.model_exchange,
+                  continuous_states=tuple(cat.states), event_indicators=cat.event_indicators, ssp=ssp_path,
+                  coupling=coupling, order=order, steps=MappingProxyType(steps))
+    return plant, cat, (system.stop_time if system is not None else None)
 
 
-def _model(t: Table, plant: Plant, cat: Catalogue, grid: Grid, base_dir: Path) -> Model:
-    kind = as_choice(t.get("kind"), t.path("kind"), MODEL_KINDS)
-    n = plant.n
-    substeps = as_int(t.get("substeps", 1), t.path("substeps"), lo=1, hi=MAX_SUBSTEPS)
-    comminution = as_choice(t.get("comminution", COMMINUTIONS[0]), t.path("comminution"), COMMINUTIONS)
+def _model_spec(top: Table, plant: Plant, cat: Catalogue, base_dir: Path) -> ModelSpec:
+    """``[model]`` as data: the keys every kind shares checked here, the kind and its own keys kept as written
+    (``cosim.run.resolve`` checks them against the process-model registry)."""
+    if not top.has("model"):
+        top.sub("model", (), required=True)    # the missing-table error
+    raw = top.get("model")
+    t = Table(raw, top.path("model"), tuple(raw) if isinstance(raw, dict) else ())
+    kind = as_str(t.get("kind"), t.path("kind"))
     mparams_t = t.get("parameters", {})
     if not isinstance(mparams_t, dict):
         raise ScenarioError(f"expected a table of name = value, got {type_name(mparams_t)}", key=t.path("parameters"))
     mparams = {cat.check(k, "parameter", f"{t.path('parameters')}.{k}"): cat.value(k, v, f"{t.path('parameters')}.{k}")
                for k, v in mparams_t.items()}
-    spec = plant.spec
-    defaults = spec.default_params() if spec is not None else cat.parameter_starts()
+    defaults = plant.spec.default_params() if plant.spec is not None else cat.parameter_starts()
     params = {**defaults, **plant.parameters, **mparams}
     params.pop("max_step", None)
-    for k in ("A", "B", "C", "G", "discrete"):
-        if t.has(k) and kind != "linear":
-            raise ScenarioError(f"'{k}' belongs to a linear model (model.kind = 'linear'), not '{kind}'", key=t.path(k))
-    for k in ("f", "h"):
-        if t.has(k) and kind != "python":
-            raise ScenarioError(f"'{k}' belongs to a python model (model.kind = 'python'), not '{kind}'", key=t.path(k))
-    A = B = None
-    C: dict[str, np.ndarray] | None = None
-    G = None
-    discrete = False
-    a_from_plant = False
-    f_ep = h_ep = None
-    if kind == "twin":
-        if spec is None:
-            raise ScenarioError("'twin' needs a built-in plant (its numpy twin); for an FMU file use "
-                                "'fmu', 'linear' or 'python'", key=t.path("kind"))
-    elif kind == "fmu":
-        if not plant.model_exchange:
-            raise ScenarioError(f"'fmu' needs the Model Exchange interface of {plant.label}, which has only "
-                                f"Co-Simulation; use 'linear' or 'python'", key=t.path("kind"))
-        if cat.event_indicators:
-            raise ScenarioError(f"{cat.label} has {cat.event_indicators} event indicator(s): its dynamics switch "
-                                f"at state events (e.g. a bounce), which the 'fmu' process model does not detect or "
-                                f"handle, so the filter would propagate wrong dynamics; use a 'python' or 'linear' "
-                                f"model", key=t.path("kind"))
-        if spec is None:
-            for i, nm in enumerate(plant.state):
-                cat.check(nm, "me_state", f"plant.state[{i}]")
-            missing = [s for s in cat.states if s not in plant.state]
-            if missing:
-                raise ScenarioError(f"the 'fmu' model propagates every continuous state of {plant.label}; "
-                                    f"plant.state lacks {missing} (continuous states: {list(cat.states)})",
-                                    key="plant.state")
-    elif kind == "python":
-        f_ep = as_str(t.get("f"), t.path("f"))
-        if t.has("h"):
-            h_ep = as_str(t.get("h"), t.path("h"))
-        elif spec is None and not plant.model_exchange:
-            raise ScenarioError(f"a python model needs h (model.h = 'module:function') because {plant.label} has "
-                                f"no Model Exchange interface to evaluate its outputs at sigma points", key="model")
-    elif kind == "linear":
-        discrete = as_bool(t.get("discrete", False), t.path("discrete"))
-        n_u = len(plant.inputs) if spec is None else len(spec.inputs)
-        if t.has("A"):
-            A = as_matrix(t.get("A"), t.path("A"), (n, n))
-            if t.has("B"):
-                B = as_matrix(t.get("B"), t.path("B"), (n, None))
-                if B.shape[1] != n_u:
-                    raise ScenarioError(f"B has {B.shape[1]} columns; it maps the {n_u} known inputs "
-                                        f"{list(plant.inputs) if spec is None else [u.name for u in spec.inputs]}",
-                                        key=t.path("B"))
-            if not t.has("C"):
-                raise ScenarioError("missing required key 'C': a table output = [row of n numbers] giving each "
-                                    "measured output as C x", key=t.key)
-            ct = t.get("C")
-            if not isinstance(ct, dict):
-                raise ScenarioError(f"expected a table output = [row], got {type_name(ct)}", key=t.path("C"))
-            C = {cat.check(k, "output", f"{t.path('C')}.{k}"): as_vector(r, f"{t.path('C')}.{k}", n)
-                 for k, r in ct.items()}
-            if t.has("G"):
-                G = as_matrix(t.get("G"), t.path("G"), (n, len(plant.noise)))
-        else:
-            for k in ("B", "C", "G"):
-                if t.has(k):
-                    raise ScenarioError(f"'{k}' is given without A; give A, B, C together, or none to take the "
-                                        f"built-in plant's matrices", key=t.path(k))
-            if spec is None:
-                raise ScenarioError(f"no matrices given (A, C) and {plant.label} is not a built-in plant; give A "
-                                    f"and C, or use another model kind", key=t.path("kind"))
-            if discrete:
-                raise ScenarioError("discrete = true needs A given explicitly", key=t.path("discrete"))
-            a_from_plant = True   # A, B, C come from the built-in twin when the scenario is resolved
-    Q = as_cov(t.get("Q"), t.path("Q"), n, definite=False) if t.has("Q") else None
-    return Model(kind=kind, substeps=substeps, Q=None if Q is None else frozen(Q),
-                 Q_source="given (model.Q)" if Q is not None else "", parameters=MappingProxyType(params),
-                 discrete=discrete, A=None if A is None else frozen(A), B=None if B is None else frozen(B),
-                 C=None if C is None else MappingProxyType({k: frozen(v) for k, v in C.items()}),
-                 G=None if G is None else frozen(G), linear_from_plant=a_from_plant, f=f_ep, h=h_ep,
-                 base_dir=base_dir, comminution=comminution)
-
+    Q = as_cov(t.get("Q"), t.path("Q"), plant.n, definite=False) if t.has("Q") else None
+    return ModelSpec(kind=kind, substeps=as_int(t.get("substeps", 1), t.path("substeps"), lo=1, hi=MAX_SUBSTEPS),
+                     comminution=as_choice(t.get("comminution", COMMINUTIONS[0]), t.path("comminution"), COMMINUTIONS),
+                     Q=None if Q is None else frozen(Q), Q_source="given (model.Q)" if Q is not None else "",
+                     parameters=MappingProxyType(params), base_dir=base_dir,
+                     values=MappingProxyType({k: v for k, v in raw.items() if k not in _MODEL_SHARED}))
 
 
 def _sensor_periods(tables: list[Table], default: Fraction | None) -> dict[str, Fraction]:
@@ -498,9 +488,11 @@ def _build(data: dict, text: str, path: Path | None, base_dir: Path, notes: list
     runs = as_int(top.get("runs", 1), "runs", lo=1, hi=MAX_RUNS)
     seed = as_int(top.get("seed", 0), "seed", lo=0)
     log = as_log_level(top.get("log", "full"), "log")
-    duration = positive_fraction(top.get("duration"), "duration")
     plugins = tuple(str_list(top.get("plugins", []), "plugins", nonempty=False))  # imported by cosim.run.resolve
-    plant, cat = _plant(top.sub("plant", _PLANT, required=True), base_dir)
+    plant, cat, stop_time = _plant(top.sub("plant", _PLANT, required=True), base_dir)
+    # an SSP system's default experiment gives the duration where the scenario is silent
+    duration = positive_fraction(top.get("duration") if stop_time is None or top.has("duration") else stop_time,
+                                 "duration")
     n = plant.n
     net_t = top.sub("network", _NETWORK, required=True)
     sensor_t = top.tables("sensors", _SENSOR)
@@ -517,14 +509,7 @@ def _build(data: dict, text: str, path: Path | None, base_dir: Path, notes: list
     names: dict[str, str] = {}
     sensors = _sensors(sensor_t, periods, grid, cat, network.graph.nodes, names)
     sensors += expand_groups(group_t, periods, grid, cat, network.graph.nodes, names)
-    model = _model(top.sub("model", _MODEL, required=True), plant, cat, grid, base_dir)
-    if model.kind == "linear" and model.C is not None:
-        for s in sensors:
-            for j, o in enumerate(s.outputs):
-                if o not in model.C:
-                    key = f"{s.key}.outputs[{j}]" if s.key.startswith("sensors[") else s.key
-                    raise ScenarioError(f"the linear model has no row for output '{o}' (model.C gives "
-                                        f"{sorted(model.C)})", key=key)
+    model = _model_spec(top, plant, cat, base_dir)
     it = top.sub("initial", ("mean", "cov"), required=True)
     initial = Gaussian(frozen(as_vector(it.get("mean"), it.path("mean"), n)),
                        frozen(as_cov(it.get("cov", 0.0), it.path("cov"), n, definite=False)))
@@ -533,6 +518,7 @@ def _build(data: dict, text: str, path: Path | None, base_dir: Path, notes: list
     estimators = _estimators(top.tables("estimators", _ESTIMATOR, required=True))
     metrics = _metrics(top.sub("metrics", _METRICS), n, grid.steps)
     engine = engine_table(top.sub("engine", ENGINE_KEYS))
+    events = events_tables(top.tables("events", EVENT_KEYS), cat, plant, grid)
     if metrics.steady_after >= grid.steps:
         raise ScenarioError(f"the run has {grid.steps} steps (duration / base period), so no tick is after "
                             f"steady_after = {metrics.steady_after}: the steady-state window would be empty; "
@@ -541,4 +527,4 @@ def _build(data: dict, text: str, path: Path | None, base_dir: Path, notes: list
                     hash=hashlib.sha256(text.encode("utf-8")).hexdigest(), plant=plant, model=model, initial=initial,
                     estimates=MappingProxyType(estimates), sensors=sensors, network=network, estimators=estimators,
                     grid=grid, runs=runs, seed=seed, log=log, metrics=metrics, overrides=MappingProxyType({}),
-                    plugins=plugins, engine=engine)
+                    plugins=plugins, engine=engine, events=events)

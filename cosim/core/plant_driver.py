@@ -34,7 +34,7 @@ class PlantFailure:
         return f"FMU '{fmu}', run {self.run}: {self.call} failed at tick {self.tick}: {self.detail}"
 
 
-def _short(call: str) -> str:
+def short_call(call: str) -> str:
     """fmi2DoStep -> doStep, fmi3GetFloat64 -> getFloat64 (the FMU's name tells the FMI version)."""
     name = call[4:] if call.startswith(("fmi2", "fmi3")) else call
     return name[:1].lower() + name[1:]
@@ -82,6 +82,7 @@ class FmuPlant:
             self.close()
             raise
         self._vals = np.full((self.batch, self._read.n), np.nan)
+        self._refs: dict[tuple[str, ...], object] = {}
         self.failed = np.zeros(self.batch, dtype=bool)
         self.failures: list[PlantFailure] = []
         self.x = np.full((self.batch, len(self.state_names)), np.nan)
@@ -126,6 +127,22 @@ class FmuPlant:
                 self._fail(b, 0, "initialization", exc.reason)
         self._publish(0)
 
+    def set_values(self, tick: int, values: Mapping[str, float]) -> None:
+        """Set known inputs or tunable parameters {name: value} on every live run's instance at ``tick`` (before
+        its step from tickΔ; a timed scenario event). A failing instance stops its run."""
+        refs = self._refs.get(tuple(values))
+        if refs is None:
+            refs = self._refs[tuple(values)] = self._file.refs(tuple(values), "event variable(s)")
+        vals = np.array(list(values.values()), dtype=np.float64)
+        set_ = "setFloat64" if self._file.catalogue.major == 3 else "setReal"
+        for b, inst in enumerate(self._instances):
+            if self.failed[b]:
+                continue
+            try:
+                inst.set_reals(refs, vals)
+            except FmiCallError as exc:
+                self._fail(b, tick, set_, exc.reason)
+
     def step(self, tick: int, w: np.ndarray | None) -> None:
         """Advance every live run from (tick-1)Δ to tickΔ with noise inputs w (B, n_w) held over the period."""
         t0 = float((tick - 1) * self.step_size)
@@ -140,7 +157,7 @@ class FmuPlant:
                 inst.do_step(t0, h)
                 inst.get_reals(read, out=vals[b])
             except FmiCallError as exc:
-                self._fail(b, tick, _short(exc.call), exc.reason)
+                self._fail(b, tick, short_call(exc.call), exc.reason)
         self._publish(tick)
 
     def close(self) -> None:

@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from dcukf.cosim.campaign.engines import CampaignInterrupted, CampaignResult, RunRecord, _reduce
+from dcukf.cosim.campaign.engines import CampaignInterrupted, CampaignResult, RunRecord, batch_records
 from dcukf.cosim.campaign.interrupts import ctrl_c_deferred
 from dcukf.cosim.campaign.records import record_path
 from dcukf.cosim.config.schema import Scenario
@@ -175,7 +175,7 @@ def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None =
                 address = own_broker.address
             ref = scenario_ref(scenario)
             for group in groups:
-                cmd = [python, "-m", "dcukf.cosim.commands.cli", "helics", "federate", ref,
+                cmd = [python, "-m", "dcukf.commands.cli", "helics", "federate", ref,
                        "--nodes", ",".join(map(str, group)), "--broker", address, "--timeout", f"{timeout:g}",
                        *override_args(overrides), *extra_args]
                 children.start(federate_name(group), group, cmd)
@@ -205,7 +205,7 @@ def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None =
         camp = CampaignResult(scenario=sc, records=[], failed={}, wall=time.perf_counter() - t_start, out=out,
                               log_dir=log_dir, interrupted=True, runs=sc.runs)
         raise CampaignInterrupted(camp) from None
-    records = _reduce(sc, batch, None)
+    records = batch_records(sc, batch, None)
     if out is not None:
         save_records(out, records)
     camp = CampaignResult(scenario=sc, records=sorted(records, key=lambda r: r.run), failed={},

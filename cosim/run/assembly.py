@@ -6,7 +6,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib.metadata as md
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -15,11 +15,12 @@ import numpy as np
 
 from dcukf.blocks.estimators import build_estimator, build_group
 from dcukf.blocks.models.base import ProcessModel
-from dcukf.blocks.sensors import SensorModel
+from dcukf.blocks.sensors import SensorModel, SharedOutputs
 from dcukf.cosim.errors import ScenarioError
 from dcukf.cosim.core.links import LinkState, NetworkLinks
 from dcukf.cosim.core.topology import Topology
 from dcukf.cosim.run.resolve import model_f, model_h
+from dcukf.cosim.run.threads import blas_limited
 from dcukf.cosim.run.wiring import link_model_for, node_configs_for, switching_rule, topology_for
 from dcukf.cosim.config.schema import Scenario, Sensor
 
@@ -42,12 +43,27 @@ def sha256_file(path: Path) -> str:
 
 
 def truth_fmu(scenario: Scenario) -> Path:
-    """The Co-Simulation FMU of the truth: a built-in plant (built on first use) or the scenario's file."""
+    """The Co-Simulation FMU of the truth: a built-in plant (built on first use) or the scenario's file; for an
+    SSP system its ``.ssp`` / ``.ssd`` file (the run's provenance names it and its hash)."""
     plant = scenario.plant
+    if plant.ssp is not None:
+        return Path(plant.ssp)
     if plant.builtin is not None:
         from dcukf.plants.build import build_fmu
         return build_fmu(plant.builtin, fmi_version=plant.fmi_version)
     return Path(plant.fmu)
+
+
+def system_plant(scenario: Scenario, batch: int, outputs: tuple[str, ...]):
+    """The truth of an SSP-system plant: B runs of its components coupled as ``[plant]`` says
+    (``cosim.core.coupling``)."""
+    from dcukf.cosim.core.coupling import SystemPlant, plan_coupling
+    from dcukf.plants.ssp import read_system
+    pl = scenario.plant
+    system = read_system(pl.ssp)
+    plan = plan_coupling(system, pl.coupling, pl.order, dict(pl.steps))
+    return SystemPlant(system, plan, batch, scenario.delta, states=pl.state, initial=pl.initial_state,
+                       noise=pl.noise_names, inputs=dict(pl.inputs), outputs=outputs, parameters=dict(pl.parameters))
 
 
 def process_model(scenario: Scenario, fmu_path: Path) -> ProcessModel:
@@ -56,12 +72,12 @@ def process_model(scenario: Scenario, fmu_path: Path) -> ProcessModel:
     from dcukf.blocks.models.registry import ModelInputs, build_process_model
     m, plant = scenario.model, scenario.plant
     f = None
-    if m.f is not None:   # a python vector field: tried once at the initial estimate
+    if m.get("f") is not None:   # a python vector field: tried once at the initial estimate
         f = model_f(m)
         _check_python_f(scenario, f, dict(m.parameters))
     inputs = ModelInputs(dt=float(scenario.delta), Q=m.Q, substeps=m.substeps, parameters=m.parameters,
-                         state_names=plant.state, input_names=tuple(plant.inputs), plant=plant.spec, A=m.A, B=m.B,
-                         discrete=m.discrete, f=f, fmu=fmu_path, name=m.f or "", comminution=m.comminution)
+                         state_names=plant.state, input_names=tuple(plant.inputs), plant=plant.spec, values=m.values,
+                         f=f, fmu=fmu_path, name=m.get("f", ""), comminution=m.comminution)
     return build_process_model(m.kind, inputs)
 
 
@@ -79,13 +95,13 @@ def _check_python_f(scenario: Scenario, f: Callable, params: Mapping[str, float]
     try:
         dx = np.asarray(f(x, u, None, params), dtype=np.float64)
     except Exception as exc:
-        raise ScenarioError(f"'{scenario.model.f}' failed when called as f(x (1, {n}), u, None, params) at the "
+        raise ScenarioError(f"'{scenario.model.get('f')}' failed when called as f(x (1, {n}), u, None, params) at the "
                             f"initial estimate: {type(exc).__name__}: {exc}", key=key) from None
     if dx.shape != (1, n):
-        raise ScenarioError(f"'{scenario.model.f}' returned shape {dx.shape} for x of shape (1, {n}); f(x, u, w, "
+        raise ScenarioError(f"'{scenario.model.get('f')}' returned shape {dx.shape} for x of shape (1, {n}); f(x, u, w, "
                             f"params) must return dx/dt with the shape of x (..., n)", key=key)
     if not np.all(np.isfinite(dx)):
-        raise ScenarioError(f"'{scenario.model.f}' returned non-finite values {dx[0].tolist()} at the initial "
+        raise ScenarioError(f"'{scenario.model.get('f')}' returned non-finite values {dx[0].tolist()} at the initial "
                             f"estimate", key=key)
 
 
@@ -103,24 +119,50 @@ def _python_h(scenario: Scenario, sensor: Sensor) -> Callable[[np.ndarray], np.n
     try:
         vals = h(x, params)
     except Exception as exc:
-        raise ScenarioError(f"'{m.h}' failed when called as h(x (1, {scenario.n}), params) at the initial "
+        raise ScenarioError(f"'{m.get('h')}' failed when called as h(x (1, {scenario.n}), params) at the initial "
                             f"estimate: {type(exc).__name__}: {exc}", key="model.h") from None
     if not isinstance(vals, Mapping):
-        raise ScenarioError(f"'{m.h}' returned {type(vals).__name__}; h(x, params) must return a mapping "
+        raise ScenarioError(f"'{m.get('h')}' returned {type(vals).__name__}; h(x, params) must return a mapping "
                             f"{{output name: array (...,)}}", key="model.h")
     missing = [o for o in outs if o not in vals]
     if missing:
-        raise ScenarioError(f"'{m.h}' gives no value for {missing} (sensor '{sensor.name}' measures "
+        raise ScenarioError(f"'{m.get('h')}' gives no value for {missing} (sensor '{sensor.name}' measures "
                             f"{list(outs)}); it returned {sorted(map(str, vals))}", key="model.h")
     try:
         y = hs(x)
     except ValueError as exc:
-        raise ScenarioError(f"'{m.h}': the values for {list(outs)} do not have the leading shape (1,) of x "
+        raise ScenarioError(f"'{m.get('h')}': the values for {list(outs)} do not have the leading shape (1,) of x "
                             f"(1, {scenario.n}): {exc}", key="model.h") from None
     if not np.all(np.isfinite(y)):
-        raise ScenarioError(f"'{m.h}' returned non-finite values {y[0].tolist()} for {list(outs)} at the initial "
+        raise ScenarioError(f"'{m.get('h')}' returned non-finite values {y[0].tolist()} for {list(outs)} at the initial "
                             f"estimate", key="model.h")
     return hs
+
+
+def _python_family(scenario: Scenario, outputs: Sequence[str]) -> dict:
+    """The python model's h as one family: every sensor of the model reads columns of one vectorized function
+    (``blocks.sensors.SharedOutputs``, all outputs h returns, in name order), so a node group evaluates it once
+    for all the nodes of a signature group instead of once per sensor. h declares it is vectorized by its
+    contract (``h(x (..., n), params) -> {name: (...,)}``) and by returning, at two points, an array with that
+    leading shape for every output; otherwise (or with names that are not strings) {}: h is called per sensor.
+    """
+    m = scenario.model
+    h, params = model_h(m), dict(m.parameters)
+    x = np.repeat(_probe_point(scenario)[0], 2, axis=0)
+    try:
+        vals = h(x, params)
+        names = tuple(sorted(vals))
+        if not all(isinstance(k, str) and np.shape(vals[k]) == (2,) for k in names):
+            return {}
+    except Exception:   # _python_h reports a failing h at one point; a plain h here
+        return {}
+
+    def every(x: np.ndarray, names=names) -> np.ndarray:
+        vals = h(x, params)
+        return np.stack([np.asarray(vals[k], dtype=np.float64) for k in names], axis=-1)
+
+    key = ("python model h", m.get("h"), str(m.base_dir), tuple(sorted(params.items())))
+    return {"shared": SharedOutputs(key, every, len(names)), "columns": tuple(names.index(o) for o in outputs)}
 
 
 def fmu_output_model(scenario: Scenario, fmu_path: Path, model: ProcessModel):
@@ -135,7 +177,7 @@ def fmu_output_model(scenario: Scenario, fmu_path: Path, model: ProcessModel):
         return None
     if isinstance(model, FMUModel):
         return model
-    if m.kind != "python" or m.h is not None:
+    if m.kind != "python" or m.get("h") is not None:
         return None
     from dcukf.blocks.errors import BlockError
     try:
@@ -153,10 +195,11 @@ def sensor_model(scenario: Scenario, sensor: Sensor, fmu=None) -> SensorModel:
     ``fmu``: the ``FMUModel`` from ``fmu_output_model`` whose outputs give h when no other h applies.
     """
     m, plant = scenario.model, scenario.plant
-    if m.kind == "linear" and m.C is not None:
-        return SensorModel.linear(sensor.name, np.stack([m.C[o] for o in sensor.outputs]), sensor.R)
-    if m.kind == "python" and m.h is not None:
-        return SensorModel(sensor.name, _python_h(scenario, sensor), sensor.R)
+    if m.get("C") is not None:    # output rows C (a linear model)
+        return SensorModel.linear(sensor.name, np.stack([m.get("C")[o] for o in sensor.outputs]), sensor.R)
+    if m.get("h") is not None:    # a python h
+        return SensorModel(sensor.name, _python_h(scenario, sensor), sensor.R,
+                           **_python_family(scenario, sensor.outputs))
     if plant.spec is not None:
         return SensorModel.from_plant(plant.spec, sensor.outputs, sensor.R, name=sensor.name, params=m.parameters)
     if fmu is not None:
@@ -177,7 +220,9 @@ def sensor_model(scenario: Scenario, sensor: Sensor, fmu=None) -> SensorModel:
 class EstimatorSetup:
     """One estimator of the scenario: ``build(B)`` makes its node group (``blocks.estimators.group``: every
     node of the estimator, vectorized) for a batch of B runs; ``build_blocks(B)`` its node blocks, one per
-    node, stepped through their ports (the HELICS engine's filter federates)."""
+    node, stepped through their ports (the HELICS engine's filter federates, ``dcukf check``'s probes). Both
+    start from the scenario's initial estimates, or from ``x0`` {node: (B, n)} and ``P0`` {node: (B, n, n)}
+    when given (with the key 0 for a centralized estimator)."""
 
     name: str
     kind: str
@@ -225,6 +270,9 @@ class RunSetup:
         from dcukf.cosim.core.plant_driver import FmuPlant
         if batch not in self._plants:
             pl = self.scenario.plant
+            if pl.ssp is not None:
+                self._plants[batch] = system_plant(self.scenario, batch, self.output_names)
+                return self._plants[batch]
             self._plants[batch] = FmuPlant(self.fmu_path, batch, self.scenario.delta, states=pl.state,
                                            initial=pl.initial_state, noise=pl.noise_names, inputs=dict(pl.inputs),
                                            outputs=self.output_names, parameters=dict(pl.parameters))
@@ -264,6 +312,58 @@ class RunSetup:
     def x0_chol(self) -> np.ndarray:
         """A factor of the true initial-state covariance (``Gaussian.chol``), computed once."""
         return self.scenario.initial.chol
+
+    # --- what the tick loop needs (it reads no scenario key itself) ------------------------------------
+    @property
+    def ticks(self) -> int:
+        """T: the base ticks of a run (tick 0 is the initial state)."""
+        return self.scenario.grid.ticks
+
+    @property
+    def n(self) -> int:
+        """The state dimension."""
+        return self.scenario.n
+
+    @property
+    def log_level(self) -> str:
+        """The scenario's log level (``full``, ``estimates``, ``none``, or ``level/K``)."""
+        return self.scenario.log
+
+    @property
+    def metrics(self):
+        """The scenario's ``[metrics]`` (divergence threshold, steady-state start, invisible subspace)."""
+        return self.scenario.metrics
+
+    @property
+    def priors(self) -> Mapping[int, object]:
+        """Node id -> its initial estimate (``Gaussian``; key 0: the default)."""
+        return self.scenario.estimates
+
+    def streams(self, runs, chunk: int | None = None):
+        """The random streams of a batch of ``runs`` (``cosim.run.streams.RunStreams``): initial states, process
+        and sensor noise drawn ``chunk`` ticks at a time, link and topology generators."""
+        from dcukf.cosim.run.streams import CHUNK, RunStreams
+        sc = self.scenario
+        return RunStreams(sc.seed, runs, self.ticks, x0_mean=np.asarray(sc.initial.mean, dtype=np.float64),
+                          x0_chol=self.x0_chol, process_std=sc.plant.noise_std,
+                          sensor_std=[s.std for s in self.sensors], chunk=CHUNK if chunk is None else chunk)
+
+    def scenario_events(self):
+        """The scenario's timed ``[[events]]`` as a manipulator (``cosim.run.events.ScenarioEvents``)."""
+        from dcukf.cosim.run.events import ScenarioEvents
+        return ScenarioEvents(self.scenario.events, self.scenario.delta, self.ticks)
+
+    def manipulators(self, streams, estimators, tables):
+        """The manipulators of a batch (``cosim.run.manipulators``): the timed events, and the time-varying
+        graph, if any, over the (spec, group) ``estimators`` and their neighbour ``tables`` (name ->
+        ``NeighbourTable``)."""
+        from dcukf.cosim.run.manipulators import Manipulators
+        parts = [self.scenario_events()]
+        if self.network.topology is not None:
+            from dcukf.cosim.run.topology_schedule import TopologySchedule
+            parts.append(TopologySchedule(self.network.topology, streams.topology, estimators, tables, self.priors,
+                                          self.ticks))
+        return Manipulators(parts)
 
     def known_inputs(self, batch: int) -> np.ndarray:
         """Known inputs u (B, n_u), constant over the run (the filter's input port)."""
@@ -340,8 +440,9 @@ def assemble(scenario: Scenario) -> RunSetup:
     configs = node_configs_for(scenario)
 
     for spec in scenario.estimators:
-        def build(batch: int, spec=spec, factory=build_group):
-            x0, P0 = scenario.initial_estimates(batch)
+        def build(batch: int, x0=None, P0=None, spec=spec, factory=build_group):
+            if x0 is None or P0 is None:
+                x0, P0 = scenario.initial_estimates(batch)
             return factory(spec.kind, nodes=configs, model=model, sensors=sensors, x0=x0, P0=P0,
                            options=dict(spec.options))
         setup.estimators.append(EstimatorSetup(spec.name, spec.kind, build,
@@ -350,6 +451,7 @@ def assemble(scenario: Scenario) -> RunSetup:
     return setup
 
 
+@blas_limited   # the builds factorize n x n matrices (subspace: SVDs); in the campaign's process too
 def check_options(setup: RunSetup) -> None:
     """Build every estimator once for B = 1 so option errors surface before anything runs."""
     for e in setup.estimators:

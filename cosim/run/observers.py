@@ -8,7 +8,7 @@ axis B (runs in batch order); ``b`` indexes a run in the batch.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,7 +24,8 @@ class EstimatorTick:
     ``metrics.diverge_threshold`` after ``steady_after`` (sticky; decided by the master against the truth);
     ``scalars`` (L,) scalars each node broadcast; ``diagnostics`` one mapping per node (key -> (B, ...));
     ``counter`` messages delivered / lost per directed link and run; ``links_up`` (n_links, B) whether each
-    directed link's edge is up (a time-varying graph; None on a static graph)."""
+    directed link's edge is up and ``members`` (L,) which nodes are members (a time-varying graph; None on a
+    static graph)."""
 
     name: str
     nodes: list[int]
@@ -36,6 +37,7 @@ class EstimatorTick:
     diagnostics: Sequence[Mapping[str, np.ndarray]]
     counter: MessageCounter
     links_up: np.ndarray | None = None   # (n_links, B) the link's edge is up (time-varying graphs; None: static)
+    members: np.ndarray | None = None    # (L,) the node is a member (time-varying graphs; None: static)
 
 
 class Observer:
@@ -62,11 +64,48 @@ class Observer:
         """The batch is over (also after ``stopped``)."""
 
 
+class Observers(Observer):
+    """Several observers as one: each hook calls every observer, in order."""
+
+    def __init__(self, parts: Sequence[Observer]):
+        self.parts = list(parts)
+
+    def truth(self, tick: int, x: np.ndarray, w: np.ndarray, u: np.ndarray) -> None:
+        for o in self.parts:
+            o.truth(tick, x, w, u)
+
+    def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray]) -> None:
+        for o in self.parts:
+            o.sensors(tick, samples, clean)
+
+    def estimator(self, tick: int, step: EstimatorTick) -> None:
+        for o in self.parts:
+            o.estimator(tick, step)
+
+    def event(self, b: int, tick: int, text: str, kind: str, **fields: object) -> None:
+        for o in self.parts:
+            o.event(b, tick, text, kind, **fields)
+
+    def event_in_every_run(self, batch: int, tick: int, text: str, kind: str, **fields: object) -> None:
+        """The same event in each of the ``batch`` runs (e.g. a timed scenario event)."""
+        for b in range(batch):
+            self.event(b, tick, text, kind, **fields)
+
+    def stopped(self, text: str, tick: int) -> None:
+        for o in self.parts:
+            o.stopped(text, tick)
+
+    def close(self) -> None:
+        for o in self.parts:
+            o.close()
+
+
 @dataclass
 class BatchResult:
     """What a batch leaves for the metrics (E estimators, B runs, T ticks, L_e nodes, n states).
 
-    ``x_true`` (B, T, n); per estimator name: ``x`` (B, T, L, n), ``P`` (B, T, L, n, n), ``diverged``
+    ``x_true`` (B, T, n); per estimator name: ``x`` (B, T, L, n), ``P`` (B, T, L, n, n) (only for the
+    estimators the store keeps states for, ``ResultStore``), ``diverged``
     (B, T, L) bool (numerical failure reported by the node), ``exceeded`` (B, T, L) bool (error threshold
     passed), ``scalars`` (T, L) scalars sent per node per tick, ``messages`` (B, T, 4) the messages delivered,
     lost, in flight and dropped (summed over the directed links and rounds) and ``age`` (B, T) the mean age
@@ -90,14 +129,22 @@ class BatchResult:
 
 
 class ResultStore(Observer):
-    """Keeps every tick of a batch in a ``BatchResult`` for the metrics.
+    """Keeps what the metrics read of a batch, tick by tick, in a ``BatchResult``.
+
+    Per tick it keeps: the true state x (B, n) (every metric is an error against it); per estimator the
+    divergence flags ``diverged`` and ``exceeded`` (B, L) bool (whether and when a node failed), the scalars
+    broadcast (L,) (communication cost) and the message totals (B, 4) and mean age (B,). These grow with the
+    run by about 10 bytes per node and run per tick. The estimates x (B, L, n) and covariances P (B, L, n, n)
+    are kept only for the estimators in ``states`` (None: every estimator): the campaign asks for them only
+    where a run metric reads the whole run's states, and computes the others' per-tick metrics as the run
+    goes (``cosim.campaign.tick_metrics``), so a long run's memory stays flat.
 
     ``keep``: diagnostics keys (e.g. ``F``, ``J``) stored for every tick as (B, T, L, ...) arrays, NaN where a
     node did not compute them; left out for an estimator whose nodes report the key with different shapes
     (``subspace`` reports F, J in each node's reduced coordinates)."""
 
     def __init__(self, runs: Sequence[int], ticks: int, n: int, estimators: Mapping[str, list[int]],
-                 keep: Sequence[str] = ()):
+                 keep: Sequence[str] = (), states: Collection[str] | None = None):
         B, T = len(runs), ticks
         self.result = BatchResult(runs=list(runs), ticks=T, x_true=np.full((B, T, n), np.nan))
         self.result.events = {k: [] for k in runs}
@@ -106,10 +153,11 @@ class ResultStore(Observer):
         for name, nodes in estimators.items():
             L = len(nodes)
             self.result.estimates[name] = {
-                "x": np.full((B, T, L, n), np.nan), "P": np.full((B, T, L, n, n), np.nan),
                 "diverged": np.zeros((B, T, L), dtype=bool), "exceeded": np.zeros((B, T, L), dtype=bool),
                 "scalars": np.zeros((T, L)), "messages": np.zeros((B, T, 4), dtype=np.int64),
                 "age": np.full((B, T), np.nan)}
+            if states is None or name in states:
+                self.result.estimates[name].update(x=np.full((B, T, L, n), np.nan), P=np.full((B, T, L, n, n), np.nan))
             self.result.nodes[name] = list(nodes)
             self._skipped[name] = set()
 
@@ -134,13 +182,16 @@ class ResultStore(Observer):
 
     def estimator(self, tick: int, step: EstimatorTick) -> None:
         store = self.result.estimates[step.name]
-        store["x"][:, tick] = step.x
-        store["P"][:, tick] = step.P
+        if "x" in store:
+            store["x"][:, tick] = step.x
+            store["P"][:, tick] = step.P
         store["diverged"][:, tick] = step.diverged
         store["exceeded"][:, tick] = step.exceeded
         store["scalars"][tick] = step.scalars
         self._messages(store, tick, step.counter)
         B, T, L = store["diverged"].shape
+        if step.members is not None:
+            self.result.present.setdefault(step.name, np.ones((T, L), dtype=bool))[tick] = step.members
         skipped = self._skipped[step.name]
         stacked = getattr(step.diagnostics, "stacked", None)   # a node group's (B, L, ...) view, no node loop
         for key in self.keep:
