@@ -134,7 +134,7 @@ def test_a_stop_signal_with_two_workers_keeps_finished_runs_and_leaves_no_proces
     summary = json.loads((out / "summary.json").read_text())
     records = finished_records(out)
     assert summary["interrupted"] is True and summary["finished_runs"] == len(records) >= 1
-    check_logs(out, records)
+    check_logs(out, records, sig)
 
 
 @needs_proc
@@ -189,7 +189,7 @@ def test_a_stop_signal_under_helics_stops_federates_and_broker_with_a_summary(tm
     assert settled(p.pid) == []
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["finished_runs"] == 0
-    check_logs(out, [])
+    check_logs(out, [], sig)
 
 
 @needs_proc
