@@ -1,17 +1,22 @@
 """``dcukf run``: load a scenario, run its campaign, write ``summary.json`` and print the summary table.
 
 Exit codes: 0 the campaign finished (runs whose filters diverged included: divergence is a result, counted in
-the summary; ``fail_on_divergence`` makes it 1); 1 runs failed or their plant FMU failed; 2 a bad scenario or
-argument (``dcukf.commands.cli``); 130 interrupted (Ctrl-C), with a partial summary.
+the summary; ``fail_on_divergence`` makes it 1); 1 runs failed or their plant FMU failed, or the disk filled up
+(``cosim.campaign.diskspace``: the finished runs kept, ``--resume`` finishes); 2 a bad scenario or
+argument (``dcukf.commands.cli``); 130 interrupted (Ctrl-C), 143 stopped by SIGTERM, 129 by SIGHUP, each
+with a partial summary.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
-from dcukf.cosim.campaign.engines import CampaignInterrupted, CampaignResult, run_campaign
+from dcukf.cosim.campaign.diskspace import disk_full_error, is_disk_full
+from dcukf.cosim.campaign.engines import CampaignDiskFull, CampaignInterrupted, CampaignResult, run_campaign
+from dcukf.cosim.campaign.signals import exit_code, stopped_by
 from dcukf.cosim.campaign.summary import strict_json
 from dcukf.cosim.run.resolve import load_scenario
 
@@ -82,8 +87,9 @@ def log_sizes(result: CampaignResult) -> tuple[int, int]:
 
 def summary_doc(result: CampaignResult) -> dict:
     """The document of ``summary.json`` (and of ``dcukf run --json``): the campaign's identity, finished /
-    failed / retried runs, events and the per-estimator summary. ``interrupted``: Ctrl-C stopped the campaign
-    after ``finished_runs``."""
+    failed / retried runs, events and the per-estimator summary. ``interrupted``: Ctrl-C (or SIGTERM / SIGHUP)
+    stopped the campaign after ``finished_runs``; ``stopped``: why it stopped early otherwise (a full disk),
+    ``unfinished_logs_removed`` the runs whose logs could not be finished."""
     sc = result.scenario
     n_logs, size = log_sizes(result)
     doc = {"scenario": sc.name, "scenario_sha256": sc.hash, "seed": sc.seed, "runs": sc.runs,
@@ -95,14 +101,22 @@ def summary_doc(result: CampaignResult) -> dict:
            "events": {str(k): v for k, v in result.events.items()},
            "log_level": str(sc.log), "log_files": n_logs, "log_bytes": size,
            "log_bytes_per_run": size / n_logs if n_logs else 0,
+           "stopped": result.stopped, "unfinished_logs_removed": list(result.unfinished_logs_removed),
            "estimators": result.summary()}
     return doc
 
 
 def write_summary(result: CampaignResult, path: Path) -> None:
     """``summary.json``: ``summary_doc`` as strict JSON (a value that does not exist, e.g. the RMSE of an
-    estimator that diverged in every run, is null)."""
-    path.write_text(json.dumps(strict_json(summary_doc(result)), indent=2, allow_nan=False))
+    estimator that diverged in every run, is null), replaced atomically (a temporary file, then a rename)."""
+    text = json.dumps(strict_json(summary_doc(result)), indent=2, allow_nan=False)
+    tmp = path.with_name(path.name + ".tmp")
+    try:     # replaced atomically: a full disk leaves the previous summary (or none), never a truncated one
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _runs_text(runs: list[int]) -> str:
@@ -114,11 +128,13 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
                 dask: str | None = None, resume: bool = False, force: bool = False, duration: str | None = None,
                 batch: int | None = None, fail_on_divergence: bool = False, engine: str | None = None,
                 federates: int | None = None, broker: str | None = None, timeout: float | None = None,
-                live: int | None = None, live_wait: float = 0.0, as_json: bool = False) -> int:
+                live: int | None = None, live_wait: float = 0.0, helics_flags: list[str] | None = None,
+                as_json: bool = False) -> int:
     """Run a campaign from the command line; returns the exit code (module docstring). ``live``: serve the
-    running batch to Foxglove on that port (the campaign then runs in this process). ``as_json``: standard
-    output gets the summary document (``summary_doc``, as in summary.json) instead of the table; every other
-    line goes to standard error."""
+    running batch to Foxglove on that port (the campaign then runs in this process). ``helics_flags``: the
+    HELICS-only options given without ``--engine helics`` (refused unless the scenario's engine is HELICS).
+    ``as_json``: standard output gets the summary document (``summary_doc``, as in summary.json) instead of the
+    table; every other line goes to standard error."""
     from contextlib import nullcontext
 
     from dcukf.cosim.campaign.progress import RunProgress
@@ -128,6 +144,11 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
         overrides = {k: v for k, v in dict(runs=runs, seed=seed, estimators=estimators, duration=duration,
                                            log=log).items() if v is not None}
         sc = sc.with_overrides(**overrides)
+        if helics_flags and (engine or sc.engine.kind) != "helics":
+            from dcukf.cosim.errors import CosimError
+            them = "them" if len(helics_flags) > 1 else "it"
+            raise CosimError(f"{', '.join(helics_flags)}: only with --engine helics (or [engine] kind = \"helics\" "
+                             f"in the scenario); drop {them}, or add --engine helics")
         out_dir = Path(out) if out else Path("runs") / sc.name
         server = None
         if live is not None:
@@ -152,15 +173,30 @@ def run_command(scenario: str, *, runs: int | None = None, seed: int | None = No
                                           on_runs=bar.finished)
             except CampaignInterrupted as stop:
                 result = stop.result
+    except CampaignDiskFull as full:
+        try:
+            write_summary(full.result, out_dir / "summary.json")
+            where = f"; partial summary in {out_dir / 'summary.json'}"
+        except OSError as exc:
+            where = f"; the partial summary could not be written either ({exc.strerror or exc})"
+        print(f"dcukf: error: {full}{where}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:   # before the campaign started: nothing ran, nothing to keep
-        print("interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    write_summary(result, out_dir / "summary.json")
+        print(f"interrupted{stopped_by()}", file=sys.stderr)
+        return exit_code()
+    try:
+        write_summary(result, out_dir / "summary.json")
+    except OSError as exc:
+        if not is_disk_full(exc):
+            raise
+        raise disk_full_error(out_dir, f"the summary could not be written to {out_dir / 'summary.json'}; the "
+                                       f"{len(result.records)} finished runs are kept: free space and rerun with "
+                                       f"--resume") from None
     if result.interrupted:
-        print(f"interrupted: {len(result.records)} of {sc.runs} runs finished; their records and logs are kept "
-              f"in {out_dir}, partial summary in {out_dir / 'summary.json'}; rerun with --resume to finish",
+        print(f"interrupted{stopped_by()}: {len(result.records)} of {sc.runs} runs finished; their records and logs "
+              f"are kept in {out_dir}, partial summary in {out_dir / 'summary.json'}; rerun with --resume to finish",
               file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return exit_code()
     if as_json:
         from dcukf.commands.json_output import emit
         emit(summary_doc(result))

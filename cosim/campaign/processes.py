@@ -9,7 +9,9 @@
 - Ctrl-C: the workers are started with SIGINT blocked (the terminal's SIGINT reaches the whole process
   group, and a worker interrupted while it starts up prints a traceback), so only this process sees it;
   it then stops the workers' batches with SIGTERM (which a worker turns into KeyboardInterrupt, so its
-  logs are finalized as interrupted), joins every worker and re-raises.
+  logs are finalized as interrupted), joins every worker and re-raises. SIGTERM and SIGHUP to this process
+  do the same (``signals``); a worker that gets one itself (``kill`` of the process group) stops its batch the
+  same way, and a worker whose parent died stops by itself.
 - Every worker process is joined (or killed after a grace period) whatever happens, and the multiprocessing
   resource tracker this engine started is stopped, so nothing is left in the process group.
 - The workers' temporary files (FMU extractions) go to one scratch folder of this engine, removed when the
@@ -35,8 +37,11 @@ from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import resource_tracker
 from multiprocessing.connection import wait as wait_sentinels
 
+from dcukf.cosim.campaign.diskspace import is_disk_full
 from dcukf.cosim.campaign.interrupts import sigint_blocked
 from dcukf.cosim.campaign.outcomes import Outcomes
+from dcukf.cosim.campaign.signals import STOP_SIGNALS, request_stop
+from dcukf.cosim.run.interruption import interrupt_for
 
 #: seconds the workers get to stop their batch and exit before they are killed
 GRACE_S = 10.0
@@ -45,24 +50,36 @@ WATCH_S = 1.0
 
 
 _busy = False   # in a worker: a batch is running
+_stops = 0      # in a worker: stop signals received during the running batch
 
 
-def _worker_init(scratch: str | None = None) -> None:
+def _worker_init(scratch: str | None = None, reason=None) -> None:
     """In each worker: SIGTERM stops the running batch as Ctrl-C would (the master finalizes its logs);
     between batches it ends the worker at once, as it would without this handler. ``scratch``: the worker's
     temporary folder (FMU extractions go there), which the parent removes once every worker is gone, so a
-    worker that is killed, crashes or is ended between batches leaves nothing behind."""
+    worker that is killed, crashes or is ended between batches leaves nothing behind. ``reason``: a shared
+    integer in which the parent puts the signal that stopped the campaign before it signals its workers (their
+    logs name that signal, not the SIGTERM it forwards: a worker never gets SIGINT, ``sigint_blocked``)."""
     if scratch is not None:
         tempfile.tempdir = scratch
     stopped: list[int] = []
 
     def stop(signum, frame):
         if _busy:
-            stopped.append(signum)
-            raise KeyboardInterrupt(f"worker stopped by signal {signum}")
+            told = (reason.value if reason is not None else 0) or signum
+            stopped.append(told)
+            if request_stop(told):   # the tick loop is running: it stops at its next tick, logs finalized
+                return
+            global _stops
+            _stops += 1
+            if _stops == 1:   # a second signal (the group's, then the parent's) must not cut the logs short
+                raise interrupt_for(told, " (a worker)")
+            return
         signal.signal(signum, signal.SIG_DFL)
         os.kill(os.getpid(), signum)
     signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGHUP, stop)     # a closed terminal: the same as SIGTERM
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="dcukf-parent-watch").start()
     default_hook = sys.unraisablehook
 
     def unraisable(info):
@@ -73,10 +90,21 @@ def _worker_init(scratch: str | None = None) -> None:
     sys.unraisablehook = unraisable
 
 
+def _watch_parent(parent: int) -> None:
+    """In each worker: once the parent process is gone (killed with SIGKILL, so it could not stop its
+    workers), stop as on SIGTERM (the running batch's logs are finalized), and exit after ``GRACE_S`` at the
+    latest: a worker never outlives its campaign."""
+    while os.getppid() == parent:
+        time.sleep(WATCH_S)
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(GRACE_S)
+    os._exit(1)
+
+
 def _call(task: Callable, *args):
     """Run one batch in a worker (marked busy meanwhile, see ``_worker_init``)."""
-    global _busy
-    _busy = True
+    global _busy, _stops
+    _busy, _stops = True, 0
     try:
         return task(*args)
     finally:
@@ -91,8 +119,9 @@ class _Pool:
     """One ProcessPoolExecutor and the worker processes it started (joined by ``close``)."""
 
     def __init__(self, workers: int, ctx, scratch: str | None = None):
+        self.reason = ctx.Value("i", 0, lock=False)   # the stop signal, for the workers (``_worker_init``)
         self.executor: ProcessPoolExecutor | None = ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(scratch,))
+            max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(scratch, self.reason))
         self.processes: dict[int, mp.Process] = {}
 
     def submit(self, fn: Callable, *args) -> Future:
@@ -118,15 +147,18 @@ class _Pool:
             except (OSError, ValueError):
                 pass
 
-    def close(self, *, stop: bool = False, grace: float = GRACE_S) -> None:
-        """Shut the pool down and join every worker; ``stop``: end their running batches first (SIGTERM).
-        A worker still alive after ``grace`` seconds is killed. Closing twice does nothing."""
+    def close(self, *, stop: bool = False, grace: float = GRACE_S, reason: int | None = None) -> None:
+        """Shut the pool down and join every worker; ``stop``: end their running batches first (SIGTERM; their
+        logs name ``reason``, the signal that stopped the campaign, when given). A worker still alive after
+        ``grace`` seconds is killed. Closing twice does nothing."""
         if self.executor is None:
             return
         self._know_workers()
         procs = list(self.processes.values())
         manager = getattr(self.executor, "_executor_manager_thread", None)  # shutdown(wait=False) forgets it
         if stop:
+            if reason is not None:
+                self.reason.value = reason
             for p in procs:
                 _signal(p, signal.SIGTERM)
         self.executor.shutdown(wait=False, cancel_futures=True)
@@ -140,6 +172,17 @@ class _Pool:
                 _signal(p, signal.SIGKILL)
         if manager is not None:
             manager.join(timeout=grace)   # it joins the workers and closes the queues
+            if manager.is_alive():
+                # stuck reading a result that a killed worker left half written (seen once after SIGTERM to
+                # the group: the process then hung at exit, joining this thread): every worker is gone, so
+                # closing our end of the result pipe ends its read with EOF, and the thread with it
+                writer = getattr(getattr(self.executor, "_result_queue", None), "_writer", None)
+                if writer is not None:
+                    try:
+                        writer.close()
+                    except OSError:
+                        pass
+                manager.join(timeout=grace)
         for p in procs:
             p.join(timeout=1.0)
         self.processes.clear()
@@ -190,6 +233,7 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
     source = iter(batches)
     pool: _Pool | None = None
     interrupted = stopping = False
+    reason: int | None = None     # the stop signal, when one stopped the campaign
     scratch = tempfile.mkdtemp(prefix="dcukf-workers-")
     try:
         pool = _Pool(workers, ctx, scratch)
@@ -235,22 +279,33 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
                         suspects.append(b)
     except BaseException as exc:   # Ctrl-C, or an error here: the batches still running are abandoned
         interrupted = isinstance(exc, KeyboardInterrupt)
+        reason = getattr(exc, "signum", signal.SIGINT) if interrupted else None   # Stopped: SIGTERM, SIGHUP
         stopping = True
         raise
     finally:
         if pool is not None:
             old = None
             if interrupted and threading.current_thread() is threading.main_thread():
-                old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not stop the cleanup
+                # a second Ctrl-C (or SIGTERM, SIGHUP) must not stop the cleanup
+                old = {s: signal.signal(s, signal.SIG_IGN) for s in STOP_SIGNALS}
             try:
-                pool.close(stop=stopping)
+                pool.close(stop=stopping, reason=reason)
+                if interrupted:   # batches that finished while the workers stopped are kept (their logs are)
+                    _keep_finished(in_flight, outcomes)
             finally:
-                if old is not None:
-                    signal.signal(signal.SIGINT, old)
+                for s, h in (old or {}).items():
+                    signal.signal(s, h)
             pool = None
         if tracker_before is None and _tracker_pid() is not None:
             _stop_tracker()
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _keep_finished(in_flight: dict[Future, tuple[list[int], bool]], outcomes: Outcomes) -> None:
+    """Report the batches in flight that finished after all (the others are dropped: their runs did not)."""
+    for fut, (b, _) in list(in_flight.items()):
+        if fut.done() and not fut.cancelled() and fut.exception() is None:
+            outcomes.done(b, fut.result())
 
 
 def _collect(finished, in_flight: dict[Future, tuple[list[int], bool]],
@@ -268,6 +323,8 @@ def _collect(finished, in_flight: dict[Future, tuple[list[int], bool]],
             outcomes.fail(b, f"worker process was stopped by a signal while running runs {b}")
             continue
         except Exception as exc:    # the batch raised: report its runs, the others go on
+            if is_disk_full(exc):   # except on a full disk: every batch would fail so, the campaign stops
+                raise
             outcomes.fail(b, f"batch of runs {b} failed: {_detail(exc)}")
             continue
         outcomes.done(b, records)

@@ -27,6 +27,7 @@ from dcukf.cosim.distributed.plan import PLANT_FEDERATE, REPORT_ENDPOINT, Timeli
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.assembly import RunSetup
 from dcukf.cosim.run.divergence import DivergenceWatch, announce
+from dcukf.cosim.run.interruption import interruption
 from dcukf.cosim.run.observers import BatchResult, EstimatorTick, Observer, Observers, ResultStore
 from dcukf.cosim.run.sampling import Sampling
 
@@ -196,10 +197,10 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
         fed.request(tl.end, f"the end: waiting for the reports of tick {T - 1}", check)
         timing["wait"] += clock() - t0
         hand_over(held, reports_of(T - 1, inbox))
-    except KeyboardInterrupt:
-        obs.stopped(f"interrupted by the user (Ctrl-C) at tick {tick}", tick)
+    except KeyboardInterrupt as exc:   # Ctrl-C, SIGTERM or SIGHUP: the text names the signal
+        obs.stopped(f"{interruption(exc)} at tick {tick}", tick)
         if fed is not None:
-            fed.error(f"the plant federate was interrupted (Ctrl-C) at tick {tick}")
+            fed.error(f"the plant federate was {interruption(exc)} at tick {tick}")
         raise
     except BaseException as exc:
         text = str(exc) if isinstance(exc, CosimError) else f"{type(exc).__name__}: {exc}"

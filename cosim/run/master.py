@@ -30,6 +30,7 @@ from dcukf.cosim.run.assembly import RunSetup
 from dcukf.cosim.run.divergence import DivergenceWatch, announce
 from dcukf.cosim.run.estimator_run import EstimatorRun
 from dcukf.cosim.run.exchange import exchange_for
+from dcukf.cosim.run.interruption import interruption
 from dcukf.cosim.run.observers import BatchResult, Observer, Observers, ResultStore
 from dcukf.cosim.run.sampling import Sampling
 
@@ -87,8 +88,8 @@ def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = No
                     announce(obs, watch, tick, step, est.failures())
             if progress is not None:
                 progress(1)
-    except KeyboardInterrupt:
-        obs.stopped(f"interrupted by the user (Ctrl-C) at tick {tick}", tick)
+    except KeyboardInterrupt as exc:   # Ctrl-C, SIGTERM or SIGHUP: the text names the signal
+        obs.stopped(f"{interruption(exc)} at tick {tick}", tick)
         raise
     except BaseException as exc:
         obs.stopped(f"stopped at tick {tick} by {type(exc).__name__}: {exc}", tick)

@@ -27,6 +27,7 @@ from dcukf.cosim.config.parse import parse_text
 from dcukf.cosim.config.schema import ModelSpec, Scenario, frozen
 from dcukf.cosim.core.links import LINK_MODELS, link_model
 from dcukf.cosim.errors import ScenarioError, warn_scenario
+from dcukf.cosim.run.degenerate import check_degenerate
 from dcukf.cosim.run.entry_points import import_scenario_module, load_installed_plugins, resolve_entry_point
 from dcukf.cosim.run.process_noise import process_noise
 from dcukf.cosim.run.wiring import combination_weights, switching_rule
@@ -54,6 +55,7 @@ def resolve(scenario: Scenario) -> Scenario:
         check_estimators(scenario)
         check_links(scenario)
         check_topology(scenario)
+        check_degenerate(scenario)
         net = scenario.network
         key = "network.matrix" if net.weight_rule == "matrix" else "network.weights"
         W = combination_weights(net.graph, net.weight_rule, net.matrix, key=key)

@@ -150,6 +150,33 @@ def test_interrupted_run_leaves_valid_log(tmp_path, wac_short, monkeypatch):
     texts = [str(t) for t in data.get("/events", "text")]
     assert any("interrupted" in t for t in texts)
     assert data.status["status"] == "interrupted"
+    assert data.status["detail"].startswith("interrupted by the user (Ctrl-C) at tick ")
+
+
+def test_a_run_stopped_by_sigterm_names_the_signal_in_its_log(tmp_path, wac_short, monkeypatch):
+    """A run that SIGTERM stops (``Stopped``, from cosim.campaign.signals) says so, not "Ctrl-C"."""
+    import signal
+
+    from dcukf.cosim.run.exchange import ImmediateExchange
+    from dcukf.cosim.run.interruption import Stopped
+
+    calls = {"n": 0}
+    original = ImmediateExchange.rounds
+
+    def stop(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 25:
+            raise Stopped(signal.SIGTERM)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(ImmediateExchange, "rounds", stop)
+    with pytest.raises(Stopped):
+        run_batch(wac_short, [0], log_dir=tmp_path, log_level="full")
+    data = logs.read(tmp_path / "run0000.mcap")
+    assert data.complete and data.status["status"] == "interrupted"
+    assert data.status["detail"].startswith("interrupted by SIGTERM at tick "), data.status
+    texts = [str(t) for t in data.get("/events", "text")]
+    assert any(t.startswith("interrupted by SIGTERM at tick ") for t in texts) and not any("Ctrl-C" in t for t in texts)
 
 
 def test_fmu_failure_stops_that_run_and_keeps_its_log(tmp_path, capsys):
