@@ -14,8 +14,10 @@ from dcukf.logs.diff import diff
 @pytest.mark.skipif(importlib.util.find_spec("helics") is None,
                     reason="needs the helics extra: pip install 'dcukf[helics]'")
 @pytest.mark.parametrize("name, duration", [("three_inertia_ssp", "1"), ("power_grid_14_governor", "0.2")])
-def test_helics_federation_on_an_ssp_plant_matches_the_embedded_master(tmp_path, name, duration):
+def test_helics_federation_on_an_ssp_plant_matches_the_embedded_master(tmp_path, name, duration, monkeypatch):
     from dcukf.cosim.campaign.engines import run_campaign
+    # the node federates step node blocks (the numpy groups): the embedded run does the same arithmetic
+    monkeypatch.setenv("DCUKF_KERNEL", "numpy")
     from dcukf.cosim.distributed.launch import run_helics
     over = {"runs": 1, "duration": duration}
     run_campaign(name, overrides=over, out=tmp_path / "e", workers=1)

@@ -116,8 +116,10 @@ needs_helics = pytest.mark.skipif(importlib.util.find_spec("helics") is None,
 
 
 @needs_helics
-def test_the_helics_engine_gives_the_embedded_trace_with_events(tmp_path):
+def test_the_helics_engine_gives_the_embedded_trace_with_events(tmp_path, monkeypatch):
     from dcukf.cosim.campaign.engines import run_campaign
+    # the node federates step node blocks (the numpy groups): the embedded run does the same arithmetic
+    monkeypatch.setenv("DCUKF_KERNEL", "numpy")
     from dcukf.cosim.distributed.launch import run_helics
     path = tmp_path / "events.toml"
     path.write_text(_text("three_inertia_multirate") + PULSE)
