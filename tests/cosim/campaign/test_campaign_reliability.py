@@ -67,6 +67,9 @@ def test_batch_memory_estimate_bounds_what_a_batch_allocates():
     sc = load_scenario("three_inertia_multirate").with_overrides(runs=2, duration="5", log="none")
     source = ScenarioSource.of(sc)
     _setup_for(source.load(), source.overrides)   # assembled once per process, before the batch
+    # the compiled kernels are loaded (imported, compiled or read from numba's cache) once per process too:
+    # part of the process base, not of a batch
+    run_batch_task(source, [0], None, "none", 8)
     tracemalloc.start()
     try:
         run_batch_task(source, [0, 1], None, "none", 8)
