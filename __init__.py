@@ -20,9 +20,19 @@ from typing import Any
 
 __version__ = "0.2.0"
 
-_API = {name: ("dcukf.api", name) for name in (
-    "load_scenario", "run_campaign", "read_log", "list_scenarios", "Scenario", "CampaignResult", "RunRecord",
-    "LogData")}
+_API = {
+    name: ("dcukf.api", name)
+    for name in (
+        "load_scenario",
+        "run_campaign",
+        "read_log",
+        "list_scenarios",
+        "Scenario",
+        "CampaignResult",
+        "RunRecord",
+        "LogData",
+    )
+}
 
 __all__ = ["__version__", *_API]
 

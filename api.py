@@ -21,13 +21,27 @@ from dcukf.cosim.run.resolve import load_scenario as _load_file_or_name
 from dcukf.cosim.run.resolve import parse_scenario
 from dcukf.logs.reader import LogData, read
 
-__all__ = ["CampaignResult", "LogData", "RunRecord", "Scenario", "list_scenarios", "load_scenario", "read_log",
-           "run_campaign"]
+__all__ = [
+    "CampaignResult",
+    "LogData",
+    "RunRecord",
+    "Scenario",
+    "list_scenarios",
+    "load_scenario",
+    "read_log",
+    "run_campaign",
+]
 
 
-def load_scenario(source: str | os.PathLike[str], *, runs: int | None = None, seed: int | None = None,
-                  estimators: Sequence[str] | None = None, duration: float | str | Fraction | None = None,
-                  log: str | None = None) -> Scenario:
+def load_scenario(
+    source: str | os.PathLike[str],
+    *,
+    runs: int | None = None,
+    seed: int | None = None,
+    estimators: Sequence[str] | None = None,
+    duration: float | str | Fraction | None = None,
+    log: str | None = None,
+) -> Scenario:
     """Load and validate a scenario, then override some of its fields.
 
     ``source``: the name of a built-in scenario (``list_scenarios()``), a path to a TOML file, or TOML text (a
@@ -46,8 +60,7 @@ def load_scenario(source: str | os.PathLike[str], *, runs: int | None = None, se
     return scenario.with_overrides(**changes) if changes else scenario
 
 
-def read_log(path: str | os.PathLike[str], topics: Sequence[str] | None = None, *,
-             recover: bool = False) -> LogData:
+def read_log(path: str | os.PathLike[str], topics: Sequence[str] | None = None, *, recover: bool = False) -> LogData:
     """Read the MCAP log of one run into memory: ``data.topics[topic][field]`` is a numpy array stacked over
     the topic's messages (axis 0, one per logged tick), e.g. ``/truth`` ``x`` (T, n) and
     ``/estimators/<name>/estimate`` ``x`` (T, N, n), ``P`` (T, N, n, n) for N nodes; ``data.metadata`` the run's

@@ -113,8 +113,7 @@ class Param:
     # ---------------------------------------------------------------------------------------- description
     def _range(self) -> str:
         if self.lo is not None and self.hi is not None:
-            return (f"in {'(' if self.lo_open else '['}{_fmt(self.lo)}, {_fmt(self.hi)}"
-                    f"{')' if self.hi_open else ']'}")
+            return f"in {'(' if self.lo_open else '['}{_fmt(self.lo)}, {_fmt(self.hi)}{')' if self.hi_open else ']'}"
         parts = []
         if self.lo is not None:
             parts.append(f"{'>' if self.lo_open else '>='} {_fmt(self.lo)}")
@@ -136,8 +135,14 @@ class Param:
             elif t == "string":
                 words.append(", ".join(f"'{c}'" for c in self.choices) if self.choices else "a string")
             else:
-                words.append({"boolean": "true or false", "vector": "an array of numbers",
-                              "matrix": "a matrix (array of rows)", "table": "a table"}[t])
+                words.append(
+                    {
+                        "boolean": "true or false",
+                        "vector": "an array of numbers",
+                        "matrix": "a matrix (array of rows)",
+                        "table": "a table",
+                    }[t]
+                )
         if self.objects:
             words.append(self.objects_doc or " or ".join(f"a {c.__name__}" for c in self.objects))
         return words[0] if len(words) == 1 else ", ".join(words[:-1]) + " or " + words[-1]
@@ -175,8 +180,11 @@ class Param:
         elif isinstance(value, str):
             if "string" in types:
                 if self.choices and value not in self.choices:
-                    raise ParamError(f"'{value}' is not valid{did_you_mean(value, self.choices) or ';'} valid: "
-                                     f"{', '.join(self.choices)}", self.name)
+                    raise ParamError(
+                        f"'{value}' is not valid{did_you_mean(value, self.choices) or ';'} valid: "
+                        f"{', '.join(self.choices)}",
+                        self.name,
+                    )
                 return value
         elif _is_number(value):
             if "integer" in types and isinstance(value, (int, np.integer)):
@@ -260,8 +268,10 @@ class Registry(Generic[E]):
             raise ValueError(f"{self.role}: a kind is a non-empty string, got {kind!r}")
         old = self._entries.get(kind)
         if old is not None and not replace and not (same or (lambda a, b: a == b))(old, entry):
-            raise ValueError(f"{self.role} '{kind}' is registered already (by {old!r}); pass replace=True to "
-                             f"override it or choose another name")
+            raise ValueError(
+                f"{self.role} '{kind}' is registered already (by {old!r}); pass replace=True to "
+                f"override it or choose another name"
+            )
         self._entries[kind] = entry
         return entry
 
@@ -284,8 +294,7 @@ class Registry(Generic[E]):
 
     def owners_of(self, name: str) -> tuple[str, ...]:
         """The kinds declaring a parameter called ``name``."""
-        return tuple(k for k, e in self._entries.items()
-                     if any(p.name == name for p in getattr(e, "params", ())))
+        return tuple(k for k, e in self._entries.items() if any(p.name == name for p in getattr(e, "params", ())))
 
     def __contains__(self, kind: object) -> bool:
         return kind in self._entries

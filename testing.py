@@ -30,9 +30,14 @@ class GoldenChangeWarning(UserWarning):
     recording (the comparison still ran; often that change is what the test is about)."""
 
 
-def assert_golden(scenario: Scenario | str | os.PathLike[str], golden_dir: str | os.PathLike[str], *,
-                  rtol: float | None = None, atol: float | None = None,
-                  out: str | os.PathLike[str] | None = None) -> CheckResult:
+def assert_golden(
+    scenario: Scenario | str | os.PathLike[str],
+    golden_dir: str | os.PathLike[str],
+    *,
+    rtol: float | None = None,
+    atol: float | None = None,
+    out: str | os.PathLike[str] | None = None,
+) -> CheckResult:
     """Re-run ``scenario`` (a ``Scenario``, a built-in name or a TOML path) with the runs, seed and duration of
     its golden set in ``golden_dir/<scenario name>/`` and compare every logged value:
     ``|new - golden| <= atol + rtol |golden|`` (default: the tolerances recorded in the manifest).
@@ -44,12 +49,12 @@ def assert_golden(scenario: Scenario | str | os.PathLike[str], golden_dir: str |
     the new runs' logs there. Returns the ``CheckResult``.
     """
     from dcukf.cosim.campaign.golden import check
+
     result = check(scenario, golden_dir, rtol=rtol, atol=atol, out=out)
     if not result.ok:
         lines = [result.first_difference()]
         lines += [f"note: {n}" for n in result.notes]
-        lines.append(f"golden set: {result.folder} (re-record with 'dcukf golden record' if the change is "
-                     "intended)")
+        lines.append(f"golden set: {result.folder} (re-record with 'dcukf golden record' if the change is intended)")
         raise AssertionError("\n".join(lines))
     for note in result.notes:
         warnings.warn(f"{result.name}: {note}", GoldenChangeWarning, stacklevel=2)

@@ -40,6 +40,7 @@ def _timed(method):
             return method(self, *args, **kwargs)
         finally:
             _CPU["thread"] += time.thread_time() - t0
+
     return wrapper
 
 
@@ -59,11 +60,24 @@ def case(setup, batch: int, level: str) -> dict[str, float]:
     tm = res.timing
     filters = sum(res.wall.values()) - tm["messaging"]
     other = tm["total"] - tm["plant"] - tm["logging"] - filters - tm["messaging"]
-    return {"B": batch, "log": level, "ticks": setup.scenario.grid.ticks, "wall": wall, "ticks_per_s": setup.scenario.grid.ticks / tm["total"],
-            "plant": tm["plant"], "messaging": tm["messaging"], "filters": filters, "logging": tm["logging"],
-            "other": other, "total": tm["total"], "messages": messages,
-            "msgs_per_s": messages / tm["logging"] if tm["logging"] > 0 else float("nan"),
-            "writer_cpu": _CPU["thread"], "bytes_per_run": size, "load": (load0, os.getloadavg()[0])}
+    return {
+        "B": batch,
+        "log": level,
+        "ticks": setup.scenario.grid.ticks,
+        "wall": wall,
+        "ticks_per_s": setup.scenario.grid.ticks / tm["total"],
+        "plant": tm["plant"],
+        "messaging": tm["messaging"],
+        "filters": filters,
+        "logging": tm["logging"],
+        "other": other,
+        "total": tm["total"],
+        "messages": messages,
+        "msgs_per_s": messages / tm["logging"] if tm["logging"] > 0 else float("nan"),
+        "writer_cpu": _CPU["thread"],
+        "bytes_per_run": size,
+        "load": (load0, os.getloadavg()[0]),
+    }
 
 
 def main() -> None:
@@ -73,24 +87,55 @@ def main() -> None:
     ap.add_argument("--levels", nargs="+", default=["none", "full"])
     args = ap.parse_args()
     setup = assemble(load_scenario("three_inertia_multirate").with_overrides(duration=args.seconds))
-    print(f"three_inertia_multirate, {setup.scenario.grid.ticks} ticks, {len(setup.estimators)} estimators "
-          f"({', '.join(e.name for e in setup.estimators)}); {os.cpu_count()} CPUs")
+    print(
+        f"three_inertia_multirate, {setup.scenario.grid.ticks} ticks, {len(setup.estimators)} estimators "
+        f"({', '.join(e.name for e in setup.estimators)}); {os.cpu_count()} CPUs"
+    )
     rows = [case(setup, b, level) for b in args.batches for level in args.levels]
-    head = ("B", "log", "ticks/s", "plant s", "sched+msg s", "filters s", "logging s", "total s",
-            "FMU+sched+msg share", "messages", "msgs/s (logging time)", "msgs/s (writer CPU)", "MB/run",
-            "load before/after")
+    head = (
+        "B",
+        "log",
+        "ticks/s",
+        "plant s",
+        "sched+msg s",
+        "filters s",
+        "logging s",
+        "total s",
+        "FMU+sched+msg share",
+        "messages",
+        "msgs/s (logging time)",
+        "msgs/s (writer CPU)",
+        "MB/run",
+        "load before/after",
+    )
     print(" | ".join(head))
     for r in rows:
         infra = r["plant"] + r["messaging"] + r["other"]
         compute = r["total"] - r["logging"]
-        print(" | ".join([str(r["B"]), r["log"], f"{r['ticks_per_s']:.1f}", f"{r['plant']:.3f}",
-                          f"{r['messaging'] + r['other']:.3f}", f"{r['filters']:.3f}", f"{r['logging']:.3f}",
-                          f"{r['total']:.3f}", f"{infra / compute:.1%} of non-logging time",
-                          str(r["messages"]), f"{r['msgs_per_s']:.0f}" if r["messages"] else "-",
-                          f"{r['messages'] / r['writer_cpu']:.0f}" if r["messages"] and r["writer_cpu"] else "-",
-                          f"{r['bytes_per_run'] / 1e6:.2f}", f"{r['load'][0]:.1f}/{r['load'][1]:.1f}"]))
-    print("sched+msg = message delivery/accounting outside the blocks plus the rest of the master loop "
-          "(sampling, noise, storing results); msgs/s = MCAP messages written / time spent in logging calls.")
+        print(
+            " | ".join(
+                [
+                    str(r["B"]),
+                    r["log"],
+                    f"{r['ticks_per_s']:.1f}",
+                    f"{r['plant']:.3f}",
+                    f"{r['messaging'] + r['other']:.3f}",
+                    f"{r['filters']:.3f}",
+                    f"{r['logging']:.3f}",
+                    f"{r['total']:.3f}",
+                    f"{infra / compute:.1%} of non-logging time",
+                    str(r["messages"]),
+                    f"{r['msgs_per_s']:.0f}" if r["messages"] else "-",
+                    f"{r['messages'] / r['writer_cpu']:.0f}" if r["messages"] and r["writer_cpu"] else "-",
+                    f"{r['bytes_per_run'] / 1e6:.2f}",
+                    f"{r['load'][0]:.1f}/{r['load'][1]:.1f}",
+                ]
+            )
+        )
+    print(
+        "sched+msg = message delivery/accounting outside the blocks plus the rest of the master loop "
+        "(sampling, noise, storing results); msgs/s = MCAP messages written / time spent in logging calls."
+    )
     setup.close()
 
 

@@ -51,17 +51,19 @@ def setup(n: int):
     """(model, sensors, nodes, x_prior, name) of the n = 2 or n = 6 benchmark."""
     if n == 2:
         from dcukf.plants.wac.twin import SPEC
+
         dt = 0.1
-        model = TwinModel.from_plant(SPEC, dt, dt ** 2 * np.diag([0.01 ** 2, 0.1 ** 2]), m=1)
+        model = TwinModel.from_plant(SPEC, dt, dt**2 * np.diag([0.01**2, 0.1**2]), m=1)
         sig = {"h1": 0.1, "h2": 0.2, "h3": 0.3, "h4": 0.4}
-        sensors = {k: SensorModel.from_plant(SPEC, k, s ** 2) for k, s in sig.items()}
+        sensors = {k: SensorModel.from_plant(SPEC, k, s**2) for k, s in sig.items()}
         nodes = _nodes({1: ("h1",), 2: ("h2",), 3: ("h3",), 4: ("h4",)})
         return model, sensors, nodes, np.array([1.0, 0.5]), "wac twin RK4 m=1"
     from dcukf.plants.three_inertia.twin import matrices
+
     A, Bu, C = matrices()
     model = LinearModel.from_continuous(A, 0.05, sigma_w=0.02, B=Bu)
     rows = {"s1": [0], "s2": [1], "s3": [2], "s4": [3, 4]}
-    sensors = {k: SensorModel.linear(k, C[r], 0.02 ** 2 * np.eye(len(r))) for k, r in rows.items()}
+    sensors = {k: SensorModel.linear(k, C[r], 0.02**2 * np.eye(len(r))) for k, r in rows.items()}
     nodes = _nodes({1: ("s1",), 2: ("s2",), 3: ("s3",), 4: ("s4",)})
     return model, sensors, nodes, np.zeros(6), "three_inertia linear"
 
@@ -74,14 +76,20 @@ def time_estimator(kind: str, opts: dict, n: int, B: int, ticks: int, repeats: i
     P0 = {l: np.tile(np.eye(n), (B, 1, 1)) for l in ids}
     rng = np.random.default_rng(0)
     names = list(sensors)
-    Y = np.concatenate([sensors[s].h(np.tile(x, (B, 1))).reshape(B, -1) + 0.01 * rng.standard_normal((B, sensors[s].p))
-                        for s in names], axis=1)
+    Y = np.concatenate(
+        [
+            sensors[s].h(np.tile(x, (B, 1))).reshape(B, -1) + 0.01 * rng.standard_normal((B, sensors[s].p))
+            for s in names
+        ],
+        axis=1,
+    )
     frame = SampleFrame(SensorLayout(names, [sensors[s].p for s in names]), Y, np.ones(len(names), dtype=bool))
 
     def make():
         group = build_group(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=opts)
         ids_t, _ = group.neighbour_table()
         return group, frame, np.ones((ids_t.shape[1], B, len(group.nodes)), dtype=bool)
+
     return best_group_tick(make, B, ticks, repeats)
 
 
@@ -94,8 +102,14 @@ def time_filterpy(n: int, steps: int, repeats: int = 3) -> float | None:
     model, sensors, nodes, x, _ = setup(n)
     sm = sensors[nodes[0].sensors[0]]
     pts = MerweScaledSigmaPoints(n, alpha=1.0, beta=0.0, kappa=3.0 - n)
-    ukf = UnscentedKalmanFilter(dim_x=n, dim_z=sm.p, dt=model.dt, hx=lambda s: np.atleast_1d(sm.h(s)),
-                                fx=lambda s, dt: model.propagate(s), points=pts)
+    ukf = UnscentedKalmanFilter(
+        dim_x=n,
+        dim_z=sm.p,
+        dt=model.dt,
+        hx=lambda s: np.atleast_1d(sm.h(s)),
+        fx=lambda s, dt: model.propagate(s),
+        points=pts,
+    )
     ukf.Q, ukf.R = model.Q, sm.R
     return best_ukf_step(ukf, x, np.atleast_1d(sm.h(x)) + 0.01, steps, repeats)
 
@@ -105,6 +119,7 @@ def time_fmu(name: str, fmi_version: int, B: int = 20, repeats: int = 3) -> tupl
     try:
         from dcukf.plants.build import build_fmu
         from dcukf.blocks.models.fmu import FMUModel
+
         path = build_fmu(name, fmi_version=fmi_version)
     except Exception as exc:  # no compiler, or plants.build missing
         print(f"  (FMU {name} FMI {fmi_version} unavailable: {exc})")
@@ -127,10 +142,16 @@ def time_fmu(name: str, fmi_version: int, B: int = 20, repeats: int = 3) -> tupl
 
 
 ROWS = [
-    ("isolated", {}), ("state_diffusion", {}), ("state_diffusion", {"fusion_weights": "ci"}),
-    ("subspace", {}), ("info_diffusion", {"mean": "information"}), ("info_diffusion", {"mean": "diffusion"}),
-    ("info_diffusion", {"mean": "information", "diagnostics": False}), ("hinf", {"theta": 100.0}),
-    ("wac_ukf", {"rounds": 5}), ("centralized", {}),
+    ("isolated", {}),
+    ("state_diffusion", {}),
+    ("state_diffusion", {"fusion_weights": "ci"}),
+    ("subspace", {}),
+    ("info_diffusion", {"mean": "information"}),
+    ("info_diffusion", {"mean": "diffusion"}),
+    ("info_diffusion", {"mean": "information", "diagnostics": False}),
+    ("hinf", {"theta": 100.0}),
+    ("wac_ukf", {"rounds": 5}),
+    ("centralized", {}),
 ]
 
 
@@ -147,9 +168,12 @@ def main(argv: list[str] | None = None) -> None:
         return max(10, 10000 // B) if B > 1 else 100
 
     import os
+
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print("dcukf estimators (vectorized node groups): cost per node-step [us] = wall / (ticks x nodes x B), "
-          f"best of {rep}, CPU time in parentheses (load average at start {load:.2f} on {os.cpu_count()} cores)")
+    print(
+        "dcukf estimators (vectorized node groups): cost per node-step [us] = wall / (ticks x nodes x B), "
+        f"best of {rep}, CPU time in parentheses (load average at start {load:.2f} on {os.cpu_count()} cores)"
+    )
     print("four-node graph (edges 1-2 1-3 2-3 3-4), Metropolis weights, every sensor sampling every tick")
     for n in (2, 6):
         _, _, _, _, label = setup(n)
@@ -169,10 +193,14 @@ def main(argv: list[str] | None = None) -> None:
         for v in (2, 3):
             r = time_fmu(name, v, repeats=rep)
             if r is not None:
-                print(f"  {name:<14} FMI {v}.0: {r[0]:8.2f} us per sigma point per base period, "
-                      f"{r[1]:6.2f} us per setContinuousStates + getDerivatives")
-    print("\nn = 6, the compiled kernels (blocks.estimators.compiled) against the numpy groups, B = 1 and 100: "
-          "CPU us per node-step, numpy / compiled")
+                print(
+                    f"  {name:<14} FMI {v}.0: {r[0]:8.2f} us per sigma point per base period, "
+                    f"{r[1]:6.2f} us per setContinuousStates + getDerivatives"
+                )
+    print(
+        "\nn = 6, the compiled kernels (blocks.estimators.compiled) against the numpy groups, B = 1 and 100: "
+        "CPU us per node-step, numpy / compiled"
+    )
     for kind, opts in ROWS:
         desc = kind + ("" if not opts else " " + ",".join(f"{k}={v}" for k, v in opts.items()))
         cells = []
@@ -182,8 +210,10 @@ def main(argv: list[str] | None = None) -> None:
             cells.append(f"{comp:8.2f} vs {ref:8.2f} ({ref / comp:4.1f}x)")
         print(f"  {desc:<50}" + "".join(f"{c:>30}" for c in cells))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"\ntargets: info_diffusion (information mean) at B = 1000, n = 6: <= 5 us per node-step (issue 3), "
-          f"<= 2 us (issue 11) (load average at end {load:.2f})")
+    print(
+        f"\ntargets: info_diffusion (information mean) at B = 1000, n = 6: <= 5 us per node-step (issue 3), "
+        f"<= 2 us (issue 11) (load average at end {load:.2f})"
+    )
 
 
 if __name__ == "__main__":

@@ -20,15 +20,23 @@ from dcukf.cosim.run.assembly import assemble
 from dcukf.cosim.run.master import run_batch
 from dcukf.cosim.run.resolve import parse_scenario
 
-EXTRA = {"subspace": "", "state_diffusion": "", "info_diffusion": 'mean = "information", ', "hinf": "theta = 100.0, ",
-         "wac_ukf": "rounds = 5, "}
+EXTRA = {
+    "subspace": "",
+    "state_diffusion": "",
+    "info_diffusion": 'mean = "information", ',
+    "hinf": "theta = 100.0, ",
+    "wac_ukf": "rounds = 5, ",
+}
 
 
 def main(runs: int, duration: str, scenario: str) -> None:
     text = (files("dcukf.scenarios") / f"{scenario}.toml").read_text()
-    head, tail = text[:text.index("[[estimators]]")], text[text.index("[metrics]"):]
-    est = [f'[[estimators]]\nname = "{kind}-{r}"\nkind = "{kind}"\noptions = {{ {EXTRA[kind]}fusion_weights = "{r}" }}\n'
-           for kind, rules in fusion_acceptance().items() for r in rules]
+    head, tail = text[: text.index("[[estimators]]")], text[text.index("[metrics]") :]
+    est = [
+        f'[[estimators]]\nname = "{kind}-{r}"\nkind = "{kind}"\noptions = {{ {EXTRA[kind]}fusion_weights = "{r}" }}\n'
+        for kind, rules in fusion_acceptance().items()
+        for r in rules
+    ]
     setup = assemble(parse_scenario(head + "\n".join(est) + "\n" + tail).with_overrides(runs=runs, duration=duration))
     t = time.time()
     try:
@@ -43,9 +51,11 @@ def main(runs: int, duration: str, scenario: str) -> None:
         if err.shape[-1] == v.size:
             err = err - (err @ v)[..., None] * v
         rmse = np.sqrt(np.nanmean((err[:, steady:] ** 2).sum(-1)))
-        print(f"{name:28s} diverged {int(e['diverged'].any(axis=(1, 2)).sum())}/{runs}  exceeded "
-              f"{int(e['exceeded'].any(axis=(1, 2)).sum())}/{runs}  rmse {rmse:.4g}  "
-              f"scalars/tick {e['scalars'].sum(1).mean():.1f}  wall {res.wall[name]:.2f} s")
+        print(
+            f"{name:28s} diverged {int(e['diverged'].any(axis=(1, 2)).sum())}/{runs}  exceeded "
+            f"{int(e['exceeded'].any(axis=(1, 2)).sum())}/{runs}  rmse {rmse:.4g}  "
+            f"scalars/tick {e['scalars'].sum(1).mean():.1f}  wall {res.wall[name]:.2f} s"
+        )
 
 
 if __name__ == "__main__":

@@ -66,7 +66,7 @@ def pmu_network(N: int, power: float = 0.0, plain: bool = False):
     every sensor a plain function of its own (the per-node evaluation)."""
     spec = grid_spec("power_grid_14")
     n, m = spec.n, spec.n // 2
-    Q = DT ** 2 * np.diag(np.tile([0.0, 0.5 ** 2], m)) + 1e-12 * np.eye(n)
+    Q = DT**2 * np.diag(np.tile([0.0, 0.5**2], m)) + 1e-12 * np.eye(n)
     model = TwinModel.from_plant(spec, DT, Q, m=2, comminution="per_period")
     g = graph(N)
     every = int(round(1 / power)) if power > 0 else 0
@@ -79,7 +79,7 @@ def pmu_network(N: int, power: float = 0.0, plain: bool = False):
         if every and v % every == 0:
             want.append((f"power{v}", f"h_pe{i}", 0.01))
         for name, out, std in want:
-            sm = SensorModel.from_plant(spec, out, std ** 2, name=name)
+            sm = SensorModel.from_plant(spec, out, std**2, name=name)
             sensors[name] = SensorModel(name, sm.h, sm.R, jac=sm.jac) if plain else sm
         nodes.append(NodeConfig(v, tuple(sorted(set(g.neighbors(v)) | {v})), {}, tuple(w[0] for w in want)))
     return model, sensors, nodes
@@ -95,8 +95,9 @@ def _group(N: int, power: float, plain: bool, kind: str, opts: dict, B: int = 1)
     rng = np.random.default_rng(0)
     truth = case.x0 + 0.05 * rng.standard_normal((B, model.n))
     names = list(sensors)
-    Y = np.concatenate([np.reshape(sensors[s].h(truth), (B, -1)) + 0.01 * rng.standard_normal((B, 1))
-                        for s in names], axis=1)
+    Y = np.concatenate(
+        [np.reshape(sensors[s].h(truth), (B, -1)) + 0.01 * rng.standard_normal((B, 1)) for s in names], axis=1
+    )
     frame = SampleFrame(SensorLayout(names, [1] * len(names)), Y, np.ones(len(names), dtype=bool))
     K = group.neighbour_table()[0].shape[1]
     delivered = np.ones((K, B, len(ids)), dtype=bool)
@@ -136,24 +137,30 @@ def npcc(duration: float) -> dict:
     from dcukf.cosim.campaign.engines import run_campaign
 
     out: dict = {}
-    with tempfile.TemporaryDirectory(prefix="grid_npcc_") as tmp, warnings.catch_warnings():   # first calls
-        warnings.simplefilter("ignore")   # (lazy imports, kernel load, first allocations)
-        run_campaign("power_grid_npcc", overrides={"runs": 1, "duration": "0.3", "log": "none"},
-                     out=Path(tmp) / "warm", workers=1, log_level="none")
+    with tempfile.TemporaryDirectory(prefix="grid_npcc_") as tmp, warnings.catch_warnings():  # first calls
+        warnings.simplefilter("ignore")  # (lazy imports, kernel load, first allocations)
+        run_campaign(
+            "power_grid_npcc",
+            overrides={"runs": 1, "duration": "0.3", "log": "none"},
+            out=Path(tmp) / "warm",
+            workers=1,
+            log_level="none",
+        )
     for label, only in (("information mean alone", "info_diffusion"), ("all seven estimators", None)):
         over = {"runs": 1, "duration": str(duration), "log": "none", **({"estimators": [only]} if only else {})}
         with tempfile.TemporaryDirectory(prefix="grid_npcc_") as tmp:
             w0, c0 = time.perf_counter(), time.process_time()
-            result = run_campaign("power_grid_npcc", overrides=over, out=Path(tmp) / "out", workers=1,
-                                  log_level="none")
+            result = run_campaign("power_grid_npcc", overrides=over, out=Path(tmp) / "out", workers=1, log_level="none")
             wall, cpu = time.perf_counter() - w0, time.process_time() - c0
             summary = result.summary()
         target = NPCC_TARGETS[label]
         rtf = wall / duration
         per = {name: {"filter_s": e["wall_s"], "rtf": e["wall_s"] / duration} for name, e in summary.items()}
         out[label] = {"wall": wall, "cpu": cpu, "rtf": rtf, "target": target, "estimators": per}
-        print(f"  {label}: {wall:.1f} s wall ({cpu:.1f} s CPU) for {duration:g} s simulated: real-time factor "
-              f"{rtf:.2f} (target <= {target:g}: {'met' if rtf <= target else 'NOT met'})")
+        print(
+            f"  {label}: {wall:.1f} s wall ({cpu:.1f} s CPU) for {duration:g} s simulated: real-time factor "
+            f"{rtf:.2f} (target <= {target:g}: {'met' if rtf <= target else 'NOT met'})"
+        )
         for name, e in per.items():
             print(f"{'':>6}{name:<16} filter {e['filter_s']:8.2f} s   real-time factor {e['rtf']:6.2f}")
     return out
@@ -169,32 +176,44 @@ def _main(argv: list[str] | None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--nodes", type=int, nargs="*", default=[1000], help="network sizes N (default 1000)")
     ap.add_argument("--power", type=float, default=0.0, help="fraction of the nodes also reporting P_e")
-    ap.add_argument("--plain", action="store_true", help="also time the per-node evaluation (every sensor a "
-                    "plain function; slow: about 1 ms per node-step)")
+    ap.add_argument(
+        "--plain",
+        action="store_true",
+        help="also time the per-node evaluation (every sensor a plain function; slow: about 1 ms per node-step)",
+    )
     ap.add_argument("--kind", default="info_diffusion")
     ap.add_argument("--mean", default="information", help="info_diffusion's mean option")
     ap.add_argument("--ticks", type=int, default=10)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--npcc", action="store_true", help="run the NPCC targets instead (power_grid_npcc, B = 1, "
-                    "--log none: the information mean alone, then all seven estimators)")
-    ap.add_argument("--duration", type=float, default=60.0, help="--npcc: simulated seconds (default 60; 2 to "
-                    "check the script)")
+    ap.add_argument(
+        "--npcc",
+        action="store_true",
+        help="run the NPCC targets instead (power_grid_npcc, B = 1, "
+        "--log none: the information mean alone, then all seven estimators)",
+    )
+    ap.add_argument(
+        "--duration", type=float, default=60.0, help="--npcc: simulated seconds (default 60; 2 to check the script)"
+    )
     args = ap.parse_args(argv)
     if args.npcc:
         if not args.duration > 0:
             ap.error(f"--duration must be > 0 s, got {args.duration:g}")
         load0 = os.getloadavg()[0]
-        print(f"power_grid_npcc (n = 96, 12 PMU nodes), B = 1, --log none, {args.duration:g} s simulated; load "
-              f"average at start {load0:.2f} on {os.cpu_count()} cores")
+        print(
+            f"power_grid_npcc (n = 96, 12 PMU nodes), B = 1, --log none, {args.duration:g} s simulated; load "
+            f"average at start {load0:.2f} on {os.cpu_count()} cores"
+        )
         out = {"load_start": load0, "npcc": npcc(args.duration)}
         out["load_end"] = os.getloadavg()[0]
         print(f"(load average at end {out['load_end']:.2f})")
         return out
     opts = {"mean": args.mean} if args.kind == "info_diffusion" else {}
     load0 = os.getloadavg()[0]
-    print(f"power_grid_14 PMU networks, {args.kind} {opts or ''}, B = 1, power fraction {args.power:g}: wall (CPU) "
-          f"us per node-step, best of {args.repeats} x {args.ticks} ticks; load average at start {load0:.2f} on "
-          f"{os.cpu_count()} cores")
+    print(
+        f"power_grid_14 PMU networks, {args.kind} {opts or ''}, B = 1, power fraction {args.power:g}: wall (CPU) "
+        f"us per node-step, best of {args.repeats} x {args.ticks} ticks; load average at start {load0:.2f} on "
+        f"{os.cpu_count()} cores"
+    )
     out: dict = {"load_start": load0, "rows": {}}
     for N in args.nodes:
         row = {}
@@ -207,9 +226,11 @@ def _main(argv: list[str] | None) -> dict:
             verdict = ""
             if label == "vectorized" and N == 1000 and args.kind == "info_diffusion" and args.mean == "information":
                 verdict = f"  (target <= {TARGET_US:g}: {'met' if w <= TARGET_US else 'NOT met'})"
-            print(f"  N = {N:>5}  {label:<10} {w:9.2f} ({c:8.2f}){verdict}\n"
-                  f"{'':>20}CPU by stage: predict {st['predict']:.2f}, update (sensors) {st['update']:.2f}, "
-                  f"exchange + estimate + diagnostics {st['exchange']:.2f}")
+            print(
+                f"  N = {N:>5}  {label:<10} {w:9.2f} ({c:8.2f}){verdict}\n"
+                f"{'':>20}CPU by stage: predict {st['predict']:.2f}, update (sensors) {st['update']:.2f}, "
+                f"exchange + estimate + diagnostics {st['exchange']:.2f}"
+            )
         out["rows"][N] = row
     out["load_end"] = os.getloadavg()[0]
     print(f"(load average at end {out['load_end']:.2f})")

@@ -39,8 +39,10 @@ OUTPUTS = ("h_th12", "h_omega2", "h_th23", "h_th13", "h_omega3")
 
 def ring_scenario(n_nodes: int) -> str:
     """A three-inertia scenario on a ring of ``n_nodes`` nodes, one sensor per node, state diffusion."""
-    sensors = "".join(f'\n[[sensors]]\nname = "s{i}"\nnode = {i}\noutputs = ["{OUTPUTS[(i - 1) % 5]}"]\n'
-                      f"std = 0.02\nperiod = 0.1\n" for i in range(1, n_nodes + 1))
+    sensors = "".join(
+        f'\n[[sensors]]\nname = "s{i}"\nnode = {i}\noutputs = ["{OUTPUTS[(i - 1) % 5]}"]\nstd = 0.02\nperiod = 0.1\n'
+        for i in range(1, n_nodes + 1)
+    )
     edges = ", ".join(f"[{i}, {i % n_nodes + 1}]" for i in range(1, n_nodes + 1))
     return f"""name = "ring{n_nodes}"
 duration = 10.0
@@ -101,10 +103,19 @@ def case(label: str, scenario: str | Path, overrides: dict, federates: int | Non
         wall = time.perf_counter() - t0
     tm = run.timing
     loop = tm["total"] - tm["startup"]
-    return {"case": label, "nodes": len(sc.nodes), "K": len(run.stats.federates), "ticks": ticks,
-            "estimators": len(sc.estimators), "embedded_ms": 1e3 * embedded / ticks, "helics_ms": 1e3 * loop / ticks,
-            "overhead_ms": 1e3 * (loop - embedded) / ticks, "startup_s": tm["startup"], "wall_s": wall,
-            "wait_share": tm["wait"] / tm["total"]}
+    return {
+        "case": label,
+        "nodes": len(sc.nodes),
+        "K": len(run.stats.federates),
+        "ticks": ticks,
+        "estimators": len(sc.estimators),
+        "embedded_ms": 1e3 * embedded / ticks,
+        "helics_ms": 1e3 * loop / ticks,
+        "overhead_ms": 1e3 * (loop - embedded) / ticks,
+        "startup_s": tm["startup"],
+        "wall_s": wall,
+        "wait_share": tm["wait"] / tm["total"],
+    }
 
 
 def main() -> None:
@@ -118,20 +129,45 @@ def main() -> None:
         ring = Path(tmp) / "ring64.toml"
         ring.write_text(ring_scenario(64))
         sd = {**common, "estimators": ["state_diffusion"]}
-        rows = [case("three_inertia_multirate, 9 estimators", "three_inertia_multirate", common, None),
-                case("three_inertia_multirate, state_diffusion", "three_inertia_multirate", sd, None),
-                case("three_inertia_multirate, state_diffusion", "three_inertia_multirate", sd, 1),
-                case("ring of 64, state_diffusion", ring, common, args.federates or 4),
-                case("ring of 64, state_diffusion", ring, common, 1)]
-    head = ("case", "N", "K", "ticks", "embedded ms/tick", "HELICS ms/tick", "overhead ms/tick", "startup s",
-            "HELICS wall s")
+        rows = [
+            case("three_inertia_multirate, 9 estimators", "three_inertia_multirate", common, None),
+            case("three_inertia_multirate, state_diffusion", "three_inertia_multirate", sd, None),
+            case("three_inertia_multirate, state_diffusion", "three_inertia_multirate", sd, 1),
+            case("ring of 64, state_diffusion", ring, common, args.federates or 4),
+            case("ring of 64, state_diffusion", ring, common, 1),
+        ]
+    head = (
+        "case",
+        "N",
+        "K",
+        "ticks",
+        "embedded ms/tick",
+        "HELICS ms/tick",
+        "overhead ms/tick",
+        "startup s",
+        "HELICS wall s",
+    )
     print(" | ".join(head))
     for r in rows:
-        print(" | ".join([r["case"], str(r["nodes"]), str(r["K"]), str(r["ticks"]), f"{r['embedded_ms']:.2f}",
-                          f"{r['helics_ms']:.2f}", f"{r['overhead_ms']:.2f}", f"{r['startup_s']:.1f}",
-                          f"{r['wall_s']:.1f}"]))
-    print(f"load average after: {os.getloadavg()[0]:.1f}; B = 2 runs, log level full, on {os.cpu_count()} cores; K filter federates in their own processes plus "
-          "the plant federate (this process); startup = until every federate had joined.")
+        print(
+            " | ".join(
+                [
+                    r["case"],
+                    str(r["nodes"]),
+                    str(r["K"]),
+                    str(r["ticks"]),
+                    f"{r['embedded_ms']:.2f}",
+                    f"{r['helics_ms']:.2f}",
+                    f"{r['overhead_ms']:.2f}",
+                    f"{r['startup_s']:.1f}",
+                    f"{r['wall_s']:.1f}",
+                ]
+            )
+        )
+    print(
+        f"load average after: {os.getloadavg()[0]:.1f}; B = 2 runs, log level full, on {os.cpu_count()} cores; K filter federates in their own processes plus "
+        "the plant federate (this process); startup = until every federate had joined."
+    )
 
 
 if __name__ == "__main__":

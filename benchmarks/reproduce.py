@@ -41,8 +41,14 @@ def case(workers: int, log: str, quick: bool) -> dict:
         doc = json.loads((out / "results.json").read_text())
         mcap = _bytes(out, "*.mcap")
         n_logs = len(list(out.rglob("*.mcap")))
-    return {"workers": workers, "log": log, "wall": wall, "campaigns": doc["run"]["campaign_wall_s"],
-            "mcap_mb": mcap / 1e6, "logs": n_logs}
+    return {
+        "workers": workers,
+        "log": log,
+        "wall": wall,
+        "campaigns": doc["run"]["campaign_wall_s"],
+        "mcap_mb": mcap / 1e6,
+        "logs": n_logs,
+    }
 
 
 def profile_batch(log: str, runs: int, duration: str) -> None:
@@ -51,6 +57,7 @@ def profile_batch(log: str, runs: int, duration: str) -> None:
     from dcukf.cosim.campaign.engines import batch_records
     from dcukf.cosim.run.master import run_batch
     from dcukf.cosim.run.resolve import load_scenario
+
     sc = load_scenario(B2_SCENARIO).with_overrides(runs=runs, duration=duration)
     setup = assemble(sc)
     with tempfile.TemporaryDirectory() as tmp:
@@ -63,18 +70,29 @@ def profile_batch(log: str, runs: int, duration: str) -> None:
         prof.disable()
         t2 = time.perf_counter()
     tm = getattr(res, "timing", None) or {}
-    print(f"\nprofile: one B2 batch, {runs} runs x {setup.scenario.grid.ticks} ticks, log {log}, "
-          f"{len(setup.estimators)} estimators (cProfile on; its overhead inflates absolute times)")
+    print(
+        f"\nprofile: one B2 batch, {runs} runs x {setup.scenario.grid.ticks} ticks, log {log}, "
+        f"{len(setup.estimators)} estimators (cProfile on; its overhead inflates absolute times)"
+    )
     print(f"  run_batch {t1 - t0:.2f} s, reduction to records (RMSE, λ, NEES, Gramian) {t2 - t1:.2f} s")
     if tm:
         filt = sum(res.wall.values()) - tm.get("messaging", 0.0)
-        print("  master timers: " + ", ".join(f"{k} {v:.2f} s" for k, v in tm.items())
-              + f"; filters (blocks, per-estimator clocks minus messaging) {filt:.2f} s")
+        print(
+            "  master timers: "
+            + ", ".join(f"{k} {v:.2f} s" for k, v in tm.items())
+            + f"; filters (blocks, per-estimator clocks minus messaging) {filt:.2f} s"
+        )
     print("  per estimator (filter wall s): " + ", ".join(f"{k} {v:.2f}" for k, v in res.wall.items()))
-    groups = {"blocks/ (filters)": "/blocks/", "logs/ (MCAP)": "/logs/", "cosim/run/log_writer (log messages)": "log_writer.py",
-              "cosim/plant_driver + fmpy (FMU stepping)": ("plant_driver.py", "/fmpy/"),
-              "cosim/metrics (reduction)": "metrics.py", "cosim/ other": "/cosim/",
-              "numpy/scipy": ("/numpy/", "/scipy/"), "mcap/zstandard/orjson": ("/mcap/", "zstandard", "orjson")}
+    groups = {
+        "blocks/ (filters)": "/blocks/",
+        "logs/ (MCAP)": "/logs/",
+        "cosim/run/log_writer (log messages)": "log_writer.py",
+        "cosim/plant_driver + fmpy (FMU stepping)": ("plant_driver.py", "/fmpy/"),
+        "cosim/metrics (reduction)": "metrics.py",
+        "cosim/ other": "/cosim/",
+        "numpy/scipy": ("/numpy/", "/scipy/"),
+        "mcap/zstandard/orjson": ("/mcap/", "zstandard", "orjson"),
+    }
     totals = dict.fromkeys(groups, 0.0)
     totals["other"] = 0.0
     st = pstats.Stats(prof)
@@ -101,8 +119,10 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true", help="also cProfile one B2 batch (10 runs, full log)")
     args = ap.parse_args()
     plan = QUICK if args.quick else FULL
-    print(f"dcukf reproduce ({plan.label}: B1 {plan.b1_runs} runs x 2 regimes, B2 {plan.b2_runs} runs x "
-          f"{plan.b2_duration_s:g} s) on {os.cpu_count()} CPUs")
+    print(
+        f"dcukf reproduce ({plan.label}: B1 {plan.b1_runs} runs x 2 regimes, B2 {plan.b2_runs} runs x "
+        f"{plan.b2_duration_s:g} s) on {os.cpu_count()} CPUs"
+    )
     print(f"load average at the start: {os.getloadavg()[0]:.2f}")
     rows = [case(w, lg, args.quick) for w in args.workers for lg in args.log]
     names = list(rows[0]["campaigns"])
@@ -112,16 +132,22 @@ def main() -> None:
         tgt = ""
         if r["workers"] == 2 and r["log"] == "full" and not args.quick:
             tgt = f"{'met' if r['wall'] <= TARGET_S else 'missed'} (<= {TARGET_S:g} s)"
-        print(" | ".join([str(r["workers"]), r["log"], f"{r['wall']:.1f}"]
-                         + [f"{r['campaigns'][n]:.1f}" for n in names]
-                         + [f"{r['mcap_mb']:.1f}", str(r["logs"]), tgt]))
+        print(
+            " | ".join(
+                [str(r["workers"]), r["log"], f"{r['wall']:.1f}"]
+                + [f"{r['campaigns'][n]:.1f}" for n in names]
+                + [f"{r['mcap_mb']:.1f}", str(r["logs"]), tgt]
+            )
+        )
     by = {(r["workers"], r["log"]): r for r in rows}
     for w in args.workers:
         full, none = by.get((w, "full")), by.get((w, "none"))
         if full and none:
             share = (full["wall"] - none["wall"]) / full["wall"]
-            print(f"{w} worker(s): logging share of the full-log wall time {share:.1%} "
-                  f"({'met' if share <= 0.25 else 'missed'}: <= 25 %), {full['mcap_mb']:.1f} MB of logs")
+            print(
+                f"{w} worker(s): logging share of the full-log wall time {share:.1%} "
+                f"({'met' if share <= 0.25 else 'missed'}: <= 25 %), {full['mcap_mb']:.1f} MB of logs"
+            )
     print(f"load average at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     if args.profile:
         profile_batch("full", runs=10, duration=f"{plan.b2_duration_s:g}")

@@ -54,6 +54,7 @@ DT = 0.05
 def graph(N: int, seed: int = 1):
     """A connected small-world graph of N nodes (networkx), nodes 1..N."""
     import networkx as nx
+
     if N <= 5:
         g = nx.cycle_graph(N) if N > 2 else nx.path_graph(N)
     else:
@@ -65,13 +66,14 @@ def model_and_rows(n: int):
     """(process model, output matrix rows (m, n)) of the benchmark plant of state dimension n."""
     if n == 6:
         from dcukf.plants.three_inertia.twin import matrices
+
         A, Bu, C = matrices()
         return LinearModel.from_continuous(A, DT, sigma_w=0.02, B=Bu), C
     if n % 2:
         raise ValueError(f"n = {n}: the chain benchmark needs an even state dimension")
     m = n // 2
     K = np.zeros((m, m))
-    for i in range(m - 1):      # springs between neighbouring masses, one to the wall
+    for i in range(m - 1):  # springs between neighbouring masses, one to the wall
         K[i, i] += 1.0
         K[i + 1, i + 1] += 1.0
         K[i, i + 1] -= 1.0
@@ -86,12 +88,12 @@ def network(N: int, n: int):
     """(model, sensors, node configs) of the benchmark network."""
     model, C = model_and_rows(n)
     g = graph(N)
-    sensors = {f"s{v}": SensorModel.linear(f"s{v}", C[(v - 1) % C.shape[0]][None], [[0.02 ** 2]]) for v in g.nodes}
+    sensors = {f"s{v}": SensorModel.linear(f"s{v}", C[(v - 1) % C.shape[0]][None], [[0.02**2]]) for v in g.nodes}
     nodes = [NodeConfig(v, tuple(sorted(set(g.neighbors(v)) | {v})), {}, (f"s{v}",)) for v in sorted(g.nodes)]
     return model, sensors, nodes
 
 
-KERNEL = "auto"   # the node-group implementation measured (--kernel): 'auto' (compiled where it applies), 'numpy'
+KERNEL = "auto"  # the node-group implementation measured (--kernel): 'auto' (compiled where it applies), 'numpy'
 
 
 def _group(N: int, n: int, B: int, kind: str = "info_diffusion", opts=None):
@@ -100,8 +102,15 @@ def _group(N: int, n: int, B: int, kind: str = "info_diffusion", opts=None):
     rng = np.random.default_rng(0)
     x0 = {l: np.zeros((B, n)) for l in ids}
     P0 = {l: np.tile(np.eye(n), (B, 1, 1)) for l in ids}
-    group = build_group(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                        options=opts if opts is not None else {"mean": "information", "kernel": KERNEL})
+    group = build_group(
+        kind,
+        nodes=nodes,
+        model=model,
+        sensors=sensors,
+        x0=x0,
+        P0=P0,
+        options=opts if opts is not None else {"mean": "information", "kernel": KERNEL},
+    )
     truth = rng.standard_normal((B, n))
     names = list(sensors)
     Y = np.concatenate([sensors[s].h(truth) + 0.02 * rng.standard_normal((B, 1)) for s in names], axis=1)
@@ -140,9 +149,10 @@ def time_filterpy(n: int, steps: int, repeats: int) -> float | None:
     model, C = model_and_rows(n)
     c = C[0]
     pts = MerweScaledSigmaPoints(n, alpha=1.0, beta=0.0, kappa=3.0 - n)
-    ukf = UnscentedKalmanFilter(dim_x=n, dim_z=1, dt=DT, hx=lambda s: np.atleast_1d(c @ s),
-                                fx=lambda s, dt: model.propagate(s), points=pts)
-    ukf.Q, ukf.R = model.Q, np.array([[0.02 ** 2]])
+    ukf = UnscentedKalmanFilter(
+        dim_x=n, dim_z=1, dt=DT, hx=lambda s: np.atleast_1d(c @ s), fx=lambda s, dt: model.propagate(s), points=pts
+    )
+    ukf.Q, ukf.R = model.Q, np.array([[0.02**2]])
     return best_ukf_step(ukf, np.zeros(n), np.array([0.01]), steps, repeats)
 
 
@@ -150,6 +160,7 @@ def profile(N: int, ticks: int = 20) -> None:
     """Python function calls per tick of a B = 1, N-node info_diffusion run (cProfile)."""
     import cProfile
     import pstats
+
     group, ys, delivered = _group(N, 6, 1)
     step_group(group, 0, ys, delivered)
     pr = cProfile.Profile()
@@ -168,18 +179,58 @@ def master_scenario(N: int, duration: float = 1.0) -> str:
     plant's five outputs, every base tick) with the info_diffusion estimator, as TOML text."""
     g = graph(N)
     outs = ["h_th12", "h_omega2", "h_th23", "h_th13", "h_omega3"]
-    lines = [f'name = "scale_{N}"', f"duration = {duration}", "base_period = 0.05", "runs = 1", "seed = 1",
-             'log = "none"', "", "[plant]", 'builtin = "three_inertia"', "", "[plant.noise]"]
+    lines = [
+        f'name = "scale_{N}"',
+        f"duration = {duration}",
+        "base_period = 0.05",
+        "runs = 1",
+        "seed = 1",
+        'log = "none"',
+        "",
+        "[plant]",
+        'builtin = "three_inertia"',
+        "",
+        "[plant.noise]",
+    ]
     lines += [f"w{i} = 0.02" for i in range(1, 7)]
-    lines += ["", "[model]", 'kind = "linear"', "", "[initial]", "mean = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
-              "cov = 1.0", "", "[estimate]", "mean = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "cov = 1.0", ""]
+    lines += [
+        "",
+        "[model]",
+        'kind = "linear"',
+        "",
+        "[initial]",
+        "mean = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+        "cov = 1.0",
+        "",
+        "[estimate]",
+        "mean = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]",
+        "cov = 1.0",
+        "",
+    ]
     for v in sorted(g.nodes):
-        lines += ["[[sensors]]", f'name = "s{v}"', f"node = {v}", f'outputs = ["{outs[(v - 1) % 5]}"]',
-                  "std = 0.02", "period = 0.05", ""]
+        lines += [
+            "[[sensors]]",
+            f'name = "s{v}"',
+            f"node = {v}",
+            f'outputs = ["{outs[(v - 1) % 5]}"]',
+            "std = 0.02",
+            "period = 0.05",
+            "",
+        ]
     edges = ", ".join(f"[{a}, {b}]" for a, b in sorted(tuple(sorted(e)) for e in g.edges))
-    lines += ["[network]", f"nodes = [{', '.join(str(v) for v in sorted(g.nodes))}]", f"edges = [{edges}]",
-              'weights = "metropolis"', 'links = { model = "ideal" }', "", "[[estimators]]",
-              'name = "info_diffusion_im"', 'kind = "info_diffusion"', 'options = { mean = "information" }', ""]
+    lines += [
+        "[network]",
+        f"nodes = [{', '.join(str(v) for v in sorted(g.nodes))}]",
+        f"edges = [{edges}]",
+        'weights = "metropolis"',
+        'links = { model = "ideal" }',
+        "",
+        "[[estimators]]",
+        'name = "info_diffusion_im"',
+        'kind = "info_diffusion"',
+        'options = { mean = "information" }',
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -194,6 +245,7 @@ def profile_master(N: int) -> None:
     from dcukf.cosim.run.assembly import assemble
     from dcukf.cosim.run.master import run_batch
     from dcukf.cosim.run.resolve import load_scenario
+
     counts, walls = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for duration in (1.0, 2.0):
@@ -201,7 +253,7 @@ def profile_master(N: int) -> None:
             path.write_text(master_scenario(N, duration))
             setup = assemble(load_scenario(path))
             try:
-                run_batch(setup, [0], log_level="none")          # warm-up (FMU instances, caches)
+                run_batch(setup, [0], log_level="none")  # warm-up (FMU instances, caches)
                 pr = cProfile.Profile()
                 pr.enable()
                 res = run_batch(setup, [0], log_level="none")
@@ -213,9 +265,11 @@ def profile_master(N: int) -> None:
             walls[T] = res.wall["info_diffusion_im"]
             last = pr
     (t1, c1), (t2, c2) = sorted(counts.items())
-    print(f"master: N = {N}, B = 1: {(c2 - c1) / (t2 - t1):.0f} Python function calls per tick "
-          f"({c1} for {t1} ticks, {c2} for {t2} ticks, setup included); the estimator "
-          f"{(walls[t2] - walls[t1]) / (t2 - t1) * 1e3:.1f} ms per tick under the profiler")
+    print(
+        f"master: N = {N}, B = 1: {(c2 - c1) / (t2 - t1):.0f} Python function calls per tick "
+        f"({c1} for {t1} ticks, {c2} for {t2} ticks, setup included); the estimator "
+        f"{(walls[t2] - walls[t1]) / (t2 - t1) * 1e3:.1f} ms per tick under the profiler"
+    )
     pstats.Stats(last).sort_stats("tottime").print_stats(10)
 
 
@@ -228,12 +282,14 @@ def _rss_mb() -> float:
     except OSError:
         pass
     import resource
+
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
 
 
 def _peak_rss_mb() -> float:
     """This process's peak resident memory [MB] (getrusage; kB on Linux)."""
     import resource
+
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
 
 
@@ -243,6 +299,7 @@ def memory_one(N: int, duration: float) -> dict[str, float]:
     import tempfile
     from dcukf.cosim.campaign.engines import run_campaign
     from dcukf.cosim.run.observers import Observer
+
     seen: dict[str, float] = {}
     last = round(duration / DT)
 
@@ -263,14 +320,20 @@ def memory_run(N: int, durations: tuple[float, ...] = (5.0, 30.0, 60.0)) -> dict
     """Resident memory [MB] of ``--log none`` runs of the N-node three-inertia scenario lasting each of
     ``durations`` [s], each in a fresh process (``memory_one``): at the run's last tick and the peak."""
     import subprocess
+
     out = {}
     for d in durations:
-        code = (f"import sys, json; sys.path.insert(0, {str(Path(__file__).parent)!r}); import scale; "
-                f"print(json.dumps(scale.memory_one({N}, {d})))")
+        code = (
+            f"import sys, json; sys.path.insert(0, {str(Path(__file__).parent)!r}); import scale; "
+            f"print(json.dumps(scale.memory_one({N}, {d})))"
+        )
         p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
         out[d] = json.loads(p.stdout.strip().splitlines()[-1])
-        print(f"  {d:>5g} s simulated: resident {out[d]['last_tick']:7.0f} MB at the last tick, peak "
-              f"{out[d]['peak']:7.0f} MB", flush=True)
+        print(
+            f"  {d:>5g} s simulated: resident {out[d]['last_tick']:7.0f} MB at the last tick, peak "
+            f"{out[d]['peak']:7.0f} MB",
+            flush=True,
+        )
     return out
 
 
@@ -287,16 +350,28 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--plot", type=Path, help="write a log-log plot (png/svg/pdf) of the measurements")
     ap.add_argument("--profile", type=int, metavar="N", help="profile a B = 1 run of N nodes and stop")
     ap.add_argument("--markdown", type=Path, help="print the tables of a --json file as markdown and stop")
-    ap.add_argument("--profile-master", type=int, metavar="N",
-                    help="profile the co-simulation master on an N-node three-inertia scenario and stop")
-    ap.add_argument("--memory", type=int, metavar="N",
-                    help="resident memory of an N-node three-inertia run (--log none) at 5, 30, 60 s simulated, and stop")
+    ap.add_argument(
+        "--profile-master",
+        type=int,
+        metavar="N",
+        help="profile the co-simulation master on an N-node three-inertia scenario and stop",
+    )
+    ap.add_argument(
+        "--memory",
+        type=int,
+        metavar="N",
+        help="resident memory of an N-node three-inertia run (--log none) at 5, 30, 60 s simulated, and stop",
+    )
     ap.add_argument("--sizes", type=int, nargs="*", default=[4, 16, 64, 256, 1024])
     ap.add_argument("--dims", type=int, nargs="*", default=[2, 6, 20, 96])
     ap.add_argument("--dims-nodes", type=int, default=16, help="N of the sweep over n (default 16)")
-    ap.add_argument("--kernel", choices=("auto", "numpy"), default="auto",
-                    help="node groups of the sweeps: 'auto' (the default: compiled where it applies, n <= 24) or "
-                         "'numpy' (the reference); the targets are printed for both")
+    ap.add_argument(
+        "--kernel",
+        choices=("auto", "numpy"),
+        default="auto",
+        help="node groups of the sweeps: 'auto' (the default: compiled where it applies, n <= 24) or "
+        "'numpy' (the reference); the targets are printed for both",
+    )
     args = ap.parse_args(argv)
     global KERNEL
     KERNEL = args.kernel
@@ -307,8 +382,10 @@ def main(argv: list[str] | None = None) -> dict:
         profile_master(args.profile_master)
         return {}
     if args.memory:
-        print(f"resident memory, N = {args.memory} three-inertia nodes, info_diffusion (information mean), B = 1, "
-              f"--log none (load average {os.getloadavg()[0]:.2f})")
+        print(
+            f"resident memory, N = {args.memory} three-inertia nodes, info_diffusion (information mean), B = 1, "
+            f"--log none (load average {os.getloadavg()[0]:.2f})"
+        )
         return {"memory_mb": memory_run(args.memory)}
     if args.markdown:
         print(markdown(json.loads(args.markdown.read_text()), args.dims_nodes))
@@ -316,9 +393,11 @@ def main(argv: list[str] | None = None) -> dict:
     rep = 1 if args.quick else 3
     load0 = os.getloadavg()[0]
     out: dict = {"load_start": load0, "cores": os.cpu_count(), "N": {}, "n": {}, "filterpy": {}, "targets": {}}
-    print(f"dcukf node groups: info_diffusion (information mean), cost per node-step [us] = wall / (ticks x N x B), "
-          f"best of {rep}; memory = traced peak / (N x B) [kB]; load average at start {load0:.2f} on "
-          f"{os.cpu_count()} cores")
+    print(
+        f"dcukf node groups: info_diffusion (information mean), cost per node-step [us] = wall / (ticks x N x B), "
+        f"best of {rep}; memory = traced peak / (N x B) [kB]; load average at start {load0:.2f} on "
+        f"{os.cpu_count()} cores"
+    )
     print("\nagainst N (n = 6, three-inertia linear model): wall (CPU) us per node-step, traced memory")
     print(f"  {'N':>6}{'B=1':>18}{'B=100':>18}{'kB/node B=1':>14}{'kB/node-run B=100':>19}")
     for N in args.sizes:
@@ -327,11 +406,15 @@ def main(argv: list[str] | None = None) -> dict:
             row[f"us_B{B}"], row[f"cpu_B{B}"] = time_group(N, 6, B, _ticks(N, B, args.quick), rep)
             row[f"mem_B{B}"] = memory_group(N, 6, B)
         out["N"][N] = row
-        print(f"  {N:>6}{row['us_B1']:>10.2f} ({row['cpu_B1']:5.2f}){row['us_B100']:>10.2f} ({row['cpu_B100']:5.2f})"
-              f"{row['mem_B1'] / N / 1e3:>14.1f}{row['mem_B100'] / N / 100 / 1e3:>19.2f}")
+        print(
+            f"  {N:>6}{row['us_B1']:>10.2f} ({row['cpu_B1']:5.2f}){row['us_B100']:>10.2f} ({row['cpu_B100']:5.2f})"
+            f"{row['mem_B1'] / N / 1e3:>14.1f}{row['mem_B100'] / N / 100 / 1e3:>19.2f}"
+        )
     fp6 = time_filterpy(6, 50 if args.quick else 300, rep)
-    print(f"  filterpy UnscentedKalmanFilter n = 6, one predict + update: "
-          f"{'not installed' if fp6 is None else f'{fp6:.1f} us'}")
+    print(
+        f"  filterpy UnscentedKalmanFilter n = 6, one predict + update: "
+        f"{'not installed' if fp6 is None else f'{fp6:.1f} us'}"
+    )
     N = args.dims_nodes
     print(f"\nagainst n (N = {N}; n = 6 three-inertia, others a chain of n/2 masses): wall (CPU) us per node-step")
     print(f"  {'n':>6}{'B=1':>18}{'B=100':>18}{'kB/node B=1':>14}{'kB/node-run B=100':>19}{'filterpy us':>13}")
@@ -344,20 +427,27 @@ def main(argv: list[str] | None = None) -> dict:
         fp = time_filterpy(n, 20 if args.quick or n > 20 else 200, rep)
         row["filterpy_us"] = fp
         out["n"][n] = row
-        print(f"  {n:>6}{row['us_B1']:>10.2f} ({row['cpu_B1']:5.2f}){row['us_B100']:>10.2f} ({row['cpu_B100']:6.2f})"
-              f"{row['mem_B1'] / N / 1e3:>14.1f}{row['mem_B100'] / N / 100 / 1e3:>19.2f}"
-              f"{fp if fp is not None else float('nan'):>13.1f}")
+        print(
+            f"  {n:>6}{row['us_B1']:>10.2f} ({row['cpu_B1']:5.2f}){row['us_B100']:>10.2f} ({row['cpu_B100']:6.2f})"
+            f"{row['mem_B1'] / N / 1e3:>14.1f}{row['mem_B100'] / N / 100 / 1e3:>19.2f}"
+            f"{fp if fp is not None else float('nan'):>13.1f}"
+        )
     print("\ntargets (issue 19, n = 6, information mean): wall (CPU) us per node-step, compiled and numpy groups")
     t = out["targets"]
     for kern in ("compiled", "numpy"):
         t[f"N64_B1_{kern}"] = time_group(64, 6, 1, _ticks(64, 1, args.quick), rep, kern)
         t[f"N1000_B1_{kern}"] = time_group(1000, 6, 1, _ticks(1000, 1, args.quick), rep, kern)
         t[f"N4_B1000_{kern}"] = time_group(4, 6, 1000, _ticks(4, 1000, args.quick), rep, kern)
-    for key, label, goal in (("N64_B1", "N = 64, B = 1", 3.0), ("N1000_B1", "N = 1,000, B = 1", 1.5),
-                             ("N4_B1000", "N = 4, B = 1,000", 1.5)):
+    for key, label, goal in (
+        ("N64_B1", "N = 64, B = 1", 3.0),
+        ("N1000_B1", "N = 1,000, B = 1", 1.5),
+        ("N4_B1000", "N = 4, B = 1,000", 1.5),
+    ):
         (w, c), (wn, cn) = t[f"{key}_compiled"], t[f"{key}_numpy"]
-        print(f"  {label:<18} compiled {w:8.2f} ({c:5.2f}) (target <= {goal:g}: wall {'met' if w <= goal else 'NOT met'}, "
-              f"CPU {'met' if c <= goal else 'NOT met'}); numpy {wn:8.2f} ({cn:5.2f})")
+        print(
+            f"  {label:<18} compiled {w:8.2f} ({c:5.2f}) (target <= {goal:g}: wall {'met' if w <= goal else 'NOT met'}, "
+            f"CPU {'met' if c <= goal else 'NOT met'}); numpy {wn:8.2f} ({cn:5.2f})"
+        )
     out["filterpy"]["n6"] = fp6
     out["load_end"] = os.getloadavg()[0]
     print(f"(load average at end {out['load_end']:.2f})")
@@ -370,33 +460,50 @@ def main(argv: list[str] | None = None) -> dict:
 
 def markdown(out: dict, dims_nodes: int) -> str:
     """The measurements as the markdown tables of docs/benchmarks.md: wall (CPU) us per node-step."""
+
     def f(x: float) -> str:
         return f"{x:,.0f}" if x >= 100 else (f"{x:.1f}" if x >= 10 else f"{x:.2f}")
-    lines = ["| N (n = 6) | B = 1 | B = 100 | memory, kB per node (B = 1) | memory, kB per node-run (B = 100) |",
-             "|---:|---:|---:|---:|---:|"]
+
+    lines = [
+        "| N (n = 6) | B = 1 | B = 100 | memory, kB per node (B = 1) | memory, kB per node-run (B = 100) |",
+        "|---:|---:|---:|---:|---:|",
+    ]
     for k, r in sorted(((int(k), v) for k, v in out["N"].items())):
-        lines.append(f"| {k:,} | {f(r['us_B1'])} ({f(r['cpu_B1'])}) | {f(r['us_B100'])} ({f(r['cpu_B100'])}) | "
-                     f"{r['mem_B1'] / k / 1e3:.1f} | {r['mem_B100'] / k / 100 / 1e3:.1f} |")
+        lines.append(
+            f"| {k:,} | {f(r['us_B1'])} ({f(r['cpu_B1'])}) | {f(r['us_B100'])} ({f(r['cpu_B100'])}) | "
+            f"{r['mem_B1'] / k / 1e3:.1f} | {r['mem_B100'] / k / 100 / 1e3:.1f} |"
+        )
     if out["filterpy"].get("n6"):
         lines.append(f"| filterpy UKF, one run | {f(out['filterpy']['n6'])} | | | |")
-    lines += ["", f"| n (N = {dims_nodes}) | B = 1 | B = 100 | memory, kB per node (B = 1) | memory, kB per node-run "
-              f"(B = 100) | filterpy |", "|---:|---:|---:|---:|---:|---:|"]
+    lines += [
+        "",
+        f"| n (N = {dims_nodes}) | B = 1 | B = 100 | memory, kB per node (B = 1) | memory, kB per node-run "
+        f"(B = 100) | filterpy |",
+        "|---:|---:|---:|---:|---:|---:|",
+    ]
     N = dims_nodes
     for k, r in sorted(((int(k), v) for k, v in out["n"].items())):
-        lines.append(f"| {k} | {f(r['us_B1'])} ({f(r['cpu_B1'])}) | {f(r['us_B100'])} ({f(r['cpu_B100'])}) | "
-                     f"{r['mem_B1'] / N / 1e3:,.1f} | {r['mem_B100'] / N / 100 / 1e3:,.1f} | "
-                     f"{f(r['filterpy_us']) if r['filterpy_us'] else '-'} |")
+        lines.append(
+            f"| {k} | {f(r['us_B1'])} ({f(r['cpu_B1'])}) | {f(r['us_B100'])} ({f(r['cpu_B100'])}) | "
+            f"{r['mem_B1'] / N / 1e3:,.1f} | {r['mem_B100'] / N / 100 / 1e3:,.1f} | "
+            f"{f(r['filterpy_us']) if r['filterpy_us'] else '-'} |"
+        )
     t = out["targets"]
-    lines += ["", "targets, wall (CPU): " + "; ".join(f"{k}: {f(t[k][0])} ({f(t[k][1])})" for k in t),
-              f"load average {out['load_start']:.1f} at the start, {out['load_end']:.1f} at the end"]
+    lines += [
+        "",
+        "targets, wall (CPU): " + "; ".join(f"{k}: {f(t[k][0])} ({f(t[k][1])})" for k in t),
+        f"load average {out['load_start']:.1f} at the start, {out['load_end']:.1f} at the end",
+    ]
     return "\n".join(lines)
 
 
 def plot(out: dict, path: Path, dims_nodes: int) -> None:
     """Log-log plot: cost per node-step against N and against n, B = 1 and 100, filterpy beside."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.6))
     out = {**out, "N": {int(k): v for k, v in out["N"].items()}, "n": {int(k): v for k, v in out["n"].items()}}
     Ns = sorted(out["N"])

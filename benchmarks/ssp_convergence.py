@@ -22,15 +22,23 @@ from dcukf.plants.build import build_fmu
 from dcukf.plants.drive.system import build_system
 from dcukf.plants.ssp import read_system
 
-X0 = np.array([[0.3, 0.1, -0.2, 0.4, 0.5, -0.3]])   # th1, omega1, th2, omega2, th3, omega3
+X0 = np.array([[0.3, 0.1, -0.2, 0.4, 0.5, -0.3]])  # th1, omega1, th2, omega2, th3, omega3
 DELTAS = (Fraction(1, 10), Fraction(1, 20), Fraction(1, 40), Fraction(1, 80), Fraction(1, 160))
 
 
 def coupling_error(system, dt: Fraction, algorithm: str, duration: float, max_step: float) -> float:
     mono_states = ["th1", "omega1", "th2", "omega2", "th3", "omega3"]
-    with FmuPlant(build_fmu("three_inertia"), 1, dt, states=mono_states, parameters={"max_step": max_step}) as mono, \
-            SystemPlant(system, plan_coupling(system, algorithm), 1, dt, states=system.states,
-                        parameters={f"inertia{i}.max_step": max_step for i in (1, 2, 3)}) as sp:
+    with (
+        FmuPlant(build_fmu("three_inertia"), 1, dt, states=mono_states, parameters={"max_step": max_step}) as mono,
+        SystemPlant(
+            system,
+            plan_coupling(system, algorithm),
+            1,
+            dt,
+            states=system.states,
+            parameters={f"inertia{i}.max_step": max_step for i in (1, 2, 3)},
+        ) as sp,
+    ):
         mono.reset(X0)
         sp.reset(X0)
         err = 0.0
@@ -47,8 +55,10 @@ def main() -> None:
     ap.add_argument("--max-step", type=float, default=0.0005)
     a = ap.parse_args()
     system = read_system(build_system())
-    errs = {alg: [coupling_error(system, d, alg, a.duration, a.max_step) for d in DELTAS]
-            for alg in ("gauss_seidel", "jacobi")}
+    errs = {
+        alg: [coupling_error(system, d, alg, a.duration, a.max_step) for d in DELTAS]
+        for alg in ("gauss_seidel", "jacobi")
+    }
     print(f"max |x_ssp - x_monolithic| over {a.duration:g} s, x0 = {X0[0].tolist()}, RK4 max_step {a.max_step:g} s")
     print("| Δ [s] | Gauss–Seidel | order | Jacobi | order |")
     print("|---|---|---|---|---|")

@@ -74,8 +74,9 @@ def _nis(e: np.ndarray, Sinv: np.ndarray) -> np.ndarray:
     return np.where(big, np.inf, nis)
 
 
-def _centred(propagate: Map, deviations: DeviationMap | None, rule: SigmaRule, x: np.ndarray, L: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
+def _centred(
+    propagate: Map, deviations: DeviationMap | None, rule: SigmaRule, x: np.ndarray, L: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(mean (B, n), deviations of the images from it (B, N, n), a fresh array) of the sigma points of
     (x, L) through a map: from the images of x + dX (``propagate``), or, given ``deviations``, from phi(x)
     and the images of the deviations alone (mean phi(x) + sum_i W_i^m dY_i; no cancellation against x)."""
@@ -94,8 +95,15 @@ def _centred(propagate: Map, deviations: DeviationMap | None, rule: SigmaRule, x
     return x0 + mu, D
 
 
-def predict(propagate: Map, Q: np.ndarray, rule: SigmaRule, x: np.ndarray, fac: Factor,
-            diagnostics: bool = True, deviations: DeviationMap | None = None) -> Prediction:
+def predict(
+    propagate: Map,
+    Q: np.ndarray,
+    rule: SigmaRule,
+    x: np.ndarray,
+    fac: Factor,
+    diagnostics: bool = True,
+    deviations: DeviationMap | None = None,
+) -> Prediction:
     """One CUKF prediction through one map (a base period, or one sub-step in :func:`predict_substeps`).
 
     propagate: sigma points (B, N, n) -> propagated points (B, N, n); Q: (n, n) added noise;
@@ -109,7 +117,7 @@ def predict(propagate: Map, Q: np.ndarray, rule: SigmaRule, x: np.ndarray, fac: 
     if not diagnostics:
         return Prediction(xp, P)
     n, c = lay.n, lay.c
-    dX = D[:, c:c + n] - D[:, c + n:c + 2 * n]  # = phi(x + s L_i) - phi(x - s L_i): the mean cancels
+    dX = D[:, c : c + n] - D[:, c + n : c + 2 * n]  # = phi(x + s L_i) - phi(x - s L_i): the mean cancels
     g = 0.5 / lay.s
     # F = P_{x_{n-1} x_{n|n-1}}^T P^{-1} with P_{x_{n-1} x_{n|n-1}} = g L dX where P^{-1} is known and L^{-1}
     # is not, else the same as g dX^T L^{-1}; decided per matrix (each one's numbers depend on its own state)
@@ -128,9 +136,17 @@ def predict(propagate: Map, Q: np.ndarray, rule: SigmaRule, x: np.ndarray, fac: 
     return Prediction(xp, P, F, Sigma_f)
 
 
-def predict_substeps(step: Map, Q_s: np.ndarray, m: int, rule: SigmaRule, x: np.ndarray, fac: Factor,
-                     diagnostics: bool = True, deviations: DeviationMap | None = None,
-                     starts: list | None = None) -> Prediction:
+def predict_substeps(
+    step: Map,
+    Q_s: np.ndarray,
+    m: int,
+    rule: SigmaRule,
+    x: np.ndarray,
+    fac: Factor,
+    diagnostics: bool = True,
+    deviations: DeviationMap | None = None,
+    starts: list | None = None,
+) -> Prediction:
     """One CUKF prediction over a base period in the ``per_substep`` reading (Appendix A): m times, sigma
     points from the current (x, P), one sub-step ``step`` (points (B, N, n) -> (B, N, n)), recombine,
     P <- P_f^sigma + Q_s (Q_s (n, n) the sub-step noise). Between sub-steps P is factorized; a run whose
@@ -159,8 +175,9 @@ def predict_substeps(step: Map, Q_s: np.ndarray, m: int, rule: SigmaRule, x: np.
     return Prediction(pr.x, P, F, Sig)
 
 
-def predict_model(model, u: np.ndarray | None, rule: SigmaRule, x: np.ndarray, fac: Factor,
-                  diagnostics: bool = True) -> Prediction:
+def predict_model(
+    model, u: np.ndarray | None, rule: SigmaRule, x: np.ndarray, fac: Factor, diagnostics: bool = True
+) -> Prediction:
     """The CUKF prediction over one base period with a process model (``blocks.models.ProcessModel``): its
     ``comminution`` reading (``per_period`` or m = 1: :func:`predict` with ``propagate`` and Q;
     ``per_substep``: :func:`predict_substeps` with ``step`` and ``Q_substep``), propagating deviations
@@ -168,10 +185,25 @@ def predict_model(model, u: np.ndarray | None, rule: SigmaRule, x: np.ndarray, f
     dev = bool(getattr(model, "deviations", False))
     m = int(getattr(model, "m", 1))
     if m == 1 or getattr(model, "comminution", "per_period") == "per_period":
-        return predict(lambda X: model.propagate(X, u), model.Q, rule, x, fac, diagnostics,
-                       (lambda x0, dX: model.propagate_deviations(x0, dX, u)) if dev else None)
-    return predict_substeps(lambda X: model.step(X, u), model.Q_substep, m, rule, x, fac, diagnostics,
-                            (lambda x0, dX: model.step_deviations(x0, dX, u)) if dev else None)
+        return predict(
+            lambda X: model.propagate(X, u),
+            model.Q,
+            rule,
+            x,
+            fac,
+            diagnostics,
+            (lambda x0, dX: model.propagate_deviations(x0, dX, u)) if dev else None,
+        )
+    return predict_substeps(
+        lambda X: model.step(X, u),
+        model.Q_substep,
+        m,
+        rule,
+        x,
+        fac,
+        diagnostics,
+        (lambda x0, dX: model.step_deviations(x0, dX, u)) if dev else None,
+    )
 
 
 @dataclass
@@ -215,8 +247,9 @@ def _spd_inverse(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return Ai, ok
 
 
-def update(h: Map, R: np.ndarray, rule: SigmaRule, x: np.ndarray, fac: Factor, y: np.ndarray,
-           diagnostics: bool = True) -> Correction:
+def update(
+    h: Map, R: np.ndarray, rule: SigmaRule, x: np.ndarray, fac: Factor, y: np.ndarray, diagnostics: bool = True
+) -> Correction:
     """One CUKF measurement update with fresh sigma points from the predicted (x, fac).
 
     h: points (B, N, n) -> (B, N, p) (with a ``deviations`` attribute, a :data:`DeviationMap`, the sensor
@@ -226,7 +259,7 @@ def update(h: Map, R: np.ndarray, rule: SigmaRule, x: np.ndarray, fac: Factor, y
     z, Dz = _centred(lambda X: np.array(h(X), dtype=np.float64), getattr(h, "deviations", None), rule, x, fac.L)
     S = sym(np.matmul(_T(Dz) * lay.Wc, Dz)) + R
     n, c = lay.n, lay.c
-    dZ = Dz[:, c:c + n] - Dz[:, c + n:c + 2 * n]  # (B, n, p); the mean cancels
+    dZ = Dz[:, c : c + n] - Dz[:, c + n : c + 2 * n]  # (B, n, p); the mean cancels
     g = 0.5 / lay.s
     Pxy = g * np.matmul(fac.L, dZ)
     LS, ok = cholesky(S)

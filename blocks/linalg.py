@@ -86,7 +86,7 @@ def tri_inv(L: np.ndarray) -> np.ndarray:
     The method depends on n only (never on the batch size), so each matrix's inverse is the same number
     whatever batch or node group it is computed in: forward substitution, one row per step, each step a
     stacked product over the batch."""
-    L = np.ascontiguousarray(L)   # the same products whatever the layout of the input
+    L = np.ascontiguousarray(L)  # the same products whatever the layout of the input
     B, n, _ = L.shape
     if n == 0:
         return np.zeros_like(L)
@@ -96,7 +96,7 @@ def tri_inv(L: np.ndarray) -> np.ndarray:
     d = 1.0 / np.diagonal(L, axis1=-2, axis2=-1)
     X[:, 0, 0] = d[:, 0]
     for i in range(1, n):  # forward substitution, one row per step, vectorized over the batch
-        X[:, i, :i] = -d[:, i, None] * np.matmul(L[:, i:i + 1, :i], X[:, :i, :i])[:, 0, :]
+        X[:, i, :i] = -d[:, i, None] * np.matmul(L[:, i : i + 1, :i], X[:, :i, :i])[:, 0, :]
         X[:, i, i] = d[:, i]
     return X
 
@@ -109,8 +109,9 @@ def inv_from_cholesky(L: np.ndarray) -> np.ndarray:
     return sym(np.matmul(np.swapaxes(Li, -1, -2), Li))
 
 
-def cholesky_of_inverse(Om: np.ndarray, skip: np.ndarray | None = None
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def cholesky_of_inverse(
+    Om: np.ndarray, skip: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The covariance P = Om^{-1} of information matrices Om (B, n, n) with its lower Cholesky factor, from a
     single factorization of Om.
 
@@ -148,8 +149,15 @@ class Factor:
 
     __slots__ = ("P", "L", "_Linv", "_Pinv", "_lm", "_pm")
 
-    def __init__(self, P: np.ndarray, L: np.ndarray, Pinv: np.ndarray | None = None,
-                 Linv: np.ndarray | None = None, pmask: np.ndarray | None = None, lmask: np.ndarray | None = None):
+    def __init__(
+        self,
+        P: np.ndarray,
+        L: np.ndarray,
+        Pinv: np.ndarray | None = None,
+        Linv: np.ndarray | None = None,
+        pmask: np.ndarray | None = None,
+        lmask: np.ndarray | None = None,
+    ):
         # one memory layout for every array (L: the transposed view of a contiguous upper factor, so sigma-point
         # rows are contiguous; the others contiguous): a product's rounding can depend on the operands' layout,
         # and a subset taken from a group must compute exactly like the same matrices alone
@@ -219,17 +227,19 @@ class Factor:
 
     def put(self, idx: np.ndarray, sub: "Factor") -> "Factor":
         """A new Factor: this one with the matrices ``idx`` replaced by ``sub`` (this one is not changed)."""
+
         def merge(a, am, b, bm):
             if a is None and b is None:
                 return None, None
-            out = (a.copy() if a is not None else np.zeros_like(self.P))
-            mask = (am.copy() if a is not None else np.zeros(self.P.shape[0], dtype=bool))
+            out = a.copy() if a is not None else np.zeros_like(self.P)
+            mask = am.copy() if a is not None else np.zeros(self.P.shape[0], dtype=bool)
             if b is not None:
                 out[idx] = b
                 mask[idx] = bm
             else:
                 mask[idx] = False
             return out, mask
+
         P = self.P.copy()
         P[idx] = sub.P
         L = self.L.copy()
@@ -273,7 +283,7 @@ def block_diag(blocks: list[np.ndarray]) -> np.ndarray:
     i = 0
     for b in blocks:
         k = b.shape[0]
-        out[i:i + k, i:i + k] = b
+        out[i : i + k, i : i + k] = b
         i += k
     return out
 

@@ -39,8 +39,9 @@ def observability_matrix(M: np.ndarray, H: np.ndarray) -> np.ndarray:
     return np.vstack(blocks) if blocks else np.zeros((0, n))
 
 
-def decompose(F: np.ndarray, H: np.ndarray, dt: float | None = None, A_c: np.ndarray | None = None,
-              tol: float = 1e-9) -> Decomposition:
+def decompose(
+    F: np.ndarray, H: np.ndarray, dt: float | None = None, A_c: np.ndarray | None = None, tol: float = 1e-9
+) -> Decomposition:
     """Observability decomposition of the discrete pair (F (n, n), H (p, n)).
 
     A_c: continuous matrix (used instead of F when given); dt: base period [s] (M = (F - I)/dt when A_c is

@@ -168,7 +168,7 @@ class SampleFrame(Mapping):
         if i is None or not self.sampled[i]:
             raise KeyError(name)
         o = self.layout.offsets
-        return self.Y[:, o[i]:o[i + 1]]
+        return self.Y[:, o[i] : o[i + 1]]
 
     def __contains__(self, name: object) -> bool:
         i = self.layout.index.get(name)  # type: ignore[arg-type]

@@ -92,14 +92,18 @@ class SensorModel:
             raise BlockError(f"sensor '{self.name}': give either C (a linear sensor) or a shared function")
         cols = tuple(int(c) for c in (self.columns or ()))
         if len(cols) != p or any(not -1 <= c < self.shared.k for c in cols):
-            raise BlockError(f"sensor '{self.name}': columns must be {p} indices into the {self.shared.k} outputs "
-                             f"of shared function {self.shared.key!r} (-1: a linear output), got {self.columns}")
+            raise BlockError(
+                f"sensor '{self.name}': columns must be {p} indices into the {self.shared.k} outputs "
+                f"of shared function {self.shared.key!r} (-1: a linear output), got {self.columns}"
+            )
         object.__setattr__(self, "columns", cols)
         if min(cols) < 0:
             rows = None if self.rows is None else np.atleast_2d(np.asarray(self.rows, dtype=np.float64))
             if rows is None or rows.ndim != 2 or rows.shape[0] != p:
-                raise BlockError(f"sensor '{self.name}': outputs with column -1 are linear and need rows (p, n) "
-                                 f"with p = {p}, got {None if rows is None else rows.shape}")
+                raise BlockError(
+                    f"sensor '{self.name}': outputs with column -1 are linear and need rows (p, n) "
+                    f"with p = {p}, got {None if rows is None else rows.shape}"
+                )
             rows = np.where(np.array(cols)[:, None] < 0, rows, 0.0)
             object.__setattr__(self, "rows", rows)
         elif self.rows is not None:
@@ -141,6 +145,7 @@ class SensorModel:
         """y = C x + v with C (p, n)."""
         C = np.atleast_2d(np.asarray(C, dtype=np.float64))
         R = _as_R(name, R, C.shape[0])
+
         def h(x, C=C):
             x = np.asarray(x, dtype=np.float64)
             return (x.reshape(-1, C.shape[1]) @ C.T).reshape(x.shape[:-1] + (C.shape[0],))
@@ -148,8 +153,9 @@ class SensorModel:
         return cls(name, h, R, jac=lambda x, C=C: np.broadcast_to(C, np.shape(x)[:-1] + C.shape), C=C)
 
     @classmethod
-    def from_plant(cls, spec, channels: str | Sequence[str], R, name: str | None = None,
-                   params: Mapping[str, float] | None = None) -> "SensorModel":
+    def from_plant(
+        cls, spec, channels: str | Sequence[str], R, name: str | None = None, params: Mapping[str, float] | None = None
+    ) -> "SensorModel":
         """Stack the named channels of a ``plants.spec.PlantSpec`` (duck-typed: ``h(names, x, params)``).
 
         R: measurement-noise covariance (p, p), p = number of channels (a scalar variance when p = 1).
@@ -163,7 +169,7 @@ class SensorModel:
         label = name or "+".join(names)
         R = _as_R(label, R, len(names))
         p = dict(params) if params is not None else None
-        h = lambda x, names=names, p=p: spec.h(names, np.asarray(x), p)   # noqa: E731
+        h = lambda x, names=names, p=p: spec.h(names, np.asarray(x), p)  # noqa: E731
         return cls(label, h, R, **_declared(spec, names, p))
 
 
@@ -209,15 +215,16 @@ def stack(sensors: Sequence[SensorModel]) -> SensorModel:
 
     jacs = tuple(s.jacobian for s in sensors)
     name, R = "+".join(s.name for s in sensors), block_diag([s.R for s in sensors])
-    jac = lambda x: np.concatenate([j(x) for j in jacs], axis=-2)   # noqa: E731
+    jac = lambda x: np.concatenate([j(x) for j in jacs], axis=-2)  # noqa: E731
     if all(s.is_linear for s in sensors):
         return SensorModel(name, h, R, jac=jac, C=np.concatenate([s.C for s in sensors]))
     keys = {s.shared.key for s in sensors if s.is_shared}
     if len(keys) == 1 and all(s.is_shared or s.is_linear for s in sensors):
         shared = next(s.shared for s in sensors if s.is_shared)
-        widths = [s.C.shape[1] for s in sensors if s.is_linear] + [s.rows.shape[1] for s in sensors
-                                                                   if s.rows is not None]
-        n = widths[0] if widths else 0   # the rows are used only when some output is linear
+        widths = [s.C.shape[1] for s in sensors if s.is_linear] + [
+            s.rows.shape[1] for s in sensors if s.rows is not None
+        ]
+        n = widths[0] if widths else 0  # the rows are used only when some output is linear
         cols: list[int] = []
         rows: list[np.ndarray] = []
         for s in sensors:
@@ -227,6 +234,7 @@ def stack(sensors: Sequence[SensorModel]) -> SensorModel:
             else:
                 cols += list(s.columns)
                 rows += list(s.rows) if s.rows is not None else [np.zeros(n)] * s.p
-        return SensorModel(name, h, R, jac=jac, shared=shared, columns=tuple(cols),
-                           rows=np.array(rows) if min(cols) < 0 else None)
+        return SensorModel(
+            name, h, R, jac=jac, shared=shared, columns=tuple(cols), rows=np.array(rows) if min(cols) < 0 else None
+        )
     return SensorModel(name, h, R, jac=jac)

@@ -62,8 +62,8 @@ class SigmaRule(ABC):
         c = lay.c
         if c:
             X[:, 0] = 0.0
-        np.multiply(np.swapaxes(L, -1, -2), lay.s, out=X[:, c:c + n])  # row i = s * column i of L
-        np.negative(X[:, c:c + n], out=X[:, c + n:])
+        np.multiply(np.swapaxes(L, -1, -2), lay.s, out=X[:, c : c + n])  # row i = s * column i of L
+        np.negative(X[:, c : c + n], out=X[:, c + n :])
         return X
 
     def points(self, x: np.ndarray, L: np.ndarray) -> np.ndarray:
@@ -91,7 +91,7 @@ class ScaledSymmetric(SigmaRule):
 
     def _make(self, n: int) -> Layout:
         kappa = 3.0 - n if self.kappa is None else float(self.kappa)
-        c = self.alpha ** 2 * (n + kappa)
+        c = self.alpha**2 * (n + kappa)
         if not c > 0:
             raise BlockError(f"sigma rule 'scaled': alpha^2 (n + kappa) = {c} must be > 0 (n = {n}, kappa = {kappa})")
         lam = c - n
@@ -99,7 +99,7 @@ class ScaledSymmetric(SigmaRule):
         Wm = np.full(2 * n + 1, w)
         Wc = Wm.copy()
         Wm[0] = lam / c
-        Wc[0] = lam / c + 1.0 - self.alpha ** 2 + self.beta
+        Wc[0] = lam / c + 1.0 - self.alpha**2 + self.beta
         return Layout(n, Wm, Wc, math.sqrt(c), w, 1)
 
     def layout(self, n: int) -> Layout:

@@ -62,8 +62,10 @@ def from_matrix(C, order: Sequence[int], neigh: Neighbourhoods) -> Weights:
         for j in order:
             c = C[idx[j], idx[l]]
             if c != 0.0 and j not in neigh[l]:
-                raise BlockError(f"weights matrix: c[{j},{l}] = {c:g} but node {j} is not a neighbour of node {l} "
-                                 f"(graph-compatible weights are zero outside N_{l} = {sorted(neigh[l])})")
+                raise BlockError(
+                    f"weights matrix: c[{j},{l}] = {c:g} but node {j} is not a neighbour of node {l} "
+                    f"(graph-compatible weights are zero outside N_{l} = {sorted(neigh[l])})"
+                )
     w = {l: {j: float(C[idx[j], idx[l]]) for j in neigh[l]} for l in order}
     validate(w, neigh)
     return w
@@ -84,8 +86,10 @@ def validate(weights: Mapping[int, Mapping[int, float]], neigh: Neighbourhoods, 
                 raise BlockError(f"combination weights: c[{j},{l}] = {c!r} must be finite and >= 0")
         total = sum(row.values())
         if abs(total - 1.0) > tol:
-            raise BlockError(f"combination weights: the weights into node {l} sum to {total:.12g}; "
-                             f"left-stochastic weights sum to 1 over N_{l} = {sorted(N)}")
+            raise BlockError(
+                f"combination weights: the weights into node {l} sum to {total:.12g}; "
+                f"left-stochastic weights sum to 1 over N_{l} = {sorted(N)}"
+            )
         out[l] = {j: float(row.get(j, 0.0)) for j in N}
     return out
 
@@ -100,8 +104,9 @@ def as_matrix(weights: Mapping[int, Mapping[int, float]], order: Sequence[int]) 
     return C
 
 
-def resolve(spec, order: Sequence[int], neigh: Neighbourhoods, configured: Mapping[int, Mapping[int, float]] | None
-            ) -> Weights:
+def resolve(
+    spec, order: Sequence[int], neigh: Neighbourhoods, configured: Mapping[int, Mapping[int, float]] | None
+) -> Weights:
     """Weights from an option value: 'metropolis', 'uniform', 'config' (the NodeConfig weights), a matrix
     C[j, l], or a mapping l -> {j: c_jl}. Always validated."""
     if isinstance(spec, str):
@@ -113,8 +118,10 @@ def resolve(spec, order: Sequence[int], neigh: Neighbourhoods, configured: Mappi
             if not configured or any(not configured.get(l) for l in order):
                 raise BlockError("option 'weights' = 'config' but some NodeConfig has no weights")
             return validate(configured, neigh)
-        raise BlockError(f"option 'weights' = {spec!r}: valid are 'metropolis', 'uniform', 'config', "
-                         f"a matrix C[j, l] = c_jl, or a mapping node -> {{neighbour: weight}}")
+        raise BlockError(
+            f"option 'weights' = {spec!r}: valid are 'metropolis', 'uniform', 'config', "
+            f"a matrix C[j, l] = c_jl, or a mapping node -> {{neighbour: weight}}"
+        )
     if isinstance(spec, Mapping):
         return validate(spec, neigh)
     return from_matrix(spec, order, neigh)
@@ -161,8 +168,10 @@ def current_weights(rule: str, up: np.ndarray, nbr_pos: np.ndarray, own: int = 0
     sums run in slot order (elementwise), so each run's numbers do not depend on B.
     """
     if rule not in SWITCHING_RULES:
-        raise BlockError(f"weights on a time-varying graph: rule {rule!r} cannot be recomputed per tick; valid: "
-                         f"{', '.join(SWITCHING_RULES)}")
+        raise BlockError(
+            f"weights on a time-varying graph: rule {rule!r} cannot be recomputed per tick; valid: "
+            f"{', '.join(SWITCHING_RULES)}"
+        )
     u = np.asarray(up, dtype=bool).copy()
     K, B, L = u.shape
     u[own] = True
@@ -180,7 +189,7 @@ def current_weights(rule: str, up: np.ndarray, nbr_pos: np.ndarray, own: int = 0
     for k in range(K):
         if k == own:
             continue
-        dj = deg[:, np.clip(pos[:, k], 0, L - 1)]                    # (B, L): degree of slot k's node
+        dj = deg[:, np.clip(pos[:, k], 0, L - 1)]  # (B, L): degree of slot k's node
         wk = np.where(u[k], 1.0 / (1.0 + np.maximum(dj, deg)), 0.0)
         w[k] = wk
         own_total += wk

@@ -67,11 +67,16 @@ def names_list(text: str) -> list[str]:
     return names
 
 
-_HINTS = {errno.ENOTDIR: "a part of the path is a file, not a folder",
-          errno.EEXIST: "a file of that name is in the way of a folder",
-          errno.ENOENT: "a folder on the way does not exist and cannot be created there",
-          errno.EACCES: "no permission", errno.EPERM: "not permitted", errno.EROFS: "a read-only file system",
-          errno.EISDIR: "it is a folder, not a file", errno.ENOSPC: "the disk is full"}
+_HINTS = {
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.EEXIST: "a file of that name is in the way of a folder",
+    errno.ENOENT: "a folder on the way does not exist and cannot be created there",
+    errno.EACCES: "no permission",
+    errno.EPERM: "not permitted",
+    errno.EROFS: "a read-only file system",
+    errno.EISDIR: "it is a folder, not a file",
+    errno.ENOSPC: "the disk is full",
+}
 
 
 def path_error(exc: OSError) -> str:
@@ -82,5 +87,6 @@ def path_error(exc: OSError) -> str:
     if exc.errno == errno.ENOSPC and where:
         from dcukf.cosim.campaign.diskspace import free_bytes
         from dcukf.cosim.campaign.memory import human_bytes
+
         hint = f"the disk is full: {human_bytes(free_bytes(os.path.dirname(str(where)) or '.'))} free"
     return f"{where}: {what}" + (f" ({hint})" if hint else "") if where else what

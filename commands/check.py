@@ -10,6 +10,7 @@ def check_command(source: str, window: int = 8, as_json: bool = False) -> int:
     report = check_scenario(source, window)
     if as_json:
         from dcukf.commands.json_output import emit
+
         emit(report.to_dict())
     else:
         print(report.format())

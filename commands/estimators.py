@@ -52,8 +52,10 @@ def describe_link_models() -> str:
 
 def describe_process_models() -> str:
     """Every process-model kind in text: its one-line doc and its own keys."""
-    lines = ["process models ([model] kind = '<kind>' plus its keys; every kind also takes substeps, comminution, "
-             "Q, parameters):"]
+    lines = [
+        "process models ([model] kind = '<kind>' plus its keys; every kind also takes substeps, comminution, "
+        "Q, parameters):"
+    ]
     for k in PROCESS_MODELS:
         lines.append(f"{k.kind}: {k.summary}")
         lines += _param_block(k.params, "keys")
@@ -122,8 +124,10 @@ def process_models_markdown() -> str:
 
 def fusion_rules_markdown() -> str:
     """The fusion-weight rules (``fusion_weights``), the fusion they apply to, and their parameters."""
-    out = [_row("rule", "what it does", "fusion", "parameter", "type", "default", "valid", "meaning"),
-           "|---|---|---|---|---|---|---|---|"]
+    out = [
+        _row("rule", "what it does", "fusion", "parameter", "type", "default", "valid", "meaning"),
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for cls in FUSION_RULES:
         head = (f"`{cls.name}`", cls.summary, ", ".join(t for t in ("state", "information") if t in cls.applies_to))
         if not cls.params:
@@ -137,16 +141,21 @@ def describe_fusion_rules() -> str:
     """Every fusion-weight rule in text: its one-line doc, the fusion it applies to, its parameters."""
     lines = ["fusion-weight rules (estimator option fusion_weights = '<rule>', fusion_params = { ... }):"]
     for cls in FUSION_RULES:
-        lines.append(f"{cls.name} ({' + '.join(t for t in ('state', 'information') if t in cls.applies_to)}): "
-                     f"{cls.summary}")
+        lines.append(
+            f"{cls.name} ({' + '.join(t for t in ('state', 'information') if t in cls.applies_to)}): {cls.summary}"
+        )
         lines += _param_block(cls.params, "parameters")
     return "\n".join(lines)
 
 
 def markdown_sections() -> dict[str, str]:
     """Section name -> markdown of the generated sections of ``docs/scenarios.md``."""
-    return {"estimators": estimators_markdown(), "fusion rules": fusion_rules_markdown(),
-            "process models": process_models_markdown(), "link models": link_models_markdown()}
+    return {
+        "estimators": estimators_markdown(),
+        "fusion rules": fusion_rules_markdown(),
+        "process models": process_models_markdown(),
+        "link models": link_models_markdown(),
+    }
 
 
 def markdown_text() -> str:
@@ -162,21 +171,39 @@ def param_data(p: Param) -> dict[str, str]:
 def registries_data(kinds: Sequence[EstimatorKind]) -> dict:
     """``kinds`` (each with its doc, capabilities and options) and, when every kind is listed, the fusion
     rules, process models and link models, as plain data (``dcukf estimators --json``)."""
-    doc: dict = {"estimators": [{"kind": e.kind, "summary": e.summary, "capabilities": list(e.capabilities()),
-                                 "options": [param_data(p) for p in e.params]} for e in kinds]}
+    doc: dict = {
+        "estimators": [
+            {
+                "kind": e.kind,
+                "summary": e.summary,
+                "capabilities": list(e.capabilities()),
+                "options": [param_data(p) for p in e.params],
+            }
+            for e in kinds
+        ]
+    }
     if len(kinds) == len(list(ESTIMATORS)):
-        doc["fusion_rules"] = [{"name": c.name, "summary": c.summary,
-                                "applies_to": [t for t in ("state", "information") if t in c.applies_to],
-                                "parameters": [param_data(p) for p in c.params]} for c in FUSION_RULES]
-        doc["process_models"] = [{"kind": k.kind, "summary": k.summary, "keys": [param_data(p) for p in k.params]}
-                                 for k in PROCESS_MODELS]
-        doc["link_models"] = [{"kind": c.kind, "summary": link_summary(c), "keys": [param_data(p) for p in c.params]}
-                              for c in LINK_MODELS]
+        doc["fusion_rules"] = [
+            {
+                "name": c.name,
+                "summary": c.summary,
+                "applies_to": [t for t in ("state", "information") if t in c.applies_to],
+                "parameters": [param_data(p) for p in c.params],
+            }
+            for c in FUSION_RULES
+        ]
+        doc["process_models"] = [
+            {"kind": k.kind, "summary": k.summary, "keys": [param_data(p) for p in k.params]} for k in PROCESS_MODELS
+        ]
+        doc["link_models"] = [
+            {"kind": c.kind, "summary": link_summary(c), "keys": [param_data(p) for p in c.params]} for c in LINK_MODELS
+        ]
     return doc
 
 
-def estimators_command(kinds: Sequence[str] = (), markdown: bool = False, plugins: Sequence[str] = (),
-                       as_json: bool = False) -> int:
+def estimators_command(
+    kinds: Sequence[str] = (), markdown: bool = False, plugins: Sequence[str] = (), as_json: bool = False
+) -> int:
     """Print the estimator kinds (all, or those named), then the fusion rules, process models and link models,
     the installed plugins' (entry-point group ``dcukf.plugins``) and those of the modules ``plugins``
     (imported, the working directory searched first) included; ``markdown``: the doc tables of the built-in
@@ -185,6 +212,7 @@ def estimators_command(kinds: Sequence[str] = (), markdown: bool = False, plugin
         from pathlib import Path
 
         from dcukf.cosim.run.entry_points import import_scenario_module, load_installed_plugins
+
         load_installed_plugins()
         for i, name in enumerate(plugins):
             import_scenario_module(name, Path.cwd(), f"--plugin[{i}]")
@@ -195,10 +223,12 @@ def estimators_command(kinds: Sequence[str] = (), markdown: bool = False, plugin
     for k in kinds:
         if k not in ESTIMATORS:
             from dcukf.errors import unknown
+
             raise CosimError(unknown(k, ESTIMATORS.kinds(), "estimator kind"))
         chosen.append(ESTIMATORS.get(k))
     if as_json:
         from dcukf.commands.json_output import emit
+
         emit(registries_data(chosen or list(ESTIMATORS)))
         return 0
     print("\n\n".join(describe_estimator(e) for e in (chosen or list(ESTIMATORS))))

@@ -20,19 +20,36 @@ from dcukf.cosim.errors import CosimError
 from dcukf.errors import DcukfError, unknown
 from dcukf.plants.build import checkout_root
 
-__all__ = ["ATOL", "GOLDEN_DURATIONS", "GOLDEN_EXCLUDED", "RTOL", "check_command", "compare_golden", "golden_dir", "record_command",
-           "update_golden"]
+__all__ = [
+    "ATOL",
+    "GOLDEN_DURATIONS",
+    "GOLDEN_EXCLUDED",
+    "RTOL",
+    "check_command",
+    "compare_golden",
+    "golden_dir",
+    "record_command",
+    "update_golden",
+]
 
-GOLDEN_DURATIONS = {"wac_single_rate": "3", "wac_multirate": "3", "three_inertia_single_rate": "1",
-                    "three_inertia_multirate": "1.5", "three_inertia_ssp": "1.5", "power_grid_14": "0.1",
-                    "power_grid_14_governor": "0.1",
-                    "power_grid_39": "0.06"}
+GOLDEN_DURATIONS = {
+    "wac_single_rate": "3",
+    "wac_multirate": "3",
+    "three_inertia_single_rate": "1",
+    "three_inertia_multirate": "1.5",
+    "three_inertia_ssp": "1.5",
+    "power_grid_14": "0.1",
+    "power_grid_14_governor": "0.1",
+    "power_grid_39": "0.06",
+}
 #: built-in scenarios without a golden set, and why
-GOLDEN_EXCLUDED = {"power_grid_npcc": "its full log holds twelve 96 x 96 covariances per estimator and tick "
-                                      "(several MB per tick), too large for a repository fixture",
-                   "power_grid_14_subspace": "power_grid_14's plant and sensors (its golden trace) with the three "
-                                             "diffuse modes of subspace, for dcukf reproduce (S14); the modes are "
-                                             "tested in tests/blocks/test_subspace_diffuse.py"}
+GOLDEN_EXCLUDED = {
+    "power_grid_npcc": "its full log holds twelve 96 x 96 covariances per estimator and tick "
+    "(several MB per tick), too large for a repository fixture",
+    "power_grid_14_subspace": "power_grid_14's plant and sensors (its golden trace) with the three "
+    "diffuse modes of subspace, for dcukf reproduce (S14); the modes are "
+    "tested in tests/blocks/test_subspace_diffuse.py",
+}
 
 
 def golden_dir() -> Path:
@@ -40,10 +57,12 @@ def golden_dir() -> Path:
     (dcukf's own golden traces are test fixtures, not part of the package)."""
     root = checkout_root()
     if root is None:
-        raise CosimError("golden traces live in tests/golden/ of a dcukf checkout, and this dcukf "
-                         f"({Path(__file__).resolve().parents[2]}) is installed without one; run 'dcukf golden "
-                         "update' from a clone of the repository installed with `pip install -e .`, or record "
-                         "your own scenarios with 'dcukf golden record SCENARIO --dir DIR'")
+        raise CosimError(
+            "golden traces live in tests/golden/ of a dcukf checkout, and this dcukf "
+            f"({Path(__file__).resolve().parents[2]}) is installed without one; run 'dcukf golden "
+            "update' from a clone of the repository installed with `pip install -e .`, or record "
+            "your own scenarios with 'dcukf golden record SCENARIO --dir DIR'"
+        )
     return root / "tests" / "golden"
 
 
@@ -52,23 +71,39 @@ def compare_golden(name: str, work: Path | None = None) -> CheckResult:
     return check(name, golden_dir(), out=work)
 
 
-def record_command(scenarios: list[str], directory: str | os.PathLike[str], *, runs: int | None = None,
-                   seed: int | None = None, duration: str | None = None, rtol: float = RTOL, atol: float = ATOL,
-                   keep_unchanged: bool = False) -> int:
+def record_command(
+    scenarios: list[str],
+    directory: str | os.PathLike[str],
+    *,
+    runs: int | None = None,
+    seed: int | None = None,
+    duration: str | None = None,
+    rtol: float = RTOL,
+    atol: float = ATOL,
+    keep_unchanged: bool = False,
+) -> int:
     """``dcukf golden record``: record each scenario's golden set in ``directory``; prints one line per
     scenario. Returns 0 (errors raise and exit 2)."""
-    loaded = [as_scenario(s) for s in scenarios]    # every scenario is valid before anything runs
+    loaded = [as_scenario(s) for s in scenarios]  # every scenario is valid before anything runs
     _unique_names(loaded, scenarios)
     for sc in loaded:
-        result = record(sc, directory, runs=runs, seed=seed, duration=duration, rtol=rtol, atol=atol,
-                        keep_unchanged=keep_unchanged)
+        result = record(
+            sc, directory, runs=runs, seed=seed, duration=duration, rtol=rtol, atol=atol, keep_unchanged=keep_unchanged
+        )
         print(result.format(), flush=True)
     return 0
 
 
-def check_command(scenarios: list[str], directory: str | os.PathLike[str], *, rtol: float | None = None,
-                  atol: float | None = None, out: str | None = None, verbose: bool = False,
-                  as_json: bool = False) -> int:
+def check_command(
+    scenarios: list[str],
+    directory: str | os.PathLike[str],
+    *,
+    rtol: float | None = None,
+    atol: float | None = None,
+    out: str | None = None,
+    verbose: bool = False,
+    as_json: bool = False,
+) -> int:
     """``dcukf golden check``: re-run and compare every scenario with its golden set. Returns 0 when all agree
     within tolerance, 1 when one differs (its first difference printed), 2 when one could not be checked
     (the error printed; the others are still checked). ``out`` keeps the new logs (``out/<scenario name>/``
@@ -94,6 +129,7 @@ def check_command(scenarios: list[str], directory: str | os.PathLike[str], *, rt
             worst = max(worst, 1)
     if as_json:
         from dcukf.commands.json_output import emit
+
         emit({"ok": worst == 0, "exit_code": worst, "scenarios": checked})
     return worst
 
@@ -106,11 +142,15 @@ def update_golden(names: list[str] | None = None, directory: Path | None = None)
     names = names or [n for n in builtins if n not in GOLDEN_EXCLUDED]
     for name in names:
         if name not in builtins:
-            raise GoldenError(unknown(name, builtins, "built-in scenario") + " ('dcukf golden update' records "
-                              "dcukf's own fixtures; use 'dcukf golden record' for other scenarios)")
+            raise GoldenError(
+                unknown(name, builtins, "built-in scenario") + " ('dcukf golden update' records "
+                "dcukf's own fixtures; use 'dcukf golden record' for other scenarios)"
+            )
         if name in GOLDEN_EXCLUDED:
-            raise GoldenError(f"built-in scenario '{name}' has no golden set: {GOLDEN_EXCLUDED[name]}; record one "
-                              f"elsewhere with 'dcukf golden record {name} --dir DIR --duration SECONDS'")
+            raise GoldenError(
+                f"built-in scenario '{name}' has no golden set: {GOLDEN_EXCLUDED[name]}; record one "
+                f"elsewhere with 'dcukf golden record {name} --dir DIR --duration SECONDS'"
+            )
     directory = golden_dir() if directory is None else Path(directory)
     for name in names:
         result = record(name, directory, runs=1, duration=GOLDEN_DURATIONS.get(name, "1"), keep_unchanged=True)
@@ -122,6 +162,8 @@ def _unique_names(loaded, given: list[str]) -> None:
     seen: dict[str, str] = {}
     for sc, arg in zip(loaded, given):
         if sc.name in seen:
-            raise GoldenError(f"'{arg}' and '{seen[sc.name]}' are both scenario '{sc.name}': a golden folder holds "
-                              "one set per scenario name; record them into different --dir folders")
+            raise GoldenError(
+                f"'{arg}' and '{seen[sc.name]}' are both scenario '{sc.name}': a golden folder holds "
+                "one set per scenario name; record them into different --dir folders"
+            )
         seen[sc.name] = arg

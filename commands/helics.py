@@ -10,21 +10,34 @@ from pathlib import Path
 from dcukf.cosim.errors import CosimError
 
 
-def run_helics_campaign(scenario: str, *, overrides: Mapping[str, object], out: Path, federates: int | None,
-                        broker: str | None, timeout: float | None, progress: Callable[[int], None] | None):
+def run_helics_campaign(
+    scenario: str,
+    *,
+    overrides: Mapping[str, object],
+    out: Path,
+    federates: int | None,
+    broker: str | None,
+    timeout: float | None,
+    progress: Callable[[int], None] | None,
+):
     """``dcukf run --engine helics``: the whole federation from this process; returns the ``CampaignResult``."""
     from dcukf.cosim.distributed.launch import run_helics
-    return run_helics(scenario, overrides=overrides, out=out, federates=federates, broker=broker, timeout=timeout,
-                      progress=progress).campaign
+
+    return run_helics(
+        scenario, overrides=overrides, out=out, federates=federates, broker=broker, timeout=timeout, progress=progress
+    ).campaign
 
 
 def broker_command(*, federates: int, address: str, timeout: float) -> int:
     """Run a broker for ``federates`` federates (the filter federates + 1 for the plant) until they leave."""
     from dcukf.cosim.distributed import hx
+
     host, port = hx.parse_address(address)
     broker = hx.Broker(federates, host, port, timeout)
-    print(f"HELICS broker for {federates} federates at {broker.address}; waiting for them to finish "
-          f"(Ctrl-C stops it)", flush=True)
+    print(
+        f"HELICS broker for {federates} federates at {broker.address}; waiting for them to finish (Ctrl-C stops it)",
+        flush=True,
+    )
     try:
         while not broker.wait(1.0):
             pass
@@ -35,8 +48,16 @@ def broker_command(*, federates: int, address: str, timeout: float) -> int:
     return 0
 
 
-def federate_command(scenario: str, *, nodes: str | None, plant: bool, broker: str | None, timeout: float | None,
-                     overrides: Mapping[str, object], out: str | None) -> int:
+def federate_command(
+    scenario: str,
+    *,
+    nodes: str | None,
+    plant: bool,
+    broker: str | None,
+    timeout: float | None,
+    overrides: Mapping[str, object],
+    out: str | None,
+) -> int:
     """One federate of a federation started by hand: the filter federate of ``nodes`` (``1,2``), or with
     ``plant`` the plant federate, which writes the logs, the records and ``summary.json`` to ``out``."""
     from dcukf.cosim.distributed import hx
@@ -56,6 +77,7 @@ def federate_command(scenario: str, *, nodes: str | None, plant: bool, broker: s
     try:
         if not plant:
             from dcukf.cosim.distributed.nodes import run_filter_federate
+
             group = parse_nodes(nodes or "", sc.nodes)
             run_filter_federate(setup, group, address, timeout=wait)
             return 0
@@ -73,6 +95,7 @@ def _plant(setup, address: str, timeout: float, out: Path) -> int:
     from dcukf.cosim.campaign.engines import CampaignResult, batch_records
     from dcukf.cosim.distributed.launch import save_records
     from dcukf.cosim.distributed.plant import run_plant_federate
+
     sc = setup.scenario
     t0 = time.perf_counter()
     log_dir = out / "logs" if sc.log != "none" else None
@@ -80,10 +103,14 @@ def _plant(setup, address: str, timeout: float, out: Path) -> int:
     batch, stats = run_plant_federate(setup, range(sc.runs), address, timeout=timeout, log_dir=log_dir)
     records = batch_records(sc, batch, None)
     save_records(out, records)
-    result = CampaignResult(scenario=sc, records=records, failed={}, wall=time.perf_counter() - t0, out=out,
-                            log_dir=log_dir)
+    result = CampaignResult(
+        scenario=sc, records=records, failed={}, wall=time.perf_counter() - t0, out=out, log_dir=log_dir
+    )
     write_summary(result, out / "summary.json")
     print(format_summary(result))
-    print(f"\n{len(records)} runs on HELICS ({len(stats.federates)} filter federates) in {result.wall:.1f} s; logs "
-          f"in {log_dir}, summary in {out / 'summary.json'}", file=sys.stdout)
+    print(
+        f"\n{len(records)} runs on HELICS ({len(stats.federates)} filter federates) in {result.wall:.1f} s; logs "
+        f"in {log_dir}, summary in {out / 'summary.json'}",
+        file=sys.stdout,
+    )
     return 1 if any(r.plant_failed for r in records) else 0

@@ -13,9 +13,11 @@ def report_interrupted(exc: KeyboardInterrupt, hint: str = "") -> int:
     """Print the interruption, write the interrupted campaign's summary (a ``CampaignInterrupted`` with an
     output folder) and return the exit code (130, 143 or 129)."""
     from dcukf.cosim.campaign.engines import CampaignInterrupted
+
     where = ""
     if isinstance(exc, CampaignInterrupted) and exc.result.out is not None:
         from dcukf.commands.run import write_summary
+
         path = exc.result.out / "summary.json"
         try:
             write_summary(exc.result, path)

@@ -18,15 +18,23 @@ def source_from_scenario(sc: Scenario) -> LayoutSource:
     units from its truth FMU, and an SSP plant's connections."""
     from dcukf.blocks.estimators.registry import estimator_kind
     from dcukf.cosim.run.assembly import scenario_units
+
     nodes = {e.name: ((0,) if estimator_kind(e.kind).centralized else tuple(sc.nodes)) for e in sc.estimators}
     with_diag = str(sc.log).split("/")[0] == "full"
     connections: tuple[tuple[str, str], ...] = ()
-    if sc.plant.ssp is not None:   # an SSP system: its connections are logged on /plant/connections
+    if sc.plant.ssp is not None:  # an SSP system: its connections are logged on /plant/connections
         from dcukf.plants.ssp import read_system
+
         connections = tuple((c.label, c.unit) for c in read_system(sc.plant.ssp).connections)
-    return LayoutSource(name=sc.name, states=tuple(sc.plant.state), estimators=nodes,
-                        diagnostics=frozenset(nodes) if with_diag else frozenset(), network=frozenset(nodes),
-                        units=scenario_units(sc), connections=connections)
+    return LayoutSource(
+        name=sc.name,
+        states=tuple(sc.plant.state),
+        estimators=nodes,
+        diagnostics=frozenset(nodes) if with_diag else frozenset(),
+        network=frozenset(nodes),
+        units=scenario_units(sc),
+        connections=connections,
+    )
 
 
 def layout_json(target: str | os.PathLike[str]) -> str:
@@ -36,14 +44,16 @@ def layout_json(target: str | os.PathLike[str]) -> str:
         src = source_from_log(path)
     else:
         from dcukf.cosim.run.resolve import load_scenario
+
         src = source_from_scenario(load_scenario(str(target)))
     return json.dumps(foxglove_layout(src), indent=1, ensure_ascii=False) + "\n"
 
 
 def write_layout(sc: Scenario, path: Path) -> Path:
     """Write the layout of scenario ``sc`` to ``path``; returns it."""
-    path.write_text(json.dumps(foxglove_layout(source_from_scenario(sc)), indent=1, ensure_ascii=False) + "\n",
-                    encoding="utf-8")
+    path.write_text(
+        json.dumps(foxglove_layout(source_from_scenario(sc)), indent=1, ensure_ascii=False) + "\n", encoding="utf-8"
+    )
     return path
 
 

@@ -18,6 +18,7 @@ def file_label(file: str | Path) -> str:
     p = Path(file)
     if p.suffix == ".toml":
         from dcukf.cosim.config.files import SCENARIO_DIR
+
         try:
             if SCENARIO_DIR is not None and p.resolve().parent == SCENARIO_DIR.resolve():
                 return f"built-in scenario '{p.stem}'"
@@ -61,5 +62,6 @@ class ScenarioWarning(UserWarning):
 def warn_scenario(detail: str, *, file: str | Path | None = None, key: str | None = None) -> None:
     """Emit a ``ScenarioWarning`` reading ``<file>: <key>: <detail>``."""
     import warnings
+
     parts = [str(p) for p in (None if file is None else file_label(file), key) if p]
     warnings.warn(": ".join([*parts, detail]), ScenarioWarning, stacklevel=3)

@@ -26,6 +26,7 @@ def extra_packages(extra: str) -> list[str]:
 def installed_from() -> tuple[str, str | None]:
     """(how, where) dcukf was installed: ('checkout', folder), ('file', wheel or folder path) or ('index', None)."""
     from dcukf.plants.build import checkout_root
+
     root = checkout_root()
     if root is not None:
         return "checkout", str(root)
@@ -52,5 +53,6 @@ def install_hint(extra: str, how: tuple[str, str | None] | None = None) -> str:
     else:
         cmd = f"{pip} 'dcukf[{extra}]'"
     packages = extra_packages(extra)
-    return cmd + (f" (or the packages themselves: pip install {' '.join(repr(p) for p in packages)})"
-                  if packages else "")
+    return cmd + (
+        f" (or the packages themselves: pip install {' '.join(repr(p) for p in packages)})" if packages else ""
+    )

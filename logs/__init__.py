@@ -16,5 +16,4 @@ from .errors import CorruptLogError, LogError
 from .reader import ChannelInfo, LogData, Loss, read
 from .writer import RunLog
 
-__all__ = ["ChannelInfo", "CorruptLogError", "DiffReport", "LogData", "LogError", "Loss", "RunLog", "diff",
-           "read"]
+__all__ = ["ChannelInfo", "CorruptLogError", "DiffReport", "LogData", "LogError", "Loss", "RunLog", "diff", "read"]

@@ -53,10 +53,22 @@ class Difference:
 
     def to_dict(self) -> dict[str, Any]:
         """The difference as plain data (``--json``): where, both values, the deviation, the note."""
-        return {"topic": self.topic, "field": self.field, "kind": self.kind, "label": self.label,
-                "message": self.message, "tick": self.tick, "t": self.t, "node": self.node,
-                "component": list(self.component), "a": _plain(self.a), "b": _plain(self.b),
-                "deviation": self.deviation, "note": self.note, "text": self.describe()}
+        return {
+            "topic": self.topic,
+            "field": self.field,
+            "kind": self.kind,
+            "label": self.label,
+            "message": self.message,
+            "tick": self.tick,
+            "t": self.t,
+            "node": self.node,
+            "component": list(self.component),
+            "a": _plain(self.a),
+            "b": _plain(self.b),
+            "deviation": self.deviation,
+            "note": self.note,
+            "text": self.describe(),
+        }
 
     def describe(self) -> str:
         where = f"{self.topic} {self.label}"
@@ -105,14 +117,26 @@ class DiffReport:
     def to_dict(self) -> dict[str, Any]:
         """The report as plain data (``dcukf diff --json``; non-finite floats are left for
         ``strict_json`` to null)."""
-        return {"a": str(self.a), "b": str(self.b), "rtol": self.rtol, "atol": self.atol, "ok": self.ok,
-                "first": None if self.first is None else self.first.to_dict(),
-                "topics": {name: {"ok": t.ok, "compared": t.compared, "differing": t.differing,
-                                  "structural": [d.to_dict() for d in t.structural],
-                                  "first": None if t.first is None else t.first.to_dict(),
-                                  "largest": None if t.largest is None else t.largest.to_dict(),
-                                  "not_compared": list(t.skipped)}
-                           for name, t in self.topics.items()}}
+        return {
+            "a": str(self.a),
+            "b": str(self.b),
+            "rtol": self.rtol,
+            "atol": self.atol,
+            "ok": self.ok,
+            "first": None if self.first is None else self.first.to_dict(),
+            "topics": {
+                name: {
+                    "ok": t.ok,
+                    "compared": t.compared,
+                    "differing": t.differing,
+                    "structural": [d.to_dict() for d in t.structural],
+                    "first": None if t.first is None else t.first.to_dict(),
+                    "largest": None if t.largest is None else t.largest.to_dict(),
+                    "not_compared": list(t.skipped),
+                }
+                for name, t in self.topics.items()
+            },
+        }
 
     def format(self) -> str:
         """Human-readable report for the CLI."""
@@ -133,13 +157,17 @@ class DiffReport:
             else:
                 at = f" at tick {t.largest.tick}" if t.largest.tick is not None else ""
                 largest = f"max |A-B| {t.largest.deviation:.3g} ({t.largest.label}{at})"
-            skipped = f" (not in the format-1 log or added to format 2 later, not compared: {', '.join(t.skipped)})" \
-                if t.skipped else ""
+            skipped = (
+                f" (not in the format-1 log or added to format 2 later, not compared: {', '.join(t.skipped)})"
+                if t.skipped
+                else ""
+            )
             if t.ok:
                 lines.append(f"  {name:<{width}}  ok  {t.compared} values, {largest}{skipped}")
                 continue
-            lines.append(f"  {name:<{width}}  DIFFERENT  {t.differing} of {t.compared} values outside "
-                         f"tolerance, {largest}")
+            lines.append(
+                f"  {name:<{width}}  DIFFERENT  {t.differing} of {t.compared} values outside tolerance, {largest}"
+            )
             for s in t.structural:
                 lines.append(f"      {s.describe()}")
             if t.first is not None and t.first.kind == "value":
@@ -152,8 +180,13 @@ def _plain(value: Any) -> Any:
     return value.tolist() if hasattr(value, "tolist") else value
 
 
-def diff(a: str | os.PathLike[str] | LogData, b: str | os.PathLike[str] | LogData,
-         rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, topics: list[str] | None = None) -> DiffReport:
+def diff(
+    a: str | os.PathLike[str] | LogData,
+    b: str | os.PathLike[str] | LogData,
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    topics: list[str] | None = None,
+) -> DiffReport:
     """Compare log ``a`` against reference ``b`` (paths or LogData). ``topics``: exact names or glob
     patterns to compare (default: every topic of either log)."""
     da = a if isinstance(a, LogData) else read(a)
@@ -189,8 +222,9 @@ def _diff_topic(name: str, da: LogData, db: LogData, rtol: float, atol: float) -
     ma, mb = len(fa.get(LOG_TIME, ())), len(fb.get(LOG_TIME, ()))
     m = min(ma, mb)
     if ma != mb:
-        result.structural.append(Difference(name, "", "count", message=m,
-                                            note=f"{ma} messages in A, {mb} in B (first {m} compared)"))
+        result.structural.append(
+            Difference(name, "", "count", message=m, note=f"{ma} messages in A, {mb} in B (first {m} compared)")
+        )
     ticks = fb.get("tick") if "tick" in fb else fa.get("tick")
     times = fb.get("t") if "t" in fb else fa.get("t")
     nodes = fb.get("nodes")
@@ -205,7 +239,7 @@ def _diff_topic(name: str, da: LogData, db: LogData, rtol: float, atol: float) -
             if fname in newer and formats[0 if which == "A" else 1] == "1" and formats[1 if which == "A" else 0] != "1":
                 result.skipped.append(fname)
                 continue
-            if fname in later:   # a log written before the field existed
+            if fname in later:  # a log written before the field existed
                 result.skipped.append(fname)
                 continue
             result.structural.append(Difference(name, fname, "missing-field", note=f"field missing in {which}"))
@@ -221,8 +255,9 @@ def _diff_topic(name: str, da: LogData, db: LogData, rtol: float, atol: float) -
                 per_field_first.append(ctx.difference(i, (), A[i], B[i], float("inf")))
             continue
         if A.shape[1:] != B.shape[1:]:
-            result.structural.append(Difference(name, fname, "shape",
-                                                note=f"component shape {A.shape[1:]} in A, {B.shape[1:]} in B"))
+            result.structural.append(
+                Difference(name, fname, "shape", note=f"component shape {A.shape[1:]} in A, {B.shape[1:]} in B")
+            )
             continue
         a = A.astype(np.float64).reshape(m, -1)
         b = B.astype(np.float64).reshape(m, -1)
@@ -239,16 +274,27 @@ def _diff_topic(name: str, da: LogData, db: LogData, rtol: float, atol: float) -
         if a.size:
             k = int(np.argmax(dev))
             i, j = divmod(k, a.shape[1])
-            cand = ctx.difference(i, np.unravel_index(j, shape) if shape else (), A[i].flat[j] if shape else A[i],
-                                  B[i].flat[j] if shape else B[i], float(dev[i, j]))
+            cand = ctx.difference(
+                i,
+                np.unravel_index(j, shape) if shape else (),
+                A[i].flat[j] if shape else A[i],
+                B[i].flat[j] if shape else B[i],
+                float(dev[i, j]),
+            )
             if result.largest is None or cand.deviation > result.largest.deviation:
                 result.largest = cand
         if n_bad:
             i = int(np.argmax(bad.any(axis=1)))
             j = int(np.argmax(bad[i]))
-            per_field_first.append(ctx.difference(i, np.unravel_index(j, shape) if shape else (),
-                                                  A[i].flat[j] if shape else A[i],
-                                                  B[i].flat[j] if shape else B[i], float(dev[i, j])))
+            per_field_first.append(
+                ctx.difference(
+                    i,
+                    np.unravel_index(j, shape) if shape else (),
+                    A[i].flat[j] if shape else A[i],
+                    B[i].flat[j] if shape else B[i],
+                    float(dev[i, j]),
+                )
+            )
     if per_field_first:
         result.first = min(per_field_first, key=lambda d: d.message)
     elif result.structural:
@@ -268,14 +314,30 @@ class _Context:
     def difference(self, i: int, component: tuple, a: Any, b: Any, deviation: float) -> Difference:
         component = tuple(int(c) for c in component)
         node = None
-        if self.per_node and component and self.nodes is not None and self.nodes.ndim == 2 \
-                and component[0] < self.nodes.shape[1]:
+        if (
+            self.per_node
+            and component
+            and self.nodes is not None
+            and self.nodes.ndim == 2
+            and component[0] < self.nodes.shape[1]
+        ):
             node = int(self.nodes[i, component[0]])
             component = component[1:]
         tick = int(self.ticks[i]) if self.ticks is not None and self.ticks.dtype.kind in "iu" else None
         t = float(self.times[i]) if self.times is not None and self.times.dtype.kind == "f" else None
-        return Difference(self.topic, self.field, "value", message=i, tick=tick, t=t, node=node,
-                          component=component, a=_py(a), b=_py(b), deviation=deviation)
+        return Difference(
+            self.topic,
+            self.field,
+            "value",
+            message=i,
+            tick=tick,
+            t=t,
+            node=node,
+            component=component,
+            a=_py(a),
+            b=_py(b),
+            deviation=deviation,
+        )
 
 
 def _py(v: Any) -> Any:

@@ -48,8 +48,10 @@ def to_table(data: LogData, topic_pattern: str, units: dict[str, str] | None = N
     tables = {t: _topic_columns(data, t, per_topic[t]) for t in topics}
     for t, table in tables.items():
         if "tick" not in table:
-            raise LogError(f"{data.path}: topic {t!r} has no 'tick' field, so it cannot be joined with "
-                           f"{', '.join(x for x in topics if x != t)}; export it alone")
+            raise LogError(
+                f"{data.path}: topic {t!r} has no 'tick' field, so it cannot be joined with "
+                f"{', '.join(x for x in topics if x != t)}; export it alone"
+            )
     ticks = np.unique(np.concatenate([table["tick"] for table in tables.values()]))
     out: dict[str, np.ndarray] = {"tick": ticks}
     for t, table in tables.items():
@@ -64,8 +66,13 @@ def to_table(data: LogData, topic_pattern: str, units: dict[str, str] | None = N
     return out
 
 
-def export(path: str | os.PathLike[str], topic_pattern: str, *, csv: str | os.PathLike[str] | None = None,
-           npz: str | os.PathLike[str] | None = None) -> str:
+def export(
+    path: str | os.PathLike[str],
+    topic_pattern: str,
+    *,
+    csv: str | os.PathLike[str] | None = None,
+    npz: str | os.PathLike[str] | None = None,
+) -> str:
     """Read the log at ``path`` (a damaged one as far as it is readable), build the table of the topics
     matching ``topic_pattern`` and write it to ``csv`` and/or ``npz`` (``-``: standard output, for one of them
     at most; missing folders are created). Returns a report for the CLI: what was written (rows, columns), or
@@ -87,8 +94,14 @@ def export(path: str | os.PathLike[str], topic_pattern: str, *, csv: str | os.Pa
     rows = len(next(iter(table.values()))) if table else 0
     if rows == 0:
         claimed = str(data.status.get("messages", ""))
-        damaged = (f" though the log says it holds {claimed} messages: its data is damaged (dcukf inspect "
-                   f"{path} shows what could be read)") if claimed.isdigit() and int(claimed) > 0 else ""
+        damaged = (
+            (
+                f" though the log says it holds {claimed} messages: its data is damaged (dcukf inspect "
+                f"{path} shows what could be read)"
+            )
+            if claimed.isdigit() and int(claimed) > 0
+            else ""
+        )
         raise LogError(f"{data.path}: no message of {topic_pattern!r} could be read{damaged}; nothing to export")
     lines = [] if data.loss is None else [data.loss.describe()]
     if csv is None and npz is None:
@@ -97,13 +110,13 @@ def export(path: str | os.PathLike[str], topic_pattern: str, *, csv: str | os.Pa
     for target, writer in ((csv, lambda tb, tg: write_csv(tb, tg, units)), (npz, write_npz)):
         if target is not None:
             where = writer(table, target)
-            lines.append(f"wrote {'standard output' if where is None else where}: {rows} rows, "
-                         f"{len(table)} columns")
+            lines.append(f"wrote {'standard output' if where is None else where}: {rows} rows, {len(table)} columns")
     return "\n".join(lines)
 
 
-def write_csv(table: dict[str, np.ndarray], path: str | os.PathLike[str],
-              units: dict[str, str] | None = None) -> Path | None:
+def write_csv(
+    table: dict[str, np.ndarray], path: str | os.PathLike[str], units: dict[str, str] | None = None
+) -> Path | None:
     """Write ``table`` as CSV (header row of column names, each followed by `` [unit]`` where ``units`` gives
     one; floats in shortest round-trip form, NaN as ``nan``) to the file ``path`` (missing folders are created)
     or, for ``-``, to standard output. Returns the path (None for standard output)."""
@@ -155,8 +168,10 @@ def _binary_stdout() -> BinaryIO:
     if out is None:
         raise LogError("--npz -: standard output accepts no bytes here; give a file name")
     if sys.stdout.isatty():
-        raise LogError("--npz -: refusing to write binary NPZ data to a terminal; redirect standard output "
-                       "(dcukf export LOG --topic T --npz - > table.npz) or give a file name")
+        raise LogError(
+            "--npz -: refusing to write binary NPZ data to a terminal; redirect standard output "
+            "(dcukf export LOG --topic T --npz - > table.npz) or give a file name"
+        )
     return out
 
 
@@ -187,16 +202,33 @@ def _topic_columns(data: LogData, topic: str, units: dict[str, str]) -> dict[str
             out[name] = arr
             units[name] = "ns"
             continue
-        if kind is not None and kind.is_per_node(name) and nodes is not None and arr.dtype == object \
-                and all(v is None or (isinstance(v, list) and len(v) == len(nodes)) for v in arr):
+        if (
+            kind is not None
+            and kind.is_per_node(name)
+            and nodes is not None
+            and arr.dtype == object
+            and all(v is None or (isinstance(v, list) and len(v) == len(nodes)) for v in arr)
+        ):
             for k, node in enumerate(nodes):  # e.g. the names of the sensors each node stacked
-                out[f"node{int(node)}.{name}"] = np.array([_text(v[k]) if v is not None else "" for v in arr], dtype=str)
-        elif kind is not None and kind.is_per_node(name) and nodes is not None and arr.ndim >= 2 \
-                and arr.shape[1] == len(nodes):
+                out[f"node{int(node)}.{name}"] = np.array(
+                    [_text(v[k]) if v is not None else "" for v in arr], dtype=str
+                )
+        elif (
+            kind is not None
+            and kind.is_per_node(name)
+            and nodes is not None
+            and arr.ndim >= 2
+            and arr.shape[1] == len(nodes)
+        ):
             for k, node in enumerate(nodes):
                 components(f"node{int(node)}.{name}", arr[:, k], name)
-        elif kind is not None and name in kind.per_link and links is not None and arr.ndim >= 2 \
-                and arr.shape[1] == len(links):
+        elif (
+            kind is not None
+            and name in kind.per_link
+            and links is not None
+            and arr.ndim >= 2
+            and arr.shape[1] == len(links)
+        ):
             for k, (a, b) in enumerate(links):
                 _components(out, f"link{int(a)}->{int(b)}.{name}", arr[:, k])
         else:

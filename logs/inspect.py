@@ -29,25 +29,26 @@ def summary(path: str | os.PathLike[str], *, scenario: bool = False) -> str:
     meta = data.metadata
     status = metadata.get(STATUS_NAME)
     lines = [f"{path}"]
-    lines.append(f"  scenario: {meta.get('scenario', '?')}   seed: {meta.get('seed', '?')}   "
-                 f"run: {meta.get('run', '?')}   log format: {meta.get('log_format', '?')}")
+    lines.append(
+        f"  scenario: {meta.get('scenario', '?')}   seed: {meta.get('seed', '?')}   "
+        f"run: {meta.get('run', '?')}   log format: {meta.get('log_format', '?')}"
+    )
     if status is None:
         lines.append("  status: not finalized (no dcukf.status record: the writer did not finish)")
     else:
         detail = f" ({status['detail']})" if status.get("detail") else ""
         lines.append(f"  status: {status.get('status', '?')}{detail}, {status.get('messages', '?')} messages")
-    versions = {k[len("version."):]: v for k, v in meta.items() if k.startswith("version.")}
+    versions = {k[len("version.") :]: v for k, v in meta.items() if k.startswith("version.")}
     if versions:
         lines.append("  versions: " + ", ".join(f"{k} {v}" for k, v in sorted(versions.items())))
     fmus = {k: v for k, v in meta.items() if k.startswith("fmu.")}
     if fmus:
         lines.append("  FMUs:")
-        lines.extend(f"    {k[len('fmu.'):]}: {v}" for k, v in sorted(fmus.items()))
+        lines.extend(f"    {k[len('fmu.') :]}: {v}" for k, v in sorted(fmus.items()))
     units = log_units(meta)
     if units:
         lines.append("  units: " + ", ".join(with_unit(k, v) for k, v in units.items()))
-    others = {k: v for k, v in meta.items()
-              if k not in _SHOWN_ELSEWHERE and not k.startswith(("version.", "fmu."))}
+    others = {k: v for k, v in meta.items() if k not in _SHOWN_ELSEWHERE and not k.startswith(("version.", "fmu."))}
     for key, value in sorted(others.items()):
         shown = value if len(value) <= 100 and "\n" not in value else value.splitlines()[0][:97] + "..."
         lines.append(f"  {key}: {shown}")
@@ -88,18 +89,30 @@ def summary_data(path: str | os.PathLike[str]) -> dict[str, Any]:
     data = read(path, topics=[TRUTH.example], recover=True)
     counted = [c for c in data.channels.values() if c.message_count]
     truth = data.topics.get(TRUTH.example, {}).get("tick")
-    return {"path": str(path), "metadata": dict(data.metadata), "units": log_units(data.metadata),
-            "status": dict(data.status) if data.status else None,
-            "other_metadata": {k: dict(v) for k, v in data.other_metadata.items()},
-            "attachments": {n: len(d) for n, d in data.attachments.items()},
-            "time_span_s": ([min(c.first_ns for c in counted) * 1e-9, max(c.last_ns for c in counted) * 1e-9]
-                            if counted else None),
-            "ticks": ([int(truth[0]), int(truth[-1]), len(truth)] if truth is not None and len(truth) else None),
-            "channels": [{"topic": c.topic, "schema": c.schema, "messages": c.message_count,
-                          "first_ns": c.first_ns if c.message_count else None,
-                          "last_ns": c.last_ns if c.message_count else None,
-                          "rate_hz": c.rate_hz if c.message_count > 1 else None} for c in data.channels.values()],
-            "damage": None if data.loss is None else data.loss.describe()}
+    return {
+        "path": str(path),
+        "metadata": dict(data.metadata),
+        "units": log_units(data.metadata),
+        "status": dict(data.status) if data.status else None,
+        "other_metadata": {k: dict(v) for k, v in data.other_metadata.items()},
+        "attachments": {n: len(d) for n, d in data.attachments.items()},
+        "time_span_s": (
+            [min(c.first_ns for c in counted) * 1e-9, max(c.last_ns for c in counted) * 1e-9] if counted else None
+        ),
+        "ticks": ([int(truth[0]), int(truth[-1]), len(truth)] if truth is not None and len(truth) else None),
+        "channels": [
+            {
+                "topic": c.topic,
+                "schema": c.schema,
+                "messages": c.message_count,
+                "first_ns": c.first_ns if c.message_count else None,
+                "last_ns": c.last_ns if c.message_count else None,
+                "rate_hz": c.rate_hz if c.message_count > 1 else None,
+            }
+            for c in data.channels.values()
+        ],
+        "damage": None if data.loss is None else data.loss.describe(),
+    }
 
 
 def scenario_text(path: str | os.PathLike[str]) -> str:

@@ -24,8 +24,7 @@ from .reader import read
 from .schemas import ESTIMATE, PLANT, TRUTH, topic_parts
 from .units import log_units, with_unit
 
-_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
-           "#17becf")
+_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 _TRUTH_COLOR = "#000000"
 
 
@@ -40,7 +39,7 @@ class LayoutSource:
     diagnostics: frozenset[str]
     network: frozenset[str]
     units: Mapping[str, str] = field(default_factory=dict)  # state name -> unit (axis labels)
-    connections: tuple[tuple[str, str], ...] = ()   # an SSP plant's connections: (label, unit) in log order
+    connections: tuple[tuple[str, str], ...] = ()  # an SSP plant's connections: (label, unit) in log order
 
 
 def source_from_log(path: str | os.PathLike[str]) -> LayoutSource:
@@ -61,10 +60,15 @@ def source_from_log(path: str | os.PathLike[str]) -> LayoutSource:
     n = data.topics[f"/estimators/{ests[0]}/estimate"]["x"].shape[-1]
     if len(states) != n:
         states = tuple(f"x{i}" for i in range(n))
-    return LayoutSource(name=index.metadata.get("scenario", index.path.stem), states=states, estimators=nodes,
-                        diagnostics=frozenset(e for e in ests if f"/estimators/{e}/diagnostics" in topics),
-                        network=frozenset(e for e in ests if f"/estimators/{e}/network" in topics),
-                        units=log_units(index.metadata), connections=connections)
+    return LayoutSource(
+        name=index.metadata.get("scenario", index.path.stem),
+        states=states,
+        estimators=nodes,
+        diagnostics=frozenset(e for e in ests if f"/estimators/{e}/diagnostics" in topics),
+        network=frozenset(e for e in ests if f"/estimators/{e}/network" in topics),
+        units=log_units(index.metadata),
+        connections=connections,
+    )
 
 
 def _panel_id(kind: str, *parts: object) -> str:
@@ -72,8 +76,15 @@ def _panel_id(kind: str, *parts: object) -> str:
 
 
 def _series(path: str, label: str, color: str, dashed: bool = False) -> dict[str, Any]:
-    s: dict[str, Any] = {"value": path, "enabled": True, "timestampMethod": "receiveTime", "label": label,
-                         "color": color, "showLine": True, "lineSize": 1.0}
+    s: dict[str, Any] = {
+        "value": path,
+        "enabled": True,
+        "timestampMethod": "receiveTime",
+        "label": label,
+        "color": color,
+        "showLine": True,
+        "lineSize": 1.0,
+    }
     if dashed:
         s["lineStyle"] = "dashed"
         s["lineSize"] = 0.6
@@ -81,10 +92,18 @@ def _series(path: str, label: str, color: str, dashed: bool = False) -> dict[str
 
 
 def _plot(title: str, series: list[dict[str, Any]], ylabel: str = "") -> dict[str, Any]:
-    cfg: dict[str, Any] = {"foxglovePanelTitle": title, "paths": series, "showXAxisLabels": True,
-                           "showYAxisLabels": True, "showLegend": True, "legendDisplay": "floating",
-                           "showPlotValuesInLegend": False, "isSynced": True, "xAxisVal": "timestamp",
-                           "sidebarDimension": 240}
+    cfg: dict[str, Any] = {
+        "foxglovePanelTitle": title,
+        "paths": series,
+        "showXAxisLabels": True,
+        "showYAxisLabels": True,
+        "showLegend": True,
+        "legendDisplay": "floating",
+        "showPlotValuesInLegend": False,
+        "isSynced": True,
+        "xAxisVal": "timestamp",
+        "sidebarDimension": 240,
+    }
     if ylabel:
         cfg["yAxisLabel"] = ylabel
     return cfg
@@ -92,7 +111,7 @@ def _plot(title: str, series: list[dict[str, Any]], ylabel: str = "") -> dict[st
 
 def _grid(ids: Sequence[str], columns: int = 2) -> Any:
     """A mosaic tree placing ``ids`` in rows of ``columns`` panels."""
-    rows = [_split(list(ids[i:i + columns]), "row") for i in range(0, len(ids), columns)]
+    rows = [_split(list(ids[i : i + columns]), "row") for i in range(0, len(ids), columns)]
     return _split(rows, "column")
 
 
@@ -100,8 +119,12 @@ def _split(items: list[Any], direction: str) -> Any:
     if len(items) == 1:
         return items[0]
     half = len(items) // 2
-    return {"first": _split(items[:half], direction), "second": _split(items[half:], direction),
-            "direction": direction, "splitPercentage": round(100.0 * half / len(items), 3)}
+    return {
+        "first": _split(items[:half], direction),
+        "second": _split(items[half:], direction),
+        "direction": direction,
+        "splitPercentage": round(100.0 * half / len(items), 3),
+    }
 
 
 def foxglove_layout(src: LayoutSource) -> dict[str, Any]:
@@ -120,41 +143,65 @@ def foxglove_layout(src: LayoutSource) -> dict[str, Any]:
                 series.append(_series(f"{topic}.nodes[{k}].lower.{f}", f"node {node} -3σ", color, dashed=True))
                 series.append(_series(f"{topic}.nodes[{k}].upper.{f}", f"node {node} +3σ", color, dashed=True))
             pid = _panel_id("Plot", est, "state", f)
-            config[pid] = _plot(f"{est}: {state} (truth, estimates ±3σ)", series,
-                                with_unit(state, src.units.get(state)))
+            config[pid] = _plot(
+                f"{est}: {state} (truth, estimates ±3σ)", series, with_unit(state, src.units.get(state))
+            )
             ids.append(pid)
         if est in src.diagnostics:
             pid = _panel_id("Plot", est, "nis")
-            config[pid] = _plot(f"{est}: NIS per node", [
-                _series(f"/estimators/{est}/diagnostics.nodes[{k}].nis", f"node {node}", _COLORS[k % len(_COLORS)])
-                for k, node in enumerate(nodes)], "NIS")
+            config[pid] = _plot(
+                f"{est}: NIS per node",
+                [
+                    _series(f"/estimators/{est}/diagnostics.nodes[{k}].nis", f"node {node}", _COLORS[k % len(_COLORS)])
+                    for k, node in enumerate(nodes)
+                ],
+                "NIS",
+            )
             ids.append(pid)
         pid = _panel_id("Plot", est, "nees")
-        config[pid] = _plot(f"{est}: NEES per node", [
-            _series(f"{topic}.nodes[{k}].nees", f"node {node}", _COLORS[k % len(_COLORS)])
-            for k, node in enumerate(nodes)], "NEES")
+        config[pid] = _plot(
+            f"{est}: NEES per node",
+            [
+                _series(f"{topic}.nodes[{k}].nees", f"node {node}", _COLORS[k % len(_COLORS)])
+                for k, node in enumerate(nodes)
+            ],
+            "NEES",
+        )
         ids.append(pid)
         if est in src.network:
             net = f"/estimators/{est}/network"
             pid = _panel_id("Plot", est, "scalars")
-            config[pid] = _plot(f"{est}: scalars sent per tick", [_series(f"{net}.total_scalars", "network",
-                                                                           _TRUTH_COLOR)] + [
-                _series(f"{net}.nodes[{k}].scalars", f"node {node}", _COLORS[k % len(_COLORS)])
-                for k, node in enumerate(nodes)], "scalars")
+            config[pid] = _plot(
+                f"{est}: scalars sent per tick",
+                [_series(f"{net}.total_scalars", "network", _TRUTH_COLOR)]
+                + [
+                    _series(f"{net}.nodes[{k}].scalars", f"node {node}", _COLORS[k % len(_COLORS)])
+                    for k, node in enumerate(nodes)
+                ],
+                "scalars",
+            )
             ids.append(pid)
         tabs.append({"title": est, "layout": _grid(ids)})
     if src.connections:
         ids = []
         for k, (label, unit) in enumerate(src.connections):
             pid = _panel_id("Plot", "plant", "connection", k)
-            config[pid] = _plot(f"plant: {label}" + (f" [{unit}]" if unit else ""),
-                                [_series(f"{PLANT.example}.value[{k}]", label, _TRUTH_COLOR)], unit)
+            config[pid] = _plot(
+                f"plant: {label}" + (f" [{unit}]" if unit else ""),
+                [_series(f"{PLANT.example}.value[{k}]", label, _TRUTH_COLOR)],
+                unit,
+            )
             ids.append(pid)
         tabs.append({"title": "plant", "layout": _grid(ids, 3)})
     root = _panel_id("Tab", "estimators")
     config[root] = {"activeTabIdx": 0, "tabs": tabs}
-    return {"configById": config, "layout": root, "globalVariables": {}, "userNodes": {},
-            "playbackConfig": {"speed": 1.0}}
+    return {
+        "configById": config,
+        "layout": root,
+        "globalVariables": {},
+        "userNodes": {},
+        "playbackConfig": {"speed": 1.0},
+    }
 
 
 def message_paths(layout: Mapping[str, Any]) -> list[str]:
@@ -174,5 +221,3 @@ def panel_ids(node: Any, config: Mapping[str, Any]) -> list[str]:
             found += panel_ids(tab["layout"], config)
         return found
     return panel_ids(node["first"], config) + panel_ids(node["second"], config)
-
-

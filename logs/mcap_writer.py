@@ -59,8 +59,15 @@ class ChunkedWriter:
     ``level``: zstd level; ``background``: compress and write chunks in a helper thread.
     """
 
-    def __init__(self, stream: IO[bytes], *, chunk_size: int = 1 << 20, level: int = -1,
-                 background: bool = True, library: str = "dcukf.logs") -> None:
+    def __init__(
+        self,
+        stream: IO[bytes],
+        *,
+        chunk_size: int = 1 << 20,
+        level: int = -1,
+        background: bool = True,
+        library: str = "dcukf.logs",
+    ) -> None:
         self._f = stream
         self._chunk_size = int(chunk_size)
         self._level = int(level)
@@ -98,11 +105,17 @@ class ChunkedWriter:
         self._buf += rec
         return schema.id
 
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
-                         metadata: dict[str, str] | None = None) -> int:
+    def register_channel(
+        self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str] | None = None
+    ) -> int:
         """Add a Channel record; returns its id (1, 2, ...)."""
-        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
-                          schema_id=schema_id, metadata=dict(metadata or {}))
+        channel = Channel(
+            id=len(self._channels) + 1,
+            topic=topic,
+            message_encoding=message_encoding,
+            schema_id=schema_id,
+            metadata=dict(metadata or {}),
+        )
         self._channels.append(channel)
         self._counts[channel.id] = 0
         rec = _record_bytes(channel)
@@ -121,8 +134,17 @@ class ChunkedWriter:
         if index is None:
             index = self._index[channel_id] = array("Q")
         size = len(buf)
-        record = _MSG.pack(5, 22 + len(data), channel_id, (self._counts[channel_id] + (len(index) >> 1)) & 0xFFFFFFFF,
-                           log_time, log_time) + data
+        record = (
+            _MSG.pack(
+                5,
+                22 + len(data),
+                channel_id,
+                (self._counts[channel_id] + (len(index) >> 1)) & 0xFFFFFFFF,
+                log_time,
+                log_time,
+            )
+            + data
+        )
         index.append(log_time)
         index.append(size)
         buf += record
@@ -190,15 +212,21 @@ class ChunkedWriter:
             start = len(summary)
             for r in records:
                 summary.extend(_record_bytes(r))
-            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
-                                         group_length=len(summary) - start))
+            offsets.append(
+                SummaryOffset(group_opcode=opcode, group_start=summary_start + start, group_length=len(summary) - start)
+            )
 
         stats = Statistics(
-            message_count=self.message_count, schema_count=len(self._schemas),
-            channel_count=len(self._channels), attachment_count=self._attachment_count,
-            metadata_count=self._metadata_count, chunk_count=len(self._chunk_indexes),
-            message_start_time=self._start_time or 0, message_end_time=self._end_time,
-            channel_message_counts={k: v for k, v in self._counts.items() if v})
+            message_count=self.message_count,
+            schema_count=len(self._schemas),
+            channel_count=len(self._channels),
+            attachment_count=self._attachment_count,
+            metadata_count=self._metadata_count,
+            chunk_count=len(self._chunk_indexes),
+            message_start_time=self._start_time or 0,
+            message_end_time=self._end_time,
+            channel_message_counts={k: v for k, v in self._counts.items() if v},
+        )
         group(Opcode.SCHEMA, list(self._schemas))
         group(Opcode.CHANNEL, list(self._channels))
         group(Opcode.STATISTICS, [stats])
@@ -211,8 +239,7 @@ class ChunkedWriter:
         crc = zlib.crc32(summary)
         crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offset_start), crc)
         f.write(summary)
-        f.write(_record_bytes(Footer(summary_start=summary_start, summary_offset_start=offset_start,
-                                     summary_crc=crc)))
+        f.write(_record_bytes(Footer(summary_start=summary_start, summary_offset_start=offset_start, summary_crc=crc)))
         f.write(MAGIC)
         f.flush()
 
@@ -257,8 +284,9 @@ class ChunkedWriter:
             _, buf, tmin, tmax, index = item
             compressed = self._compressor.compress(buf)
             start = f.tell()
-            head = _CHUNK_HEAD.pack(Opcode.CHUNK, 8 + 8 + 8 + 4 + 4 + 4 + 8 + len(compressed),
-                                    tmin, tmax, len(buf), zlib.crc32(buf), 4)
+            head = _CHUNK_HEAD.pack(
+                Opcode.CHUNK, 8 + 8 + 8 + 4 + 4 + 4 + 8 + len(compressed), tmin, tmax, len(buf), zlib.crc32(buf), 4
+            )
             f.write(head)
             f.write(b"zstd")
             f.write(struct.pack("<Q", len(compressed)))
@@ -273,11 +301,19 @@ class ChunkedWriter:
                 offsets[channel_id] = f.tell()
                 f.write(_MSG_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + len(payload), channel_id, len(payload)))
                 f.write(payload)
-            self._chunk_indexes.append(ChunkIndex(
-                message_start_time=tmin, message_end_time=tmax, chunk_start_offset=start,
-                chunk_length=chunk_length, message_index_offsets=offsets,
-                message_index_length=f.tell() - index_start, compression="zstd",
-                compressed_size=len(compressed), uncompressed_size=len(buf)))
+            self._chunk_indexes.append(
+                ChunkIndex(
+                    message_start_time=tmin,
+                    message_end_time=tmax,
+                    chunk_start_offset=start,
+                    chunk_length=chunk_length,
+                    message_index_offsets=offsets,
+                    message_index_length=f.tell() - index_start,
+                    compression="zstd",
+                    compressed_size=len(compressed),
+                    uncompressed_size=len(buf),
+                )
+            )
         elif kind == "metadata":
             _, name, data = item
             offset = f.tell()
@@ -288,12 +324,21 @@ class ChunkedWriter:
         elif kind == "attachment":
             _, name, media_type, data, log_time = item
             offset = f.tell()
-            rec = _record_bytes(Attachment(create_time=0, log_time=log_time, name=name,
-                                           media_type=media_type, data=data))
+            rec = _record_bytes(
+                Attachment(create_time=0, log_time=log_time, name=name, media_type=media_type, data=data)
+            )
             f.write(rec)
             self._attachment_count += 1
-            self._attachment_indexes.append(AttachmentIndex(
-                offset=offset, length=len(rec), create_time=0, log_time=log_time, data_size=len(data),
-                name=name, media_type=media_type))
+            self._attachment_indexes.append(
+                AttachmentIndex(
+                    offset=offset,
+                    length=len(rec),
+                    create_time=0,
+                    log_time=log_time,
+                    data_size=len(data),
+                    name=name,
+                    media_type=media_type,
+                )
+            )
         else:  # pragma: no cover - internal misuse
             raise ValueError(f"unknown item {kind!r}")

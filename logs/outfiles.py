@@ -28,8 +28,10 @@ def check_target(target: str | os.PathLike[str], what: str) -> Path:
     errors (e.g. ``"CSV file"``). Returns the target as a Path."""
     path = Path(target)
     if path.is_dir():
-        raise LogError(f"cannot write the {what} {path}: it is an existing directory; give a file name inside it, "
-                       f"e.g. {path / ('out' + _example_suffix(what))}")
+        raise LogError(
+            f"cannot write the {what} {path}: it is an existing directory; give a file name inside it, "
+            f"e.g. {path / ('out' + _example_suffix(what))}"
+        )
     ancestor = path.parent
     while not ancestor.exists() and ancestor != ancestor.parent:
         ancestor = ancestor.parent
@@ -45,8 +47,9 @@ def prepare_target(target: str | os.PathLike[str], what: str) -> Path:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise LogError(f"cannot write the {what} {path}: cannot create the folder {path.parent}: "
-                       f"{exc.strerror or exc}") from None
+        raise LogError(
+            f"cannot write the {what} {path}: cannot create the folder {path.parent}: {exc.strerror or exc}"
+        ) from None
     return path
 
 

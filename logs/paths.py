@@ -48,7 +48,7 @@ def evaluate(message: Any, steps: Sequence[str | int]) -> Any:
             else:
                 value = getattr(value, step)
         except (KeyError, IndexError, AttributeError, TypeError):
-            where = "".join(f"[{s}]" if isinstance(s, int) else f".{s}" for s in steps[:i + 1])
+            where = "".join(f"[{s}]" if isinstance(s, int) else f".{s}" for s in steps[: i + 1])
             raise LogError(f"message path step {where!r} does not resolve") from None
     return value
 

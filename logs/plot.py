@@ -58,8 +58,9 @@ def figure_format(out: str | os.PathLike[str]) -> str:
     return suffix[1:].lower()
 
 
-def plot_run(path: str | os.PathLike[str], out: str | os.PathLike[str],
-             estimators: Sequence[str] | None = None) -> list[Path]:
+def plot_run(
+    path: str | os.PathLike[str], out: str | os.PathLike[str], estimators: Sequence[str] | None = None
+) -> list[Path]:
     """Plot the run log at ``path``. With one estimator (or one selected) the figure goes to ``out``;
     with several, one file per estimator named ``<stem>.<estimator><suffix>`` next to ``out``. The suffix of
     ``out`` sets the format (.png, .svg, .pdf); missing folders are created. Returns the files written. A
@@ -73,10 +74,10 @@ def plot_run(path: str | os.PathLike[str], out: str | os.PathLike[str],
     chosen = list(available if estimators is None else estimators)
     unknown = [e for e in chosen if e not in available]
     if unknown:
-        raise LogError(f"{index.path}: no estimator {', '.join(map(repr, unknown))} in the log; "
-                       f"estimators: {', '.join(available)}")
-    targets = {name: out if len(chosen) == 1 else out.with_name(f"{out.stem}.{name}{out.suffix}")
-               for name in chosen}
+        raise LogError(
+            f"{index.path}: no estimator {', '.join(map(repr, unknown))} in the log; estimators: {', '.join(available)}"
+        )
+    targets = {name: out if len(chosen) == 1 else out.with_name(f"{out.stem}.{name}{out.suffix}") for name in chosen}
     for target in targets.values():
         check_target(target, "plot")
     wanted = [TRUTH.example] + [f"/estimators/{e}/{leaf}" for e in chosen for leaf in ("estimate", "diagnostics")]
@@ -124,15 +125,18 @@ def estimator_figure(data: LogData, name: str) -> Figure:
     FigureCanvasAgg(fig)  # attaches itself: measures the title, renders PNG (savefig switches for SVG/PDF)
     axes = fig.subplots(rows, cols, sharex=True, squeeze=False)
     meta = data.metadata
-    pieces = [f"{meta.get('scenario', data.path.name)}, run {meta.get('run', '?')}, seed {meta.get('seed', '?')}: "
-              f"estimator {name}."]
+    pieces = [
+        f"{meta.get('scenario', data.path.name)}, run {meta.get('run', '?')}, seed {meta.get('seed', '?')}: "
+        f"estimator {name}."
+    ]
     if quotient is not None:
         v = quotient.symbol
-        pieces.append(f"Lines: error x̂ − x modulo the invisible {quotient.describe(_NBSP)} (projected onto "
-                      f"{v}⊥, as in the RMSE); bands: ±3σ from ΠPΠ.")
+        pieces.append(
+            f"Lines: error x̂ − x modulo the invisible {quotient.describe(_NBSP)} (projected onto "
+            f"{v}⊥, as in the RMSE); bands: ±3σ from ΠPΠ."
+        )
     else:
-        pieces.append("Lines: error x̂ − x; bands: ±3σ from P."
-                      + (f" Not projected: {unusable}." if unusable else ""))
+        pieces.append("Lines: error x̂ − x; bands: ±3σ from P." + (f" Not projected: {unusable}." if unusable else ""))
     if data.loss is not None:
         pieces.append("[damaged log, partial data]")
     fig.suptitle(_wrap(fig, pieces, _TITLE_SIZE), fontsize=_TITLE_SIZE)
@@ -151,8 +155,17 @@ def estimator_figure(data: LogData, name: str) -> Figure:
                 inside = np.abs(e) <= s3
             valid = np.isfinite(e) & np.isfinite(s3)
             share = 100.0 * inside[valid].mean() if valid.any() else float("nan")
-            ax.text(0.01, 0.97, f"{share:.0f}% inside ±3σ", transform=ax.transAxes, fontsize=7,
-                    va="top", ha="left", color="0.25", bbox=_LABEL_BOX)
+            ax.text(
+                0.01,
+                0.97,
+                f"{share:.0f}% inside ±3σ",
+                transform=ax.transAxes,
+                fontsize=7,
+                va="top",
+                ha="left",
+                color="0.25",
+                bbox=_LABEL_BOX,
+            )
             _robust_ylim(ax, e, s3)
             if t_bad is not None:
                 ax.axvline(t_bad, color=_BAD, linewidth=0.8)
@@ -188,17 +201,19 @@ def _nis_panel(ax, diag: dict[str, np.ndarray], k: int, node: int, t_bad: float 
             if ps.size == 1:
                 ax.axhline(level[0], color="0.3", linewidth=0.7, linestyle="--")
             else:
-                ax.plot(t[judged], level, color="0.3", linestyle="none", marker="_", markersize=5,
-                        markeredgewidth=0.9)
+                ax.plot(t[judged], level, color="0.3", linestyle="none", marker="_", markersize=5, markeredgewidth=0.9)
         inside = (nis[judged] >= lo) & (nis[judged] <= hi)
         share = 100.0 * np.mean(inside)
         if ps.size == 1:
             what = f"mean {np.mean(nis[judged]):.3g} (E = {ps[0]}); {share:.0f}% in 95% χ²({ps[0]}) band"
         else:
-            what = (f"mean {np.mean(nis[judged]):.3g} (E = {np.mean(p):.3g}); {share:.0f}% in 95% χ²(p) band,\n"
-                    f"p = the update's dimension ∈ {{{', '.join(map(str, ps))}}}")
-        ax.text(0.01, 0.97, what, transform=ax.transAxes, fontsize=7, va="top", ha="left", color="0.25",
-                bbox=_LABEL_BOX)
+            what = (
+                f"mean {np.mean(nis[judged]):.3g} (E = {np.mean(p):.3g}); {share:.0f}% in 95% χ²(p) band,\n"
+                f"p = the update's dimension ∈ {{{', '.join(map(str, ps))}}}"
+            )
+        ax.text(
+            0.01, 0.97, what, transform=ax.transAxes, fontsize=7, va="top", ha="left", color="0.25", bbox=_LABEL_BOX
+        )
         top = max(float(np.max(hi)) * 1.6, float(np.nanpercentile(nis[have], 99)) * 1.1)
         ax.set_ylim(0.0, top)
     if t_bad is not None:

@@ -23,9 +23,9 @@ from .errors import LogError
 PACKAGE = "dcukf"
 FILE_NAME = "dcukf/log_format_2.proto"
 SCALARS = ("double", "fixed32", "sfixed32", "bool", "string")
-STATE = "State"      # the state vector: one double per state, named by the scenario
-MATRIX = "Matrix"    # rows, cols, data (row-major): a matrix with its shape given once
-ARRAY = "Array"      # name, shape, data: a strategy-specific diagnostics array
+STATE = "State"  # the state vector: one double per state, named by the scenario
+MATRIX = "Matrix"  # rows, cols, data (row-major): a matrix with its shape given once
+ARRAY = "Array"  # name, shape, data: a strategy-specific diagnostics array
 
 
 @dataclass(frozen=True)
@@ -59,8 +59,9 @@ class MessageSpec:
         for f in self.fields:
             if f.name == name:
                 return f
-        raise LogError(f"message {self.full_name} has no field {name!r}; fields: "
-                       f"{', '.join(f.name for f in self.fields)}")
+        raise LogError(
+            f"message {self.full_name} has no field {name!r}; fields: {', '.join(f.name for f in self.fields)}"
+        )
 
 
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
@@ -92,106 +93,204 @@ def _t(n: int = 2) -> FieldSpec:
 def state_message(states: Sequence[str]) -> MessageSpec:
     """The state vector: field i + 1 is state i, named after it (``field_names``)."""
     names = field_names(states)
-    return MessageSpec(STATE, tuple(FieldSpec(f, i + 1, "double", doc=f"state {i}: {s}")
-                                    for i, (f, s) in enumerate(zip(names, states))),
-                       doc="state vector, one field per state in the scenario's order: " + ", ".join(map(str, states)))
+    return MessageSpec(
+        STATE,
+        tuple(FieldSpec(f, i + 1, "double", doc=f"state {i}: {s}") for i, (f, s) in enumerate(zip(names, states))),
+        doc="state vector, one field per state in the scenario's order: " + ", ".join(map(str, states)),
+    )
 
 
 def _fixed_messages() -> tuple[MessageSpec, ...]:
-    matrix = MessageSpec(MATRIX, (
-        FieldSpec("rows", 1, "fixed32", doc="number of rows"),
-        FieldSpec("cols", 2, "fixed32", doc="number of columns"),
-        FieldSpec("data", 3, "double", True, doc="rows * cols values, row-major: data[i * cols + j] = M_ij")),
-        doc="a matrix, flat row-major with its shape")
-    array = MessageSpec(ARRAY, (
-        FieldSpec("name", 1, "string", doc="diagnostics key"),
-        FieldSpec("shape", 2, "fixed32", True, doc="shape of the array (empty for a scalar)"),
-        FieldSpec("data", 3, "double", True, doc="values, row-major")),
-        doc="a strategy-specific diagnostics array without a field of its own")
-    truth = MessageSpec("Truth", (
-        _tick(), _t(),
-        FieldSpec("x", 3, STATE, doc="true state x(t), plant units"),
-        FieldSpec("w", 4, "double", True, doc="process-noise inputs applied over [t, t + base period)"),
-        FieldSpec("u", 5, "double", True, doc="known inputs applied over [t, t + base period); empty if none")),
-        doc="true plant state at every base tick and the inputs applied over the tick")
-    sensor = MessageSpec("Sensor", (
-        _tick(), _t(),
-        FieldSpec("y", 3, "double", True, doc="noisy measurement (p,): every output of the node; NaN where "
-                                               "that output's sensor did not sample at this tick"),
-        FieldSpec("y_clean", 4, "double", True, doc="noise-free output h(x) (p,)"),
-        FieldSpec("sensors", 5, "string", True, doc="names of the sensors that sampled at this tick"),
-        FieldSpec("outputs", 6, "string", True, doc="name of every component of y (p,)")),
-        doc="what a node's sensors delivered, at that node's sampling ticks only")
-    node_estimate = MessageSpec("NodeEstimate", (
-        FieldSpec("id", 1, "sfixed32", doc="node id (centralized: 0)"),
-        FieldSpec("x", 2, STATE, doc="post-fusion state estimate"),
-        FieldSpec("sigma", 3, STATE, doc="standard deviation sqrt(P_ii) of every state"),
-        FieldSpec("error", 4, STATE, doc="x - truth, projected onto V^perp when the scenario declares "
-                                         "[metrics] invisible"),
-        FieldSpec("lower", 5, STATE, doc="x - 3 sigma (lower edge of the 3-sigma band)"),
-        FieldSpec("upper", 6, STATE, doc="x + 3 sigma (upper edge of the 3-sigma band)"),
-        FieldSpec("P", 7, "double", True, doc="covariance (n, n), row-major: P[i * n + j] = P_ij"),
-        FieldSpec("nees", 8, "double", doc="normalized estimation error squared e' P^-1 e (on the quotient "
-                                           "when [metrics] invisible is set); NaN if P is not positive definite"),
-        FieldSpec("diverged", 9, "bool", doc="the node diverged: its covariance failed, or its error passed "
-                                             "metrics.diverge_threshold (see /events)")),
-        doc="one node's estimate")
-    estimate = MessageSpec("Estimate", (
-        _tick(), _t(), FieldSpec("nodes", 3, "NodeEstimate", True, doc="one entry per node, fixed order")),
-        doc="every node's post-fusion estimate of one estimator at one tick")
-    node_diag = MessageSpec("NodeDiagnostics", (
-        FieldSpec("id", 1, "sfixed32", doc="node id"),
-        FieldSpec("F", 2, MATRIX, doc="statistical linearization of the process over one base period (r, r)"),
-        FieldSpec("H", 3, MATRIX, doc="measurement pseudo-matrix (p, r)"),
-        FieldSpec("J", 4, MATRIX, doc="information increment (r, r)"),
-        FieldSpec("Sigma_f", 5, MATRIX, doc="linearization-error covariance of the process (r, r)"),
-        FieldSpec("Sigma", 6, MATRIX, doc="linearization-error covariance of the measurement (p, p)"),
-        FieldSpec("innovation", 7, "double", True, doc="y - y_predicted (p,)"),
-        FieldSpec("S", 8, MATRIX, doc="innovation covariance (p, p)"),
-        FieldSpec("nis", 9, "double", doc="normalized innovation squared; NaN when the node did not update"),
-        FieldSpec("sensors", 10, "string", True, doc="sensors stacked, in this order, into innovation, H, S"),
-        FieldSpec("M", 11, MATRIX, doc="hinf: P^-1 + theta^-2 I (n, n)"),
-        FieldSpec("P_ob", 12, MATRIX, doc="subspace: covariance of the reduced filter (r, r)"),
-        FieldSpec("extra", 15, ARRAY, True, doc="any other diagnostics array, by name")),
+    matrix = MessageSpec(
+        MATRIX,
+        (
+            FieldSpec("rows", 1, "fixed32", doc="number of rows"),
+            FieldSpec("cols", 2, "fixed32", doc="number of columns"),
+            FieldSpec("data", 3, "double", True, doc="rows * cols values, row-major: data[i * cols + j] = M_ij"),
+        ),
+        doc="a matrix, flat row-major with its shape",
+    )
+    array = MessageSpec(
+        ARRAY,
+        (
+            FieldSpec("name", 1, "string", doc="diagnostics key"),
+            FieldSpec("shape", 2, "fixed32", True, doc="shape of the array (empty for a scalar)"),
+            FieldSpec("data", 3, "double", True, doc="values, row-major"),
+        ),
+        doc="a strategy-specific diagnostics array without a field of its own",
+    )
+    truth = MessageSpec(
+        "Truth",
+        (
+            _tick(),
+            _t(),
+            FieldSpec("x", 3, STATE, doc="true state x(t), plant units"),
+            FieldSpec("w", 4, "double", True, doc="process-noise inputs applied over [t, t + base period)"),
+            FieldSpec("u", 5, "double", True, doc="known inputs applied over [t, t + base period); empty if none"),
+        ),
+        doc="true plant state at every base tick and the inputs applied over the tick",
+    )
+    sensor = MessageSpec(
+        "Sensor",
+        (
+            _tick(),
+            _t(),
+            FieldSpec(
+                "y",
+                3,
+                "double",
+                True,
+                doc="noisy measurement (p,): every output of the node; NaN where "
+                "that output's sensor did not sample at this tick",
+            ),
+            FieldSpec("y_clean", 4, "double", True, doc="noise-free output h(x) (p,)"),
+            FieldSpec("sensors", 5, "string", True, doc="names of the sensors that sampled at this tick"),
+            FieldSpec("outputs", 6, "string", True, doc="name of every component of y (p,)"),
+        ),
+        doc="what a node's sensors delivered, at that node's sampling ticks only",
+    )
+    node_estimate = MessageSpec(
+        "NodeEstimate",
+        (
+            FieldSpec("id", 1, "sfixed32", doc="node id (centralized: 0)"),
+            FieldSpec("x", 2, STATE, doc="post-fusion state estimate"),
+            FieldSpec("sigma", 3, STATE, doc="standard deviation sqrt(P_ii) of every state"),
+            FieldSpec(
+                "error", 4, STATE, doc="x - truth, projected onto V^perp when the scenario declares [metrics] invisible"
+            ),
+            FieldSpec("lower", 5, STATE, doc="x - 3 sigma (lower edge of the 3-sigma band)"),
+            FieldSpec("upper", 6, STATE, doc="x + 3 sigma (upper edge of the 3-sigma band)"),
+            FieldSpec("P", 7, "double", True, doc="covariance (n, n), row-major: P[i * n + j] = P_ij"),
+            FieldSpec(
+                "nees",
+                8,
+                "double",
+                doc="normalized estimation error squared e' P^-1 e (on the quotient "
+                "when [metrics] invisible is set); NaN if P is not positive definite",
+            ),
+            FieldSpec(
+                "diverged",
+                9,
+                "bool",
+                doc="the node diverged: its covariance failed, or its error passed "
+                "metrics.diverge_threshold (see /events)",
+            ),
+        ),
+        doc="one node's estimate",
+    )
+    estimate = MessageSpec(
+        "Estimate",
+        (_tick(), _t(), FieldSpec("nodes", 3, "NodeEstimate", True, doc="one entry per node, fixed order")),
+        doc="every node's post-fusion estimate of one estimator at one tick",
+    )
+    node_diag = MessageSpec(
+        "NodeDiagnostics",
+        (
+            FieldSpec("id", 1, "sfixed32", doc="node id"),
+            FieldSpec("F", 2, MATRIX, doc="statistical linearization of the process over one base period (r, r)"),
+            FieldSpec("H", 3, MATRIX, doc="measurement pseudo-matrix (p, r)"),
+            FieldSpec("J", 4, MATRIX, doc="information increment (r, r)"),
+            FieldSpec("Sigma_f", 5, MATRIX, doc="linearization-error covariance of the process (r, r)"),
+            FieldSpec("Sigma", 6, MATRIX, doc="linearization-error covariance of the measurement (p, p)"),
+            FieldSpec("innovation", 7, "double", True, doc="y - y_predicted (p,)"),
+            FieldSpec("S", 8, MATRIX, doc="innovation covariance (p, p)"),
+            FieldSpec("nis", 9, "double", doc="normalized innovation squared; NaN when the node did not update"),
+            FieldSpec("sensors", 10, "string", True, doc="sensors stacked, in this order, into innovation, H, S"),
+            FieldSpec("M", 11, MATRIX, doc="hinf: P^-1 + theta^-2 I (n, n)"),
+            FieldSpec("P_ob", 12, MATRIX, doc="subspace: covariance of the reduced filter (r, r)"),
+            FieldSpec("extra", 15, ARRAY, True, doc="any other diagnostics array, by name"),
+        ),
         doc="one node's filter diagnostics; a field is absent where the node did not compute it at this tick "
-            "(r = the filter's state dimension, n except for subspace; p = the innovation's dimension)")
-    diagnostics = MessageSpec("Diagnostics", (
-        _tick(), _t(), FieldSpec("nodes", 3, "NodeDiagnostics", True, doc="one entry per node, fixed order")),
-        doc="per-node filter diagnostics of one estimator at one tick")
-    node_net = MessageSpec("NodeNetwork", (
-        FieldSpec("id", 1, "sfixed32", doc="node id"),
-        FieldSpec("scalars", 2, "fixed32", doc="scalars the node broadcast this tick (summed over rounds)")),
-        doc="one node's communication at one tick")
-    link = MessageSpec("Link", (
-        FieldSpec("sender", 1, "sfixed32", doc="sending node"),
-        FieldSpec("receiver", 2, "sfixed32", doc="receiving node"),
-        FieldSpec("delivered", 3, "fixed32", doc="messages delivered this tick (summed over rounds)"),
-        FieldSpec("lost", 4, "fixed32", doc="messages lost this tick"),
-        FieldSpec("age", 5, "double", doc="age in ticks of the message delivered this tick (0: of this tick; NaN: "
-                                          "none delivered)"),
-        FieldSpec("in_flight", 6, "fixed32", doc="messages sent, not lost, still travelling at the end of the tick "
-                                                 "(delayed links)"),
-        FieldSpec("dropped", 7, "fixed32", doc="messages that arrived this tick but were not fused (older than the "
-                                               "horizon, or superseded)"),
-        FieldSpec("up", 8, "bool", doc="time-varying graphs: the link's edge is up this tick (absent on a "
-                                       "static graph)")),
-        doc="one directed link at one tick")
-    network = MessageSpec("Network", (
-        _tick(), _t(),
-        FieldSpec("nodes", 3, "NodeNetwork", True, doc="one entry per node, fixed order"),
-        FieldSpec("links", 4, "Link", True, doc="one entry per directed link, fixed order"),
-        FieldSpec("total_scalars", 5, "fixed32", doc="scalars broadcast by all nodes together this tick")),
-        doc="communication of one estimator at one tick, summed over its exchange rounds")
-    plant = MessageSpec("Plant", (
-        _tick(), _t(),
-        FieldSpec("value", 3, "double", True, doc="value every connection of an SSP system carries at this tick, "
-                                                  "converted to its input's unit (K,)"),
-        FieldSpec("connections", 4, "string", True, doc="every connection (K,): 'component.output -> "
-                                                        "component.input'"),
-        FieldSpec("units", 5, "string", True, doc="unit of every value (K,), the input's (empty: none given)")),
-        doc="the connections of a plant made of several FMUs (an SSP system), at every base tick")
-    return (matrix, array, truth, sensor, node_estimate, estimate, node_diag, diagnostics, node_net, link, network,
-            plant)
+        "(r = the filter's state dimension, n except for subspace; p = the innovation's dimension)",
+    )
+    diagnostics = MessageSpec(
+        "Diagnostics",
+        (_tick(), _t(), FieldSpec("nodes", 3, "NodeDiagnostics", True, doc="one entry per node, fixed order")),
+        doc="per-node filter diagnostics of one estimator at one tick",
+    )
+    node_net = MessageSpec(
+        "NodeNetwork",
+        (
+            FieldSpec("id", 1, "sfixed32", doc="node id"),
+            FieldSpec("scalars", 2, "fixed32", doc="scalars the node broadcast this tick (summed over rounds)"),
+        ),
+        doc="one node's communication at one tick",
+    )
+    link = MessageSpec(
+        "Link",
+        (
+            FieldSpec("sender", 1, "sfixed32", doc="sending node"),
+            FieldSpec("receiver", 2, "sfixed32", doc="receiving node"),
+            FieldSpec("delivered", 3, "fixed32", doc="messages delivered this tick (summed over rounds)"),
+            FieldSpec("lost", 4, "fixed32", doc="messages lost this tick"),
+            FieldSpec(
+                "age",
+                5,
+                "double",
+                doc="age in ticks of the message delivered this tick (0: of this tick; NaN: none delivered)",
+            ),
+            FieldSpec(
+                "in_flight",
+                6,
+                "fixed32",
+                doc="messages sent, not lost, still travelling at the end of the tick (delayed links)",
+            ),
+            FieldSpec(
+                "dropped",
+                7,
+                "fixed32",
+                doc="messages that arrived this tick but were not fused (older than the horizon, or superseded)",
+            ),
+            FieldSpec(
+                "up", 8, "bool", doc="time-varying graphs: the link's edge is up this tick (absent on a static graph)"
+            ),
+        ),
+        doc="one directed link at one tick",
+    )
+    network = MessageSpec(
+        "Network",
+        (
+            _tick(),
+            _t(),
+            FieldSpec("nodes", 3, "NodeNetwork", True, doc="one entry per node, fixed order"),
+            FieldSpec("links", 4, "Link", True, doc="one entry per directed link, fixed order"),
+            FieldSpec("total_scalars", 5, "fixed32", doc="scalars broadcast by all nodes together this tick"),
+        ),
+        doc="communication of one estimator at one tick, summed over its exchange rounds",
+    )
+    plant = MessageSpec(
+        "Plant",
+        (
+            _tick(),
+            _t(),
+            FieldSpec(
+                "value",
+                3,
+                "double",
+                True,
+                doc="value every connection of an SSP system carries at this tick, converted to its input's unit (K,)",
+            ),
+            FieldSpec(
+                "connections", 4, "string", True, doc="every connection (K,): 'component.output -> component.input'"
+            ),
+            FieldSpec("units", 5, "string", True, doc="unit of every value (K,), the input's (empty: none given)"),
+        ),
+        doc="the connections of a plant made of several FMUs (an SSP system), at every base tick",
+    )
+    return (
+        matrix,
+        array,
+        truth,
+        sensor,
+        node_estimate,
+        estimate,
+        node_diag,
+        diagnostics,
+        node_net,
+        link,
+        network,
+        plant,
+    )
 
 
 @dataclass(frozen=True)
@@ -207,8 +306,10 @@ class Protocol:
     def spec(self, full_name: str) -> MessageSpec:
         name = full_name.removeprefix(PACKAGE + ".")
         if name not in self.messages:
-            raise LogError(f"no protobuf message {full_name!r} in log format 2; messages: "
-                           f"{', '.join(PACKAGE + '.' + m for m in self.messages)}")
+            raise LogError(
+                f"no protobuf message {full_name!r} in log format 2; messages: "
+                f"{', '.join(PACKAGE + '.' + m for m in self.messages)}"
+            )
         return self.messages[name]
 
     def descriptor_set(self) -> bytes:
@@ -256,8 +357,12 @@ def _descriptor_set(states: tuple[str, ...]) -> bytes:
         if msg.doc:
             info.location.add(path=[4, mi], span=[0, 0, 0], leading_comments=" " + msg.doc)
         for fi, fs in enumerate(msg.fields):
-            fd = d.field.add(name=fs.name, number=fs.number, json_name=fs.name,
-                             label=_LABEL_REPEATED if fs.repeated else _LABEL_OPTIONAL)
+            fd = d.field.add(
+                name=fs.name,
+                number=fs.number,
+                json_name=fs.name,
+                label=_LABEL_REPEATED if fs.repeated else _LABEL_OPTIONAL,
+            )
             if fs.scalar:
                 fd.type = _TYPES[fs.type]
             else:

@@ -55,7 +55,7 @@ def _tag(number: int, wire: int) -> bytes:
 
 
 Types = Mapping[str, MessageSpec]  # message specs by the name fields use in ``FieldSpec.type``
-Slot = tuple[str, int]             # (number code d/I/i/b, byte offset)
+Slot = tuple[str, int]  # (number code d/I/i/b, byte offset)
 
 
 # ------------------------------------------------------------------------------------------------ encoding
@@ -98,7 +98,9 @@ def _encode(types: Types, spec: MessageSpec, msg: Mapping[str, Any], slots: list
     known = {f.name for f in spec.fields}
     unknown = [k for k in msg if k not in known]
     if unknown:
-        raise LogError(f"{spec.name}: unknown field(s) {', '.join(map(str, unknown))}; valid: {', '.join(f.name for f in spec.fields)}")
+        raise LogError(
+            f"{spec.name}: unknown field(s) {', '.join(map(str, unknown))}; valid: {', '.join(f.name for f in spec.fields)}"
+        )
     out = bytearray()
     for f in spec.fields:
         value = msg.get(f.name)
@@ -154,8 +156,10 @@ def _message_body(types: Types, f: FieldSpec, value: Any, slots: list[Slot] | No
     if sub.name == STATE:
         arr = _numbers(value, what)
         if arr.size != len(sub.fields):
-            raise LogError(f"{what}: expected a state vector of {len(sub.fields)} values "
-                           f"({', '.join(s.name for s in sub.fields)}), got {arr.size}")
+            raise LogError(
+                f"{what}: expected a state vector of {len(sub.fields)} values "
+                f"({', '.join(s.name for s in sub.fields)}), got {arr.size}"
+            )
         body, rel = bytearray(), []
         for fs, v in zip(sub.fields, arr.tolist()):
             body += _tag(fs.number, _I64)
@@ -211,8 +215,9 @@ def _encode_sub(out: bytearray, number: int, body_rel: tuple, slots: list[Slot] 
 Column = tuple[bool, Any]  # (batched, values): batched (B, k) array, or the constant value(s) of every run
 
 
-def flatten(types: Types, spec: MessageSpec, msg: Mapping[str, Any], batch: int,
-            columns: dict[str, list[Column]]) -> None:
+def flatten(
+    types: Types, spec: MessageSpec, msg: Mapping[str, Any], batch: int, columns: dict[str, list[Column]]
+) -> None:
     """Append to ``columns[code]`` the numbers of the batched message ``msg`` in encoding order. A leaf that
     varies by run is an ndarray with leading axis ``batch``: (B,) for a single number, (B, k...) for a repeated
     number (flattened), (B, n) for a state, (B, r, c) for a matrix; anything else is a constant shared by the
@@ -221,7 +226,7 @@ def flatten(types: Types, spec: MessageSpec, msg: Mapping[str, Any], batch: int,
         value = msg.get(name)
         if value is None:
             continue
-        if action == 0:    # single number
+        if action == 0:  # single number
             if value.__class__ is np.ndarray and value.ndim == 1 and value.shape[0] == batch:
                 columns[arg].append((True, value.reshape(batch, 1)))
             else:
@@ -239,7 +244,7 @@ def flatten(types: Types, spec: MessageSpec, msg: Mapping[str, Any], batch: int,
         elif action == 4:  # repeated message
             for item in value:
                 flatten(types, arg, item, batch, columns)
-        else:              # message
+        else:  # message
             flatten(types, arg, value, batch, columns)
 
 
@@ -271,8 +276,8 @@ def _plan(types: Types, spec: MessageSpec) -> list[tuple[str, int, Any]]:
 
 @dataclass
 class _Template:
-    data: np.ndarray                 # (length,) uint8: the encoded first message
-    offsets: dict[str, np.ndarray]   # code -> byte offset of each of its numbers, in encoding order
+    data: np.ndarray  # (length,) uint8: the encoded first message
+    offsets: dict[str, np.ndarray]  # code -> byte offset of each of its numbers, in encoding order
     plan: dict[str, tuple] = field(default_factory=dict)  # code -> (const byte index, batched segments)
 
 
@@ -319,8 +324,13 @@ class BatchEncoder:
             tpl = self._templates[structure] = _Template(np.frombuffer(data, np.uint8).copy(), offsets)
         return tpl
 
-    def encode(self, structure: Any, first: Callable[[], Mapping[str, Any]],
-               batched: Mapping[str, Any] | Mapping[str, list[Column]], batch: int) -> list[bytes]:
+    def encode(
+        self,
+        structure: Any,
+        first: Callable[[], Mapping[str, Any]],
+        batched: Mapping[str, Any] | Mapping[str, list[Column]],
+        batch: int,
+    ) -> list[bytes]:
         """B messages: ``batched`` is the batched message (walked by ``flatten``) or already its columns
         (code -> [(varies by run, values)] in encoding order, as ``columns`` returns them)."""
         tpl = self.template(structure, first)
@@ -343,9 +353,11 @@ class BatchEncoder:
                 vals = np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
                 vals = np.ascontiguousarray(vals, dtype=dtype if code != "b" else np.uint8)
                 if vals.shape[1] * _CODE_SIZE[code] != batch_idx.size:
-                    raise LogError(f"{self.spec.name}: {vals.shape[1]} numbers of type {code} for a structure with "
-                                   f"{batch_idx.size // _CODE_SIZE[code]}; the structure key does not match the "
-                                   "message")
+                    raise LogError(
+                        f"{self.spec.name}: {vals.shape[1]} numbers of type {code} for a structure with "
+                        f"{batch_idx.size // _CODE_SIZE[code]}; the structure key does not match the "
+                        "message"
+                    )
                 stores.append((_CODE_SIZE[code], batch_idx, segments, vals.view(np.uint8).reshape(batch, -1)))
         buf = np.empty((batch, row.size), np.uint8)
         buf[:] = row
@@ -356,10 +368,10 @@ class BatchEncoder:
             for off, count, stride, src in segments:
                 a = src * size
                 if stride == size:
-                    buf[:, off:off + count * size] = raw[:, a:a + count * size]
+                    buf[:, off : off + count * size] = raw[:, a : a + count * size]
                 else:
-                    block = buf[:, off:off + count * stride].reshape(batch, count, stride)
-                    block[:, :, :size] = raw[:, a:a + count * size].reshape(batch, count, size)
+                    block = buf[:, off : off + count * stride].reshape(batch, count, stride)
+                    block[:, :, :size] = raw[:, a : a + count * size].reshape(batch, count, size)
         return [r.tobytes() for r in buf]
 
     def _plan(self, code: str, cols: list[Column], offs: np.ndarray, length: int) -> tuple:
@@ -367,11 +379,13 @@ class BatchEncoder:
         runs, those runs as segments (copied slice by slice; else one indexed store)."""
         widths = [(b, v.shape[1] if b else np.asarray(v).size) for b, v in cols]
         if sum(w for _, w in widths) != offs.size:
-            raise LogError(f"{self.spec.name}: {sum(w for _, w in widths)} numbers of type {code} for a structure "
-                           f"with {offs.size}; the structure key does not match the message")
+            raise LogError(
+                f"{self.spec.name}: {sum(w for _, w in widths)} numbers of type {code} for a structure "
+                f"with {offs.size}; the structure key does not match the message"
+            )
         const, batched, pos = [], [], 0
         for b, w in widths:
-            (batched if b else const).append(offs[pos:pos + w])
+            (batched if b else const).append(offs[pos : pos + w])
             pos += w
         const_off = np.concatenate(const) if const else np.zeros(0, np.intp)
         batch_off = np.concatenate(batched) if batched else np.zeros(0, np.intp)
@@ -412,10 +426,11 @@ class _Layout:
     blocks: list[tuple[tuple[str, ...], tuple[int, ...], str, np.ndarray, np.ndarray]] = field(default_factory=list)
     strings: list[tuple[tuple[str, ...], tuple[int, ...], int, int]] = field(default_factory=list)
     structure: list[tuple[int, int]] = field(default_factory=list)  # (start, end) byte ranges
-    counts: dict[tuple, int] = field(default_factory=dict)          # repeated entries seen per (path, index)
+    counts: dict[tuple, int] = field(default_factory=dict)  # repeated entries seen per (path, index)
 
-    def block(self, name: tuple[str, ...], base: tuple[int, ...], code: str, offsets: Sequence[int],
-              tail: np.ndarray) -> None:
+    def block(
+        self, name: tuple[str, ...], base: tuple[int, ...], code: str, offsets: Sequence[int], tail: np.ndarray
+    ) -> None:
         self.blocks.append((name, base, code, np.asarray(offsets, dtype=np.intp), tail))
 
     def next_index(self, name: tuple[str, ...], base: tuple[int, ...], count: int = 1) -> int:
@@ -447,8 +462,16 @@ def _column(values: Sequence[int]) -> np.ndarray:
     return np.asarray(values, dtype=np.intp).reshape(-1, 1)
 
 
-def _parse(types: Types, spec: MessageSpec, buf: bytes, pos: int, end: int, path: tuple[str, ...],
-           index: tuple[int, ...], lay: _Layout) -> None:
+def _parse(
+    types: Types,
+    spec: MessageSpec,
+    buf: bytes,
+    pos: int,
+    end: int,
+    path: tuple[str, ...],
+    index: tuple[int, ...],
+    lay: _Layout,
+) -> None:
     by_number = {f.number: f for f in spec.fields}
     while pos < end:
         start = pos
@@ -486,8 +509,17 @@ def _parse(types: Types, spec: MessageSpec, buf: bytes, pos: int, end: int, path
         pos = stop
 
 
-def _parse_scalar(f: FieldSpec, wire: int, buf: bytes, start: int, pos: int, end: int, path: tuple[str, ...],
-                  index: tuple[int, ...], lay: _Layout) -> int:
+def _parse_scalar(
+    f: FieldSpec,
+    wire: int,
+    buf: bytes,
+    start: int,
+    pos: int,
+    end: int,
+    path: tuple[str, ...],
+    index: tuple[int, ...],
+    lay: _Layout,
+) -> int:
     name = path + (f.name,)
     if f.type == "string":
         length, body = _read_varint(buf, pos, end)
@@ -526,8 +558,9 @@ def _parse_scalar(f: FieldSpec, wire: int, buf: bytes, start: int, pos: int, end
     return pos + size
 
 
-def _parse_vector(sub: MessageSpec, buf: bytes, pos: int, end: int, path: tuple[str, ...],
-                  index: tuple[int, ...], lay: _Layout) -> None:
+def _parse_vector(
+    sub: MessageSpec, buf: bytes, pos: int, end: int, path: tuple[str, ...], index: tuple[int, ...], lay: _Layout
+) -> None:
     order = {f.number: i for i, f in enumerate(sub.fields)}
     offsets, positions = [], []
     while pos < end:
@@ -548,8 +581,9 @@ def _parse_vector(sub: MessageSpec, buf: bytes, pos: int, end: int, path: tuple[
         lay.block(path, index, "d", offsets, _column(positions))
 
 
-def _parse_shaped(buf: bytes, pos: int, end: int, path: tuple[str, ...], index: tuple[int, ...], lay: _Layout,
-                  matrix: bool) -> None:
+def _parse_shaped(
+    buf: bytes, pos: int, end: int, path: tuple[str, ...], index: tuple[int, ...], lay: _Layout, matrix: bool
+) -> None:
     """A Matrix (rows 1, cols 2, data 3) or an Array (name 1, shape 2, data 3): the shape is structure, every
     datum a number indexed by its position in the shape."""
     shape: list[int] = []
@@ -564,11 +598,11 @@ def _parse_shaped(buf: bytes, pos: int, end: int, path: tuple[str, ...], index: 
             pos += 4
         elif not matrix and number == 1 and wire == _LEN:
             length, body = _read_varint(buf, pos, end)
-            name = bytes(buf[body:body + length]).decode("utf-8", errors="replace")
+            name = bytes(buf[body : body + length]).decode("utf-8", errors="replace")
             pos = body + length
         elif not matrix and number == 2 and wire == _LEN:
             length, body = _read_varint(buf, pos, end)
-            shape = [v for (v,) in struct.iter_unpack("<I", bytes(buf[body:body + length]))]
+            shape = [v for (v,) in struct.iter_unpack("<I", bytes(buf[body : body + length]))]
             pos = body + length
         elif number == 3 and wire == _LEN:
             length, body = _read_varint(buf, pos, end)
@@ -669,10 +703,10 @@ def _gather(out: Leaves, lay: _Layout, block: np.ndarray, rows: np.ndarray) -> N
         start = 0
         for k in ks:
             name, base, _, offsets, tail = lay.blocks[k]
-            out.setdefault(name, []).append((rows, base, tail, code, vals[:, start:start + offsets.size]))
+            out.setdefault(name, []).append((rows, base, tail, code, vals[:, start : start + offsets.size]))
             start += offsets.size
     for name, index, off, size in lay.strings:
         vals = np.empty((m, 1), dtype=object)
         for r in range(m):
-            vals[r, 0] = bytes(block[r, off:off + size]).decode("utf-8", errors="replace")
+            vals[r, 0] = bytes(block[r, off : off + size]).decode("utf-8", errors="replace")
         out.setdefault(name, []).append((rows, index, _NO_TAIL, "s", vals))

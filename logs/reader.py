@@ -98,12 +98,13 @@ class Loss:
 
     def describe(self) -> str:
         """A few lines saying what was read and what was lost."""
-        lines = [f"{self.path}: damaged MCAP log: read {self.messages_read} messages, linear read stopped at "
-                 f"byte {self.bytes_read} of {self.file_size}"
-                 + ("" if self.bytes_read < self.file_size else " (end of file)")]
+        lines = [
+            f"{self.path}: damaged MCAP log: read {self.messages_read} messages, linear read stopped at "
+            f"byte {self.bytes_read} of {self.file_size}"
+            + ("" if self.bytes_read < self.file_size else " (end of file)")
+        ]
         if not self.finalized:
-            lines.append("  the file has no footer/summary: the writer did not finish (process killed or disk "
-                         "full?)")
+            lines.append("  the file has no footer/summary: the writer did not finish (process killed or disk full?)")
         if self.fatal:
             lines.append(f"  stopped by: {self.fatal}")
         if self.resumed_chunks:
@@ -184,8 +185,10 @@ def read(path: str | os.PathLike[str], topics: Iterable[str] | None = None, *, r
     return data
 
 
-def scan_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
-                  ) -> tuple[dict[str, ChannelInfo], dict[str, list[bytes]], Loss | None, dict, dict]:
+def scan_messages(
+    path: str | os.PathLike[str],
+    topics: Iterable[str] | None = None,
+) -> tuple[dict[str, ChannelInfo], dict[str, list[bytes]], Loss | None, dict, dict]:
     """Walk the file without decoding: (channels, raw JSON messages of ``topics`` (all if None), loss,
     metadata records by name, attachments). Used by inspection, which decodes only what it needs."""
     scan = _Scan(Path(path), None if topics is None else set(topics))
@@ -297,8 +300,7 @@ class _Scan:
             records = self._chunk_records(chunk)
         except Exception as exc:
             t0, t1 = chunk.message_start_time * 1e-9, chunk.message_end_time * 1e-9
-            self.damaged.append(f"damaged chunk at byte {offset} (messages from t={t0:.6g} s to t={t1:.6g} s): "
-                                f"{exc}")
+            self.damaged.append(f"damaged chunk at byte {offset} (messages from t={t0:.6g} s to t={t1:.6g} s): {exc}")
             self._after_bad_chunk = True
             return False
         for record in records:
@@ -318,6 +320,7 @@ class _Scan:
             data = chunk.data
         elif chunk.compression == "lz4":
             import lz4.frame  # optional, only for foreign files
+
             data = lz4.frame.decompress(chunk.data)
         else:
             raise LogError(f"unsupported chunk compression {chunk.compression!r}")
@@ -337,7 +340,7 @@ class _Scan:
                 raise LogError(f"record at chunk offset {pos} overruns the chunk")
             if op == Opcode.MESSAGE:
                 channel_id, _seq, log_time, _pub = unpack_msg(data, body)
-                payload = data[body + 22:end] if keep.get(channel_id, channel_id not in channels) else b""
+                payload = data[body + 22 : end] if keep.get(channel_id, channel_id not in channels) else b""
                 out.append((Opcode.MESSAGE, channel_id, log_time, payload))
             elif op == Opcode.SCHEMA:
                 out.append((Opcode.SCHEMA, Schema.read(ReadDataStream(io.BytesIO(data[body:end])))))
@@ -358,7 +361,7 @@ class _Scan:
         try:
             f.seek(self.size - tail)
             footer = f.read(tail)
-            if footer[-len(MAGIC):] != MAGIC:
+            if footer[-len(MAGIC) :] != MAGIC:
                 return None
             op, length, start, offset_start, crc = _FOOTER.unpack_from(footer)
             if op != Opcode.FOOTER or length != 20 or start == 0 or start >= self.size - tail:
@@ -366,7 +369,7 @@ class _Scan:
             if crc:
                 f.seek(start)
                 body = f.read(self.size - tail - start)
-                if zlib.crc32(footer[:-len(MAGIC) - 4], zlib.crc32(body)) != crc:
+                if zlib.crc32(footer[: -len(MAGIC) - 4], zlib.crc32(body)) != crc:
                     return None
             f.seek(0)
             summary = SeekingReader(f, record_size_limit=self.size).get_summary()
@@ -389,8 +392,9 @@ class _Scan:
                 return f"invalid record opcode 0x{op:02x} at byte {pos} (corrupt data)"
             have = self.size - pos - 9
             if length > have:
-                return f"the file ends inside a {name} record at byte {pos}: {have} of {length} bytes present " \
-                       "(truncated)"
+                return (
+                    f"the file ends inside a {name} record at byte {pos}: {have} of {length} bytes present (truncated)"
+                )
             return f"cannot parse the {name} record at byte {pos}: {type(exc).__name__}: {exc}"
         except Exception:  # pragma: no cover - describing must never fail
             return f"{type(exc).__name__}: {exc} at byte {pos}"
@@ -416,8 +420,10 @@ class _Scan:
                 self.damaged.append(f"unreadable chunk at byte {index.chunk_start_offset}: {exc}")
                 continue
             self.resumed += self._chunk(chunk, index.chunk_start_offset)
-        for kind, indexes in (("metadata", self.summary.metadata_indexes),
-                              ("attachment", self.summary.attachment_indexes)):
+        for kind, indexes in (
+            ("metadata", self.summary.metadata_indexes),
+            ("attachment", self.summary.attachment_indexes),
+        ):
             for index in indexes:
                 if index.offset < pos:
                     continue
@@ -449,9 +455,18 @@ class _Scan:
             unknown = (bool(self.fatal) or not self.finalized) and not self.data_end
         if self.orphans and self.stats is None:
             lost["<messages on undefined channels>"] = self.orphans
-        return Loss(path=self.path, file_size=self.size, bytes_read=self.bytes_read, finalized=self.finalized,
-                    fatal=self.fatal, damaged_chunks=list(self.damaged), lost_messages=lost, lost_unknown=unknown,
-                    messages_read=sum(read_counts.values()), resumed_chunks=self.resumed)
+        return Loss(
+            path=self.path,
+            file_size=self.size,
+            bytes_read=self.bytes_read,
+            finalized=self.finalized,
+            fatal=self.fatal,
+            damaged_chunks=list(self.damaged),
+            lost_messages=lost,
+            lost_unknown=unknown,
+            messages_read=sum(read_counts.values()),
+            resumed_chunks=self.resumed,
+        )
 
     # --------------------------------------------------------------------------------- results
     def channel_infos(self) -> dict[str, ChannelInfo]:
@@ -460,8 +475,13 @@ class _Scan:
             times = self.times[cid]
             schema = self.schemas.get(channel.schema_id)
             out[channel.topic] = ChannelInfo(
-                topic=channel.topic, schema=schema.name if schema else "", message_encoding=channel.message_encoding,
-                message_count=len(times), first_ns=min(times) if times else 0, last_ns=max(times) if times else 0)
+                topic=channel.topic,
+                schema=schema.name if schema else "",
+                message_encoding=channel.message_encoding,
+                message_count=len(times),
+                first_ns=min(times) if times else 0,
+                last_ns=max(times) if times else 0,
+            )
         return out
 
     def decode(self) -> dict[str, dict[str, np.ndarray]]:
@@ -485,15 +505,18 @@ class _Scan:
 
 
 # ------------------------------------------------------------------------------------------------ decoding
-def decode_protobuf(raw: list[bytes], times: list[int], schema_name: str, schema_data: bytes, kind: Kind | None,
-                    where: str) -> dict[str, np.ndarray]:
+def decode_protobuf(
+    raw: list[bytes], times: list[int], schema_name: str, schema_data: bytes, kind: Kind | None, where: str
+) -> dict[str, np.ndarray]:
     """Decode protobuf messages of schema ``schema_name`` (a FileDescriptorSet in ``schema_data``) and stack
     every field over messages: numbers by the message layout of ``logs.protowire``, with the dcukf kinds mapped
     to the fields of format 1 (``nodes`` ids, per-node ``x``, ``P`` (n, n), ...; see docs/log-format.md)."""
     types, why = _descriptor_types(schema_data)
     if why is not None or schema_name not in types:
-        raise LogError(f"{where}: cannot decode the protobuf schema {schema_name!r}: "
-                       f"{why or 'the message is not in its FileDescriptorSet'}")
+        raise LogError(
+            f"{where}: cannot decode the protobuf schema {schema_name!r}: "
+            f"{why or 'the message is not in its FileDescriptorSet'}"
+        )
     try:
         leaves, m = decode_many(types, types[schema_name], raw)
     except LogError as exc:
@@ -740,7 +763,7 @@ def _merge(a: tuple[int, ...], b: tuple[int, ...]) -> tuple[int, ...]:
     """Elementwise max of two shapes; the shorter one counts as a prefix (its entries were null)."""
     if len(a) < len(b):
         a, b = b, a
-    return tuple(max(x, y) for x, y in zip(a, b)) + a[len(b):]
+    return tuple(max(x, y) for x, y in zip(a, b)) + a[len(b) :]
 
 
 def _assign(dst: np.ndarray, i: int, tree: Any) -> None:

@@ -21,9 +21,9 @@ import orjson
 from .errors import LogError
 
 DRAFT = "https://json-schema.org/draft/2020-12/schema"
-SCHEMA_ENCODING = "jsonschema"      # the /events schema
-MESSAGE_ENCODING = "json"           # the /events messages (and every message of format 1)
-PROTO_ENCODING = "protobuf"         # schema and message encoding of the signal kinds in format 2
+SCHEMA_ENCODING = "jsonschema"  # the /events schema
+MESSAGE_ENCODING = "json"  # the /events messages (and every message of format 1)
+PROTO_ENCODING = "protobuf"  # schema and message encoding of the signal kinds in format 2
 
 _TICK = {"type": "integer", "minimum": 0, "description": "base tick n (t = n * base period)"}
 _T = {"type": "number", "description": "simulated time n * base period, s (log time is the same in integer ns)"}
@@ -61,48 +61,78 @@ class Kind:
         return _schema_bytes(self.name)
 
 
-TRUTH = Kind(name="dcukf.Truth", pattern=r"/truth", example="/truth", message="Truth",
-             required=("tick", "t", "x", "w"))
+TRUTH = Kind(name="dcukf.Truth", pattern=r"/truth", example="/truth", message="Truth", required=("tick", "t", "x", "w"))
 
-SENSOR = Kind(name="dcukf.Sensor", pattern=r"/sensors/(?P<node>[^/]+)", example="/sensors/1", message="Sensor",
-              required=("tick", "t", "y", "y_clean", "sensors"))
+SENSOR = Kind(
+    name="dcukf.Sensor",
+    pattern=r"/sensors/(?P<node>[^/]+)",
+    example="/sensors/1",
+    message="Sensor",
+    required=("tick", "t", "y", "y_clean", "sensors"),
+)
 
-ESTIMATE = Kind(name="dcukf.Estimate", pattern=r"/estimators/(?P<estimator>[^/]+)/estimate",
-                example="/estimators/isolated/estimate", message="Estimate", required=("tick", "t", "nodes"),
-                all_per_node=True, square=frozenset({"P"}))
+ESTIMATE = Kind(
+    name="dcukf.Estimate",
+    pattern=r"/estimators/(?P<estimator>[^/]+)/estimate",
+    example="/estimators/isolated/estimate",
+    message="Estimate",
+    required=("tick", "t", "nodes"),
+    all_per_node=True,
+    square=frozenset({"P"}),
+)
 
-DIAGNOSTICS = Kind(name="dcukf.Diagnostics", pattern=r"/estimators/(?P<estimator>[^/]+)/diagnostics",
-                   example="/estimators/isolated/diagnostics", message="Diagnostics",
-                   required=("tick", "t", "nodes"), all_per_node=True)
+DIAGNOSTICS = Kind(
+    name="dcukf.Diagnostics",
+    pattern=r"/estimators/(?P<estimator>[^/]+)/diagnostics",
+    example="/estimators/isolated/diagnostics",
+    message="Diagnostics",
+    required=("tick", "t", "nodes"),
+    all_per_node=True,
+)
 
-NETWORK = Kind(name="dcukf.Network", pattern=r"/estimators/(?P<estimator>[^/]+)/network",
-               example="/estimators/isolated/network", message="Network", required=("tick", "t", "nodes", "links"),
-               per_node=frozenset({"scalars"}),
-               per_link=frozenset({"delivered", "lost", "age", "in_flight", "dropped", "up"}))
+NETWORK = Kind(
+    name="dcukf.Network",
+    pattern=r"/estimators/(?P<estimator>[^/]+)/network",
+    example="/estimators/isolated/network",
+    message="Network",
+    required=("tick", "t", "nodes", "links"),
+    per_node=frozenset({"scalars"}),
+    per_link=frozenset({"delivered", "lost", "age", "in_flight", "dropped", "up"}),
+)
 
-PLANT = Kind(name="dcukf.Plant", pattern=r"/plant/(?P<part>[^/]+)", example="/plant/connections", message="Plant",
-             required=("tick", "t", "value", "connections", "units"))
+PLANT = Kind(
+    name="dcukf.Plant",
+    pattern=r"/plant/(?P<part>[^/]+)",
+    example="/plant/connections",
+    message="Plant",
+    required=("tick", "t", "value", "connections", "units"),
+)
 
 EVENTS = Kind(
     name="dcukf.Event",
     pattern=r"/events",
     example="/events",
     required=("t", "text"),
-    schema={"$schema": DRAFT, "title": "dcukf.Event",
-            "description": "A free-form event: divergence, error, interruption, ... Extra fields are allowed.",
-            "type": "object",
-            "properties": {"t": _T, "tick": _TICK,
-                           "text": {"type": "string", "description": "human-readable description"},
-                           "kind": {"type": "string",
-                                    "description": "e.g. divergence, error, interruption, scenario, info"},
-                           "estimator": {"type": "string", "description": "estimator concerned, if any"},
-                           "node": {"type": "integer", "description": "node concerned, if any"},
-                           "run": {"type": "integer", "description": "run index, if any"},
-                           "variable": {"type": "string",
-                                        "description": "FMU variable a timed scenario event changes, if any"},
-                           "value": {"type": "number", "description": "that variable's value from this tick on"},
-                           "event": {"type": "string", "description": "the scenario event's key, e.g. events[0]"}},
-            "required": ["t", "text"], "additionalProperties": True},
+    schema={
+        "$schema": DRAFT,
+        "title": "dcukf.Event",
+        "description": "A free-form event: divergence, error, interruption, ... Extra fields are allowed.",
+        "type": "object",
+        "properties": {
+            "t": _T,
+            "tick": _TICK,
+            "text": {"type": "string", "description": "human-readable description"},
+            "kind": {"type": "string", "description": "e.g. divergence, error, interruption, scenario, info"},
+            "estimator": {"type": "string", "description": "estimator concerned, if any"},
+            "node": {"type": "integer", "description": "node concerned, if any"},
+            "run": {"type": "integer", "description": "run index, if any"},
+            "variable": {"type": "string", "description": "FMU variable a timed scenario event changes, if any"},
+            "value": {"type": "number", "description": "that variable's value from this tick on"},
+            "event": {"type": "string", "description": "the scenario event's key, e.g. events[0]"},
+        },
+        "required": ["t", "text"],
+        "additionalProperties": True,
+    },
 )
 
 #: fields that log format 2 added to a kind (``logs.diff`` does not count them missing in a format-1 log)

@@ -37,8 +37,13 @@ LOG_FORMAT_VERSION = "2"
 METADATA_NAME = "dcukf"
 STATUS_NAME = "dcukf.status"
 _OPTIONS = orjson.OPT_SERIALIZE_NUMPY
-_MEDIA_TYPES = {".toml": "application/toml", ".json": "application/json", ".txt": "text/plain",
-                ".csv": "text/csv", ".fmu": "application/zip"}
+_MEDIA_TYPES = {
+    ".toml": "application/toml",
+    ".json": "application/json",
+    ".txt": "text/plain",
+    ".csv": "text/csv",
+    ".fmu": "application/zip",
+}
 
 
 def _default(obj: Any) -> Any:
@@ -65,15 +70,25 @@ class RunLog:
         message that holds a state vector).
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, metadata: Mapping[str, str],
-                 attachments: Mapping[str, bytes] | None = None, chunk_size: int = 1 << 20,
-                 level: int = -1, background: bool = True, states: Sequence[str] | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        metadata: Mapping[str, str],
+        attachments: Mapping[str, bytes] | None = None,
+        chunk_size: int = 1 << 20,
+        level: int = -1,
+        background: bool = True,
+        states: Sequence[str] | None = None,
+    ) -> None:
         self.path = Path(path)
         meta = {}
         for key, value in metadata.items():
             if not isinstance(key, str) or not isinstance(value, str):
-                raise LogError(f"{self.path}: metadata key {key!r} has value {value!r} of type "
-                               f"{type(value).__name__}; metadata keys and values must be str")
+                raise LogError(
+                    f"{self.path}: metadata key {key!r} has value {value!r} of type "
+                    f"{type(value).__name__}; metadata keys and values must be str"
+                )
             meta[key] = value
         meta["log_format"] = LOG_FORMAT_VERSION
         if states is None and meta.get("states"):
@@ -82,8 +97,9 @@ class RunLog:
         files = dict(attachments or {})
         for name, data in files.items():
             if not isinstance(name, str) or not isinstance(data, (bytes, bytearray, memoryview)):
-                raise LogError(f"{self.path}: attachment {name!r} must map a str name to bytes, "
-                               f"got {type(data).__name__}")
+                raise LogError(
+                    f"{self.path}: attachment {name!r} must map a str name to bytes, got {type(data).__name__}"
+                )
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "wb")
@@ -178,9 +194,15 @@ class RunLog:
             while True:  # finish even if Ctrl-C arrives meanwhile; re-raise it afterwards
                 try:
                     self._writer.flush_chunk()
-                    self._writer.add_metadata(STATUS_NAME, {
-                        "status": status, "detail": detail, "messages": str(self._writer.message_count),
-                        "last_log_time_ns": str(self._last_time)})
+                    self._writer.add_metadata(
+                        STATUS_NAME,
+                        {
+                            "status": status,
+                            "detail": detail,
+                            "messages": str(self._writer.message_count),
+                            "last_log_time_ns": str(self._last_time),
+                        },
+                    )
                     self._writer.finish()
                     break
                 except KeyboardInterrupt as exc:
@@ -196,8 +218,9 @@ class RunLog:
     def __enter__(self) -> RunLog:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if exc_type is None:
             self.close()
         elif issubclass(exc_type, KeyboardInterrupt):
@@ -217,20 +240,23 @@ class RunLog:
                 raise LogError(f"{self.path}: message on {topic!r} must be a mapping, got {type(msg).__name__}")
             missing = [k for k in kind.required if msg.get(k) is None]
             if missing:
-                raise LogError(f"{self.path}: first message on {topic!r} ({kind.name}) lacks required field(s) "
-                               f"{', '.join(missing)}; required: {', '.join(kind.required)}")
+                raise LogError(
+                    f"{self.path}: first message on {topic!r} ({kind.name}) lacks required field(s) "
+                    f"{', '.join(missing)}; required: {', '.join(kind.required)}"
+                )
         if kind.message is not None and self.protocol is None:
             n = _state_dim(msg)
             if n is None:
-                raise LogError(f"{self.path}: the state names are unknown when {topic!r} is first written; give "
-                               "RunLog(states=...) or the metadata key 'states'")
+                raise LogError(
+                    f"{self.path}: the state names are unknown when {topic!r} is first written; give "
+                    "RunLog(states=...) or the metadata key 'states'"
+                )
             self._states = tuple(f"x{i}" for i in range(n))
         schema_id = self._schema_ids.get(kind.name)
         try:
             if schema_id is None:
                 if kind.message is not None:
-                    schema_id = self._writer.register_schema(kind.name, PROTO_ENCODING,
-                                                             self.protocol.descriptor_set())
+                    schema_id = self._writer.register_schema(kind.name, PROTO_ENCODING, self.protocol.descriptor_set())
                 else:
                     schema_id = self._writer.register_schema(kind.name, SCHEMA_ENCODING, kind.schema_bytes())
                 self._schema_ids[kind.name] = schema_id
@@ -244,8 +270,10 @@ class RunLog:
 
     def _check_time(self, topic: str, t_ns: Any) -> int:
         if isinstance(t_ns, (bool, np.bool_)) or not isinstance(t_ns, (int, np.integer)):
-            raise LogError(f"{self.path}: log time of a message on {topic!r} must be an integer number of "
-                           f"nanoseconds, got {t_ns!r} ({type(t_ns).__name__})")
+            raise LogError(
+                f"{self.path}: log time of a message on {topic!r} must be an integer number of "
+                f"nanoseconds, got {t_ns!r} ({type(t_ns).__name__})"
+            )
         t_ns = int(t_ns)
         if not 0 <= t_ns < 2**64:
             raise LogError(f"{self.path}: log time {t_ns} ns on {topic!r} is outside 0 .. 2**64-1")

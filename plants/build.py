@@ -51,8 +51,11 @@ LIBS = ("-lm",)
 DEFAULT_MAX_STEP = 0.01  # s: default maximum internal RK4 step of Co-Simulation doStep
 # (stop time, communication step) of each built-in plant's DefaultExperiment, from docs/benchmarks.md
 DEFAULT_EXPERIMENT: Mapping[str, tuple[float, float]] = {
-    "wac": (10.0, 0.1), "three_inertia": (60.0, 0.05),
-    "power_grid_14": (10.0, 0.02), "power_grid_39": (10.0, 0.02), "power_grid_npcc": (10.0, 0.02),
+    "wac": (10.0, 0.1),
+    "three_inertia": (60.0, 0.05),
+    "power_grid_14": (10.0, 0.02),
+    "power_grid_39": (10.0, 0.02),
+    "power_grid_npcc": (10.0, 0.02),
 }
 _FALLBACK_EXPERIMENT = (10.0, 0.1)
 _CACHE_ENV = "DCUKF_FMU_CACHE"
@@ -65,6 +68,7 @@ class PlantBuildWarning(UserWarning):
 
 
 # ---------------------------------------------------------------------------------------------- layout
+
 
 @dataclass(frozen=True)
 class FmuVariable:
@@ -90,41 +94,68 @@ def fmu_variables(spec: PlantSpec) -> list[FmuVariable]:
     out: list[FmuVariable] = [FmuVariable("time", 0, "independent", "continuous", None, None, "s", "simulation time")]
 
     def add(name, causality, variability, initial, start, unit, description, derivative_of=None):
-        out.append(FmuVariable(name, len(out), causality, variability, initial, start, unit, description,
-                               derivative_of))
+        out.append(
+            FmuVariable(name, len(out), causality, variability, initial, start, unit, description, derivative_of)
+        )
 
     for s in spec.states:
-        add(s.name, "output", "continuous", "exact", float(s.default), s.unit,
-            f"state: {s.description} (start value settable before initialization)")
+        add(
+            s.name,
+            "output",
+            "continuous",
+            "exact",
+            float(s.default),
+            s.unit,
+            f"state: {s.description} (start value settable before initialization)",
+        )
     for p in spec.params:
         add(p.name, "parameter", "tunable", "exact", float(p.default), p.unit, p.description)
-    add("max_step", "parameter", "tunable", "exact", DEFAULT_MAX_STEP, "s",
-        "maximum internal RK4 step of Co-Simulation doStep")
+    add(
+        "max_step",
+        "parameter",
+        "tunable",
+        "exact",
+        DEFAULT_MAX_STEP,
+        "s",
+        "maximum internal RK4 step of Co-Simulation doStep",
+    )
     for u in spec.inputs:
         add(u.name, "input", "continuous", None, float(u.default), u.unit, u.description)
     for s, w in zip(spec.states, spec.noise_names):
-        add(w, "input", "continuous", None, 0.0, _derivative_unit(s.unit),
-            f"process noise added to d{s.name}/dt")
+        add(w, "input", "continuous", None, 0.0, _derivative_unit(s.unit), f"process noise added to d{s.name}/dt")
     for c in spec.channels:
         add(c.name, "output", "continuous", "calculated", None, c.unit, f"sensor: {c.description}")
     for i, s in enumerate(spec.states):
-        add(f"der({s.name})", "local", "continuous", "calculated", None, _derivative_unit(s.unit),
-            f"d{s.name}/dt", derivative_of=1 + i)
+        add(
+            f"der({s.name})",
+            "local",
+            "continuous",
+            "calculated",
+            None,
+            _derivative_unit(s.unit),
+            f"d{s.name}/dt",
+            derivative_of=1 + i,
+        )
     return out
 
 
 def _check_names(spec: PlantSpec) -> None:
-    names = [v.name for v in (*spec.states, *spec.params, *spec.inputs)] + list(spec.noise_names) \
-        + list(spec.channel_names)
+    names = (
+        [v.name for v in (*spec.states, *spec.params, *spec.inputs)] + list(spec.noise_names) + list(spec.channel_names)
+    )
     reserved = {"time", "max_step"}
     seen: set[str] = set()
     for nm in names:
         if not _IDENT.match(nm):
-            raise PlantError(f"plant '{spec.name}': variable name '{nm}' is not a C identifier "
-                             "(letters, digits, '_', not starting with a digit)")
+            raise PlantError(
+                f"plant '{spec.name}': variable name '{nm}' is not a C identifier "
+                "(letters, digits, '_', not starting with a digit)"
+            )
         if nm in reserved:
-            raise PlantError(f"plant '{spec.name}': variable name '{nm}' is reserved by the FMU glue "
-                             f"(reserved: {', '.join(sorted(reserved))})")
+            raise PlantError(
+                f"plant '{spec.name}': variable name '{nm}' is reserved by the FMU glue "
+                f"(reserved: {', '.join(sorted(reserved))})"
+            )
         if nm in seen:
             raise PlantError(f"plant '{spec.name}': variable name '{nm}' is used twice")
         seen.add(nm)
@@ -135,8 +166,12 @@ def _check_names(spec: PlantSpec) -> None:
 # ---------------------------------------------------------------------------------------------- units
 
 _BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-_DERIVED_UNITS = {"N": {"kg": 1, "m": 1, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2},
-                  "W": {"kg": 1, "m": 2, "s": -3}, "Hz": {"s": -1}}
+_DERIVED_UNITS = {
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "J": {"kg": 1, "m": 2, "s": -2},
+    "W": {"kg": 1, "m": 2, "s": -3},
+    "Hz": {"s": -1},
+}
 
 
 def _unit_exponents(unit: str) -> dict[str, int] | None:
@@ -166,6 +201,7 @@ def _unit_exponents(unit: str) -> dict[str, int] | None:
 def _unit_name(exps: Mapping[str, int]) -> str:
     def fmt(k: str, v: int) -> str:
         return k if v == 1 else f"{k}{v}"
+
     num = [fmt(k, exps[k]) for k in _BASE_UNITS if exps.get(k, 0) > 0]
     den = [fmt(k, -exps[k]) for k in _BASE_UNITS if exps.get(k, 0) < 0]
     name = ".".join(num) or "1"
@@ -196,6 +232,7 @@ def _unit_definitions(parent: ET.Element, variables: Iterable[FmuVariable]) -> N
 
 # ---------------------------------------------------------------------------------------------- generated files
 
+
 def _fmt(x: float) -> str:
     return repr(float(x))
 
@@ -212,18 +249,36 @@ def _config_header(spec: PlantSpec, token: str) -> str:
     assert vr_dx + n == len(variables)
     lines = [
         f"/* Generated by plants/build.py from the PlantSpec of '{spec.name}' ({BUILD_FORMAT}). Do not edit. */",
-        "#ifndef PLANT_CONFIG_H", "#define PLANT_CONFIG_H", "",
+        "#ifndef PLANT_CONFIG_H",
+        "#define PLANT_CONFIG_H",
+        "",
         f'#define MODEL_IDENTIFIER "{spec.name}"',
-        f'#define INSTANTIATION_TOKEN "{token}"', "",
-        f"#define NX {n}", f"#define NP {n_p}", f"#define NU {n_u}", f"#define NY {n_y}", "",
+        f'#define INSTANTIATION_TOKEN "{token}"',
+        "",
+        f"#define NX {n}",
+        f"#define NP {n_p}",
+        f"#define NU {n_u}",
+        f"#define NY {n_y}",
+        "",
         "/* value references */",
-        "#define VR_TIME 0", f"#define VR_X {vr_x}", f"#define VR_P {vr_p}", f"#define VR_MAX_STEP {vr_max}",
-        f"#define VR_U {vr_u}", f"#define VR_W {vr_w}", f"#define VR_Y {vr_y}", f"#define VR_DX {vr_dx}",
-        f"#define VR_COUNT {len(variables)}", "",
+        "#define VR_TIME 0",
+        f"#define VR_X {vr_x}",
+        f"#define VR_P {vr_p}",
+        f"#define VR_MAX_STEP {vr_max}",
+        f"#define VR_U {vr_u}",
+        f"#define VR_W {vr_w}",
+        f"#define VR_Y {vr_y}",
+        f"#define VR_DX {vr_dx}",
+        f"#define VR_COUNT {len(variables)}",
+        "",
         "/* indices by name */",
     ]
-    for prefix, names in (("X", spec.state_names), ("P", [p.name for p in spec.params]),
-                          ("U", [u.name for u in spec.inputs]), ("Y", spec.channel_names)):
+    for prefix, names in (
+        ("X", spec.state_names),
+        ("P", [p.name for p in spec.params]),
+        ("U", [u.name for u in spec.inputs]),
+        ("Y", spec.channel_names),
+    ):
         lines += [f"#define {prefix}_{nm} {i}" for i, nm in enumerate(names)]
     lines += [
         "",
@@ -232,7 +287,9 @@ def _config_header(spec: PlantSpec, token: str) -> str:
         "#define X_START_VALUES {" + (", ".join(_fmt(s.default) for s in spec.states) or "0.0") + "}",
         "#define P_DEFAULT_VALUES {" + ", ".join(_fmt(p.default) for p in spec.params) + "}",
         f"#define MAX_STEP_DEFAULT {_fmt(DEFAULT_MAX_STEP)}",
-        "", "#endif", "",
+        "",
+        "#endif",
+        "",
     ]
     return "\n".join(lines)
 
@@ -245,21 +302,27 @@ def _xml_bytes(root: ET.Element) -> bytes:
 def _model_description(spec: PlantSpec, fmi_version: int, token: str, c_files: list[str]) -> bytes:
     variables = fmu_variables(spec)
     stop, step = DEFAULT_EXPERIMENT.get(spec.name, _FALLBACK_EXPERIMENT)
-    common = dict(modelName=spec.name, description=spec.description or spec.name,
-                  generationTool=f"dcukf plants.build ({BUILD_FORMAT})", variableNamingConvention="flat")
+    common = dict(
+        modelName=spec.name,
+        description=spec.description or spec.name,
+        generationTool=f"dcukf plants.build ({BUILD_FORMAT})",
+        variableNamingConvention="flat",
+    )
     states = [v for v in variables if 1 <= v.vr <= spec.n]
     outputs = [v for v in variables if v.causality == "output"]
     derivatives = [v for v in variables if v.derivative_of is not None]
     initial_unknowns = [v for v in variables if v.causality in ("output", "local") and v.initial == "calculated"]
     if fmi_version == 2:
-        root = ET.Element("fmiModelDescription", fmiVersion="2.0", guid=token, numberOfEventIndicators="0",
-                          **common)
-        flags = dict(canGetAndSetFMUstate="true", canSerializeFMUstate="true",
-                     canNotUseMemoryManagementFunctions="true")
-        me = ET.SubElement(root, "ModelExchange", modelIdentifier=spec.name, completedIntegratorStepNotNeeded="true",
-                           **flags)
-        cs = ET.SubElement(root, "CoSimulation", modelIdentifier=spec.name,
-                           canHandleVariableCommunicationStepSize="true", **flags)
+        root = ET.Element("fmiModelDescription", fmiVersion="2.0", guid=token, numberOfEventIndicators="0", **common)
+        flags = dict(
+            canGetAndSetFMUstate="true", canSerializeFMUstate="true", canNotUseMemoryManagementFunctions="true"
+        )
+        me = ET.SubElement(
+            root, "ModelExchange", modelIdentifier=spec.name, completedIntegratorStepNotNeeded="true", **flags
+        )
+        cs = ET.SubElement(
+            root, "CoSimulation", modelIdentifier=spec.name, canHandleVariableCommunicationStepSize="true", **flags
+        )
         for iface in (me, cs):
             files = ET.SubElement(iface, "SourceFiles")
             for f in c_files:
@@ -268,8 +331,9 @@ def _model_description(spec: PlantSpec, fmi_version: int, token: str, c_files: l
         root = ET.Element("fmiModelDescription", fmiVersion="3.0", instantiationToken=token, **common)
         flags = dict(canGetAndSetFMUState="true", canSerializeFMUState="true")
         ET.SubElement(root, "ModelExchange", modelIdentifier=spec.name, **flags)
-        ET.SubElement(root, "CoSimulation", modelIdentifier=spec.name, canHandleVariableCommunicationStepSize="true",
-                      **flags)
+        ET.SubElement(
+            root, "CoSimulation", modelIdentifier=spec.name, canHandleVariableCommunicationStepSize="true", **flags
+        )
     _unit_definitions(root, variables)
     cats = ET.SubElement(root, "LogCategories")
     ET.SubElement(cats, "Category", name="logStatusError", description="errors (always reported)")
@@ -301,15 +365,16 @@ def _model_description(spec: PlantSpec, fmi_version: int, token: str, c_files: l
 
     ms = ET.SubElement(root, "ModelStructure")
     state_deps = " ".join(str(s.vr + 1 if fmi_version == 2 else s.vr) for s in states)
-    if spec.feedthrough:   # the sensor outputs depend on the states and directly on the inputs u
+    if spec.feedthrough:  # the sensor outputs depend on the states and directly on the inputs u
         inputs_u = [v for v in variables if v.causality == "input" and v.name in {u.name for u in spec.inputs}]
         state_deps = " ".join([*state_deps.split(), *(str(v.vr + 1 if fmi_version == 2 else v.vr) for v in inputs_u)])
     if fmi_version == 2:
         # indices are 1-based positions in ModelVariables: index = vr + 1
         outs = ET.SubElement(ms, "Outputs")
         for v in outputs:  # states depend on themselves, sensors on the states (and the inputs if feedthrough)
-            ET.SubElement(outs, "Unknown", index=str(v.vr + 1),
-                          dependencies=str(v.vr + 1) if v in states else state_deps)
+            ET.SubElement(
+                outs, "Unknown", index=str(v.vr + 1), dependencies=str(v.vr + 1) if v in states else state_deps
+            )
         ders = ET.SubElement(ms, "Derivatives")
         for v in derivatives:
             ET.SubElement(ders, "Unknown", index=str(v.vr + 1))
@@ -318,8 +383,7 @@ def _model_description(spec: PlantSpec, fmi_version: int, token: str, c_files: l
             ET.SubElement(inits, "Unknown", index=str(v.vr + 1))
     else:
         for v in outputs:
-            ET.SubElement(ms, "Output", valueReference=str(v.vr),
-                          dependencies=str(v.vr) if v in states else state_deps)
+            ET.SubElement(ms, "Output", valueReference=str(v.vr), dependencies=str(v.vr) if v in states else state_deps)
         for v in derivatives:
             ET.SubElement(ms, "ContinuousStateDerivative", valueReference=str(v.vr))
         for v in initial_unknowns:
@@ -329,8 +393,12 @@ def _model_description(spec: PlantSpec, fmi_version: int, token: str, c_files: l
 
 def _build_description(spec: PlantSpec, c_files: list[str]) -> bytes:
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
-    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=spec.name,
-                       description="compile every source file into one shared library; link the C math library")
+    bc = ET.SubElement(
+        root,
+        "BuildConfiguration",
+        modelIdentifier=spec.name,
+        description="compile every source file into one shared library; link the C math library",
+    )
     sfs = ET.SubElement(bc, "SourceFileSet", language="C99")
     for f in c_files:
         ET.SubElement(sfs, "SourceFile", name=f)
@@ -341,8 +409,10 @@ def _build_description(spec: PlantSpec, c_files: list[str]) -> bytes:
 
 # ---------------------------------------------------------------------------------------------- inputs and hash
 
+
 def _fmi_header_dir() -> Path:
     import fmpy
+
     return Path(fmpy.__file__).parent / "c-code"
 
 
@@ -354,8 +424,10 @@ def _source_files(spec: PlantSpec, fmi_version: int) -> dict[str, bytes]:
 
     def add(path: Path) -> None:
         if path.name in files:
-            raise PlantError(f"plant '{spec.name}': source file name '{path.name}' ({path}) clashes with another "
-                             "source of the FMU (glue, FMI headers or generated files)")
+            raise PlantError(
+                f"plant '{spec.name}': source file name '{path.name}' ({path}) clashes with another "
+                "source of the FMU (glue, FMI headers or generated files)"
+            )
         try:
             files[path.name] = path.read_bytes()
         except OSError as e:
@@ -364,14 +436,19 @@ def _source_files(spec: PlantSpec, fmi_version: int) -> dict[str, bytes]:
     for nm in ("glue.h", "glue_core.c", f"glue_fmi{fmi_version}.c"):
         add(GLUE_DIR / nm)
     headers = _fmi_header_dir()
-    for nm in (f"fmi{fmi_version}Functions.h", f"fmi{fmi_version}FunctionTypes.h",
-               "fmi2TypesPlatform.h" if fmi_version == 2 else "fmi3PlatformTypes.h"):
+    for nm in (
+        f"fmi{fmi_version}Functions.h",
+        f"fmi{fmi_version}FunctionTypes.h",
+        "fmi2TypesPlatform.h" if fmi_version == 2 else "fmi3PlatformTypes.h",
+    ):
         add(headers / nm)
     src = Path(spec.source_dir)
     model_files = sorted(p for p in src.glob("*") if p.suffix in (".c", ".h") and p.is_file())
     if not any(p.suffix == ".c" for p in model_files):
-        raise PlantError(f"plant '{spec.name}': no C equations (*.c) in its source_dir '{src}'; expected model.c "
-                         "defining model_derivatives, model_outputs and model_check_parameters (see plants/glue/glue.h)")
+        raise PlantError(
+            f"plant '{spec.name}': no C equations (*.c) in its source_dir '{src}'; expected model.c "
+            "defining model_derivatives, model_outputs and model_check_parameters (see plants/glue/glue.h)"
+        )
     generated_names = ("plant_config.h", "modelDescription.xml", "buildDescription.xml")
     for p in model_files:
         if p.name in generated_names:
@@ -379,19 +456,22 @@ def _source_files(spec: PlantSpec, fmi_version: int) -> dict[str, bytes]:
         add(p)
     for nm, text in (spec.generated_sources() if spec.generated_sources is not None else {}).items():
         if nm in files or nm in generated_names or Path(nm).name != nm or Path(nm).suffix not in (".c", ".h"):
-            raise PlantError(f"plant '{spec.name}': generated source '{nm}' must be a new *.c or *.h file name "
-                             f"(no folder), not one of {sorted([*files, *generated_names])}")
+            raise PlantError(
+                f"plant '{spec.name}': generated source '{nm}' must be a new *.c or *.h file name "
+                f"(no folder), not one of {sorted([*files, *generated_names])}"
+            )
         files[nm] = text.encode("utf-8")
     return files
 
 
 def _spec_fingerprint(spec: PlantSpec) -> str:
     data = {
-        "name": spec.name, "description": spec.description,
+        "name": spec.name,
+        "description": spec.description,
         "variables": [vars(v) for v in fmu_variables(spec)],
         "experiment": DEFAULT_EXPERIMENT.get(spec.name, _FALLBACK_EXPERIMENT),
     }
-    if spec.feedthrough:   # only then: the FMUs of the plants without feed-through keep their hashes
+    if spec.feedthrough:  # only then: the FMUs of the plants without feed-through keep their hashes
         data["feedthrough"] = True
     return json.dumps(data, sort_keys=True)
 
@@ -399,8 +479,13 @@ def _spec_fingerprint(spec: PlantSpec) -> str:
 def source_hash(spec: PlantSpec, fmi_version: int = 2) -> str:
     """SHA-256 (hex) of every input of the FMU build: sources, headers, spec-derived data, flags, format."""
     h = hashlib.sha256()
-    for part in (BUILD_FORMAT, str(fmi_version), " ".join(CFLAGS + LIBS), _platform_folder(fmi_version),
-                 _spec_fingerprint(spec)):
+    for part in (
+        BUILD_FORMAT,
+        str(fmi_version),
+        " ".join(CFLAGS + LIBS),
+        _platform_folder(fmi_version),
+        _spec_fingerprint(spec),
+    ):
         h.update(part.encode() + b"\0")
     for nm, content in sorted(_source_files(spec, fmi_version).items()):
         h.update(nm.encode() + b"\0" + str(len(content)).encode() + b"\0" + content)
@@ -413,6 +498,7 @@ def _token(digest: str) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- platform
+
 
 def _platform_folder(fmi_version: int) -> str:
     """The FMU's binaries/ sub-folder for this machine (the one fmpy loads)."""
@@ -439,20 +525,25 @@ def find_compiler() -> str:
     if cc:
         found = shutil.which(cc)
         if not found:
-            raise PlantError(f"the C compiler named by the environment variable CC='{cc}' was not found; set CC to "
-                             "an installed compiler or unset it to use gcc (install it with `apt-get install gcc` "
-                             "on Debian/Ubuntu, `xcode-select --install` on macOS)")
+            raise PlantError(
+                f"the C compiler named by the environment variable CC='{cc}' was not found; set CC to "
+                "an installed compiler or unset it to use gcc (install it with `apt-get install gcc` "
+                "on Debian/Ubuntu, `xcode-select --install` on macOS)"
+            )
         return found
     for name in ("gcc", "cc"):
         found = shutil.which(name)
         if found:
             return found
-    raise PlantError("no C compiler found (looked for $CC, gcc and cc on PATH); building the plant FMUs needs one: "
-                     "install it with `apt-get install gcc` (Debian/Ubuntu), `dnf install gcc` (Fedora) or "
-                     "`xcode-select --install` (macOS)")
+    raise PlantError(
+        "no C compiler found (looked for $CC, gcc and cc on PATH); building the plant FMUs needs one: "
+        "install it with `apt-get install gcc` (Debian/Ubuntu), `dnf install gcc` (Fedora) or "
+        "`xcode-select --install` (macOS)"
+    )
 
 
 # ---------------------------------------------------------------------------------------------- build
+
 
 @lru_cache(maxsize=1)
 def checkout_root() -> Path | None:
@@ -473,14 +564,19 @@ def is_checkout(folder: Path) -> bool:
     tool = data.get("tool")
     setuptools = tool.get("setuptools") if isinstance(tool, dict) else None
     package_dir = setuptools.get("package-dir") if isinstance(setuptools, dict) else None
-    return (isinstance(project, dict) and project.get("name") == "dcukf" and isinstance(package_dir, dict)
-            and package_dir.get("dcukf") == ".")
+    return (
+        isinstance(project, dict)
+        and project.get("name") == "dcukf"
+        and isinstance(package_dir, dict)
+        and package_dir.get("dcukf") == "."
+    )
 
 
 def user_cache_dir() -> Path:
     """The per-user FMU cache of an installed dcukf (``platformdirs.user_cache_dir("dcukf")``, e.g.
     ``~/.cache/dcukf`` on Linux, honouring ``$XDG_CACHE_HOME``)."""
     import platformdirs
+
     return Path(platformdirs.user_cache_dir("dcukf", appauthor=False))
 
 
@@ -506,12 +602,12 @@ def build_fmu(name: str, fmi_version: int = 2, cache_dir: Path | None = None, fo
 
 def build_all(cache_dir: Path | None = None, force: bool = False) -> list[Path]:
     """Build (or find in the cache) every built-in plant for FMI 2.0 and FMI 3.0; the FMU paths."""
-    return [build_fmu(name, v, cache_dir=cache_dir, force=force) for name in sorted(builtin_plants())
-            for v in FMI_VERSIONS]
+    return [
+        build_fmu(name, v, cache_dir=cache_dir, force=force) for name in sorted(builtin_plants()) for v in FMI_VERSIONS
+    ]
 
 
-def build_spec_fmu(spec: PlantSpec, fmi_version: int = 2, cache_dir: Path | None = None,
-                   force: bool = False) -> Path:
+def build_spec_fmu(spec: PlantSpec, fmi_version: int = 2, cache_dir: Path | None = None, force: bool = False) -> Path:
     """Like :func:`build_fmu` for any :class:`PlantSpec` whose ``source_dir`` holds its ``model.c``."""
     digest = source_hash(spec, fmi_version)
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
@@ -521,8 +617,9 @@ def build_spec_fmu(spec: PlantSpec, fmi_version: int = 2, cache_dir: Path | None
     try:
         cache.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise PlantError(f"cannot create the FMU cache directory '{cache}': {e} (set {_CACHE_ENV} to a writable "
-                         "directory)") from e
+        raise PlantError(
+            f"cannot create the FMU cache directory '{cache}': {e} (set {_CACHE_ENV} to a writable directory)"
+        ) from e
     compiler = find_compiler()
     token = _token(digest)
     sources = _source_files(spec, fmi_version)
@@ -546,11 +643,16 @@ def build_spec_fmu(spec: PlantSpec, fmi_version: int = 2, cache_dir: Path | None
         except OSError as e:
             raise PlantError(f"cannot run the C compiler '{compiler}': {e}") from e
         if proc.returncode != 0:
-            raise PlantError(f"compiling the FMU of plant '{spec.name}' (FMI {fmi_version}.0) failed:\n"
-                             f"$ {' '.join(cmd)}\n{proc.stderr.strip()}")
+            raise PlantError(
+                f"compiling the FMU of plant '{spec.name}' (FMI {fmi_version}.0) failed:\n"
+                f"$ {' '.join(cmd)}\n{proc.stderr.strip()}"
+            )
         if proc.stderr.strip():
-            warnings.warn(f"compiler warnings building plant '{spec.name}' (FMI {fmi_version}.0):\n"
-                          f"{proc.stderr.strip()}", PlantBuildWarning, stacklevel=2)
+            warnings.warn(
+                f"compiler warnings building plant '{spec.name}' (FMI {fmi_version}.0):\n{proc.stderr.strip()}",
+                PlantBuildWarning,
+                stacklevel=2,
+            )
         binary = out.read_bytes()
 
     tmp_path = cache / f".tmp-{os.getpid()}-{secrets.token_hex(8)}.fmu"
@@ -569,8 +671,9 @@ def build_spec_fmu(spec: PlantSpec, fmi_version: int = 2, cache_dir: Path | None
     except BaseException as exc:
         tmp_path.unlink(missing_ok=True)
         if isinstance(exc, OSError):
-            raise PlantError(f"cannot write the FMU '{target}': {exc} (set {_CACHE_ENV} to a writable "
-                             "directory)") from exc
+            raise PlantError(
+                f"cannot write the FMU '{target}': {exc} (set {_CACHE_ENV} to a writable directory)"
+            ) from exc
         raise
     if cache.resolve() != user_cache_dir().resolve():  # the per-user cache may be shared by other dcukf versions
         _remove_stale(cache, spec.name, fmi_version, keep=target)

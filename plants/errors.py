@@ -22,8 +22,9 @@ class FmiCallError(PlantError):
     without the FMU and instance names: "fmi2DoStep returned status 3 (error): <what the FMU logged>".
     """
 
-    def __init__(self, fmu: str, instance: str, call: str, status: int | None, messages: Sequence[str] = (),
-                 detail: str = ""):
+    def __init__(
+        self, fmu: str, instance: str, call: str, status: int | None, messages: Sequence[str] = (), detail: str = ""
+    ):
         self.fmu, self.instance, self.call, self.status = fmu, instance, call, status
         self.messages = tuple(messages)
         if status is None:

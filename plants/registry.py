@@ -14,6 +14,7 @@ def builtin_plants() -> dict[str, PlantSpec]:
     from dcukf.plants.power_grid.twin import specs as power_grid_specs
     from dcukf.plants.three_inertia.twin import SPEC as THREE_INERTIA
     from dcukf.plants.wac.twin import SPEC as WAC
+
     return {WAC.name: WAC, THREE_INERTIA.name: THREE_INERTIA, **power_grid_specs()}
 
 

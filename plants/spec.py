@@ -102,7 +102,9 @@ class PlantSpec:
                 return c
         raise KeyError(name)
 
-    def h(self, names: tuple[str, ...] | list[str], x: np.ndarray, params: Mapping[str, float] | None = None) -> np.ndarray:
+    def h(
+        self, names: tuple[str, ...] | list[str], x: np.ndarray, params: Mapping[str, float] | None = None
+    ) -> np.ndarray:
         """Stack the named sensor channels: x (..., n) -> y (..., len(names))."""
         p = self.default_params() if params is None else {**self.default_params(), **params}
         return np.stack([self.channel(nm).h(x, p) for nm in names], axis=-1)

@@ -32,17 +32,25 @@ from pathlib import Path
 from dcukf.plants.errors import PlantError
 from dcukf.plants.fmi.catalogue import Catalogue, read_catalogue
 
-NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-      "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-      "ssm": "http://ssp-standard.org/SSP1/SystemStructureParameterMapping",
-      "ssb": "http://ssp-standard.org/SSP1/SystemStructureSignalDictionary"}
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "ssm": "http://ssp-standard.org/SSP1/SystemStructureParameterMapping",
+    "ssb": "http://ssp-standard.org/SSP1/SystemStructureSignalDictionary",
+}
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 _TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
 _UNIT_BASES = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 #: elements that describe drawing only; everything else this reader does not implement is refused
-_GRAPHICAL = ("ElementGeometry", "ConnectorGeometry", "ConnectionGeometry", "SystemGeometry", "GraphicalElements",
-              "Annotations")
+_GRAPHICAL = (
+    "ElementGeometry",
+    "ConnectorGeometry",
+    "ConnectionGeometry",
+    "SystemGeometry",
+    "GraphicalElements",
+    "Annotations",
+)
 
 
 @dataclass(frozen=True)
@@ -109,8 +117,9 @@ class System:
         for c in self.components:
             if c.name == name:
                 return c
-        raise PlantError(f"{self.path.name}: no component '{name}'; components: "
-                         f"{', '.join(c.name for c in self.components)}")
+        raise PlantError(
+            f"{self.path.name}: no component '{name}'; components: {', '.join(c.name for c in self.components)}"
+        )
 
     @property
     def component_names(self) -> tuple[str, ...]:
@@ -120,8 +129,10 @@ class System:
         """``component.variable`` -> (component, variable name), checked against the component's FMU."""
         comp, dot, var = qualified.partition(".")
         if not dot or not var:
-            raise PlantError(f"{self.path.name}: '{qualified}' is not a system variable; name it component.variable "
-                             f"(components: {', '.join(self.component_names)})")
+            raise PlantError(
+                f"{self.path.name}: '{qualified}' is not a system variable; name it component.variable "
+                f"(components: {', '.join(self.component_names)})"
+            )
         c = self.component(comp)
         if var not in c.catalogue.variables:
             raise PlantError(f"{self.path.name}: component '{comp}' ({c.source}) has no variable '{var}'")
@@ -155,6 +166,7 @@ def _describe(el: ET.Element) -> str:
 
 # ---------------------------------------------------------------------------------------------- files
 
+
 def _safe_member(name: str) -> bool:
     return not (name.startswith("/") or "\\" in name or ":" in name or ".." in name.split("/"))
 
@@ -163,6 +175,7 @@ def extraction_dir() -> Path:
     """Where ``.ssp`` archives are extracted: ``ssp/`` in the FMU cache (:func:`dcukf.plants.build.default_cache_dir`:
     ``$DCUKF_FMU_CACHE``, the checkout's ``fmus/`` or the per-user cache), one folder per archive content."""
     from dcukf.plants.build import default_cache_dir
+
     return default_cache_dir() / "ssp"
 
 
@@ -197,7 +210,7 @@ def _unpack(path: Path) -> Path:
             (tmp / ".complete").write_text("")
             try:
                 tmp.rename(folder)
-            except OSError:   # another process extracted it first
+            except OSError:  # another process extracted it first
                 pass
         except OSError as exc:
             raise PlantError(f"{path}: cannot extract the SSP archive into '{root}': {exc}") from None
@@ -214,6 +227,7 @@ def _validate(root_file: Path, label: Path) -> ET.Element:
     try:
         from lxml import etree
         from fmpy.ssp.ssd import validate_tree
+
         tree = etree.parse(str(root_file))
     except OSError as exc:
         raise PlantError(f"{label}: cannot read: {exc}") from None
@@ -223,12 +237,14 @@ def _validate(root_file: Path, label: Path) -> ET.Element:
         validate_tree(tree.getroot(), "SystemStructureDescription.xsd")
     except Exception as exc:  # noqa: BLE001 - fmpy raises a bare Exception listing the schema errors
         lines = [ln.strip() for ln in str(exc).splitlines()[1:] if ln.strip()]
-        raise PlantError(f"{label}: not a valid SSP 1.0 system structure description: "
-                         f"{lines[0] if lines else exc}") from None
+        raise PlantError(
+            f"{label}: not a valid SSP 1.0 system structure description: {lines[0] if lines else exc}"
+        ) from None
     return ET.parse(str(root_file)).getroot()
 
 
 # ---------------------------------------------------------------------------------------------- units
+
 
 def _units(root: ET.Element) -> dict[str, tuple[tuple[int, ...], float, float]]:
     """ssd:Units: name -> (base-unit exponents, factor, offset), value_in_base = factor * value + offset."""
@@ -236,8 +252,11 @@ def _units(root: ET.Element) -> dict[str, tuple[tuple[int, ...], float, float]]:
     for u in root.findall("ssd:Units/ssc:Unit", NS):
         b = u.find("ssc:BaseUnit", NS)
         attrs = b.attrib if b is not None else {}
-        out[u.get("name")] = (tuple(int(attrs.get(k, 0)) for k in _UNIT_BASES), float(attrs.get("factor", 1.0)),
-                              float(attrs.get("offset", 0.0)))
+        out[u.get("name")] = (
+            tuple(int(attrs.get(k, 0)) for k in _UNIT_BASES),
+            float(attrs.get("factor", 1.0)),
+            float(attrs.get("offset", 0.0)),
+        )
     return out
 
 
@@ -248,8 +267,11 @@ def unit_conversion(units, start: str, end: str, where, el) -> tuple[float, floa
         return 1.0, 0.0
     if start not in units or end not in units:
         missing = [u for u in (start, end) if u not in units]
-        raise where(el, f"unit mismatch: '{start}' -> '{end}' and no ssd:Units definition of "
-                        f"{', '.join(repr(u) for u in missing)} to convert between them")
+        raise where(
+            el,
+            f"unit mismatch: '{start}' -> '{end}' and no ssd:Units definition of "
+            f"{', '.join(repr(u) for u in missing)} to convert between them",
+        )
     (es, fs, os_), (ee, fe, oe) = units[start], units[end]
     if es != ee:
         raise where(el, f"unit mismatch: '{start}' and '{end}' have different dimensions")
@@ -257,6 +279,7 @@ def unit_conversion(units, start: str, end: str, where, el) -> tuple[float, floa
 
 
 # ---------------------------------------------------------------------------------------------- parameters
+
 
 def _parameter_set(el: ET.Element, where, prefix: str) -> dict[str, tuple[float, str, str]]:
     """{prefixed name: (value, unit or '', the element for errors)} of an ssv:ParameterSet."""
@@ -305,6 +328,7 @@ def _bindings(el: ET.Element, where, folder: Path) -> dict[str, tuple[float, str
 
 # ---------------------------------------------------------------------------------------------- FMUs
 
+
 def output_dependencies(fmu: Path, catalogue: Catalogue) -> dict[str, tuple[str, ...]]:
     """{output: the inputs it depends on directly} from the FMU's ModelStructure; an output without a
     ``dependencies`` attribute depends on every input (FMI 2.0 and 3.0)."""
@@ -327,24 +351,32 @@ def output_dependencies(fmu: Path, catalogue: Catalogue) -> dict[str, tuple[str,
         for u in ms.findall("Outputs/Unknown"):
             deps = u.get("dependencies")
             name = names[int(u.get("index")) - 1]
-            out[name] = inputs if deps is None else tuple(
-                d for d in (names[int(i) - 1] for i in deps.split()) if d in inputs)
+            out[name] = (
+                inputs if deps is None else tuple(d for d in (names[int(i) - 1] for i in deps.split()) if d in inputs)
+            )
     else:
         by_vr = {v.value_reference: n for n, v in variables.items()}
         for o in ms.findall("Output"):
             deps = o.get("dependencies")
             name = by_vr[int(o.get("valueReference"))]
-            out[name] = inputs if deps is None else tuple(
-                d for d in (by_vr.get(int(i)) for i in deps.split()) if d in inputs)
+            out[name] = (
+                inputs if deps is None else tuple(d for d in (by_vr.get(int(i)) for i in deps.split()) if d in inputs)
+            )
     return out
 
 
-_KINDS = {"input": ("input",), "output": ("output",), "parameter": ("parameter",),
-          "calculatedParameter": ("calculatedParameter",), "inout": ()}
+_KINDS = {
+    "input": ("input",),
+    "output": ("output",),
+    "parameter": ("parameter",),
+    "calculatedParameter": ("calculatedParameter",),
+    "inout": (),
+}
 
 
-def _component(el: ET.Element, where, folder: Path, container: str,
-               system_params: dict[str, tuple[float, str, str]]) -> Component:
+def _component(
+    el: ET.Element, where, folder: Path, container: str, system_params: dict[str, tuple[float, str, str]]
+) -> Component:
     name = el.get("name")
     ctype = el.get("type", FMU_TYPE)
     if ctype != FMU_TYPE:
@@ -374,11 +406,12 @@ def _component(el: ET.Element, where, folder: Path, container: str,
         if typed is not None and typed[0] != "Real":
             raise where(c, f"type mismatch: {typed[0]} connector; dcukf couples Real (Float64) values only")
         if not var.real:
-            raise where(c, f"type mismatch: the FMU variable '{var.name}' is {var.type}; dcukf couples Real "
-                           f"(Float64) values only")
+            raise where(
+                c,
+                f"type mismatch: the FMU variable '{var.name}' is {var.type}; dcukf couples Real (Float64) values only",
+            )
         if kind not in _KINDS or var.causality not in _KINDS[kind]:
-            raise where(c, f"the connector kind '{kind}' does not match the FMU variable's causality "
-                           f"'{var.causality}'")
+            raise where(c, f"the connector kind '{kind}' does not match the FMU variable's causality '{var.causality}'")
         unit = (typed[1].get("unit") if typed is not None else None) or ""
         if unit and var.unit and unit != var.unit:
             raise where(c, f"unit mismatch: the connector says '{unit}', the FMU variable '{var.name}' '{var.unit}'")
@@ -392,8 +425,9 @@ def _component(el: ET.Element, where, folder: Path, container: str,
         if not v.real:
             raise where(elem, f"type mismatch: the FMU variable '{p}' of '{name}' is {v.type}, the value Real")
         if unit and v.unit and unit != v.unit:
-            raise where(elem, f"unit mismatch: the value of '{name}.{p}' is in '{unit}', the FMU variable in "
-                              f"'{v.unit}'")
+            raise where(
+                elem, f"unit mismatch: the value of '{name}.{p}' is in '{unit}', the FMU variable in '{v.unit}'"
+            )
     values = {p: value for p, (value, _, _) in params.items()}
     return Component(name, source, fmu, tuple(connectors), values, output_dependencies(fmu, cat), cat)
 
@@ -402,13 +436,19 @@ def _refuse_unsupported(system: ET.Element, where) -> None:
     for child in system:
         tag = _local(child.tag)
         if tag in ("Connectors",) and len(child):
-            raise where(child[0], "unsupported SSP feature: connectors of the system itself (dcukf composes a "
-                                  "closed system; connect component to component)")
+            raise where(
+                child[0],
+                "unsupported SSP feature: connectors of the system itself (dcukf composes a "
+                "closed system; connect component to component)",
+            )
         if tag == "SignalDictionaries":
             raise where(child, "unsupported SSP feature: signal dictionaries")
         if tag == "SimulationInformation":
-            raise where(child, "unsupported SSP feature: ssd:SimulationInformation (the coupling algorithm and "
-                               "steps are chosen in the scenario's [plant] table)")
+            raise where(
+                child,
+                "unsupported SSP feature: ssd:SimulationInformation (the coupling algorithm and "
+                "steps are chosen in the scenario's [plant] table)",
+            )
     for el in system.findall("ssd:Elements/*", NS):
         tag = _local(el.tag)
         if tag == "System":
@@ -455,19 +495,22 @@ def read_system(path: str | Path) -> System:
         for side in ("start", "end"):
             comp = by_name.get(el.get(f"{side}Element"))
             if comp is None:
-                raise where(el, f"dangling connection: no component '{el.get(f'{side}Element')}' "
-                                f"(components: {', '.join(by_name)})")
+                raise where(
+                    el,
+                    f"dangling connection: no component '{el.get(f'{side}Element')}' "
+                    f"(components: {', '.join(by_name)})",
+                )
             conn = comp.connector(el.get(f"{side}Connector"))
             if conn is None:
-                raise where(el, f"dangling connection: component '{comp.name}' has no connector "
-                                f"'{el.get(f'{side}Connector')}'")
+                raise where(
+                    el, f"dangling connection: component '{comp.name}' has no connector '{el.get(f'{side}Connector')}'"
+                )
             sides.append((comp, conn))
         if sides[0][1].kind == "input" and sides[1][1].kind == "output":
-            sides.reverse()   # start/end do not denote the direction of the data flow (SSP 1.0, 5.3.5)
+            sides.reverse()  # start/end do not denote the direction of the data flow (SSP 1.0, 5.3.5)
         (sc, sconn), (ec, econn) = sides
         if sconn.kind not in ("output", "parameter", "calculatedParameter") or econn.kind != "input":
-            raise where(el, f"a connection runs from an output to an input, not from a {sconn.kind} to a "
-                            f"{econn.kind}")
+            raise where(el, f"a connection runs from an output to an input, not from a {sconn.kind} to a {econn.kind}")
         if sconn.kind != "output":
             raise where(el, f"unsupported SSP feature: a connection from a {sconn.kind}")
         factor, offset = (1.0, 0.0)
@@ -484,8 +527,11 @@ def read_system(path: str | Path) -> System:
                 raise where(t, f"unsupported SSP feature: ssd:{tag}")
         c = Connection((sc.name, sconn.name), (ec.name, econn.name), factor, offset, econn.unit, _describe(el))
         if c.end in ends:
-            raise where(el, f"duplicate connection: input {ec.name}.{econn.name} is already fed by "
-                            f"{ends[c.end].start[0]}.{ends[c.end].start[1]}")
+            raise where(
+                el,
+                f"duplicate connection: input {ec.name}.{econn.name} is already fed by "
+                f"{ends[c.end].start[0]}.{ends[c.end].start[1]}",
+            )
         ends[c.end] = c
         connections.append(c)
 

@@ -48,13 +48,13 @@ class CheckReport:
     floor: dict[int, float]
     floor_full: dict[int, float]
     at: np.ndarray
-    assumptions: dict[str, tuple[str, str]] = field(default_factory=dict)   # estimator -> (kind, text)
+    assumptions: dict[str, tuple[str, str]] = field(default_factory=dict)  # estimator -> (kind, text)
     radii: list["ErrorMapRadius"] = field(default_factory=list)
     radii_note: str = ""
     topologies: list["TopologyFloor"] = field(default_factory=list)
     topology_note: str = ""
-    floor_scale: dict[int, float] = field(default_factory=dict)   # largest projected eigenvalue over n >= N
-    longer: "LongerWindows | None" = None   # the floors of longer windows where one is numerically zero
+    floor_scale: dict[int, float] = field(default_factory=dict)  # largest projected eigenvalue over n >= N
+    longer: "LongerWindows | None" = None  # the floors of longer windows where one is numerically zero
 
     def numerically_zero(self) -> list[int]:
         """Nodes whose projected floor is zero to working precision relative to the Gramian's scale
@@ -70,9 +70,11 @@ class CheckReport:
         return doc
 
     def format(self) -> str:
-        lines = [f"scenario {self.scenario}: n = {self.n}",
-                 f"observability ranks of the nominal pair, linearized at the default estimate "
-                 f"[{', '.join(f'{c:.4g}' for c in self.at)}] (rtol 1e-9 of the largest singular value):"]
+        lines = [
+            f"scenario {self.scenario}: n = {self.n}",
+            f"observability ranks of the nominal pair, linearized at the default estimate "
+            f"[{', '.join(f'{c:.4g}' for c in self.at)}] (rtol 1e-9 of the largest singular value):",
+        ]
         lines += [f"  node {v}: local rank {self.local_ranks[v]} of {self.n}" for v in self.nodes]
         lines.append(f"  collective: rank {self.collective_rank} of {self.n}")
         if self.invisible.size:
@@ -81,15 +83,21 @@ class CheckReport:
         lines.append(f"nominal windowed collective-detectability Gramian, N = {self.window}, floor over n >= N:")
         zero = set(self.numerically_zero())
         for v in self.nodes:
-            rel = (f", {self.floor[v] / self.floor_scale[v]:.2g} of the largest eigenvalue {self.floor_scale[v]:.3g}"
-                   if self.floor_scale.get(v, 0) > 0 else "")
+            rel = (
+                f", {self.floor[v] / self.floor_scale[v]:.2g} of the largest eigenvalue {self.floor_scale[v]:.3g}"
+                if self.floor_scale.get(v, 0) > 0
+                else ""
+            )
             flag = "   NOT SHOWN over this window (numerically zero)" if v in zero else ""
-            lines.append(f"  node {v}: projected floor {self.floor[v]:.4g}{rel}   (full space: "
-                         f"{self.floor_full[v]:.3g}){flag}")
+            lines.append(
+                f"  node {v}: projected floor {self.floor[v]:.4g}{rel}   (full space: {self.floor_full[v]:.3g}){flag}"
+            )
         if zero:
-            lines.append(f"  {len(zero)} of {len(self.nodes)} nodes: the floor is zero to working precision "
-                         f"(<= {ZERO_REL:g} of the Gramian's largest projected eigenvalue): collective "
-                         f"detectability is not shown over N = {self.window}.")
+            lines.append(
+                f"  {len(zero)} of {len(self.nodes)} nodes: the floor is zero to working precision "
+                f"(<= {ZERO_REL:g} of the Gramian's largest projected eigenvalue): collective "
+                f"detectability is not shown over N = {self.window}."
+            )
             if self.longer is not None:
                 lines.extend("  " + t for t in self.longer.lines(sorted(zero)))
         if self.topologies:
@@ -98,21 +106,30 @@ class CheckReport:
             for tp in self.topologies:
                 worst = min(tp.floor.values()) if tp.floor else float("nan")
                 blind = [v for v, f in tp.floor.items() if not f > DETECTABLE_TOL]
-                verdict = (f"every node collectively detectable (min floor {worst:.4g})" if not blind else
-                           f"NOT detectable at nodes {blind} (floor <= {DETECTABLE_TOL:g}; min {worst:.4g})")
-                lines.append(f"  {tp.label}: {len(tp.edges)} edges, {tp.components} connected part"
-                             f"{'s' if tp.components != 1 else ''}; {verdict}")
+                verdict = (
+                    f"every node collectively detectable (min floor {worst:.4g})"
+                    if not blind
+                    else f"NOT detectable at nodes {blind} (floor <= {DETECTABLE_TOL:g}; min {worst:.4g})"
+                )
+                lines.append(
+                    f"  {tp.label}: {len(tp.edges)} edges, {tp.components} connected part"
+                    f"{'s' if tp.components != 1 else ''}; {verdict}"
+                )
                 lines.append("    " + "  ".join(f"node {v}: {f:.4g}" for v, f in tp.floor.items()))
         for name, (kind, text) in self.assumptions.items():
             lines.append(f"{kind} '{name}': {text}")
         if self.radii:
             r0 = self.radii[0]
-            lines.append(f"error map on the quotient (linear model, noise-free, every message delivered), over one "
-                         f"hyperperiod of {r0.steps} ticks after tick n:")
+            lines.append(
+                f"error map on the quotient (linear model, noise-free, every message delivered), over one "
+                f"hyperperiod of {r0.steps} ticks after tick n:"
+            )
             for r in self.radii:
                 state = f"settled by tick n = {r.at_tick}" if r.settled else f"not settled at the cap n = {r.at_tick}"
-                lines.append(f"  {r.name:20s} per-tick spectral radius {r.per_tick:.6f} "
-                             f"(over the hyperperiod {r.over_steps:.4g}; {state})")
+                lines.append(
+                    f"  {r.name:20s} per-tick spectral radius {r.per_tick:.6f} "
+                    f"(over the hyperperiod {r.over_steps:.4g}; {state})"
+                )
         elif self.radii_note:
             lines.append(f"error map on the quotient: {self.radii_note}")
         return "\n".join(lines)
@@ -158,12 +175,16 @@ class LongerWindows:
         for v in nodes:
             N = self.shown(v)
             if N is None:
-                out.append(f"node {v}: not shown by any window up to {self.windows[-1] if self.windows else 0} ticks "
-                           f"(the horizon bound is {self.bound} ticks)")
+                out.append(
+                    f"node {v}: not shown by any window up to {self.windows[-1] if self.windows else 0} ticks "
+                    f"(the horizon bound is {self.bound} ticks)"
+                )
             else:
                 i = self.windows.index(N)
-                out.append(f"node {v}: shown over N = {N} ticks ({N * self.delta:g} s): floor {self.floor[v][i]:.4g}, "
-                           f"{self.floor[v][i] / self.scale[v][i]:.2g} of the largest eigenvalue")
+                out.append(
+                    f"node {v}: shown over N = {N} ticks ({N * self.delta:g} s): floor {self.floor[v][i]:.4g}, "
+                    f"{self.floor[v][i] / self.scale[v][i]:.2g} of the largest eigenvalue"
+                )
         need = [self.shown(v) for v in nodes]
         got = [n for n in need if n is not None]
         if got and len(got) == len(need):
@@ -185,7 +206,7 @@ def phase_gramians(F: np.ndarray, Jcol: np.ndarray, N: int) -> np.ndarray:
     while True:
         if N & size:
             # G over done + size ticks ending at p: the newest `done` ticks, then the block shifted back by done
-            shift = np.roll(Bk, done, axis=1)        # Bk at phase p - done
+            shift = np.roll(Bk, done, axis=1)  # Bk at phase p - done
             Md = np.linalg.matrix_power(Finv, done)
             G_acc = G_acc + np.swapaxes(Md, -1, -2) @ shift @ Md
             done += size
@@ -209,22 +230,23 @@ class TopologyFloor:
     floor: dict[int, float]
 
 
-def _floors(nodes: list[int], graph, Jt: np.ndarray, F: np.ndarray, window: int, Pi: np.ndarray, n: int
-            ) -> np.ndarray:
+def _floors(nodes: list[int], graph, Jt: np.ndarray, F: np.ndarray, window: int, Pi: np.ndarray, n: int) -> np.ndarray:
     """(L,) projected floor of the windowed one-hop collective Gramian over ``graph`` (Jt (T, L, n, n))."""
     nbr = [[graph.index(j) for j in graph.neighbours(v)] for v in nodes]
-    Jcol = np.moveaxis(observability.collective_information(Jt, nbr), 1, 0)    # (L, T, n, n)
+    Jcol = np.moveaxis(observability.collective_information(Jt, nbr), 1, 0)  # (L, T, n, n)
     Ft = np.broadcast_to(F, (len(nodes), Jt.shape[0], n, n))
     G = observability.windowed_gramian(Ft, Jcol, window)
     return observability.gramian_floor(G, Pi, window)
 
 
-def topology_floors(scenario, Jt: np.ndarray, F: np.ndarray, window: int, Pi: np.ndarray
-                    ) -> tuple[list[TopologyFloor], str]:
+def topology_floors(
+    scenario, Jt: np.ndarray, F: np.ndarray, window: int, Pi: np.ndarray
+) -> tuple[list[TopologyFloor], str]:
     """Per graph of a time-varying network (the union graph, then each distinct topology of a schedule), the
     projected Gramian floors; and a one-line description of how the graph varies. Empty for a static graph."""
     from dcukf.cosim.core.graph import Graph
     from dcukf.cosim.run.wiring import topology_for
+
     net = scenario.network
     if not net.switching:
         return [], ""
@@ -239,18 +261,24 @@ def topology_floors(scenario, Jt: np.ndarray, F: np.ndarray, window: int, Pi: np
         sets = []
         union = net.graph.edges
         if spec.model == "bernoulli":
-            note = (f"bernoulli switching, each edge up with p = {spec.p:g} per tick: the per-tick graphs vary, "
-                    f"reported over the union graph")
+            note = (
+                f"bernoulli switching, each edge up with p = {spec.p:g} per tick: the per-tick graphs vary, "
+                f"reported over the union graph"
+            )
         elif spec.model == "markov":
-            note = (f"markov switching (p_fail = {spec.p_fail:g}, p_repair = {spec.p_repair:g} per tick): the "
-                    f"per-tick graphs vary, reported over the union graph")
+            note = (
+                f"markov switching (p_fail = {spec.p_fail:g}, p_repair = {spec.p_repair:g} per tick): the "
+                f"per-tick graphs vary, reported over the union graph"
+            )
         else:
             note = "static edges"
     if net.membership:
         parts = []
         for m in net.membership:
-            when = [f"joins at {m.join} s" if m.join is not None else "",
-                    f"leaves at {m.leave} s" if m.leave is not None else ""]
+            when = [
+                f"joins at {m.join} s" if m.join is not None else "",
+                f"leaves at {m.leave} s" if m.leave is not None else "",
+            ]
             parts.append(f"node {m.node} " + " and ".join(w for w in when if w))
         note += "; membership: " + ", ".join(parts) + " (figures with every node present)"
     out = []
@@ -267,12 +295,14 @@ def _nominal(setup: RunSetup) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndar
     default estimate."""
     sc = setup.scenario
     x = sc.estimates[0].mean
-    with np.errstate(over="ignore", invalid="ignore"):   # an overflow is reported below, by its matrix
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, by its matrix
         F = np.asarray(setup.model.linearize(x), dtype=np.float64)
         H = {s.name: np.atleast_2d(setup.sensor_models[s.name].jacobian(x)) for s in sc.sensors}
     if not np.isfinite(F).all():
-        raise ValueError("the process model linearized at the default estimate over one base period has non-finite "
-                         "entries (an overflow: check plant.parameters, model.parameters and base_period)")
+        raise ValueError(
+            "the process model linearized at the default estimate over one base period has non-finite "
+            "entries (an overflow: check plant.parameters, model.parameters and base_period)"
+        )
     for name, h in H.items():
         if not np.isfinite(h).all():
             raise ValueError(f"the Jacobian of sensor '{name}' at the default estimate has non-finite entries")
@@ -291,9 +321,10 @@ def check_scenario(source: str, window: int = 8, error_map: bool = True) -> Chec
     setup = assemble(sc)
     try:
         return _figures(sc, setup, window, error_map)
-    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # a scenario whose figures do not exist
-        raise CosimError(f"{sc.path or sc.name}: the detectability figures of dcukf check do not exist: "
-                         f"{exc}") from None
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:  # a scenario whose figures do not exist
+        raise CosimError(
+            f"{sc.path or sc.name}: the detectability figures of dcukf check do not exist: {exc}"
+        ) from None
     finally:
         setup.close()
 
@@ -317,19 +348,28 @@ def _figures(sc, setup: RunSetup, window: int, error_map: bool) -> CheckReport:
                     Jt[n, i] += J[s.name]
     graph = sc.network.graph
     nbr = [[graph.index(j) for j in graph.neighbours(v)] for v in nodes]
-    Jcol = np.moveaxis(observability.collective_information(Jt, nbr), 1, 0)    # (L, T, n, n)
+    Jcol = np.moveaxis(observability.collective_information(Jt, nbr), 1, 0)  # (L, T, n, n)
     Ft = np.broadcast_to(F, (len(nodes), T, sc.n, sc.n))
     G = observability.windowed_gramian(Ft, Jcol, window)
     floor = observability.gramian_floor(G, Pi, window)
     floor_full = observability.gramian_floor(G, np.eye(sc.n), window)
-    report = CheckReport(sc.name, nodes, dict(zip(nodes, ranks)), coll, sc.n, null, window,
-                         dict(zip(nodes, map(float, floor))), dict(zip(nodes, map(float, floor_full))),
-                         sc.estimates[0].mean)
+    report = CheckReport(
+        sc.name,
+        nodes,
+        dict(zip(nodes, ranks)),
+        coll,
+        sc.n,
+        null,
+        window,
+        dict(zip(nodes, map(float, floor))),
+        dict(zip(nodes, map(float, floor_full))),
+        sc.estimates[0].mean,
+    )
     report.floor_scale = dict(zip(nodes, map(float, _scale(G[:, window:], Pi))))
     if report.numerically_zero():
         report.longer = longer_windows(sc, J, F, Pi, window, bound=sc.grid.ticks - 1)
     report.topologies, report.topology_note = topology_floors(sc, Jt, F, window, Pi)
-    for e in sc.estimators:   # the assumptions of each estimator kind's own (hinf: Assumption 2)
+    for e in sc.estimators:  # the assumptions of each estimator kind's own (hinf: Assumption 2)
         bounds = nominal_bounds(setup, F, C, float(min(floor_full)), window, e.name)
         text = ESTIMATORS.get(e.kind).cls.assumption_report(bounds, dict(e.options))
         if text is not None:
@@ -339,11 +379,15 @@ def _figures(sc, setup: RunSetup, window: int, error_map: bool) -> CheckReport:
             at = min(sc.grid.ticks - 1, MAX_MAP_TICKS)
             report.radii = error_map_radii(setup, at_tick=at)
             if at < sc.grid.ticks - 1:
-                report.radii_note = (f"the error map is followed up to tick {at:,} at most (the run has "
-                                     f"{sc.grid.ticks:,} ticks), to keep dcukf check bounded in time")
+                report.radii_note = (
+                    f"the error map is followed up to tick {at:,} at most (the run has "
+                    f"{sc.grid.ticks:,} ticks), to keep dcukf check bounded in time"
+                )
         else:
-            report.radii_note = (f"not computed: the model is '{sc.model.kind}', not linear (the map of a "
-                                 "nonlinear filter depends on the estimates)")
+            report.radii_note = (
+                f"not computed: the model is '{sc.model.kind}', not linear (the map of a "
+                "nonlinear filter depends on the estimates)"
+            )
     return report
 
 
@@ -356,16 +400,20 @@ MAX_MAP_TICKS = 20_000
 def check_cost(sc, nodes: int, cycle: int, window: int) -> None:
     """CosimError when the Gramian window N over ``2 N + 2 cycle`` ticks costs more than ``CHECK_BUDGET``
     operations, naming the largest window that fits (``dcukf check`` stays bounded in time)."""
+
     def cost(w: int) -> float:
         return float(nodes) * (2 * w + 2 * cycle) * w * float(sc.n) ** 3
+
     if cost(window) <= CHECK_BUDGET:
         return
     w = window
     while w > 1 and cost(w) > CHECK_BUDGET:
         w = max(1, w // 2)
-    raise CosimError(f"--window {window}: the Gramian of scenario '{sc.name}' over {2 * window + 2 * cycle:,} ticks "
-                     f"on {nodes} nodes (n = {sc.n}) needs about {cost(window):.2g} operations, too many for dcukf "
-                     f"check (at most {CHECK_BUDGET:.0g}, a few seconds); use --window {w} or less")
+    raise CosimError(
+        f"--window {window}: the Gramian of scenario '{sc.name}' over {2 * window + 2 * cycle:,} ticks "
+        f"on {nodes} nodes (n = {sc.n}) needs about {cost(window):.2g} operations, too many for dcukf "
+        f"check (at most {CHECK_BUDGET:.0g}, a few seconds); use --window {w} or less"
+    )
 
 
 def _scale(G: np.ndarray, Pi: np.ndarray) -> np.ndarray:
@@ -375,13 +423,14 @@ def _scale(G: np.ndarray, Pi: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, -1, -2)))[..., -1].max(axis=-1)
 
 
-def longer_windows(sc, J: dict[str, np.ndarray], F: np.ndarray, Pi: np.ndarray, window: int, bound: int
-                   ) -> LongerWindows:
+def longer_windows(
+    sc, J: dict[str, np.ndarray], F: np.ndarray, Pi: np.ndarray, window: int, bound: int
+) -> LongerWindows:
     """Projected floors and scales of the nominal Gramian (``phase_gramians``) at windows 2, 4, 8, ... times
     ``window``, up to ``bound`` ticks, per node; stops once every node's floor is not numerically zero."""
     nodes = list(sc.nodes)
     c = math.lcm(*[s.every for s in sc.sensors]) if sc.sensors else 1
-    t0 = c * math.ceil(max((s.offset for s in sc.sensors), default=0) / c)   # periodic from here on
+    t0 = c * math.ceil(max((s.offset for s in sc.sensors), default=0) / c)  # periodic from here on
     Jt = np.zeros((c, len(nodes), sc.n, sc.n))
     for i, v in enumerate(nodes):
         for s in sc.sensors_of(v):
@@ -389,14 +438,15 @@ def longer_windows(sc, J: dict[str, np.ndarray], F: np.ndarray, Pi: np.ndarray, 
                 if s.samples_at(t0 + k):
                     Jt[k, i] += J[s.name]
     graph = sc.network.graph
-    Jcol = np.moveaxis(observability.collective_information(Jt, [[graph.index(j) for j in graph.neighbours(v)]
-                                                                for v in nodes]), 1, 0)    # (L, c, n, n)
+    Jcol = np.moveaxis(
+        observability.collective_information(Jt, [[graph.index(j) for j in graph.neighbours(v)] for v in nodes]), 1, 0
+    )  # (L, c, n, n)
     U = range_basis(Pi)
     wins, floors, scales = [], [], []
     N = 2 * window
     while N <= bound:
         M = U.T @ phase_gramians(F, Jcol, N) @ U
-        lam = np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, -1, -2)))     # (L, c, r)
+        lam = np.linalg.eigvalsh(0.5 * (M + np.swapaxes(M, -1, -2)))  # (L, c, r)
         wins.append(N)
         floors.append(lam[..., 0].min(axis=1))
         scales.append(lam[..., -1].max(axis=1))
@@ -405,12 +455,18 @@ def longer_windows(sc, J: dict[str, np.ndarray], F: np.ndarray, Pi: np.ndarray, 
         N *= 2
     fl = np.array(floors).reshape(len(wins), len(nodes))
     sl = np.array(scales).reshape(len(wins), len(nodes))
-    return LongerWindows(tuple(wins), {v: tuple(map(float, fl[:, i])) for i, v in enumerate(nodes)},
-                         {v: tuple(map(float, sl[:, i])) for i, v in enumerate(nodes)}, bound, float(sc.delta))
+    return LongerWindows(
+        tuple(wins),
+        {v: tuple(map(float, fl[:, i])) for i, v in enumerate(nodes)},
+        {v: tuple(map(float, sl[:, i])) for i, v in enumerate(nodes)},
+        bound,
+        float(sc.delta),
+    )
 
 
-def nominal_bounds(setup: RunSetup, F: np.ndarray, C: dict[int, np.ndarray], beta: float, window: int,
-                   name: str) -> NominalBounds:
+def nominal_bounds(
+    setup: RunSetup, F: np.ndarray, C: dict[int, np.ndarray], beta: float, window: int, name: str
+) -> NominalBounds:
     """The bounds of Assumption 1 on the nominal pair for estimator ``name`` (``blocks.estimators.assumptions``);
     its prefix runs the estimator alone over the first ``window`` ticks of run 0 when asked."""
     from dcukf.cosim.run.master import run_batch
@@ -429,10 +485,16 @@ def nominal_bounds(setup: RunSetup, F: np.ndarray, C: dict[int, np.ndarray], bet
 
     return NominalBounds(
         P0_inv_max=max(float(np.linalg.eigvalsh(np.linalg.inv(g.cov))[-1]) for g in sc.estimates.values()),
-        q_low=float(q[0]), q_high=float(q[-1]), f_check=float(np.linalg.norm(np.linalg.inv(F), 2)),
+        q_low=float(q[0]),
+        q_high=float(q[-1]),
+        f_check=float(np.linalg.norm(np.linalg.inv(F), 2)),
         h_bar=max((float(np.linalg.norm(c, 2)) for c in C.values() if c.size), default=0.0),
         r_low=min(float(np.linalg.eigvalsh(m.R)[0]) for m in setup.sensor_models.values()),
-        d_bar=max(len(sc.network.graph.neighbours(v)) for v in sc.nodes), window=window, beta=beta, prefix=prefix)
+        d_bar=max(len(sc.network.graph.neighbours(v)) for v in sc.nodes),
+        window=window,
+        beta=beta,
+        prefix=prefix,
+    )
 
 
 # --------------------------------------------------------------------------------- error map on the quotient
@@ -453,7 +515,7 @@ class ErrorMapRadius:
     over_steps: float
     invariant_dim: int
     settled: bool
-    history: tuple[tuple[int, float], ...] = ()    # (checkpoint tick, per-tick radius) in order
+    history: tuple[tuple[int, float], ...] = ()  # (checkpoint tick, per-tick radius) in order
 
 
 #: checkpoints of ``error_map_radii``: every CHECK_EVERY hyperperiods; settled when the per-tick radius moved
@@ -483,8 +545,9 @@ def _exchange_all(blocks: list[NodeBlock], tick: int, batch: int) -> None:
                 b.receive(tick, r, [Delivery(out[j], yes) for j in b.neighbours if j in out])
 
 
-def _step(blocks: list[NodeBlock], setup: RunSetup, tick: int, local: int, x_true: np.ndarray,
-          u: np.ndarray | None) -> None:
+def _step(
+    blocks: list[NodeBlock], setup: RunSetup, tick: int, local: int, x_true: np.ndarray, u: np.ndarray | None
+) -> None:
     """One tick of ``blocks`` (block tick ``local``) on noise-free measurements of ``x_true`` (B, n) sampled by
     the scenario's schedule at absolute tick ``tick``."""
     samples = {s.name: setup.sensor_models[s.name].h(x_true) for s in setup.sensors if s.samples_at(tick)}
@@ -495,8 +558,16 @@ def _step(blocks: list[NodeBlock], setup: RunSetup, tick: int, local: int, x_tru
     _exchange_all(blocks, local, x_true.shape[0])
 
 
-def _probe(setup: RunSetup, spec, factory: EstimatorSetup, blocks: list[NodeBlock], truth: np.ndarray, at_tick: int, h: int,
-           Pi: np.ndarray) -> observability.QuotientRadius:
+def _probe(
+    setup: RunSetup,
+    spec,
+    factory: EstimatorSetup,
+    blocks: list[NodeBlock],
+    truth: np.ndarray,
+    at_tick: int,
+    h: int,
+    Pi: np.ndarray,
+) -> observability.QuotientRadius:
     """The error map over the h ticks after ``at_tick`` of an estimator whose noise-free run ``blocks`` stands at
     ``at_tick`` with truth ``truth`` (1, n): L n probe runs from the truth plus each unit vector of the stacked
     node errors, with the blocks' covariances there."""
@@ -506,7 +577,7 @@ def _probe(setup: RunSetup, spec, factory: EstimatorSetup, blocks: list[NodeBloc
     probe = np.eye(D).reshape(D, L, n)
     xs = {b.node: truth + probe[:, i] for i, b in enumerate(blocks)}
     Ps = {b.node: np.broadcast_to(b.estimate().P[0], (D, n, n)).copy() for b in blocks}
-    if L == 1:   # a single fusion centre (node 0): the factory reads the key 0
+    if L == 1:  # a single fusion centre (node 0): the factory reads the key 0
         xs, Ps = {0: xs[blocks[0].node]}, {0: Ps[blocks[0].node]}
         xs.update({v: xs[0] for v in sc.nodes})
         Ps.update({v: Ps[0] for v in sc.nodes})
@@ -518,8 +589,8 @@ def _probe(setup: RunSetup, spec, factory: EstimatorSetup, blocks: list[NodeBloc
         _step(probes, setup, at_tick + k, k, x_true, uD)
     if any(b.estimate().diverged.any() for b in probes):
         raise CosimError(f"error map of '{spec.name}': a probe run reported a covariance failure")
-    err = np.stack([b.estimate().x - x_true for b in probes], axis=1)    # (D probes, L, n)
-    return observability.quotient_spectral_radius(err.reshape(D, D).T, Pi, L, steps=h)   # column b: probe b
+    err = np.stack([b.estimate().x - x_true for b in probes], axis=1)  # (D probes, L, n)
+    return observability.quotient_spectral_radius(err.reshape(D, D).T, Pi, L, steps=h)  # column b: probe b
 
 
 def error_map_radii(setup: RunSetup, at_tick: int, estimators: list[str] | None = None) -> list[ErrorMapRadius]:
@@ -539,8 +610,10 @@ def error_map_radii(setup: RunSetup, at_tick: int, estimators: list[str] | None 
     """
     sc = setup.scenario
     if sc.model.kind != "linear":
-        raise CosimError(f"error map: scenario '{sc.name}' has a '{sc.model.kind}' model; the error map is a "
-                         "fixed matrix only for a linear model")
+        raise CosimError(
+            f"error map: scenario '{sc.name}' has a '{sc.model.kind}' model; the error map is a "
+            "fixed matrix only for a linear model"
+        )
     if at_tick < 0:
         raise CosimError(f"error map: at_tick must be >= 0, got {at_tick}")
     h = hyperperiod(setup)
@@ -550,7 +623,7 @@ def error_map_radii(setup: RunSetup, at_tick: int, estimators: list[str] | None 
     for spec in sc.estimators:
         if estimators is not None and spec.name not in estimators:
             continue
-        factory = next(e for e in setup.estimators if e.name == spec.name)   # the master's factory
+        factory = next(e for e in setup.estimators if e.name == spec.name)  # the master's factory
         blocks = factory.build_blocks(1)
         truth = np.asarray(sc.estimates[0].mean, dtype=np.float64)[None, :]
         u1 = setup.known_inputs(1)
@@ -565,8 +638,9 @@ def error_map_radii(setup: RunSetup, at_tick: int, estimators: list[str] | None 
                 q = _probe(setup, spec, factory, blocks, truth, tick, h, Pi)
                 settled = last is not None and abs(q.per_tick - last) < RADIUS_TOL
                 hist.append((tick, q.per_tick))
-                got = ErrorMapRadius(spec.name, spec.kind, tick, h, q.per_tick, q.over_steps, q.invariant_dim,
-                                     settled, tuple(hist))
+                got = ErrorMapRadius(
+                    spec.name, spec.kind, tick, h, q.per_tick, q.over_steps, q.invariant_dim, settled, tuple(hist)
+                )
                 if settled:
                     break
                 last = q.per_tick

@@ -30,7 +30,7 @@ from dcukf.cosim.errors import CosimError
 #: bootstrap resamples per campaign
 RESAMPLES = 2000
 #: first spawn-key entry of the bootstrap streams (run streams use (run index, source), run index < 10**6)
-BOOTSTRAP_KEY = 2 ** 31 - 1
+BOOTSTRAP_KEY = 2**31 - 1
 NAN = float("nan")
 NO_INTERVAL = uncertainty.Interval(NAN, NAN, NAN, "BCa", 0)
 
@@ -61,40 +61,40 @@ class EstimatorStats:
     kind: str
     runs: int
     diverged: int
-    steady_state_rmse: float          # over converged runs and the window ticks; NaN if all diverged
-    median_run_rmse: float            # median over converged runs of each run's window RMSE
+    steady_state_rmse: float  # over converged runs and the window ticks; NaN if all diverged
+    median_run_rmse: float  # median over converged runs of each run's window RMSE
     scalars_per_node_per_tick: float
-    rmse_over_time: np.ndarray        # (T,) sqrt(mean over converged runs of rmse^2); NaN if all diverged
-    eig_median: np.ndarray            # (T,) median over runs with a finite covariance of max_l λmax(Π P_l Π)
+    rmse_over_time: np.ndarray  # (T,) sqrt(mean over converged runs of rmse^2); NaN if all diverged
+    eig_median: np.ndarray  # (T,) median over runs with a finite covariance of max_l λmax(Π P_l Π)
     filter_wall_s: float
-    flagged: int = 0                  # runs in which a node reported a covariance failure
+    flagged: int = 0  # runs in which a node reported a covariance failure
     divergence_tick_median: float = float("nan")  # median over diverged runs of the first tick whose network
     #                                               RMSE exceeds the divergence threshold or is non-finite
-    gramian_floor: np.ndarray | None = None      # (L,) min over runs without a covariance failure; None if not
+    gramian_floor: np.ndarray | None = None  # (L,) min over runs without a covariance failure; None if not
     #                                              computed
     gramian_floor_median: np.ndarray | None = None
     nodes: list[int] = field(default_factory=list)
     # --- Monte Carlo uncertainty
-    run_mse: np.ndarray | None = None            # (R,) each run's mean squared network error over the window
-    converged: np.ndarray | None = None          # (R,) bool
-    boot: np.ndarray | None = None               # (B, R) the campaign's resamples (shared by its estimators)
+    run_mse: np.ndarray | None = None  # (R,) each run's mean squared network error over the window
+    converged: np.ndarray | None = None  # (R,) bool
+    boot: np.ndarray | None = None  # (B, R) the campaign's resamples (shared by its estimators)
     rmse_ci: uncertainty.Interval = NO_INTERVAL
     median_ci: uncertainty.Interval = NO_INTERVAL
-    divergence_ci: tuple[float, float] = (NAN, NAN)   # exact 95 % interval of the divergent share
-    paper_rule_diverged: int | None = None       # b2.long: runs divergent by the paper's rule (whole run)
+    divergence_ci: tuple[float, float] = (NAN, NAN)  # exact 95 % interval of the divergent share
+    paper_rule_diverged: int | None = None  # b2.long: runs divergent by the paper's rule (whole run)
     # --- consistency
     nees_dof: int = 0
-    nees_ci: uncertainty.Interval = NO_INTERVAL     # mean NEES over converged runs, window ticks and nodes
+    nees_ci: uncertainty.Interval = NO_INTERVAL  # mean NEES over converged runs, window ticks and nodes
     nees_band: tuple[float, float] = (NAN, NAN)  # per-tick 95 % band of the run-averaged NEES (R_c runs)
-    nees_share: tuple[float, float, float] = (NAN, NAN, NAN)   # shares of window ticks below / in / above
+    nees_share: tuple[float, float, float] = (NAN, NAN, NAN)  # shares of window ticks below / in / above
     nees_mean_band: tuple[float, float] = (NAN, NAN)  # 95 % band of the grand mean (R_c T N samples)
-    nees_run_band: tuple[float, float] = (NAN, NAN)   # 95 % band of one run's mean (T N samples)
-    nees_runs_share: tuple[float, float, float] = (NAN, NAN, NAN)   # shares of used runs whose mean lies
+    nees_run_band: tuple[float, float] = (NAN, NAN)  # 95 % band of one run's mean (T N samples)
+    nees_runs_share: tuple[float, float, float] = (NAN, NAN, NAN)  # shares of used runs whose mean lies
     #                                                                 below / in / above nees_run_band
-    nees_reading: str = "no converged run"           # ``nees_reading`` of the numbers above
-    eig_final_range: tuple[float, float] = (NAN, NAN)          # min, max over runs of λ at the last tick
-    eig_runs: int = 0                            # runs with a finite covariance throughout
-    error_map_radius: float = float("nan")       # per-tick spectral radius of the error map on the quotient
+    nees_reading: str = "no converged run"  # ``nees_reading`` of the numbers above
+    eig_final_range: tuple[float, float] = (NAN, NAN)  # min, max over runs of λ at the last tick
+    eig_runs: int = 0  # runs with a finite covariance throughout
+    error_map_radius: float = float("nan")  # per-tick spectral radius of the error map on the quotient
 
     @property
     def final_projected_eigenvalue(self) -> float:
@@ -126,6 +126,7 @@ def _median_rmse(mse: np.ndarray, conv: np.ndarray):
             if ok.any():
                 out[ok] = np.nanmedian(v[ok], axis=-1)
             return out
+
     return stat
 
 
@@ -142,31 +143,33 @@ def _first_bad(x: np.ndarray, threshold: float) -> np.ndarray:
         return ~np.isfinite(x) | (x > threshold)
 
 
-def estimator_stats(result: CampaignResult, name: str, window: Window | None = None,
-                    boot: np.ndarray | None = None) -> EstimatorStats:
+def estimator_stats(
+    result: CampaignResult, name: str, window: Window | None = None, boot: np.ndarray | None = None
+) -> EstimatorStats:
     """The reduced figures of estimator ``name`` over the finished runs of ``result`` (``window``: default the
     paper's, t > steady_after; ``boot``: the campaign's resamples, default drawn here)."""
     sc = result.scenario
     recs = [r for r in result.records if name in r.data]
     if not recs:
-        raise CosimError(f"campaign '{sc.name}' finished no run of estimator '{name}' "
-                         f"(failed runs: {dict(result.failed)})")
+        raise CosimError(
+            f"campaign '{sc.name}' finished no run of estimator '{name}' (failed runs: {dict(result.failed)})"
+        )
     summ = result.summary()[name]
     thr = sc.metrics.diverge_threshold
     T = sc.grid.ticks
     w = window or Window(sc.metrics.steady_after + 1, T - 1, "paper", "")
-    rmse = np.stack([r.data[name]["rmse"] for r in recs])                     # (R, T)
+    rmse = np.stack([r.data[name]["rmse"] for r in recs])  # (R, T)
     flagged = np.array([bool(r.data[name]["flagged"]) for r in recs])
     paper_div = np.array([bool(r.data[name]["diverged"]) for r in recs])
     if w.rule == "window":
-        div = flagged | _first_bad(rmse[:, w.first:w.last + 1], thr).any(axis=1)
+        div = flagged | _first_bad(rmse[:, w.first : w.last + 1], thr).any(axis=1)
     else:
         div = paper_div
-    lam = np.stack([r.data[name]["max_proj_eig"] for r in recs])              # (R, T)
-    nees = np.stack([r.data[name]["nees"] for r in recs])                     # (R, T)
+    lam = np.stack([r.data[name]["max_proj_eig"] for r in recs])  # (R, T)
+    nees = np.stack([r.data[name]["nees"] for r in recs])  # (R, T)
     R = len(recs)
     conv = ~div
-    if boot is None or boot.shape[1] != R:   # not every run of the campaign has this estimator
+    if boot is None or boot.shape[1] != R:  # not every run of the campaign has this estimator
         boot = campaign_resamples(R, sc.seed)
     win = slice(w.first, w.last + 1)
     with np.errstate(invalid="ignore", over="ignore"):
@@ -182,12 +185,24 @@ def estimator_stats(result: CampaignResult, name: str, window: Window | None = N
     eig = np.full(T, np.nan)
     if usable.any():
         eig = np.median(lam[usable], axis=0)
-    st = EstimatorStats(name=name, kind=summ["kind"], runs=R, diverged=int(div.sum()),
-                        steady_state_rmse=ss, median_run_rmse=med,
-                        scalars_per_node_per_tick=summ["scalars_per_node_per_tick"], rmse_over_time=rmse_t,
-                        eig_median=eig, filter_wall_s=summ["wall_s"], nodes=list(recs[0].nodes[name]),
-                        flagged=int(flagged.sum()), run_mse=run_mse, converged=conv, boot=boot,
-                        eig_runs=int(usable.sum()))
+    st = EstimatorStats(
+        name=name,
+        kind=summ["kind"],
+        runs=R,
+        diverged=int(div.sum()),
+        steady_state_rmse=ss,
+        median_run_rmse=med,
+        scalars_per_node_per_tick=summ["scalars_per_node_per_tick"],
+        rmse_over_time=rmse_t,
+        eig_median=eig,
+        filter_wall_s=summ["wall_s"],
+        nodes=list(recs[0].nodes[name]),
+        flagged=int(flagged.sum()),
+        run_mse=run_mse,
+        converged=conv,
+        boot=boot,
+        eig_runs=int(usable.sum()),
+    )
     if w.rule == "window":
         st.paper_rule_diverged = int(paper_div.sum())
     if usable.any():
@@ -204,8 +219,8 @@ def estimator_stats(result: CampaignResult, name: str, window: Window | None = N
             st.divergence_tick_median = float(np.median(first))
     if any(name in r.gramian_floor for r in recs):
         L = len(st.nodes)
-        G = np.stack([r.gramian_floor.get(name, np.full(L, np.nan)) for r in recs])   # (R, L)
-        Gc = G[usable & np.isfinite(G).all(axis=1)]   # realized F, J of every run without a covariance failure
+        G = np.stack([r.gramian_floor.get(name, np.full(L, np.nan)) for r in recs])  # (R, L)
+        Gc = G[usable & np.isfinite(G).all(axis=1)]  # realized F, J of every run without a covariance failure
         if len(Gc):
             st.gramian_floor = Gc.min(axis=0)
             st.gramian_floor_median = np.median(Gc, axis=0)
@@ -245,8 +260,12 @@ def _consistency(st: EstimatorStats, sc, nees: np.ndarray, used: np.ndarray, boo
 NEES_MAJORITY = 0.5
 
 
-def nees_reading(interval: uncertainty.Interval, mean_band: tuple[float, float],
-                 tick_share: tuple[float, float, float], majority: float = NEES_MAJORITY) -> str:
+def nees_reading(
+    interval: uncertainty.Interval,
+    mean_band: tuple[float, float],
+    tick_share: tuple[float, float, float],
+    majority: float = NEES_MAJORITY,
+) -> str:
     """What the NEES says about the filter's covariance, from the grand mean's interval, the band of that mean
     and the shares (below, in, above) of window ticks against the per-tick band:
 
@@ -274,5 +293,3 @@ def nees_reading(interval: uncertainty.Interval, mean_band: tuple[float, float],
     if iv_hi < lo:
         return "conservative"
     return "consistent"
-
-

@@ -34,8 +34,10 @@ def test_the_root_leaves_import_only_the_error_root(leaf):
 def test_did_you_mean_only_when_close():
     assert did_you_mean("infodiff", ["info_diffusion", "hinf"]) == "; did you mean 'info_diffusion'?"
     assert did_you_mean("zzz", ["info_diffusion", "hinf"]) == ""
-    assert unknown("wax", ["three_inertia", "wac"], "built-in plant") == \
-        "unknown built-in plant 'wax'; did you mean 'wac'? valid: three_inertia, wac"
+    assert (
+        unknown("wax", ["three_inertia", "wac"], "built-in plant")
+        == "unknown built-in plant 'wax'; did you mean 'wac'? valid: three_inertia, wac"
+    )
     assert unknown("x", [], "thing") == "unknown thing 'x'; valid: (none)"
 
 

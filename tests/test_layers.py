@@ -26,14 +26,25 @@ FORBIDDEN = {
     "dcukf.logs": ("dcukf.plants", "dcukf.blocks", "dcukf.cosim", *ABOVE_FRAMEWORK),
     "dcukf.blocks": ("dcukf.cosim", "dcukf.logs", *ABOVE_FRAMEWORK),
     "dcukf.cosim": ABOVE_FRAMEWORK,
-    "dcukf.cosim.config": ("dcukf.blocks", "dcukf.logs", "dcukf.cosim.run", "dcukf.cosim.campaign",
-                           "dcukf.cosim.distributed"),
-    "dcukf.cosim.core": ("dcukf.blocks", "dcukf.logs", "dcukf.cosim.config", "dcukf.cosim.run",
-                         "dcukf.cosim.campaign", "dcukf.cosim.distributed"),
+    "dcukf.cosim.config": (
+        "dcukf.blocks",
+        "dcukf.logs",
+        "dcukf.cosim.run",
+        "dcukf.cosim.campaign",
+        "dcukf.cosim.distributed",
+    ),
+    "dcukf.cosim.core": (
+        "dcukf.blocks",
+        "dcukf.logs",
+        "dcukf.cosim.config",
+        "dcukf.cosim.run",
+        "dcukf.cosim.campaign",
+        "dcukf.cosim.distributed",
+    ),
     "dcukf.cosim.run": ("dcukf.cosim.campaign",),
     "dcukf.cosim.campaign": ("dcukf.cosim.distributed",),
     "dcukf.studies": ("dcukf.commands",),
-    "dcukf.studies.sweep": ("dcukf.studies.reproduce",),     # what both use is in dcukf.studies.stats
+    "dcukf.studies.sweep": ("dcukf.studies.reproduce",),  # what both use is in dcukf.studies.stats
     "dcukf.studies.reproduce": ("dcukf.studies.sweep",),
     "dcukf.studies.stats": ("dcukf.studies.reproduce", "dcukf.studies.sweep"),
     "dcukf.declare": ("dcukf.plants", "dcukf.blocks", "dcukf.cosim", "dcukf.logs", *ABOVE_FRAMEWORK),
@@ -67,12 +78,12 @@ def _imports(module: str, path: Path) -> list[tuple[int, str]]:
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 parts = _package_of(module, path).split(".")
-                base = ".".join(parts[:len(parts) - (node.level - 1)])
+                base = ".".join(parts[: len(parts) - (node.level - 1)])
                 name = f"{base}.{node.module}" if node.module else base
             else:
                 name = node.module or ""
             out.append((node.lineno, name))
-            if name == "dcukf" or node.level and not node.module:   # `from dcukf import x`, `from . import x`
+            if name == "dcukf" or node.level and not node.module:  # `from dcukf import x`, `from . import x`
                 out += [(node.lineno, f"{name}.{a.name}") for a in node.names]
     return out
 
@@ -104,16 +115,24 @@ def test_relative_imports_are_resolved(tmp_path):
     pkg.mkdir()
     (pkg / "__init__.py").write_text("from .reader import read\nfrom . import writer\n")
     (pkg / "plot.py").write_text("from ..cosim.run import master\nfrom .errors import LogError\n")
-    assert _imports("dcukf.logs", pkg / "__init__.py") == [(1, "dcukf.logs.reader"), (2, "dcukf.logs"),
-                                                           (2, "dcukf.logs.writer")]
+    assert _imports("dcukf.logs", pkg / "__init__.py") == [
+        (1, "dcukf.logs.reader"),
+        (2, "dcukf.logs"),
+        (2, "dcukf.logs.writer"),
+    ]
     assert [n for _, n in _imports("dcukf.logs.plot", pkg / "plot.py")] == ["dcukf.cosim.run", "dcukf.logs.errors"]
     assert _violations("dcukf.logs.plot", pkg / "plot.py") == [
-        "plot.py:1: dcukf.logs.plot imports dcukf.cosim.run (dcukf.logs must not import dcukf.cosim)"]
+        "plot.py:1: dcukf.logs.plot imports dcukf.cosim.run (dcukf.logs must not import dcukf.cosim)"
+    ]
 
 
 def test_every_package_folder_is_listed_in_pyproject():
     import tomllib
+
     listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    found = {"dcukf." + ".".join(p.parent.relative_to(ROOT).parts)
-             for layer in (*LAYERS, "scenarios") for p in (ROOT / layer).rglob("__init__.py")}
+    found = {
+        "dcukf." + ".".join(p.parent.relative_to(ROOT).parts)
+        for layer in (*LAYERS, "scenarios")
+        for p in (ROOT / layer).rglob("__init__.py")
+    }
     assert found <= listed, f"packages missing from pyproject.toml [tool.setuptools] packages: {sorted(found - listed)}"

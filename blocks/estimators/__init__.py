@@ -36,6 +36,7 @@ from dcukf.blocks.estimators.blocks_group import BlocksGroup
 from dcukf.blocks.estimators.chunks import RunChunks
 from dcukf.blocks.estimators.group import NodeGroup
 from dcukf.blocks.estimators.protocol import NodeGroupProtocol
+
 # registration order is the listing order
 from dcukf.blocks.estimators.isolated import IsolatedNode
 from dcukf.blocks.estimators.state_diffusion import StateDiffusionNode
@@ -45,9 +46,16 @@ from dcukf.blocks.estimators.hinf import HinfNode, hinf_constants, prefix_check
 from dcukf.blocks.estimators.wac_ukf import WACNode
 from dcukf.blocks.estimators.centralized import CentralizedNode
 from dcukf.blocks.estimators.compiled import select_kernel
-from dcukf.blocks.estimators.registry import (ESTIMATORS, EstimatorKind, accepted_fusion_rules, estimator_kind,
-                                              estimator_kinds, fusion_acceptance, register_estimator,
-                                              unregister_estimator)
+from dcukf.blocks.estimators.registry import (
+    ESTIMATORS,
+    EstimatorKind,
+    accepted_fusion_rules,
+    estimator_kind,
+    estimator_kinds,
+    fusion_acceptance,
+    register_estimator,
+    unregister_estimator,
+)
 from dcukf.blocks.linalg import cholesky
 from dcukf.blocks.ports import NodeBlock, NodeConfig
 from dcukf.blocks.sensors import SensorModel
@@ -70,7 +78,9 @@ def estimator_options(kind: str, options: Mapping[str, object] | None) -> dict[s
 def _prior(name: str, key: int, x0: Mapping, P0: Mapping, n: int) -> tuple[np.ndarray, np.ndarray]:
     if key not in x0 or key not in P0:
         missing = "x0" if key not in x0 else "P0"
-        raise BlockError(f"{missing} has no entry for {name} (key {key}); keys given: {sorted(x0 if missing == 'x0' else P0)}")
+        raise BlockError(
+            f"{missing} has no entry for {name} (key {key}); keys given: {sorted(x0 if missing == 'x0' else P0)}"
+        )
     x = np.asarray(x0[key], dtype=np.float64)
     P = np.asarray(P0[key], dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != n:
@@ -92,12 +102,20 @@ def _int_keys(table: Mapping) -> dict[int, dict[int, float]]:
     try:
         return {int(l): {int(j): c for j, c in dict(row).items()} for l, row in table.items()}
     except (TypeError, ValueError):
-        raise BlockError(f"option 'weights': a table of weights maps node ids to {{neighbour id: weight}}, got "
-                         f"{dict(table)!r}") from None
+        raise BlockError(
+            f"option 'weights': a table of weights maps node ids to {{neighbour id: weight}}, got {dict(table)!r}"
+        ) from None
 
 
-def _prepare(kind: str, nodes: Sequence[NodeConfig], model, sensors: Mapping[str, SensorModel],
-             x0: Mapping[int, np.ndarray], P0: Mapping[int, np.ndarray], options: Mapping[str, object] | None):
+def _prepare(
+    kind: str,
+    nodes: Sequence[NodeConfig],
+    model,
+    sensors: Mapping[str, SensorModel],
+    x0: Mapping[int, np.ndarray],
+    P0: Mapping[int, np.ndarray],
+    options: Mapping[str, object] | None,
+):
     """Validated pieces of an estimator: (entry, common kwargs, own options, node list of (id, neighbours,
     weights, sensor names, x0, P0))."""
     entry = estimator_kind(kind)
@@ -142,7 +160,7 @@ def _prepare(kind: str, nodes: Sequence[NodeConfig], model, sensors: Mapping[str
         spec = opts["weights"]
         if spec is None:
             spec = "config" if all(configured[l] for l in ids) else "metropolis"
-        elif isinstance(spec, Mapping):   # a table l -> {j: c_jl}; TOML keys are strings
+        elif isinstance(spec, Mapping):  # a table l -> {j: c_jl}; TOML keys are strings
             spec = _int_keys(spec)
         weights = resolve(spec, ids, neigh, configured)
     else:
@@ -160,9 +178,16 @@ def _prepare(kind: str, nodes: Sequence[NodeConfig], model, sensors: Mapping[str
     return entry, common, own, out, stale
 
 
-def build_estimator(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mapping[str, SensorModel],
-                    x0: Mapping[int, np.ndarray], P0: Mapping[int, np.ndarray],
-                    options: Mapping[str, object] | None = None) -> list[NodeBlock]:
+def build_estimator(
+    kind: str,
+    *,
+    nodes: Sequence[NodeConfig],
+    model,
+    sensors: Mapping[str, SensorModel],
+    x0: Mapping[int, np.ndarray],
+    P0: Mapping[int, np.ndarray],
+    options: Mapping[str, object] | None = None,
+) -> list[NodeBlock]:
     """Build the node blocks of one estimator over the network ``nodes``.
 
     model: a process model (``blocks.models``); sensors: every sensor model by name; x0 / P0: per node id
@@ -171,16 +196,28 @@ def build_estimator(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: M
     sensors). ``options`` are checked against the kind's declarations (``estimator_options``).
     """
     entry, common, own, specs, _ = _prepare(kind, nodes, model, sensors, x0, P0, options)
-    return [entry.cls(node=l, neighbours=nb, weights=w, sensors={s: sensors[s] for s in ss}, x0=x, P0=P,
-                      **common, **own) for l, nb, w, ss, x, P in specs]
+    return [
+        entry.cls(node=l, neighbours=nb, weights=w, sensors={s: sensors[s] for s in ss}, x0=x, P0=P, **common, **own)
+        for l, nb, w, ss, x, P in specs
+    ]
 
 
-CHUNK = 16384   # node-runs per part of a vectorized group (blocks.estimators.chunks.RunChunks): bounds the memory of a step
+CHUNK = (
+    16384  # node-runs per part of a vectorized group (blocks.estimators.chunks.RunChunks): bounds the memory of a step
+)
 
 
-def build_group(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mapping[str, SensorModel],
-                x0: Mapping[int, np.ndarray], P0: Mapping[int, np.ndarray],
-                options: Mapping[str, object] | None = None, chunk: int | None = None):
+def build_group(
+    kind: str,
+    *,
+    nodes: Sequence[NodeConfig],
+    model,
+    sensors: Mapping[str, SensorModel],
+    x0: Mapping[int, np.ndarray],
+    P0: Mapping[int, np.ndarray],
+    options: Mapping[str, object] | None = None,
+    chunk: int | None = None,
+):
     """The estimator ``kind`` over the network ``nodes`` as one group (arguments as ``build_estimator``).
 
     A kind whose class declares its own ``group_class`` is built as that vectorized group over every node
@@ -189,8 +226,9 @@ def build_group(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mappi
     is split over its runs into parts (``RunChunks``) when the group class allows it (``chunkable``)."""
     entry = estimator_kind(kind)
     if not entry.vectorized:
-        return BlocksGroup(build_estimator(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                                           options=options))
+        return BlocksGroup(
+            build_estimator(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=options)
+        )
     entry, common, own, specs, stale = _prepare(kind, nodes, model, sensors, x0, P0, options)
     configs = [NodeConfig(l, nb, w, ss) for l, nb, w, ss, _, _ in specs]
     used = {s: sensors[s] for _, _, _, ss, _, _ in specs for s in ss}
@@ -215,8 +253,30 @@ def build_group(kind: str, *, nodes: Sequence[NodeConfig], model, sensors: Mappi
     return chunks
 
 
-__all__ = ["build_estimator", "build_group", "NodeGroup", "NodeGroupProtocol", "BlocksGroup", "RunChunks",
-           "estimator_options", "estimator_kind", "estimator_kinds", "accepted_fusion_rules", "fusion_acceptance", "register_estimator",
-           "unregister_estimator", "EstimatorKind", "ESTIMATORS", "FilterNode", "IsolatedNode",
-           "StateDiffusionNode", "SubspaceNode", "InfoDiffusionNode", "HinfNode", "WACNode", "CentralizedNode",
-           "hinf_constants", "prefix_check"]
+__all__ = [
+    "build_estimator",
+    "build_group",
+    "NodeGroup",
+    "NodeGroupProtocol",
+    "BlocksGroup",
+    "RunChunks",
+    "estimator_options",
+    "estimator_kind",
+    "estimator_kinds",
+    "accepted_fusion_rules",
+    "fusion_acceptance",
+    "register_estimator",
+    "unregister_estimator",
+    "EstimatorKind",
+    "ESTIMATORS",
+    "FilterNode",
+    "IsolatedNode",
+    "StateDiffusionNode",
+    "SubspaceNode",
+    "InfoDiffusionNode",
+    "HinfNode",
+    "WACNode",
+    "CentralizedNode",
+    "hinf_constants",
+    "prefix_check",
+]

@@ -49,7 +49,7 @@ class FilterNode(NodeBlock):
     keyword goes to the group class (the estimator's options).
     """
 
-    kind = ""      # set by blocks.estimators.registry.register_estimator
+    kind = ""  # set by blocks.estimators.registry.register_estimator
     group_class: type[NodeGroup] = NodeGroup
 
     @classmethod
@@ -59,9 +59,20 @@ class FilterNode(NodeBlock):
         the kind states none beyond the collective detectability every estimator relies on."""
         return None
 
-    def __init__(self, *, node: int, neighbours: Sequence[int], weights: Mapping[int, float],
-                 sensors: Mapping[str, SensorModel], model: ProcessModel, rule: SigmaRule,
-                 x0: np.ndarray, P0: np.ndarray, diagnostics: bool = True, **options):
+    def __init__(
+        self,
+        *,
+        node: int,
+        neighbours: Sequence[int],
+        weights: Mapping[int, float],
+        sensors: Mapping[str, SensorModel],
+        model: ProcessModel,
+        rule: SigmaRule,
+        x0: np.ndarray,
+        P0: np.ndarray,
+        diagnostics: bool = True,
+        **options,
+    ):
         self.node = int(node)
         self.neighbours = tuple(dict.fromkeys([self.node] + [int(j) for j in neighbours]))
         self.weights = {int(j): float(c) for j, c in weights.items()}
@@ -74,8 +85,16 @@ class FilterNode(NodeBlock):
         self.batch = x0.shape[0]
         self.with_diagnostics = bool(diagnostics)
         cfg = NodeConfig(self.node, self.neighbours, self.weights, self.sensors)
-        self._g = self.group_class(configs=[cfg], sensors=self.sensor_models, model=model, rule=rule,
-                                   x0=x0[:, None], P0=P0[:, None], diagnostics=diagnostics, **options)
+        self._g = self.group_class(
+            configs=[cfg],
+            sensors=self.sensor_models,
+            model=model,
+            rule=rule,
+            x0=x0[:, None],
+            P0=P0[:, None],
+            diagnostics=diagnostics,
+            **options,
+        )
 
     @property
     def group(self) -> NodeGroup:
@@ -135,11 +154,12 @@ class FilterNode(NodeBlock):
     def predict(self, tick: int, u: np.ndarray | None = None) -> None:
         self._g.predict(tick, u)
 
-    def _sampled(self, tick: int, samples: Mapping[str, np.ndarray], own: Sequence[str] | None = None
-                 ) -> tuple[list[str], list[np.ndarray]]:
+    def _sampled(
+        self, tick: int, samples: Mapping[str, np.ndarray], own: Sequence[str] | None = None
+    ) -> tuple[list[str], list[np.ndarray]]:
         """This node's sensors present in ``samples`` (in the node's order) and their values (B, p_s)."""
         names, ys = [], []
-        for s in (self.sensors if own is None else own):
+        for s in self.sensors if own is None else own:
             if s not in samples or samples[s] is None:
                 continue
             p = self.sensor_models[s].p
@@ -147,8 +167,10 @@ class FilterNode(NodeBlock):
             if y.shape == (self.batch,) and p == 1:
                 y = y[:, None]
             if y.shape != (self.batch, p):
-                raise BlockError(f"node {self.node}: sample of sensor '{s}' at tick {tick} has shape {y.shape}, "
-                                 f"expected ({self.batch}, {p})")
+                raise BlockError(
+                    f"node {self.node}: sample of sensor '{s}' at tick {tick} has shape {y.shape}, "
+                    f"expected ({self.batch}, {p})"
+                )
             names.append(s)
             ys.append(y)
         return names, ys
@@ -177,8 +199,9 @@ class FilterNode(NodeBlock):
         """This tick's diagnostics (see ``NodeBlock.diagnostics``); NaN in the runs that have diverged."""
         return self._g.diagnostics()[0]
 
-    def _collect(self, tick: int, round: int, inbox: Sequence[Delivery]
-                 ) -> tuple[list[Message], np.ndarray, int | None]:
+    def _collect(
+        self, tick: int, round: int, inbox: Sequence[Delivery]
+    ) -> tuple[list[Message], np.ndarray, int | None]:
         """Messages of this round (own included when it sent one), delivered flags (k, B), own index."""
         msgs: list[Message] = []
         dl: list[np.ndarray] = []
@@ -187,8 +210,10 @@ class FilterNode(NodeBlock):
         for d in inbox:
             m = d.message
             if m.sender not in self.neighbours:
-                raise BlockError(f"node {self.node}: message from node {m.sender}, which is not in its "
-                                 f"neighbourhood {list(self.neighbours)}")
+                raise BlockError(
+                    f"node {self.node}: message from node {m.sender}, which is not in its "
+                    f"neighbourhood {list(self.neighbours)}"
+                )
             if m.sender in seen:
                 raise BlockError(f"node {self.node}: two messages from node {m.sender} in round {round}")
             if m.round != round:
@@ -196,8 +221,10 @@ class FilterNode(NodeBlock):
             seen.add(m.sender)
             deliv = np.asarray(d.delivered, dtype=bool)
             if deliv.shape != (self.batch,):
-                raise BlockError(f"node {self.node}: Delivery.delivered from node {m.sender} has shape "
-                                 f"{deliv.shape}, expected ({self.batch},)")
+                raise BlockError(
+                    f"node {self.node}: Delivery.delivered from node {m.sender} has shape "
+                    f"{deliv.shape}, expected ({self.batch},)"
+                )
             if m.sender == self.node:
                 own = len(msgs)
                 deliv = np.ones(self.batch, dtype=bool)  # a node always has its own message
@@ -217,6 +244,7 @@ class FilterNode(NodeBlock):
         """Messages of this round (own included) and the combination weights (k, B) renormalized per run
         over the delivered ones (for a subclass that fuses in its own ``receive``)."""
         from dcukf.blocks.weights import renormalize
+
         msgs, delivered, own = self._collect(tick, round, inbox)
         if own is None:
             raise BlockError(f"node {self.node}: no own message in round {round}")
@@ -226,5 +254,9 @@ class FilterNode(NodeBlock):
     def _commit(self, tick: int, x: np.ndarray, P: np.ndarray | None = None, stage: str = "") -> None:
         """Accept a new estimate x (B, n) (and P (B, n, n)) per run, with the failure checks of every stage
         (for a subclass that fuses in its own ``receive``)."""
-        self._g._commit(tick, np.asarray(x, dtype=np.float64)[:, None], None if P is None else
-                        np.asarray(P, dtype=np.float64), stage=stage)
+        self._g._commit(
+            tick,
+            np.asarray(x, dtype=np.float64)[:, None],
+            None if P is None else np.asarray(P, dtype=np.float64),
+            stage=stage,
+        )

@@ -28,7 +28,7 @@ class BlocksGroup:
         self.nbr_ids = np.array([t + (t[0],) * (self.K - len(t)) for t in nb], dtype=np.int64)
         self.nbr_valid = np.array([[k < len(t) for k in range(self.K)] for t in nb], dtype=bool)
         self._seen = [0] * self.L
-        self.stale, self.horizon = "naive", 0   # node blocks receive messages of their own tick only
+        self.stale, self.horizon = "naive", 0  # node blocks receive messages of their own tick only
 
     def neighbour_table(self) -> tuple[np.ndarray, np.ndarray]:
         return self.nbr_ids, self.nbr_valid
@@ -41,9 +41,10 @@ class BlocksGroup:
         for b in self.blocks:
             b.update(tick, {s: samples[s] for s in b.sensors if s in samples})
 
-    def exchange(self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        if ages is not None:   # horizon 0: a late message is not delivered to node blocks
+    def exchange(
+        self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if ages is not None:  # horizon 0: a late message is not delivered to node blocks
             delivered = np.asarray(delivered, dtype=bool) & (np.asarray(ages) == 0)
         out: dict[int, Message] = {}
         sent = np.zeros(self.L, dtype=bool)
@@ -57,15 +58,21 @@ class BlocksGroup:
                     scalars[i] = m.scalars
         for i, b in enumerate(self.blocks):
             if round < b.rounds:
-                inbox = [Delivery(out[int(j)], delivered[k, :, i]) for k, j in enumerate(self.nbr_ids[i])
-                         if self.nbr_valid[i, k] and int(j) in out]
+                inbox = [
+                    Delivery(out[int(j)], delivered[k, :, i])
+                    for k, j in enumerate(self.nbr_ids[i])
+                    if self.nbr_valid[i, k] and int(j) in out
+                ]
                 b.receive(tick, round, inbox)
         return sent, scalars
 
     def estimate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ests = [b.estimate() for b in self.blocks]
-        return (np.stack([e.x for e in ests], axis=1), np.stack([e.P for e in ests], axis=1),
-                np.stack([e.diverged for e in ests], axis=1))
+        return (
+            np.stack([e.x for e in ests], axis=1),
+            np.stack([e.P for e in ests], axis=1),
+            np.stack([e.diverged for e in ests], axis=1),
+        )
 
     def diagnostics(self) -> list[dict[str, np.ndarray]]:
         return [b.diagnostics() for b in self.blocks]
@@ -74,8 +81,6 @@ class BlocksGroup:
         new = []
         for i, b in enumerate(self.blocks):
             f = b.failures
-            new.extend(f[self._seen[i]:])
+            new.extend(f[self._seen[i] :])
             self._seen[i] = len(f)
         return new
-
-

@@ -23,7 +23,7 @@ def _bdiag(mats: list[np.ndarray]) -> np.ndarray:
     i = 0
     for m in mats:
         k = m.shape[-1]
-        out[..., i:i + k, i:i + k] = m
+        out[..., i : i + k, i : i + k] = m
         i += k
     return out
 
@@ -39,14 +39,14 @@ class CentralizedGroup(NodeGroup):
         self._check_tick(tick, "update")
         Y, sampled = self._frame(tick, samples)
         ext = np.append(sampled, False)
-        smp = ext[self.slot]                                  # (L, S)
+        smp = ext[self.slot]  # (L, S)
         parts: list[tuple[np.ndarray, dict]] = []
         for i in range(self.slot.shape[1]):
             idx = np.flatnonzero(smp[:, i])
             if len(idx) == 0:
                 continue
             before = len(self._chunks)
-            self._local_update(tick, Y, SignatureGroup(idx, self.slot[idx, i:i + 1]))
+            self._local_update(tick, Y, SignatureGroup(idx, self.slot[idx, i : i + 1]))
             parts.append(self._chunks.pop(before))
         if not parts:
             return
@@ -54,11 +54,17 @@ class CentralizedGroup(NodeGroup):
             self._chunks.extend(parts)
             return
         ds = [d for _, d in parts]
-        d = dict(innovation=np.concatenate([c["innovation"] for c in ds], axis=-1), S=_bdiag([c["S"] for c in ds]),
-                 nis=sum(c["nis"] for c in ds))
+        d = dict(
+            innovation=np.concatenate([c["innovation"] for c in ds], axis=-1),
+            S=_bdiag([c["S"] for c in ds]),
+            nis=sum(c["nis"] for c in ds),
+        )
         if "H" in ds[0]:
-            d.update(H=np.concatenate([c["H"] for c in ds], axis=-2), Sigma=_bdiag([c["Sigma"] for c in ds]),
-                     J=sum(c["J"] for c in ds))
+            d.update(
+                H=np.concatenate([c["H"] for c in ds], axis=-2),
+                Sigma=_bdiag([c["Sigma"] for c in ds]),
+                J=sum(c["J"] for c in ds),
+            )
         self._diag(None, **d)
 
 

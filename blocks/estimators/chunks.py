@@ -58,8 +58,9 @@ class RunChunks:
                 part = {k: (None if v is None else np.asarray(v)[a:b]) for k, v in samples.items()}
             g.update(tick, part)
 
-    def exchange(self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+    def exchange(
+        self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         sent = np.zeros(self.L, dtype=bool)
         scalars = np.zeros(self.L, dtype=np.int64)
         for g, (a, b) in zip(self.parts, self.bounds):
@@ -87,11 +88,17 @@ class RunChunks:
 
     @property
     def failures(self) -> list[Failure]:
-        return [Failure(f.node, f.tick, f.run + a, f.matrix, f.detail)
-                for g, (a, _) in zip(self.parts, self.bounds) for f in g.failures]
+        return [
+            Failure(f.node, f.tick, f.run + a, f.matrix, f.detail)
+            for g, (a, _) in zip(self.parts, self.bounds)
+            for f in g.failures
+        ]
 
     def take_failures(self) -> list[Failure]:
-        new = [Failure(f.node, f.tick, f.run + a, f.matrix, f.detail)
-               for g, (a, _) in zip(self.parts, self.bounds) for f in g.take_failures()]
+        new = [
+            Failure(f.node, f.tick, f.run + a, f.matrix, f.detail)
+            for g, (a, _) in zip(self.parts, self.bounds)
+            for f in g.take_failures()
+        ]
         pos = {v: i for i, v in enumerate(self.nodes)}
         return sorted(new, key=lambda f: pos[f.node])

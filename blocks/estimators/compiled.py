@@ -63,7 +63,7 @@ class _Plan:
 
     def __init__(self, idx, C, R, cols, names):
         self.idx, self.C, self.R, self.cols, self.names = idx, C, R, cols, names
-        self.pdims = (0,) * C.shape[1]      # p as a compile-time constant of the update kernel
+        self.pdims = (0,) * C.shape[1]  # p as a compile-time constant of the update kernel
         self.y_names = [f"y[{s}]" for s in names]
         self.S_names = [f"S[{s}]" for s in names]
 
@@ -75,11 +75,12 @@ class CompiledStages:
     kernel_note = ""
 
     def __init__(self, **kw):
-        super().__init__(**kw)   # the numpy group's constructor (next in the MRO)
+        super().__init__(**kw)  # the numpy group's constructor (next in the MRO)
         self._kernel_setup()
 
     def _kernel_setup(self) -> None:
-        from dcukf.blocks.kernels import warm_kernels   # imports numba (on first use only)
+        from dcukf.blocks.kernels import warm_kernels  # imports numba (on first use only)
+
         warm_kernels(self.n)
         self._k_dims = (0,) * self.n
         lay = self.rule.layout(self.n)
@@ -121,8 +122,12 @@ class CompiledStages:
         cov = self.__dict__.get("_k_cov")
         if cov is None:
             f = self.__dict__["_k_facv"]
-            cov = (f.P, np.ascontiguousarray(f.L.swapaxes(-1, -2)), np.ascontiguousarray(f.Linv),
-                   np.ascontiguousarray(f.Pinv))
+            cov = (
+                f.P,
+                np.ascontiguousarray(f.L.swapaxes(-1, -2)),
+                np.ascontiguousarray(f.Linv),
+                np.ascontiguousarray(f.Pinv),
+            )
             self.__dict__["_k_cov"] = cov
         return (np.ascontiguousarray(self._x).reshape(-1, self.n),) + cov
 
@@ -134,9 +139,10 @@ class CompiledStages:
     # ------------------------------------------------------------------------------------- prediction
     def predict(self, tick: int, u: np.ndarray | None = None) -> None:
         from dcukf.blocks.kernels.unscented import predict_images, predict_linear
+
         model = self.model
         if model_unsupported(model) is not None:
-            return super().predict(tick, u)   # a model set after construction that the kernels cannot predict
+            return super().predict(tick, u)  # a model set after construction that the kernels cannot predict
         self._begin_tick(tick)
         uu = self._input(u)
         self._u_last = None if uu is None else np.asarray(u, dtype=np.float64)
@@ -157,18 +163,37 @@ class CompiledStages:
             mats = self.__dict__.get("_k_model")
             if mats is None or mats[0] is not model:
                 mats = self._k_model = (model, np.ascontiguousarray(model.A_d), np.ascontiguousarray(model.Q))
-            predict_linear(self._k_dims, x, P, U, Li, Pi, skip, mats[1], drift, mats[2], Wc, s, c, diag, *out, F, Sf,
-                           code)
-        else:   # any other model: its images of all sigma points in one Python call, the rest compiled
+            predict_linear(
+                self._k_dims, x, P, U, Li, Pi, skip, mats[1], drift, mats[2], Wc, s, c, diag, *out, F, Sf, code
+            )
+        else:  # any other model: its images of all sigma points in one Python call, the rest compiled
             Lf = U.swapaxes(-1, -2)
             if getattr(model, "deviations", False):
                 base, D = model.propagate_deviations(x, self.rule.deviations(Lf), uu)
             else:
                 base, D = self._k_zero_drift, model.propagate(self.rule.points(x, Lf), uu)
-            D = np.array(D, dtype=np.float64, order="C")   # own copy: centred in place
-            predict_images(self._k_dims, x, P, U, Li, Pi, skip, D, np.ascontiguousarray(base, dtype=np.float64),
-                           np.ascontiguousarray(model.Q, dtype=np.float64), self._k_wm, Wc, s, c, diag, *out, F, Sf,
-                           code)
+            D = np.array(D, dtype=np.float64, order="C")  # own copy: centred in place
+            predict_images(
+                self._k_dims,
+                x,
+                P,
+                U,
+                Li,
+                Pi,
+                skip,
+                D,
+                np.ascontiguousarray(base, dtype=np.float64),
+                np.ascontiguousarray(model.Q, dtype=np.float64),
+                self._k_wm,
+                Wc,
+                s,
+                c,
+                diag,
+                *out,
+                F,
+                Sf,
+                code,
+            )
         if code.any():
             code = code.reshape(B, L)
             self._fail(tick, "x_pred", code == 1, "non-finite state")
@@ -191,7 +216,7 @@ class CompiledStages:
             o, cl = 0, []
             for j, m in zip(sens, ms):
                 pj = int(lay.p[j])
-                Rl[o:o + pj, o:o + pj] = m.R
+                Rl[o : o + pj, o : o + pj] = m.R
                 cl.extend(range(int(lay.offsets[j]), int(lay.offsets[j]) + pj))
                 o += pj
             Cs.append(Cl)
@@ -199,9 +224,15 @@ class CompiledStages:
             cols.append(cl)
             names.append("+".join(lay.names[j] for j in sens))
         from dcukf.blocks.kernels import warm_update
+
         warm_update(self.n, Cs[0].shape[0])
-        return _Plan(np.array([r[0] for r in rows], dtype=np.int64), np.ascontiguousarray(np.stack(Cs)),
-                     np.ascontiguousarray(np.stack(Rs)), np.array(cols, dtype=np.int64), names)
+        return _Plan(
+            np.array([r[0] for r in rows], dtype=np.int64),
+            np.ascontiguousarray(np.stack(Cs)),
+            np.ascontiguousarray(np.stack(Rs)),
+            np.array(cols, dtype=np.int64),
+            names,
+        )
 
     def _k_plan(self, sampled: np.ndarray) -> list[_Plan]:
         """The plans of this tick's samples: the nodes with a sample, by stacked output dimension (cached per
@@ -217,13 +248,13 @@ class CompiledStages:
                 p = sum(int(self.layout.p[j]) for j in sens)
                 by_p.setdefault(p, []).append((l, sens))
         plans = [self._k_make_plan(rows) for _, rows in sorted(by_p.items())]
-        if len(self._k_plans) < 256:   # the sampling patterns of a scenario are few (periodic)
+        if len(self._k_plans) < 256:  # the sampling patterns of a scenario are few (periodic)
             self._k_plans[key] = plans
         return plans
 
     def update(self, tick: int, samples) -> None:
         if not self._k_linear:
-            return super().update(tick, samples)   # a nonlinear sensor: the numpy update, on the same state
+            return super().update(tick, samples)  # a nonlinear sensor: the numpy update, on the same state
         self._check_tick(tick, "update")
         Y, sampled = self._frame(tick, samples)
         if self.slot.shape[1] == 0 or not sampled.any():
@@ -246,6 +277,7 @@ class CompiledStages:
 
     def _k_update(self, tick: int, Y: np.ndarray, plan: _Plan) -> None:
         from dcukf.blocks.kernels.unscented import update_linear
+
         B, L, n = self.batch, self.L, self.n
         Wc, s, c = self._k_rule
         diag = self.with_diagnostics
@@ -254,12 +286,37 @@ class CompiledStages:
         y = np.ascontiguousarray(Y[:, plan.cols])
         # every node-run of the plan is written (kept where skipped or failed); the others are copied
         out = [np.empty_like(a) if Lg == L else a.copy() for a in (x, P, U, Li, Pi)]
-        inno, S, nis = np.empty((B, Lg, p)), np.empty((B, Lg, p, p)), np.empty((B, Lg))   # as F in predict
+        inno, S, nis = np.empty((B, Lg, p)), np.empty((B, Lg, p, p)), np.empty((B, Lg))  # as F in predict
         shp = (B, Lg) if diag else (1, 1)
         H, Sig, J = np.empty(shp + (p, n)), np.empty(shp + (p, p)), np.empty(shp + (n, n))
         code = np.empty((B, Lg), dtype=np.int8)
-        update_linear(self._k_dims, plan.pdims, x, P, U, Li, Pi, plan.idx, L, plan.C, plan.R, y, self.diverged, Wc,
-                      s, c, diag, *out, inno, S, nis, H, Sig, J, code)
+        update_linear(
+            self._k_dims,
+            plan.pdims,
+            x,
+            P,
+            U,
+            Li,
+            Pi,
+            plan.idx,
+            L,
+            plan.C,
+            plan.R,
+            y,
+            self.diverged,
+            Wc,
+            s,
+            c,
+            diag,
+            *out,
+            inno,
+            S,
+            nis,
+            H,
+            Sig,
+            J,
+            code,
+        )
         idx = plan.idx if Lg < L else None
         d = dict(innovation=inno, S=S, nis=nis)
         if diag:
@@ -277,8 +334,9 @@ class CompiledStages:
         """The slot weights (K, B L) of this tick (a time-varying graph's, else the nominal ones)."""
         return np.ascontiguousarray(self.slot_weights(self.batch))
 
-    def exchange(self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+    def exchange(
+        self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """As ``NodeGroup.exchange``; a round of this tick's messages (``ages`` None) with the fixed weights
         goes straight to the compiled fusion (every node sends: the message fields are the committed state the
         kernel reads). With a delayed link model (``ages`` given) every round is fused by the numpy code,
@@ -286,7 +344,7 @@ class CompiledStages:
         if ages is not None or self.rounds == 0 or not (self.fusion_rule is None or self.fusion_weights == "fixed"):
             return super().exchange(tick, round, delivered, ages)
         sent = self.__dict__.setdefault("_k_sent", {})
-        if round not in sent:   # what every node broadcasts in this round (its scalars do not change)
+        if round not in sent:  # what every node broadcasts in this round (its scalars do not change)
             out = self.outgoing(tick, round)
             sent[round] = (out.sent.copy(), out.scalars.copy())
         d = np.asarray(delivered, dtype=bool) & self.nbr_valid.T[:, None, :]
@@ -299,8 +357,10 @@ class CompiledStages:
         B, L, n = self.batch, self.L, self.n
         shapes = [(B, L, n)] + [(B, L, n, n)] * 4
         state = self._k_state()
-        return ([a.reshape(sh) for a, sh in zip(state, shapes)],
-                [np.empty_like(a).reshape(sh) for a, sh in zip(state, shapes)])
+        return (
+            [a.reshape(sh) for a, sh in zip(state, shapes)],
+            [np.empty_like(a).reshape(sh) for a, sh in zip(state, shapes)],
+        )
 
     def _k_set_fused(self, out: Sequence[np.ndarray]) -> None:
         self._k_set(*(a.reshape((self.batch * self.L,) + a.shape[2:]) for a in out))
@@ -319,6 +379,7 @@ class CompiledStateDiffusionGroup(CompiledStages, StateDiffusionGroup):
 
     def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
         from dcukf.blocks.kernels.fusion import fuse_state
+
         x = np.ascontiguousarray(self._x)
         xo = np.empty_like(x)
         code = np.empty(x.shape[:2], dtype=np.int8)
@@ -333,10 +394,21 @@ class CompiledInfoDiffusionGroup(CompiledStages, InfoDiffusionGroup):
 
     def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
         from dcukf.blocks.kernels.fusion import fuse_information
+
         st, out = self._k_fusion_arrays()
         code = np.empty((self.batch, self.L), dtype=np.int8)
-        fuse_information(self._k_dims, *st, np.empty_like(st[0]), self.nbr_idx, delivered, self._k_weights(),
-                         self.diverged, self.mean == "information", *out, code)
+        fuse_information(
+            self._k_dims,
+            *st,
+            np.empty_like(st[0]),
+            self.nbr_idx,
+            delivered,
+            self._k_weights(),
+            self.diverged,
+            self.mean == "information",
+            *out,
+            code,
+        )
         if code.any():
             self._fail(tick, "Omega_fused", code == 1, "fused information matrix not positive definite")
             self._fail(tick, "x_fused", code == 2, "non-finite state")
@@ -348,6 +420,7 @@ class CompiledWACGroup(CompiledStages, WACGroup):
 
     def _k_fuse(self, tick: int, round: int, delivered: np.ndarray) -> None:
         from dcukf.blocks.kernels.fusion import fuse_moments
+
         st, out = self._k_fusion_arrays()
         code = np.empty((self.batch, self.L), dtype=np.int8)
         fuse_moments(self._k_dims, *st, self.nbr_idx, delivered, self._k_weights(), self.diverged, *out, code)
@@ -360,13 +433,17 @@ class CompiledWACGroup(CompiledStages, WACGroup):
 class CompiledCentralizedGroup(CompiledStages, CentralizedGroup):
     """``centralized`` with compiled predict and per-sensor updates (its own sequential order)."""
 
-    update = CentralizedGroup.update   # one sensor at a time, each through the compiled _local_update
+    update = CentralizedGroup.update  # one sensor at a time, each through the compiled _local_update
 
 
 #: estimator kind -> its compiled group class
 COMPILED: dict[str, type[NodeGroup]] = {
-    "isolated": CompiledIsolatedGroup, "state_diffusion": CompiledStateDiffusionGroup,
-    "info_diffusion": CompiledInfoDiffusionGroup, "wac_ukf": CompiledWACGroup, "centralized": CompiledCentralizedGroup}
+    "isolated": CompiledIsolatedGroup,
+    "state_diffusion": CompiledStateDiffusionGroup,
+    "info_diffusion": CompiledInfoDiffusionGroup,
+    "wac_ukf": CompiledWACGroup,
+    "centralized": CompiledCentralizedGroup,
+}
 
 
 def model_unsupported(model) -> str | None:
@@ -383,13 +460,20 @@ def model_unsupported(model) -> str | None:
 def sensors_note(sensors: Mapping[str, SensorModel]) -> str:
     """What of the update stays numpy: '' when every sensor is linear (compiled update)."""
     bad = [s for s, sm in sensors.items() if not sm.is_linear]
-    return (f"the update runs the numpy group's code: sensor '{bad[0]}' is not linear (no C); the compiled "
-            f"update is for linear sensors") if bad else ""
+    return (
+        (
+            f"the update runs the numpy group's code: sensor '{bad[0]}' is not linear (no C); the compiled "
+            f"update is for linear sensors"
+        )
+        if bad
+        else ""
+    )
 
 
 def unsupported(kind: str, model, sensors: Mapping[str, SensorModel], options: Mapping[str, object]) -> str | None:
     """Why estimator ``kind`` with this model, these sensors and options has no compiled kernel (None: it has)."""
     from dcukf.blocks.kernels.jit import unavailable_reason
+
     if kind not in COMPILED:
         return f"estimator kind '{kind}' has no compiled kernel (compiled: {', '.join(COMPILED)})"
     why = unavailable_reason()
@@ -416,25 +500,43 @@ def requested_kernel(option: object) -> str:
     return env
 
 
-def select_kernel(kind: str, model, sensors: Mapping[str, SensorModel], options: Mapping[str, object],
-                  default: type[NodeGroup]) -> tuple[type[NodeGroup], str, str]:
+def select_kernel(
+    kind: str, model, sensors: Mapping[str, SensorModel], options: Mapping[str, object], default: type[NodeGroup]
+) -> tuple[type[NodeGroup], str, str]:
     """(group class, 'numpy' | 'compiled', note) for estimator ``kind``: see the module docstring."""
     want = requested_kernel(options.get("kernel"))
     if want == "numpy":
         return default, "numpy", "asked for"
     why = unsupported(kind, model, sensors, options)
     if why is None:
-        notes = [] if type(model) is LinearModel else [
-            f"process model '{getattr(model, 'name', type(model).__name__)}' ({type(model).__name__}) propagates "
-            f"the sigma points in Python, one call per prediction"]
+        notes = (
+            []
+            if type(model) is LinearModel
+            else [
+                f"process model '{getattr(model, 'name', type(model).__name__)}' ({type(model).__name__}) propagates "
+                f"the sigma points in Python, one call per prediction"
+            ]
+        )
         return COMPILED[kind], "compiled", "; ".join(notes + [n for n in (sensors_note(sensors),) if n])
     if want == "compiled":
-        raise BlockError(f"estimator '{kind}': kernel = 'compiled' is not available here: {why} (use kernel = "
-                         f"'auto' or 'numpy')")
+        raise BlockError(
+            f"estimator '{kind}': kernel = 'compiled' is not available here: {why} (use kernel = 'auto' or 'numpy')"
+        )
     return default, "numpy", why
 
 
-__all__: Sequence[str] = ("COMPILED", "KERNELS", "ENV", "MAX_N", "CompiledStages", "CompiledIsolatedGroup",
-                          "CompiledStateDiffusionGroup", "CompiledInfoDiffusionGroup", "CompiledWACGroup",
-                          "CompiledCentralizedGroup", "select_kernel",
-                          "requested_kernel", "unsupported")
+__all__: Sequence[str] = (
+    "COMPILED",
+    "KERNELS",
+    "ENV",
+    "MAX_N",
+    "CompiledStages",
+    "CompiledIsolatedGroup",
+    "CompiledStateDiffusionGroup",
+    "CompiledInfoDiffusionGroup",
+    "CompiledWACGroup",
+    "CompiledCentralizedGroup",
+    "select_kernel",
+    "requested_kernel",
+    "unsupported",
+)

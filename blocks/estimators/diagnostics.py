@@ -75,7 +75,6 @@ def _positions(idx: np.ndarray, L: int) -> np.ndarray:
     return pos
 
 
-
 class ChunkedDiagnostics(Sequence):
     """Per-node diagnostics of a chunked group: item l joins the parts' item l along the runs."""
 
@@ -105,4 +104,3 @@ class ChunkedDiagnostics(Sequence):
         if any(v is None for v in parts):
             raise ValueError(f"diagnostics key '{key}' is missing in some runs")
         return np.concatenate(parts, axis=0)
-

@@ -56,9 +56,19 @@ class NodeGroup:
     rounds = 0
     fusion_type: str | None = None
 
-    def __init__(self, *, configs: Sequence[NodeConfig], sensors: Mapping[str, SensorModel], model: ProcessModel,
-                 rule: SigmaRule, x0: np.ndarray, P0: np.ndarray, diagnostics: bool = True,
-                 fusion_weights: str = "fixed", fusion_params: Mapping[str, object] | None = None):
+    def __init__(
+        self,
+        *,
+        configs: Sequence[NodeConfig],
+        sensors: Mapping[str, SensorModel],
+        model: ProcessModel,
+        rule: SigmaRule,
+        x0: np.ndarray,
+        P0: np.ndarray,
+        diagnostics: bool = True,
+        fusion_weights: str = "fixed",
+        fusion_params: Mapping[str, object] | None = None,
+    ):
         self.configs = list(configs)
         self.nodes = tuple(int(c.node) for c in self.configs)
         L = self.L = len(self.nodes)
@@ -68,8 +78,9 @@ class NodeGroup:
         B = self.batch = x0.shape[0]
         n = self.n
         if x0.shape != (B, L, n) or P0.shape != (B, L, n, n):
-            raise BlockError(f"node group: x0 must be (B, L, n) = ({B}, {L}, {n}) and P0 (B, L, n, n); got "
-                             f"{x0.shape} and {P0.shape}")
+            raise BlockError(
+                f"node group: x0 must be (B, L, n) = ({B}, {L}, {n}) and P0 (B, L, n, n); got {x0.shape} and {P0.shape}"
+            )
         self.with_diagnostics = bool(diagnostics)
         self._neighbour_table()
         self._sensor_tables(sensors)
@@ -77,8 +88,10 @@ class NodeGroup:
         L0, ok = cholesky(P0f)
         if not ok.all():
             bad = np.flatnonzero(~ok)
-            raise BlockError(f"node {self.nodes[bad[0] % L]}: P0 is not positive definite in runs "
-                             f"{sorted({int(i // L) for i in bad})}")
+            raise BlockError(
+                f"node {self.nodes[bad[0] % L]}: P0 is not positive definite in runs "
+                f"{sorted({int(i // L) for i in bad})}"
+            )
         self._x = x0.copy()
         self._fac = Factor(P0f, L0)
         self.diverged = np.zeros((B, L), dtype=bool)
@@ -135,6 +148,7 @@ class NodeGroup:
         """What this group does with a message that arrives late (``blocks.estimators.stale``): ``stale``
         'propagate' or 'naive', ``horizon`` the oldest age (ticks) still fused. Returns the group."""
         from dcukf.blocks.estimators.stale import POLICIES
+
         if stale not in POLICIES:
             raise BlockError(f"option 'stale' = {stale!r}: valid are {', '.join(repr(p) for p in POLICIES)}")
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 0:
@@ -161,27 +175,37 @@ class NodeGroup:
             return None
         return self._u_last
 
-    def propagate_message(self, round: int, fields: Mapping[str, np.ndarray], steps: np.ndarray,
-                          runs: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    def propagate_message(
+        self, round: int, fields: Mapping[str, np.ndarray], steps: np.ndarray, runs: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
         """Predict M stale messages of ``round`` forward: ``fields`` name -> (M, ...) (one row per stale slot),
         row m by ``steps[m]`` base periods, ``runs[m]`` its run. Returns (the moved fields, ok (M,): False
         drops the row). The default recognizes the field names (``blocks.estimators.stale
         .default_propagation``): information pair psi/Omega, moment pair x (or psi)/P, mean x or psi."""
         from dcukf.blocks.estimators.stale import default_propagation
+
         return default_propagation(self, round, fields, steps, runs)
 
     # ------------------------------------------------------------------------------------ tick checks
     def _check_tick(self, tick: int, what: str) -> None:
         if tick != self._tick:
-            who = f"node {self.nodes[0]}" if self.L == 1 else f"node group {list(self.nodes[:4])}{'...' if self.L > 4 else ''}"
-            raise BlockError(f"{who}: {what}(tick={tick}) but the block is at tick {self._tick} "
-                             f"(call predict(tick) once for every tick n >= 1 first)")
+            who = (
+                f"node {self.nodes[0]}"
+                if self.L == 1
+                else f"node group {list(self.nodes[:4])}{'...' if self.L > 4 else ''}"
+            )
+            raise BlockError(
+                f"{who}: {what}(tick={tick}) but the block is at tick {self._tick} "
+                f"(call predict(tick) once for every tick n >= 1 first)"
+            )
 
     def _begin_tick(self, tick: int) -> None:
         if tick < 1 or tick != self._tick + 1:
             who = f"node {self.nodes[0]}" if self.L == 1 else "node group"
-            raise BlockError(f"{who}: predict(tick={tick}) but the block is at tick {self._tick}; "
-                             f"tick 0 starts from the prior without a prediction, then predict(n) for n = 1, 2, ...")
+            raise BlockError(
+                f"{who}: predict(tick={tick}) but the block is at tick {self._tick}; "
+                f"tick 0 starts from the prior without a prediction, then predict(n) for n = 1, 2, ..."
+            )
         self._tick = tick
         self._chunks = []
 
@@ -218,9 +242,18 @@ class NodeGroup:
             D[:, idx] |= new
         self.diverged = D
 
-    def _commit(self, tick: int, x: np.ndarray, P: np.ndarray | None = None, Pinv: np.ndarray | None = None,
-                pmask: np.ndarray | None = None, stage: str = "", checks: Sequence[tuple] = (),
-                factor: Factor | None = None, idx: np.ndarray | None = None) -> None:
+    def _commit(
+        self,
+        tick: int,
+        x: np.ndarray,
+        P: np.ndarray | None = None,
+        Pinv: np.ndarray | None = None,
+        pmask: np.ndarray | None = None,
+        stage: str = "",
+        checks: Sequence[tuple] = (),
+        factor: Factor | None = None,
+        idx: np.ndarray | None = None,
+    ) -> None:
         """Accept new estimates of the nodes ``idx`` (all when None) per run: x (B, Lg, n), P (B*Lg, n, n)
         (or ``factor``, whose failures come through ``checks``); runs failing a check or the Cholesky
         factorization of P diverge and keep their last values. checks: (matrix name(s), ok (B, Lg), detail)."""
@@ -234,8 +267,13 @@ class NodeGroup:
         elif P is not None:
             skip = (self.diverged if idx is None else self.diverged[:, idx]).reshape(-1)
             Lc, ok = cholesky(P, skip=skip)
-            self._fail(tick, f"P_{stage}" if stage else "P", ~ok.reshape(B, -1),
-                       "Cholesky factorization failed: covariance not positive definite or not finite", idx)
+            self._fail(
+                tick,
+                f"P_{stage}" if stage else "P",
+                ~ok.reshape(B, -1),
+                "Cholesky factorization failed: covariance not positive definite or not finite",
+                idx,
+            )
             new = Factor(P, Lc, Pinv, pmask=pmask)
         div = self.diverged if idx is None else self.diverged[:, idx]
         old_x = self._x if idx is None else self._x[:, idx]
@@ -292,16 +330,28 @@ class NodeGroup:
                 where = np.array([src.index.get(s, -1) for s in lay.names], dtype=np.int64)
                 for s, i in zip(lay.names, where):
                     if i >= 0 and src.p[i] != lay.p[lay.index[s]]:
-                        raise BlockError(f"sensor '{s}' has {src.p[i]} outputs in the sample frame, the model "
-                                         f"has {lay.p[lay.index[s]]}")
-                cols = np.concatenate([np.arange(src.offsets[i], src.offsets[i] + p) if i >= 0
-                                       else np.zeros(p, dtype=np.int64) for i, p in zip(where, lay.p)]
-                                      ) if len(where) else np.zeros(0, dtype=np.int64)
+                        raise BlockError(
+                            f"sensor '{s}' has {src.p[i]} outputs in the sample frame, the model "
+                            f"has {lay.p[lay.index[s]]}"
+                        )
+                cols = (
+                    np.concatenate(
+                        [
+                            np.arange(src.offsets[i], src.offsets[i] + p) if i >= 0 else np.zeros(p, dtype=np.int64)
+                            for i, p in zip(where, lay.p)
+                        ]
+                    )
+                    if len(where)
+                    else np.zeros(0, dtype=np.int64)
+                )
                 got = (src, where, cols.astype(np.int64))
                 self._frame_maps[key] = got
             _, where, cols = got
-            sampled = np.where(where >= 0, samples.sampled[np.maximum(where, 0)], False) if len(where) else \
-                np.zeros(0, dtype=bool)
+            sampled = (
+                np.where(where >= 0, samples.sampled[np.maximum(where, 0)], False)
+                if len(where)
+                else np.zeros(0, dtype=bool)
+            )
             return samples.Y[:, cols], sampled
         Y = np.zeros((B, lay.width))
         sampled = np.zeros(len(lay.names), dtype=bool)
@@ -314,9 +364,10 @@ class NodeGroup:
                 y = y[:, None]
             if y.shape != (B, p):
                 who = f"node {self.nodes[0]}" if self.L == 1 else "node group"
-                raise BlockError(f"{who}: sample of sensor '{s}' at tick {tick} has shape {y.shape}, "
-                                 f"expected ({B}, {p})")
-            Y[:, lay.offsets[i]:lay.offsets[i + 1]] = y
+                raise BlockError(
+                    f"{who}: sample of sensor '{s}' at tick {tick} has shape {y.shape}, expected ({B}, {p})"
+                )
+            Y[:, lay.offsets[i] : lay.offsets[i + 1]] = y
             sampled[i] = True
         return Y, sampled
 
@@ -335,7 +386,7 @@ class NodeGroup:
         idx = grp.idx
         Lg = len(idx)
         h, R, cols, names = self._stacked_h(grp.sens)
-        y = Y[:, cols]                                   # (B, Lg, p)
+        y = Y[:, cols]  # (B, Lg, p)
         p = y.shape[-1]
         yfin = np.isfinite(y).all(axis=-1)
         if not yfin.all():
@@ -344,10 +395,19 @@ class NodeGroup:
         Rb = np.broadcast_to(R[None], (B, Lg, p, p)).reshape(B * Lg, p, p)
         cor = cukf.update(h, Rb, self.rule, x, fac, y.reshape(B * Lg, p), self.with_diagnostics)
         self._record_update(idx if Lg < self.L else None, cor, Lg)
-        self._commit(tick, cor.x.reshape(B, Lg, n), cor.P, Pinv=cor.Pinv, pmask=cor.Pinv_ok, stage="post",
-                     checks=[(names.tagged("y"), yfin, "non-finite measurement"),
-                             (names.tagged("S"), cor.ok.reshape(B, Lg), "innovation covariance not positive definite")],
-                     idx=idx if Lg < self.L else None)
+        self._commit(
+            tick,
+            cor.x.reshape(B, Lg, n),
+            cor.P,
+            Pinv=cor.Pinv,
+            pmask=cor.Pinv_ok,
+            stage="post",
+            checks=[
+                (names.tagged("y"), yfin, "non-finite measurement"),
+                (names.tagged("S"), cor.ok.reshape(B, Lg), "innovation covariance not positive definite"),
+            ],
+            idx=idx if Lg < self.L else None,
+        )
         return cor
 
     def _record_update(self, idx: np.ndarray | None, cor: cukf.Correction, Lg: int) -> None:
@@ -355,6 +415,7 @@ class NodeGroup:
 
         def r(a):
             return a.reshape((B, Lg) + a.shape[1:])
+
         d = dict(innovation=r(cor.innovation), S=r(cor.S), nis=r(cor.nis))
         if self._fusion_tracker is not None:
             self._fusion_tracker.observe(idx, d["nis"] / cor.innovation.shape[-1])
@@ -383,11 +444,14 @@ class NodeGroup:
             return self._information()
         if name == "nis":
             return self._fusion_tracker.mean()
-        raise BlockError(f"estimator '{self.kind}': fusion rule '{self.fusion_weights}' needs quantity {name!r}, "
-                         f"which this group does not provide")
+        raise BlockError(
+            f"estimator '{self.kind}': fusion rule '{self.fusion_weights}' needs quantity {name!r}, "
+            f"which this group does not provide"
+        )
 
-    def _with_fusion_fields(self, fields: dict[str, np.ndarray], symmetric: frozenset[str] = frozenset()
-                            ) -> tuple[dict[str, np.ndarray], frozenset[str]]:
+    def _with_fusion_fields(
+        self, fields: dict[str, np.ndarray], symmetric: frozenset[str] = frozenset()
+    ) -> tuple[dict[str, np.ndarray], frozenset[str]]:
         """``fields`` plus what the fusion rule needs that the message neither carries (same name) nor lets the
         receiver compute (``DERIVED``: tr P and P^{-1} from a field ``P``, tr P from ``Omega``)."""
         if self.fusion_rule is None:
@@ -418,8 +482,9 @@ class NodeGroup:
     def fuse(self, tick: int, round: int, inbox: Inbox) -> None:
         """Combine what arrived in round ``round``."""
 
-    def exchange(self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+    def exchange(
+        self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Run exchange round ``round`` inside the group: ``delivered`` (K, B, L) is the link model's mask per
         slot of the neighbour table (self slot True). Returns (sent (L,) bool, scalars (L,) per node).
 
@@ -430,6 +495,7 @@ class NodeGroup:
         out = self.outgoing(tick, round)
         if ages is not None:
             from dcukf.blocks.estimators.stale import History
+
             if self._history is None:
                 self._history = History(self._history_depth or self.horizon + 1)
             self._history.add(round, tick, out)
@@ -438,6 +504,7 @@ class NodeGroup:
         if ages is not None and (np.asarray(ages) > 0).any():
             if self.stale_usable(round) and self.horizon > 0:
                 from dcukf.blocks.estimators.stale import StaleInbox
+
                 self.fuse(tick, round, StaleInbox(self, tick, round, out, delivered, ages, self._history))
                 return out.sent, out.scalars
             delivered = np.asarray(delivered, dtype=bool) & (np.asarray(ages) == 0)
@@ -448,8 +515,9 @@ class NodeGroup:
         """The port message of node ``node_pos`` in ``out`` (a single node's outbox)."""
         if not out.sent[node_pos]:
             return None
-        return Message(self.nodes[node_pos], round, {k: v[:, node_pos] for k, v in out.fields.items()},
-                       symmetric=out.symmetric)
+        return Message(
+            self.nodes[node_pos], round, {k: v[:, node_pos] for k, v in out.fields.items()}, symmetric=out.symmetric
+        )
 
     def port_inbox(self, messages: Sequence[Message], delivered: np.ndarray, c: np.ndarray, own: int) -> Inbox:
         """The inbox of a single node from received messages (delivered (k, B), weights (k,), own slot)."""
@@ -475,8 +543,9 @@ class NodeGroup:
             return
         W = np.asarray(W, dtype=np.float64)
         if W.shape != (self.K, self.batch, self.L):
-            raise BlockError(f"node group: current weights must be (K, B, L) = ({self.K}, {self.batch}, {self.L}), "
-                             f"got {W.shape}")
+            raise BlockError(
+                f"node group: current weights must be (K, B, L) = ({self.K}, {self.batch}, {self.L}), got {W.shape}"
+            )
         self._c_current = W.reshape(self.K, self.batch * self.L)
 
     def restart(self, idx: Sequence[int], x0: np.ndarray, P0: np.ndarray) -> None:
@@ -519,8 +588,7 @@ class NodeGroup:
 
     def take_failures(self) -> list[Failure]:
         """The failures recorded since the last call, in node order (then in the order they happened)."""
-        new = self._failures[self._taken:]
+        new = self._failures[self._taken :]
         self._taken = len(self._failures)
         pos = {v: i for i, v in enumerate(self.nodes)}
         return sorted(new, key=lambda f: pos[f.node])
-

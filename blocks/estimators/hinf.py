@@ -120,10 +120,15 @@ class HinfGroup(NodeGroup):
             members = np.flatnonzero(self._net_p == p)
             self._net_pos[members] = np.arange(len(members))
             self._net_R[p] = np.stack([net[i].R for i in members])
-            self._net_C[p] = np.stack([net[i].C if net[i].is_linear else net[i].rows if net[i].rows is not None
-                                       else np.zeros((p, n)) for i in members])
-            self._net_cols[p] = np.array([net[i].columns if net[i].is_shared else (-1,) * p for i in members],
-                                         dtype=np.int64).reshape(len(members), p)
+            self._net_C[p] = np.stack(
+                [
+                    net[i].C if net[i].is_linear else net[i].rows if net[i].rows is not None else np.zeros((p, n))
+                    for i in members
+                ]
+            )
+            self._net_cols[p] = np.array(
+                [net[i].columns if net[i].is_shared else (-1,) * p for i in members], dtype=np.int64
+            ).reshape(len(members), p)
         self._pair_tables()
 
     def _pair_tables(self) -> None:
@@ -147,8 +152,9 @@ class HinfGroup(NodeGroup):
             for l, r in enumerate(per):
                 for q, (k, g) in enumerate(r):
                     ks[l, q], sig[l, q] = k, g
-            net = np.array([[self._net_index[lay.names[g]] if g >= 0 else -1 for g in row] for row in sig],
-                           dtype=np.int64).reshape(L, Q)
+            net = np.array(
+                [[self._net_index[lay.names[g]] if g >= 0 else -1 for g in row] for row in sig], dtype=np.int64
+            ).reshape(L, Q)
             self._tables[p] = (ks, sig, net)
 
     # ------------------------------------------------------------------------------------------ update
@@ -174,20 +180,20 @@ class HinfGroup(NodeGroup):
             cor = cukf.update(h, Rb, self.rule, x, fac, y.reshape(B * Lg, p), self.with_diagnostics)
             self._record_update(whole, cor, Lg)
             Ri = np.broadcast_to(np.linalg.inv(R)[None], (B, Lg, p, p)).reshape(B * Lg, p, p)
-            G = np.matmul(np.matmul(fac.Pinv, cor.Pxy), Ri).reshape(B, Lg, n, p)   # P^-1 P^xy R^-1
+            G = np.matmul(np.matmul(fac.Pinv, cor.Pxy), Ri).reshape(B, Lg, n, p)  # P^-1 P^xy R^-1
             i = 0
             for col in grp.sens.T:
                 pi = int(self.layout.p[col[0]])
                 Gp, yp = self._G[pi].copy(), self._y[pi].copy()
-                Gp[:, self._pos[col]] = G[..., i:i + pi]
-                yp[:, self._pos[col]] = y[..., i:i + pi]
+                Gp[:, self._pos[col]] = G[..., i : i + pi]
+                yp[:, self._pos[col]] = y[..., i : i + pi]
                 self._G[pi], self._y[pi] = Gp, yp
                 i += pi
 
     # ---------------------------------------------------------------------------------------- messages
     def outgoing(self, tick: int, round: int) -> Outgoing:
         if round == 0:
-            smp = np.append(self._sampled, False)[self.slot]          # (L, S)
+            smp = np.append(self._sampled, False)[self.slot]  # (L, S)
             p = np.append(self.layout.p, 0)[self.slot]
             scalars = ((p * (self.n + 1)) * smp).sum(axis=1)
             return Outgoing({}, smp.any(axis=1), scalars.astype(np.int64))
@@ -226,7 +232,7 @@ class HinfGroup(NodeGroup):
             smp = np.append(self._sampled, False)
             for p, (ks, sig, net) in self._tables.items():
                 valid = sig >= 0
-                act = inbox.delivered[ks, :, np.arange(L)[:, None]]            # (L, Q, B)
+                act = inbox.delivered[ks, :, np.arange(L)[:, None]]  # (L, Q, B)
                 act = np.moveaxis(act, -1, 0) & (valid & smp[sig])[None]
                 pos = self._pos[np.maximum(sig, 0)]
                 out.append(_Pairs(p, self._G[p][:, pos], self._y[p][:, pos], act, np.where(valid, net, -1)))
@@ -238,8 +244,10 @@ class HinfGroup(NodeGroup):
                     continue
                 s = key[2:-1]
                 if s not in self._net_index:
-                    raise BlockError(f"node {self.nodes[0]}: message from node {m.sender} names sensor '{s}', "
-                                     f"which is not a sensor of the network; valid: {sorted(self._network)}")
+                    raise BlockError(
+                        f"node {self.nodes[0]}: message from node {m.sender} names sensor '{s}', "
+                        f"which is not a sensor of the network; valid: {sorted(self._network)}"
+                    )
                 rows.setdefault(self._network[s].p, []).append((k, s))
         for p, r in sorted(rows.items()):
             G = np.stack([inbox.messages[k].fields[f"G[{s}]"] for k, s in r], axis=1)[:, None]
@@ -259,18 +267,18 @@ class HinfGroup(NodeGroup):
         lin = valid & self._net_linear[np.maximum(sens, 0)]
         hx = np.zeros((B, L, Q, p))
         if lin.any():
-            C = self._net_C[p][self._net_pos[np.maximum(sens, 0)]] * lin[..., None, None]   # (L, Q, p, n)
+            C = self._net_C[p][self._net_pos[np.maximum(sens, 0)]] * lin[..., None, None]  # (L, Q, p, n)
             hx = np.matmul(C[None], x[:, :, None, :, None])[..., 0]
         fam = np.where(valid & ~lin, self._net_shared[np.maximum(sens, 0)], -1)
         for f in np.unique(fam[fam >= 0]):
             ll, qq = np.nonzero(fam == f)
             fn = self._shared_fns[f]
-            F = np.reshape(np.asarray(fn(x), dtype=np.float64), (B, L, fn.k))     # every receiver, one call
+            F = np.reshape(np.asarray(fn(x), dtype=np.float64), (B, L, fn.k))  # every receiver, one call
             at = self._net_pos[sens[ll, qq]]
-            cols = self._net_cols[p][at]                                        # (M, p), -1: a linear output
-            vals = F[:, ll[:, None], np.maximum(cols, 0)]                       # (B, M, p)
+            cols = self._net_cols[p][at]  # (M, p), -1: a linear output
+            vals = F[:, ll[:, None], np.maximum(cols, 0)]  # (B, M, p)
             if (cols < 0).any():
-                rows = self._net_C[p][at]                                       # (M, p, n)
+                rows = self._net_C[p][at]  # (M, p, n)
                 vals = np.where(cols >= 0, vals, np.einsum("mpn,bmn->bmp", rows, x[:, ll]))
             hx[:, ll, qq] = vals
         for s in np.unique(sens[valid & ~lin & (fam < 0)]):
@@ -300,10 +308,20 @@ class HinfGroup(NodeGroup):
         Om = M - self._tm2 * np.eye(n) if self._tm2 else M
         P, Lc, Linv, okO = cholesky_of_inverse(Om, skip=skip)
         self._diag(None, M=M.reshape(B, L, n, n))
-        self._commit(tick, psi.reshape(B, L, n), factor=Factor(P, Lc, Pinv=Om, Linv=Linv), stage="hinf",
-                     checks=[("M", okM.reshape(B, L), "regularized information P^-1 + I not positive definite"),
-                             ("P_inv_hinf", okO.reshape(B, L), "H-infinity update ill-posed: P^-1 - theta^-2 I "
-                                                               "+ I_l not positive definite (theta too small)")])
+        self._commit(
+            tick,
+            psi.reshape(B, L, n),
+            factor=Factor(P, Lc, Pinv=Om, Linv=Linv),
+            stage="hinf",
+            checks=[
+                ("M", okM.reshape(B, L), "regularized information P^-1 + I not positive definite"),
+                (
+                    "P_inv_hinf",
+                    okO.reshape(B, L),
+                    "H-infinity update ill-posed: P^-1 - theta^-2 I + I_l not positive definite (theta too small)",
+                ),
+            ],
+        )
         self._info_tick = tick
 
     def fuse(self, tick: int, round: int, inbox: Inbox) -> None:
@@ -315,9 +333,21 @@ class HinfGroup(NodeGroup):
         self._commit(tick, inbox.wsum(self.fusion_weights_of(inbox), "psi"), stage="fused")
 
 
-@register_estimator("hinf", network_sensors=True, params=(
-    Param("theta", "number", REQUIRED, "fixed attenuation level theta (inf: no attenuation)", lo=0, lo_open=True,
-          allow_inf=True),))
+@register_estimator(
+    "hinf",
+    network_sensors=True,
+    params=(
+        Param(
+            "theta",
+            "number",
+            REQUIRED,
+            "fixed attenuation level theta (inf: no attenuation)",
+            lo=0,
+            lo_open=True,
+            allow_inf=True,
+        ),
+    ),
+)
 class HinfNode(FilterNode):
     """Fixed-attenuation H-infinity information update over the neighbourhood, then state diffusion."""
 
@@ -333,22 +363,35 @@ class HinfNode(FilterNode):
         recorded ``M`` over the first N ticks of run 0."""
         theta = float(options.get("theta", math.inf))
         if not bounds.beta > 0:
-            return (f"theta = {theta:g}: Assumption 2 cannot hold: the full-space Gramian floor is {bounds.beta:.3g} "
-                    f"(V != {{0}}: the H-infinity construction is not covered on the full state, Remark 2 of the "
-                    f"paper)")
+            return (
+                f"theta = {theta:g}: Assumption 2 cannot hold: the full-space Gramian floor is {bounds.beta:.3g} "
+                f"(V != {{0}}: the H-infinity construction is not covered on the full state, Remark 2 of the "
+                f"paper)"
+            )
         try:
-            k = hinf_constants(theta=theta, P0_inv_max=bounds.P0_inv_max, q_low=bounds.q_low, q_high=bounds.q_high,
-                               f_check=bounds.f_check, h_bar=bounds.h_bar, r_low=bounds.r_low, d_bar=bounds.d_bar,
-                               N=bounds.window, beta=bounds.beta)
+            k = hinf_constants(
+                theta=theta,
+                P0_inv_max=bounds.P0_inv_max,
+                q_low=bounds.q_low,
+                q_high=bounds.q_high,
+                f_check=bounds.f_check,
+                h_bar=bounds.h_bar,
+                r_low=bounds.r_low,
+                d_bar=bounds.d_bar,
+                N=bounds.window,
+                beta=bounds.beta,
+            )
         except BlockError as exc:
             return f"theta = {theta:g}: constants not available: {exc}"
         try:
             m = prefix_check(bounds.prefix("M"), theta, k.p0)
         except BlockError as exc:
             return f"theta = {theta:g}, p0 = {k.p0:.3g}: {exc}"
-        return (f"theta = {theta:g}, p_H = {k.p_H:.3g}, alpha_H = {k.alpha_H:.3g}, p0 = {k.p0:.3g}; finite-prefix "
-                f"margin min lambda(M) - p0 = {m.margin:.3g} ({'feasible' if m.feasible else 'NOT feasible'}; "
-                f"worst at node {m.worst[0]}, tick {m.worst[1]})")
+        return (
+            f"theta = {theta:g}, p_H = {k.p_H:.3g}, alpha_H = {k.alpha_H:.3g}, p0 = {k.p0:.3g}; finite-prefix "
+            f"margin min lambda(M) - p0 = {m.margin:.3g} ({'feasible' if m.feasible else 'NOT feasible'}; "
+            f"worst at node {m.worst[0]}, tick {m.worst[1]})"
+        )
 
 
 # --------------------------------------------------------------------------------------- Assumption 2
@@ -370,14 +413,25 @@ class HinfConstants:
     def sufficient_initialization(self, f_bar: float) -> float:
         """The conservative initialization bound g^{-(N-1)} (p0 + theta^-2 g / (1 - g)), g = alpha_H / f_bar^2;
         M_{l,0} >= this * I suffices for the finite prefix. Raises if g is not in (0, 1)."""
-        g = self.alpha_H / f_bar ** 2
+        g = self.alpha_H / f_bar**2
         if not 0 < g < 1:
             raise BlockError(f"sufficient initialization needs g = alpha_H / f_bar^2 in (0, 1), got {g:.6g}")
         return g ** (-(self.N - 1)) * (self.p0 + _theta_m2(self.theta) * g / (1 - g))
 
 
-def hinf_constants(*, theta: float, P0_inv_max: float, q_low: float, q_high: float, f_check: float,
-                   h_bar: float, r_low: float, d_bar: int, N: int, beta: float) -> HinfConstants:
+def hinf_constants(
+    *,
+    theta: float,
+    P0_inv_max: float,
+    q_low: float,
+    q_high: float,
+    f_check: float,
+    h_bar: float,
+    r_low: float,
+    d_bar: int,
+    N: int,
+    beta: float,
+) -> HinfConstants:
     """Assumption 2's constants from the bounds of Assumption 1.
 
     P0_inv_max: max_l lambda_max(P_{l,0}^{-1}); q_low/q_high: bounds of Q (+ Sigma^f); f_check: bound on
@@ -385,15 +439,14 @@ def hinf_constants(*, theta: float, P0_inv_max: float, q_low: float, q_high: flo
     window and floor of the collective-detectability Gramian (eq. gramian).
     """
     tm2 = _theta_m2(theta)
-    vals = dict(P0_inv_max=P0_inv_max, q_low=q_low, q_high=q_high, f_check=f_check, h_bar=h_bar, r_low=r_low,
-                beta=beta)
+    vals = dict(P0_inv_max=P0_inv_max, q_low=q_low, q_high=q_high, f_check=f_check, h_bar=h_bar, r_low=r_low, beta=beta)
     for k, v in vals.items():
         if not (np.isfinite(v) and v > 0):
             raise BlockError(f"hinf_constants: {k} = {v!r} must be a positive finite number")
     if not (isinstance(N, (int, np.integer)) and N >= 1) or not (isinstance(d_bar, (int, np.integer)) and d_bar >= 1):
         raise BlockError(f"hinf_constants: N = {N!r} and d_bar = {d_bar!r} must be integers >= 1")
-    p_H = max(P0_inv_max + tm2, 1.0 / q_low + d_bar * h_bar ** 2 / r_low)
-    alpha_H = 1.0 / (1.0 + p_H * q_high * f_check ** 2)
+    p_H = max(P0_inv_max + tm2, 1.0 / q_low + d_bar * h_bar**2 / r_low)
+    alpha_H = 1.0 / (1.0 + p_H * q_high * f_check**2)
     p0 = (alpha_H / 2) ** (N - 1) * beta
     return HinfConstants(float(theta), p_H, alpha_H, p0, int(N))
 
@@ -424,8 +477,10 @@ def prefix_check(M: Mapping[int, np.ndarray], theta: float, p0: float) -> HinfMa
     if not (np.isfinite(p0) and p0 > 0):
         raise BlockError(f"prefix_check: p0 = {p0!r} must be a positive finite number")
     if not tm2 < p0 / 2:
-        raise BlockError(f"prefix_check: attenuation infeasible: theta^-2 = {tm2:.6g} must be < p0/2 = {p0 / 2:.6g} "
-                         f"(choose theta > {math.sqrt(2 / p0):.6g})")
+        raise BlockError(
+            f"prefix_check: attenuation infeasible: theta^-2 = {tm2:.6g} must be < p0/2 = {p0 / 2:.6g} "
+            f"(choose theta > {math.sqrt(2 / p0):.6g})"
+        )
     if not M:
         raise BlockError("prefix_check: no recorded M given (node -> (T, B, n, n))")
     lam: dict[int, np.ndarray] = {}
@@ -444,8 +499,10 @@ def prefix_check(M: Mapping[int, np.ndarray], theta: float, p0: float) -> HinfMa
         bad = ev <= tm2
         if bad.any():
             t, b = np.argwhere(bad)[0]
-            raise BlockError(f"prefix_check: update ill-posed at node {node}, tick {t}, run {b}: "
-                             f"lambda_min(P^-1) = {ev[t, b] - tm2:.6g} <= 0 (theta = {theta})")
+            raise BlockError(
+                f"prefix_check: update ill-posed at node {node}, tick {t}, run {b}: "
+                f"lambda_min(P^-1) = {ev[t, b] - tm2:.6g} <= 0 (theta = {theta})"
+            )
         t, b = np.unravel_index(np.argmin(ev), ev.shape)
         if ev[t, b] < best:
             best, worst = float(ev[t, b]), (int(node), int(t), int(b))

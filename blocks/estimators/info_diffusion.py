@@ -61,8 +61,11 @@ def fuse(psi: Sequence[np.ndarray], Omega: Sequence[np.ndarray], w: np.ndarray, 
     symmetric (the same operations for (i, j) and (j, i))."""
     _check_mean(mean)
     Om = wsum(w, Omega)
-    part = wsum(w, psi) if mean == "diffusion" else wsum(w, [np.matmul(O, p[..., None])[..., 0]
-                                                             for O, p in zip(Omega, psi)])
+    part = (
+        wsum(w, psi)
+        if mean == "diffusion"
+        else wsum(w, [np.matmul(O, p[..., None])[..., 0] for O, p in zip(Omega, psi)])
+    )
     return combine(Om, part, mean)
 
 
@@ -80,8 +83,9 @@ class InfoDiffusionGroup(NodeGroup):
 
     def outgoing(self, tick: int, round: int) -> Outgoing:
         B, L, n = self.batch, self.L, self.n
-        fields, sym = self._with_fusion_fields({"psi": self._x, "Omega": self._fac.Pinv.reshape(B, L, n, n)},
-                                               frozenset({"Omega"}))
+        fields, sym = self._with_fusion_fields(
+            {"psi": self._x, "Omega": self._fac.Pinv.reshape(B, L, n, n)}, frozenset({"Omega"})
+        )
         k = field_scalars(fields, sym)
         return Outgoing(fields, np.ones(L, dtype=bool), np.full(L, k, dtype=np.int64), sym)
 
@@ -91,28 +95,45 @@ class InfoDiffusionGroup(NodeGroup):
         Om = inbox.wsum(w, "Omega")
         if self.mean == "diffusion":
             part = inbox.wsum(w, "psi")
-        else:   # sum_k w_k Omega_k psi_k; in a group each sender's product once (the same numbers per sender)
+        else:  # sum_k w_k Omega_k psi_k; in a group each sender's product once (the same numbers per sender)
             if isinstance(inbox, GroupInbox):
                 out = inbox.out.fields
-                q_all = np.matmul(out["Omega"], out["psi"][..., None])[..., 0]      # (B, L, n)
+                q_all = np.matmul(out["Omega"], out["psi"][..., None])[..., 0]  # (B, L, n)
 
                 def q(k):
                     return q_all if k == 0 else q_all[:, self.nbr_idx[:, k]]
             else:
+
                 def q(k):
                     return np.matmul(inbox.field("Omega", k), inbox.field("psi", k)[..., None])[..., 0]
+
             part = None
             for k in range(inbox.K):
                 t = w[k][..., None] * q(k)
                 part = t if part is None else part + t
         f = combine(Om.reshape(-1, n, n), part.reshape(-1, n), self.mean)
-        self._commit(tick, f.x.reshape(B, L, n), factor=f.factor, stage="fused",
-                     checks=[("Omega_fused", f.ok.reshape(B, L), "fused information matrix not positive definite")])
+        self._commit(
+            tick,
+            f.x.reshape(B, L, n),
+            factor=f.factor,
+            stage="fused",
+            checks=[("Omega_fused", f.ok.reshape(B, L), "fused information matrix not positive definite")],
+        )
 
 
-@register_estimator("info_diffusion", params=(
-    Param("mean", "string", "information", "fused mean: 'information' x = P sum_j c_jl P_j^-1 psi_j (eq. fusemeanb) "
-          "or 'diffusion' x = sum_j c_jl psi_j (eq. fusemeana)", choices=MEANS),))
+@register_estimator(
+    "info_diffusion",
+    params=(
+        Param(
+            "mean",
+            "string",
+            "information",
+            "fused mean: 'information' x = P sum_j c_jl P_j^-1 psi_j (eq. fusemeanb) "
+            "or 'diffusion' x = sum_j c_jl psi_j (eq. fusemeana)",
+            choices=MEANS,
+        ),
+    ),
+)
 class InfoDiffusionNode(FilterNode):
     """Local CUKF, then one round exchanging (psi, P^{-1}) and the convex information fusion."""
 

@@ -106,7 +106,7 @@ class GroupInbox(Inbox):
     def field(self, name: str, k: int) -> np.ndarray:
         arr = self.out.fields[name]
         idx = self.group.nbr_idx[:, k]
-        if k == 0:   # own slot: every receiver's own entry
+        if k == 0:  # own slot: every receiver's own entry
             return arr
         return arr[:, idx]
 
@@ -165,4 +165,3 @@ class DerivedInbox(Inbox):
             src, fn = self._derived[name]
             return fn(self._inbox.field(src, k))
         return self._inbox.field(name, k)
-

@@ -37,11 +37,11 @@ from dcukf.blocks.ports import Failure, SampleFrame
 class NodeGroupProtocol(Protocol):
     """The interface every estimator's node group gives the master (see the module docstring)."""
 
-    nodes: tuple[int, ...]   # node ids, group order
-    L: int                   # number of nodes
-    n: int                   # state dimension
-    batch: int               # number of runs B
-    rounds: int              # exchange rounds per tick (0: no messages)
+    nodes: tuple[int, ...]  # node ids, group order
+    L: int  # number of nodes
+    n: int  # state dimension
+    batch: int  # number of runs B
+    rounds: int  # exchange rounds per tick (0: no messages)
 
     def neighbour_table(self) -> tuple[np.ndarray, np.ndarray]:
         """(ids (L, K) int, valid (L, K) bool): each node's neighbourhood, own id first, padded."""
@@ -55,8 +55,9 @@ class NodeGroupProtocol(Protocol):
         """Assimilate the samples of ``tick`` (sensors of no node of the group are ignored)."""
         ...
 
-    def exchange(self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+    def exchange(
+        self, tick: int, round: int, delivered: np.ndarray, ages: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Exchange round ``round``: ``delivered`` (K, B, L) bool per slot; ``ages`` (K, B, L) int the age in
         ticks of each delivered message (None: all of this tick). Returns (sent (L,) bool, scalars (L,) int
         broadcast per sending node and run)."""
@@ -98,8 +99,8 @@ class Restartable(NodeGroupProtocol, Protocol):
 class DelayTolerant(NodeGroupProtocol, Protocol):
     """Capability ``supports_delays``."""
 
-    stale: str      # the stale policy ('propagate' or 'naive', blocks.estimators.stale)
-    horizon: int    # the oldest age (ticks) still fused
+    stale: str  # the stale policy ('propagate' or 'naive', blocks.estimators.stale)
+    horizon: int  # the oldest age (ticks) still fused
 
     def set_stale_policy(self, stale: str = "propagate", horizon: int = 5) -> "DelayTolerant":
         """Set the stale policy; returns the group."""
@@ -111,5 +112,8 @@ class DelayTolerant(NodeGroupProtocol, Protocol):
 
 
 #: capability flag of the registry entry -> the protocol a group with it implements
-CAPABILITIES: dict[str, type] = {"supports_weights": TimeVaryingWeights, "supports_restart": Restartable,
-                                 "supports_delays": DelayTolerant}
+CAPABILITIES: dict[str, type] = {
+    "supports_weights": TimeVaryingWeights,
+    "supports_restart": Restartable,
+    "supports_delays": DelayTolerant,
+}

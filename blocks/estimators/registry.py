@@ -41,26 +41,55 @@ from dcukf.blocks.fusion import FUSION_TYPES, check_rule, rules_for
 from dcukf.blocks.sigma import RULES, SigmaRule
 from dcukf.declare import Param, ParamError, Registry, check_params
 
-RULE = Param("rule", "string", "scaled", "sigma-point rule: 'scaled' (2n+1 points, n + kappa = 3) or 'equal' "
-             "(2n points)", choices=tuple(RULES), objects=(SigmaRule,), objects_doc="a blocks.sigma.SigmaRule")
-DIAGNOSTICS = Param("diagnostics", "boolean", True, "compute F, H, Sigma_f, Sigma, J every step (logged and "
-                    "used by the Gramian metrics)")
-WEIGHTS = Param("weights", ("string", "matrix", "table"), None,
-                "combination weights: 'metropolis', 'uniform', 'config' (the network's), a matrix C[j][l] = "
-                "c_jl in node order, or a table l -> {j: c_jl}", choices=("metropolis", "uniform", "config"),
-                derived="the network's weights")
+RULE = Param(
+    "rule",
+    "string",
+    "scaled",
+    "sigma-point rule: 'scaled' (2n+1 points, n + kappa = 3) or 'equal' (2n points)",
+    choices=tuple(RULES),
+    objects=(SigmaRule,),
+    objects_doc="a blocks.sigma.SigmaRule",
+)
+DIAGNOSTICS = Param(
+    "diagnostics",
+    "boolean",
+    True,
+    "compute F, H, Sigma_f, Sigma, J every step (logged and used by the Gramian metrics)",
+)
+WEIGHTS = Param(
+    "weights",
+    ("string", "matrix", "table"),
+    None,
+    "combination weights: 'metropolis', 'uniform', 'config' (the network's), a matrix C[j][l] = "
+    "c_jl in node order, or a table l -> {j: c_jl}",
+    choices=("metropolis", "uniform", "config"),
+    derived="the network's weights",
+)
 STALE_POLICIES = ("propagate", "naive")
-STALE = Param("stale", "string", "propagate", "what a node does with a message that arrives d > 0 ticks late "
-              "(delayed links): 'propagate' predicts it d steps with the receiver's process model and Q first, "
-              "'naive' fuses it as received", choices=STALE_POLICIES)
-HORIZON = Param("horizon", "integer", 5, "messages older than this many ticks are dropped (delayed links)", lo=0,
-                hi=100_000)   # the longest link delay (cosim.core.delays.MAX_DELAY_TICKS; blocks do not import cosim)
-KERNEL = Param("kernel", "string", None, "node-group implementation: 'compiled' (numba kernels, "
-               "blocks.estimators.compiled), 'numpy' (the reference) or 'auto' (compiled where the kind, model, "
-               "sensors and fusion rule allow it, else numpy)", choices=("auto", "numpy", "compiled"),
-               derived="$DCUKF_KERNEL, else 'auto'")
+STALE = Param(
+    "stale",
+    "string",
+    "propagate",
+    "what a node does with a message that arrives d > 0 ticks late "
+    "(delayed links): 'propagate' predicts it d steps with the receiver's process model and Q first, "
+    "'naive' fuses it as received",
+    choices=STALE_POLICIES,
+)
+HORIZON = Param(
+    "horizon", "integer", 5, "messages older than this many ticks are dropped (delayed links)", lo=0, hi=100_000
+)  # the longest link delay (cosim.core.delays.MAX_DELAY_TICKS; blocks do not import cosim)
+KERNEL = Param(
+    "kernel",
+    "string",
+    None,
+    "node-group implementation: 'compiled' (numba kernels, "
+    "blocks.estimators.compiled), 'numpy' (the reference) or 'auto' (compiled where the kind, model, "
+    "sensors and fusion rule allow it, else numpy)",
+    choices=("auto", "numpy", "compiled"),
+    derived="$DCUKF_KERNEL, else 'auto'",
+)
 COMMON = (RULE, DIAGNOSTICS, KERNEL)
-EXCHANGE = (WEIGHTS, STALE, HORIZON)   # the options of every kind that fuses (exchanges messages)
+EXCHANGE = (WEIGHTS, STALE, HORIZON)  # the options of every kind that fuses (exchanges messages)
 
 FUSION_NAMES = ("fusion_weights", "fusion_params")
 
@@ -70,10 +99,24 @@ def fusion_params(fusion: str) -> tuple[Param, Param]:
     "information"); the choices are the registered rules that apply to it (``blocks.fusion``)."""
     rules = rules_for(fusion)
     what = "states (convex combination of the estimates)" if fusion == "state" else "information pairs"
-    return (Param("fusion_weights", "string", "fixed", f"fusion-weight rule (blocks.fusion) of a kind fusing {what}; "
-                  "'fixed' = the combination weights (see the fusion rules table)", choices=rules),
-            Param("fusion_params", "table", None, "parameters of the fusion-weight rule, e.g. { window = 5 } for "
-                  "'innovation' (validated against the rule's declarations)", derived="the rule's defaults"))
+    return (
+        Param(
+            "fusion_weights",
+            "string",
+            "fixed",
+            f"fusion-weight rule (blocks.fusion) of a kind fusing {what}; "
+            "'fixed' = the combination weights (see the fusion rules table)",
+            choices=rules,
+        ),
+        Param(
+            "fusion_params",
+            "table",
+            None,
+            "parameters of the fusion-weight rule, e.g. { window = 5 } for "
+            "'innovation' (validated against the rule's declarations)",
+            derived="the rule's defaults",
+        ),
+    )
 
 
 @dataclass(frozen=True)
@@ -102,8 +145,12 @@ class EstimatorKind:
 
     @property
     def params(self) -> tuple[Param, ...]:
-        return (*COMMON, *(EXCHANGE if self.fuses else ()), *(fusion_params(self.fusion) if self.fusion else ()),
-                *self.own)
+        return (
+            *COMMON,
+            *(EXCHANGE if self.fuses else ()),
+            *(fusion_params(self.fusion) if self.fusion else ()),
+            *self.own,
+        )
 
     def fusion_rules(self) -> tuple[str, ...]:
         """The fusion-weight rules this kind accepts (none when it does not fuse by a declared type)."""
@@ -127,10 +174,15 @@ class EstimatorKind:
         if self.network_sensors:
             out.append("knows every sensor model of the network")
         if self.fusion:
-            out.append(f"fuses {'information pairs' if self.fusion == 'information' else 'states'}: fusion_weights "
-                       f"= {' | '.join(self.fusion_rules())}")
-        flags = {"supports_weights": self.supports_weights, "supports_restart": self.supports_restart,
-                 "supports_delays": self.supports_delays}
+            out.append(
+                f"fuses {'information pairs' if self.fusion == 'information' else 'states'}: fusion_weights "
+                f"= {' | '.join(self.fusion_rules())}"
+            )
+        flags = {
+            "supports_weights": self.supports_weights,
+            "supports_restart": self.supports_restart,
+            "supports_delays": self.supports_delays,
+        }
         out.append("node group: " + ", ".join(f"{k} = {'yes' if v else 'no'}" for k, v in flags.items()))
         return out
 
@@ -156,22 +208,42 @@ def _capability(kind: str, name: str, given: bool | None, cls: type) -> bool:
     if not flag:
         return False
     if not has_own_group(cls):
-        raise BlockError(f"estimator '{kind}': {name} = True needs a node group of its own (group_class); a kind "
-                         f"written node by node runs behind BlocksGroup, which has no such capability")
+        raise BlockError(
+            f"estimator '{kind}': {name} = True needs a node group of its own (group_class); a kind "
+            f"written node by node runs behind BlocksGroup, which has no such capability"
+        )
     proto = CAPABILITIES[name]
-    missing = [m for m in vars(proto) if not m.startswith("_") and m not in vars(NodeGroupProtocol)
-               and callable(vars(proto)[m]) and not callable(getattr(cls.group_class, m, None))]
+    missing = [
+        m
+        for m in vars(proto)
+        if not m.startswith("_")
+        and m not in vars(NodeGroupProtocol)
+        and callable(vars(proto)[m])
+        and not callable(getattr(cls.group_class, m, None))
+    ]
     if missing:
-        raise BlockError(f"estimator '{kind}': its group class {cls.group_class.__name__} has no "
-                         f"{', '.join(missing)} ({proto.__name__}); register it with {name}=False")
+        raise BlockError(
+            f"estimator '{kind}': its group class {cls.group_class.__name__} has no "
+            f"{', '.join(missing)} ({proto.__name__}); register it with {name}=False"
+        )
     return True
 
 
-def register_estimator(kind: str, *, params: Sequence[Param] = (), fuses: bool = True,
-                       needs_own_sensor: bool = False, centralized: bool = False, network_sensors: bool = False,
-                       summary: str | None = None, fusion: str | None = None, replace: bool = False,
-                       supports_weights: bool | None = None, supports_restart: bool | None = None,
-                       supports_delays: bool | None = None):
+def register_estimator(
+    kind: str,
+    *,
+    params: Sequence[Param] = (),
+    fuses: bool = True,
+    needs_own_sensor: bool = False,
+    centralized: bool = False,
+    network_sensors: bool = False,
+    summary: str | None = None,
+    fusion: str | None = None,
+    replace: bool = False,
+    supports_weights: bool | None = None,
+    supports_restart: bool | None = None,
+    supports_delays: bool | None = None,
+):
     """Class decorator registering a node-block class as estimator ``kind`` (sets ``cls.kind``).
 
     ``params``: the kind's own options (constructor keyword arguments); ``summary``: its one-line doc
@@ -181,6 +253,7 @@ def register_estimator(kind: str, *, params: Sequence[Param] = (), fuses: bool =
     them for a kind with its own ``group_class``, none for a kind written node by node). See the module
     docstring.
     """
+
     def deco(cls: type) -> type:
         names = [p.name for p in params]
         taken = {p.name for p in (*COMMON, *EXCHANGE)} | set(FUSION_NAMES)
@@ -192,19 +265,30 @@ def register_estimator(kind: str, *, params: Sequence[Param] = (), fuses: bool =
         if not fuses or centralized:
             ftype = None
         if ftype is not None and ftype not in FUSION_TYPES:
-            raise BlockError(f"estimator '{kind}': fusion type {ftype!r} is not valid; valid: {', '.join(FUSION_TYPES)}")
-        entry = EstimatorKind(kind=kind, cls=cls, summary=doc, own=tuple(params), fuses=fuses and not centralized,
-                              needs_own_sensor=needs_own_sensor, centralized=centralized,
-                              network_sensors=network_sensors, fusion=ftype,
-                              supports_weights=_capability(kind, "supports_weights", supports_weights, cls),
-                              supports_restart=_capability(kind, "supports_restart", supports_restart, cls),
-                              supports_delays=_capability(kind, "supports_delays", supports_delays, cls))
+            raise BlockError(
+                f"estimator '{kind}': fusion type {ftype!r} is not valid; valid: {', '.join(FUSION_TYPES)}"
+            )
+        entry = EstimatorKind(
+            kind=kind,
+            cls=cls,
+            summary=doc,
+            own=tuple(params),
+            fuses=fuses and not centralized,
+            needs_own_sensor=needs_own_sensor,
+            centralized=centralized,
+            network_sensors=network_sensors,
+            fusion=ftype,
+            supports_weights=_capability(kind, "supports_weights", supports_weights, cls),
+            supports_restart=_capability(kind, "supports_restart", supports_restart, cls),
+            supports_delays=_capability(kind, "supports_delays", supports_delays, cls),
+        )
         try:
             ESTIMATORS.add(kind, entry, replace=replace)
         except ValueError as exc:
             raise BlockError(str(exc)) from None
         cls.kind = kind
         return cls
+
     return deco
 
 

@@ -93,7 +93,7 @@ class SensorTables:
                 families[key] = len(families)
                 self._class_families.append(key)
             self.node_class[l] = families[key]
-        self._pow2 = (1 << np.arange(S, dtype=np.int64))
+        self._pow2 = 1 << np.arange(S, dtype=np.int64)
         self._models = [self.sensor_models[s] for s in names]
         # per output dimension p, every sensor's R (S, p, p) and C (S, p, n) (zero where not of that p / not
         # linear), so a signature group gathers its nodes' matrices in one indexing
@@ -122,7 +122,7 @@ class SensorTables:
         if self.slot.shape[1] == 0 or not sampled.any():
             return []
         ext = np.append(sampled, False)
-        smp = ext[self.slot]                      # (L, S): slot -1 -> the appended False
+        smp = ext[self.slot]  # (L, S): slot -1 -> the appended False
         code = smp.astype(np.int64) @ self._pow2
         key = self.node_class * (1 << self.slot.shape[1]) + code
         out = []
@@ -144,7 +144,7 @@ class SensorTables:
         for i in range(q):
             col = sens[:, i]
             first = self._models[col[0]]
-            Ct = np.swapaxes(self._C_by_p[first.p][col], -1, -2)    # (Lg, n, p_i)
+            Ct = np.swapaxes(self._C_by_p[first.p][col], -1, -2)  # (Lg, n, p_i)
             if first.is_linear:
                 parts.append(("linear", Ct, first.p))
             elif first.is_shared:
@@ -167,6 +167,7 @@ class SensorTables:
             return Z.reshape(B * Lg, N, -1)
 
         if any(kind == "linear" or (kind == "shared" and obj.linear is not None) for kind, obj, _ in parts):
+
             def deviations(x: np.ndarray, dX: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                 """(h(x) (B*Lg, p), h(x + dX) - h(x) (B*Lg, N, p)): the linear parts (and linear outputs of a
                 shared part) as C x and C dX (no cancellation against a large x), the others as 0 and
@@ -190,7 +191,7 @@ class SensorTables:
                 Z = outs[0] if len(outs) == 1 else np.concatenate(outs, axis=-1)
                 return Z0.reshape(B * Lg, -1), Z.reshape(B * Lg, N, -1)
 
-            h.deviations = deviations   # read by cukf.update
+            h.deviations = deviations  # read by cukf.update
 
         ps = [int(lp[sens[0, i]]) for i in range(q)]
         if q == 1:
@@ -199,11 +200,14 @@ class SensorTables:
             R = np.zeros((Lg, sum(ps), sum(ps)))
             o = 0
             for i, p in enumerate(ps):
-                R[:, o:o + p, o:o + p] = self._R_by_p[p][sens[:, i]]
+                R[:, o : o + p, o : o + p] = self._R_by_p[p][sens[:, i]]
                 o += p
         off = self.layout.offsets
-        cols = off[sens[:, 0]][:, None] + np.arange(ps[0])[None, :] if q == 1 else \
-            np.concatenate([off[sens[:, i]][:, None] + np.arange(ps[i])[None, :] for i in range(q)], axis=1)
+        cols = (
+            off[sens[:, 0]][:, None] + np.arange(ps[0])[None, :]
+            if q == 1
+            else np.concatenate([off[sens[:, i]][:, None] + np.arange(ps[i])[None, :] for i in range(q)], axis=1)
+        )
         return h, R, cols, StackedNames(self.layout.names, sens)
 
 
@@ -216,7 +220,7 @@ class _SharedPart:
         self.fn = fn
         self.mask = cols >= 0
         self.linear = None if self.mask.all() else Ct
-        self.same = bool((cols == cols[:1]).all())           # every node takes the same columns
+        self.same = bool((cols == cols[:1]).all())  # every node takes the same columns
         self.cols = np.maximum(cols, 0)
 
     def _pick(self, X: np.ndarray) -> np.ndarray:
@@ -225,8 +229,9 @@ class _SharedPart:
         F = np.reshape(np.asarray(self.fn(X), dtype=np.float64), (B, Lg, N, self.fn.k))
         if self.same:
             return F[..., self.cols[0]]
-        return np.take_along_axis(F, np.broadcast_to(self.cols[None, :, None, :], (B, Lg, N, self.cols.shape[1])),
-                                  axis=-1)
+        return np.take_along_axis(
+            F, np.broadcast_to(self.cols[None, :, None, :], (B, Lg, N, self.cols.shape[1])), axis=-1
+        )
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
         Z = self._pick(X)
@@ -241,5 +246,6 @@ class _SharedPart:
         B, Lg, _, p = Z.shape
         if self.linear is None:
             return np.zeros((B, Lg, 1, p)), Z
-        return np.matmul(xg, self.linear[None]), np.where(self.mask[None, :, None, :], Z,
-                                                          np.matmul(dXg, self.linear[None]))
+        return np.matmul(xg, self.linear[None]), np.where(
+            self.mask[None, :, None, :], Z, np.matmul(dXg, self.linear[None])
+        )

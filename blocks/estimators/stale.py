@@ -54,8 +54,12 @@ class History:
         return None
 
 
-def _steps(x: np.ndarray, steps: np.ndarray, u: np.ndarray | None,
-           one: Callable[[np.ndarray, np.ndarray, np.ndarray | None], None]) -> None:
+def _steps(
+    x: np.ndarray,
+    steps: np.ndarray,
+    u: np.ndarray | None,
+    one: Callable[[np.ndarray, np.ndarray, np.ndarray | None], None],
+) -> None:
     """Apply ``one(sel, x_sel, u_sel)`` for s = 1..max(steps) to the rows still to be advanced."""
     for s in range(1, int(steps.max(initial=0)) + 1):
         sel = np.flatnonzero(steps >= s)
@@ -69,12 +73,14 @@ def predict_mean(model, x: np.ndarray, steps: np.ndarray, u: np.ndarray | None =
 
     def one(sel, xs, us):
         x[sel] = model.propagate(xs[:, None, :], None if us is None else us[:, None, :])[:, 0]
+
     _steps(x, steps, u, one)
     return x
 
 
-def predict_moments(model, rule, x: np.ndarray, P: np.ndarray, steps: np.ndarray, u: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def predict_moments(
+    model, rule, x: np.ndarray, P: np.ndarray, steps: np.ndarray, u: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(x (M, n), P (M, n, n)) advanced steps[m] unscented predictions each with the model and its Q.
     Returns (x, P, ok (M,)): ok False where a covariance was not positive definite (the row is then
     meaningless)."""
@@ -90,12 +96,14 @@ def predict_moments(model, rule, x: np.ndarray, P: np.ndarray, steps: np.ndarray
         pr = cukf.predict(lambda X: model.propagate(X, uu), Q, rule, xs, Factor(P[sel], Lc), False)
         x[sel] = pr.x
         P[sel] = pr.P
+
     _steps(x, steps, u, one)
     return x, P, ok & np.isfinite(x).all(axis=-1)
 
 
-def predict_information(model, rule, psi: np.ndarray, Omega: np.ndarray, steps: np.ndarray,
-                        u: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def predict_information(
+    model, rule, psi: np.ndarray, Omega: np.ndarray, steps: np.ndarray, u: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """An information pair (psi (M, n), Omega = P^{-1} (M, n, n)) advanced steps[m] unscented predictions:
     P = Omega^{-1}, predicted as ``predict_moments``, Omega' = P'^{-1}. Returns (psi', Omega', ok (M,))."""
     P, _, _, ok0 = cholesky_of_inverse(np.asarray(Omega, dtype=np.float64))
@@ -111,13 +119,12 @@ class StaleInbox(Inbox):
     """The inbox of one round with stale messages (see the module docstring). ``delivered`` (K, B, L), ``c``
     (K, L), ``own`` = 0, ``ages`` (K, B, L) (-1: nothing delivered), ``field(name, k)`` -> (B, L, ...)."""
 
-    def __init__(self, group, tick: int, round: int, out, delivered: np.ndarray, ages: np.ndarray,
-                 history: History):
+    def __init__(self, group, tick: int, round: int, out, delivered: np.ndarray, ages: np.ndarray, history: History):
         K, B, L = ages.shape
         self.group, self.out = group, out
         self.K, self.own = K, 0
         self.c = group.C.T
-        idx = group.nbr_idx                      # (L, K)
+        idx = group.nbr_idx  # (L, K)
         a = np.where(np.asarray(delivered, dtype=bool), np.asarray(ages, dtype=np.int64), -1)
         a[a > group.horizon] = -1
         if not group.stale_usable(round):
@@ -125,18 +132,17 @@ class StaleInbox(Inbox):
         a[0] = np.where(a[0] >= 0, 0, -1)
         A = int(a.max(initial=0))
         outs = [out] + [history.get(round, tick - s) for s in range(1, A + 1)]
-        sent = np.stack([o.sent if o is not None else np.zeros(L, dtype=bool) for o in outs])   # (A+1, L)
+        sent = np.stack([o.sent if o is not None else np.zeros(L, dtype=bool) for o in outs])  # (A+1, L)
         ac = np.maximum(a, 0)
         ok = (a >= 0) & group.nbr_valid.T[:, None, :] & sent[ac, idx.T[:, None, :]]
         self._fields: dict[str, list[np.ndarray]] = {}
         stale = [(k, a_, np.nonzero(ac[k] == a_)) for k in range(1, K) for a_ in range(1, A + 1)]
         stale = [(k, a_, bl) for k, a_, bl in stale if bl[0].size]
         for name, arr in out.fields.items():
-            per_slot = [arr] + [arr[:, idx[:, k]] for k in range(1, K)]   # gathered copies (age 0)
-            for k, a_, (b, l) in stale:   # the slots of age a_ hold the sender's field of tick n - a_
+            per_slot = [arr] + [arr[:, idx[:, k]] for k in range(1, K)]  # gathered copies (age 0)
+            for k, a_, (b, l) in stale:  # the slots of age a_ hold the sender's field of tick n - a_
                 old = outs[a_]
-                per_slot[k][b, l] = old.fields[name][b, idx[l, k]] if (old is not None and name in old.fields) \
-                    else 0.0
+                per_slot[k][b, l] = old.fields[name][b, idx[l, k]] if (old is not None and name in old.fields) else 0.0
             self._fields[name] = per_slot
         if group.stale == "propagate":
             ok = self._propagate(round, ok, a)
@@ -164,9 +170,9 @@ class StaleInbox(Inbox):
             for name in self._fields:
                 if name in moved:
                     f = self._fields[name][k].copy()
-                    f[b, l] = moved[name][pos:pos + m]
+                    f[b, l] = moved[name][pos : pos + m]
                     self._fields[name][k] = f
-            ok[k, b, l] = good[pos:pos + m]
+            ok[k, b, l] = good[pos : pos + m]
             pos += m
         return ok
 
@@ -178,8 +184,9 @@ class StaleInbox(Inbox):
         return self._fields[name][k]
 
 
-def default_propagation(group, round: int, fields: Mapping[str, np.ndarray], steps: np.ndarray,
-                        runs: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def default_propagation(
+    group, round: int, fields: Mapping[str, np.ndarray], steps: np.ndarray, runs: np.ndarray
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """The propagation of a message by its field names: an information pair ('psi', 'Omega'), a moment pair
     ('x' or 'psi' with 'P'), or a mean alone ('x' or 'psi'); any other field is kept as received. ``runs``
     (M,): the run of each row (for the known input u). Returns (the moved fields, ok (M,))."""

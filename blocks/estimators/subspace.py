@@ -81,8 +81,10 @@ def diffuse_mode(value: object) -> str:
         return "full" if value else "none"
     if isinstance(value, str) and value in DIFFUSE:
         return value
-    raise BlockError(f"option 'diffuse' = {value!r} is not valid; valid: {', '.join(map(repr, DIFFUSE))}, "
-                     f"true (= 'full') or false (= 'none')")
+    raise BlockError(
+        f"option 'diffuse' = {value!r} is not valid; valid: {', '.join(map(repr, DIFFUSE))}, "
+        f"true (= 'full') or false (= 'none')"
+    )
 
 
 def common_projector(U_l: np.ndarray, U_j: np.ndarray, tol: float = COMMON_TOL) -> np.ndarray:
@@ -139,7 +141,7 @@ class SubspaceGroup(NodeGroup):
     kind = "subspace"
     rounds = 1
     fusion_type = "state"
-    chunkable = False   # each part would repeat every node's decomposition
+    chunkable = False  # each part would repeat every node's decomposition
 
     def __init__(self, *, rank_tol: float = 1e-9, linearize_at=None, diffuse: object = "full", **kw):
         super().__init__(**kw)
@@ -163,8 +165,9 @@ class SubspaceGroup(NodeGroup):
                 raise BlockError(f"option 'linearize_at' must be a finite ({n},) state, got shape {x_lin.shape}")
             F = np.asarray(self.model.linearize(x_lin), dtype=np.float64)
             if c.sensors:
-                H = np.concatenate([np.asarray(self.sensor_models[s].jacobian(x_lin)).reshape(-1, n)
-                                    for s in c.sensors])
+                H = np.concatenate(
+                    [np.asarray(self.sensor_models[s].jacobian(x_lin)).reshape(-1, n) for s in c.sensors]
+                )
             else:
                 H = np.zeros((0, n))
             dec = decompose(F, H, dt=self.model.dt, A_c=getattr(self.model, "A_c", None), tol=rank_tol)
@@ -174,15 +177,16 @@ class SubspaceGroup(NodeGroup):
         self.ranks = np.array([d.rank for d in self.decompositions], dtype=np.int64)
         Q = self.model.Q
         #: the Appendix A reading (fresh reduced sigma points every sub-step, U^T Q_s U per sub-step)
-        self.per_substep = int(getattr(self.model, "m", 1)) > 1 and \
-            getattr(self.model, "comminution", "per_period") == "per_substep"
+        self.per_substep = (
+            int(getattr(self.model, "m", 1)) > 1 and getattr(self.model, "comminution", "per_period") == "per_substep"
+        )
         if self.per_substep:
             Q_s = self.model.Q_substep
             F_sub = [np.asarray(self.model.linearize_substep(self._lin[l]), dtype=np.float64) for l in range(L)]
         P0 = self.P_full0 = self._fac.P.reshape(B, L, n, n)
         self._groups: list[_Rank] = []
-        self._where = np.zeros(L, dtype=np.int64)    # rank group of each node
-        self._pos = np.zeros(L, dtype=np.int64)      # position inside it
+        self._where = np.zeros(L, dtype=np.int64)  # rank group of each node
+        self._pos = np.zeros(L, dtype=np.int64)  # position inside it
         for gi, r in enumerate(sorted(set(self.ranks.tolist()))):
             idx = np.flatnonzero(self.ranks == r)
             self._where[idx], self._pos[idx] = gi, np.arange(len(idx))
@@ -196,11 +200,23 @@ class SubspaceGroup(NodeGroup):
             P_uu = sym(_T(W)[None] @ P0[:, idx] @ W[None])
             sub = None
             if self.per_substep:
-                Fs = np.stack([self.decompositions[l].Theta @ F_sub[l] @ self.decompositions[l].Theta.T
-                               for l in idx])
+                Fs = np.stack([self.decompositions[l].Theta @ F_sub[l] @ self.decompositions[l].Theta.T for l in idx])
                 sub = (Fs[:, r:, :r], Fs[:, r:, r:], sym(_T(U) @ Q_s @ U), sym(_T(W) @ Q_s @ W))
-            self._groups.append(_Rank(r, idx, U, W, Fz[:, r:, :r], Fz[:, r:, r:], Q_ob, Q_uu,
-                                      Factor(P_ob.reshape(B * len(idx), r, r), Lc), P_uu, sub))
+            self._groups.append(
+                _Rank(
+                    r,
+                    idx,
+                    U,
+                    W,
+                    Fz[:, r:, :r],
+                    Fz[:, r:, r:],
+                    Q_ob,
+                    Q_uu,
+                    Factor(P_ob.reshape(B * len(idx), r, r), Lc),
+                    P_uu,
+                    sub,
+                )
+            )
 
         self.common: np.ndarray | None = None
         if self.diffuse == "common":
@@ -210,13 +226,19 @@ class SubspaceGroup(NodeGroup):
         """(K, L, n, n): slot k of receiver l -> projector onto the common observable subspace of l and its
         slot-k neighbour (zeros for padding)."""
         K, L, n = self.K, self.L, self.n
-        missing = [(self.nodes[l], int(self.nbr_ids[l, k])) for l in range(L) for k in range(K)
-                   if self.nbr_valid[l, k] and self.nbr_idx[l, k] < 0]
+        missing = [
+            (self.nodes[l], int(self.nbr_ids[l, k]))
+            for l in range(L)
+            for k in range(K)
+            if self.nbr_valid[l, k] and self.nbr_idx[l, k] < 0
+        ]
         if missing:
             l, j = missing[0]
-            raise BlockError(f"option 'diffuse' = 'common': node {l} does not know the observable basis of its "
-                             f"neighbour {j} (it is not in this group); build the estimator as one group over the "
-                             f"network (blocks.estimators.build_group), as the master does")
+            raise BlockError(
+                f"option 'diffuse' = 'common': node {l} does not know the observable basis of its "
+                f"neighbour {j} (it is not in this group); build the estimator as one group over the "
+                f"network (blocks.estimators.build_group), as the master does"
+            )
         out = np.zeros((K, L, n, n))
         for l in range(L):
             for k in range(K):
@@ -240,8 +262,17 @@ class SubspaceGroup(NodeGroup):
         return int(self.ranks[0])
 
     # -------------------------------------------------------------------------------------------- commit
-    def _commit_reduced(self, tick: int, g: _Rank, x: np.ndarray, P_ob: np.ndarray | None, P_uu: np.ndarray | None,
-                        stage: str, checks=(), sub: np.ndarray | None = None) -> None:
+    def _commit_reduced(
+        self,
+        tick: int,
+        g: _Rank,
+        x: np.ndarray,
+        P_ob: np.ndarray | None,
+        P_uu: np.ndarray | None,
+        stage: str,
+        checks=(),
+        sub: np.ndarray | None = None,
+    ) -> None:
         """Accept x (B, m, n), P_ob (B*m, r, r), P_uu (B, m, n-r, n-r) for the nodes ``sub`` (positions in the
         rank group; all when None) per run."""
         B = self.batch
@@ -254,8 +285,13 @@ class SubspaceGroup(NodeGroup):
         new = None
         if P_ob is not None:
             L, ok = cholesky(P_ob, skip=self.diverged[:, nodes].reshape(-1))
-            self._fail(tick, f"P_ob_{stage}", ~ok.reshape(B, -1),
-                       "Cholesky factorization failed: reduced covariance not positive definite or not finite", nodes)
+            self._fail(
+                tick,
+                f"P_ob_{stage}",
+                ~ok.reshape(B, -1),
+                "Cholesky factorization failed: reduced covariance not positive definite or not finite",
+                nodes,
+            )
             new = Factor(P_ob, L)
         if P_uu is not None:
             self._fail(tick, f"P_uu_{stage}", ~np.isfinite(P_uu).all(axis=(-2, -1)), "non-finite covariance", nodes)
@@ -330,8 +366,11 @@ class SubspaceGroup(NodeGroup):
             # and each call starts from the z_uo the previous one left (the sub-steps of the period)
             held = {"uo": z_uo}
             lay = self.rule.layout(r)
-            fwd, fwd_dev = ((self.model.step, self.model.step_deviations) if self.per_substep else
-                            (self.model.propagate, self.model.propagate_deviations))
+            fwd, fwd_dev = (
+                (self.model.step, self.model.step_deviations)
+                if self.per_substep
+                else (self.model.propagate, self.model.propagate_deviations)
+            )
 
             def prop(Z, g=g, uu=uu, m=m, fwd=fwd):
                 N = Z.shape[-2]
@@ -359,8 +398,9 @@ class SubspaceGroup(NodeGroup):
             if self.per_substep:
                 Q_s = np.broadcast_to(g.sub[2][None], (B, m, r, r)).reshape(B * m, r, r)
                 starts = []
-                pr = cukf.predict_substeps(prop, Q_s, int(self.model.m), self.rule, z0, g.ob, self.with_diagnostics,
-                                           dev, starts=starts)
+                pr = cukf.predict_substeps(
+                    prop, Q_s, int(self.model.m), self.rule, z0, g.ob, self.with_diagnostics, dev, starts=starts
+                )
             else:
                 Q_ob = np.broadcast_to(g.Q_ob[None], (B, m, r, r)).reshape(B * m, r, r)
                 pr = cukf.predict(prop, Q_ob, self.rule, z0, g.ob, self.with_diagnostics, dev)
@@ -368,8 +408,9 @@ class SubspaceGroup(NodeGroup):
             z_uo_p = held["uo"]
             if pr.F is not None:
                 self._diag(whole, F=pr.F.reshape(B, m, r, r), Sigma_f=pr.Sigma_f.reshape(B, m, r, r))
-            self._commit_reduced(tick, g, _rows(pr.x.reshape(B, m, r), _T(g.U)) + _rows(z_uo_p, _T(g.W)), pr.P,
-                                 P_uu, "pred")
+            self._commit_reduced(
+                tick, g, _rows(pr.x.reshape(B, m, r), _T(g.U)) + _rows(z_uo_p, _T(g.W)), pr.P, P_uu, "pred"
+            )
             self._diag(whole, P_ob=self._P_ob(g))
 
     def _uu_prior(self, g: _Rank, starts: list[np.ndarray]) -> np.ndarray:
@@ -416,26 +457,36 @@ class SubspaceGroup(NodeGroup):
 
                 h0_dev = getattr(h0, "deviations", None)
                 if h0_dev is not None:
+
                     def h_deviations(z, dZ, U=U, base=base, m=m, h0_dev=h0_dev):
                         # as h, with the sensors' deviation form (linear channels: C x and C U dZ apart)
                         N, k = dZ.shape[-2], U.shape[-1]
                         x0 = (z.reshape(B, m, 1, k) @ _T(U)[None] + base).reshape(B * m, n)
                         return h0_dev(x0, (dZ.reshape(B, m, N, k) @ _T(U)[None]).reshape(B * m, N, n))
 
-                    h.deviations = h_deviations   # read by cukf.update
+                    h.deviations = h_deviations  # read by cukf.update
 
                 flat = None if all_g else (np.arange(B)[:, None] * len(g.idx) + sub[None, :]).reshape(-1)
                 fac = g.ob if all_g else g.ob.take(flat)
                 Rb = np.broadcast_to(R[None], (B, m, p, p)).reshape(B * m, p, p)
-                cor = cukf.update(h, Rb, self.rule, _rows(x, U).reshape(B * m, r), fac, y.reshape(B * m, p),
-                                  self.with_diagnostics)
+                cor = cukf.update(
+                    h, Rb, self.rule, _rows(x, U).reshape(B * m, r), fac, y.reshape(B * m, p), self.with_diagnostics
+                )
                 whole = None if m == self.L else idx
                 self._record_update(whole, cor, m)
-                self._commit_reduced(tick, g, _rows(cor.x.reshape(B, m, r), _T(U)) + _rows(z_uo, _T(W)), cor.P, None,
-                                     "post", checks=[(names.tagged("y"), yfin, "non-finite measurement"),
-                                                     (names.tagged("S"), cor.ok.reshape(B, m),
-                                                      "innovation covariance not positive definite")],
-                                     sub=None if all_g else sub)
+                self._commit_reduced(
+                    tick,
+                    g,
+                    _rows(cor.x.reshape(B, m, r), _T(U)) + _rows(z_uo, _T(W)),
+                    cor.P,
+                    None,
+                    "post",
+                    checks=[
+                        (names.tagged("y"), yfin, "non-finite measurement"),
+                        (names.tagged("S"), cor.ok.reshape(B, m), "innovation covariance not positive definite"),
+                    ],
+                    sub=None if all_g else sub,
+                )
                 Pob = self._P_ob(g)
                 self._diag(whole, P_ob=Pob if all_g else Pob[:, sub])
 
@@ -462,7 +513,7 @@ class SubspaceGroup(NodeGroup):
             for k in range(inbox.K):
                 if k == inbox.own:
                     continue
-                d = _rows(inbox.field("psi", k) - own, self.common[k])   # Pi symmetric: rows times Pi
+                d = _rows(inbox.field("psi", k) - own, self.common[k])  # Pi symmetric: rows times Pi
                 x += w[k][..., None] * d
         else:
             x = inbox.wsum(w, "psi")
@@ -470,14 +521,38 @@ class SubspaceGroup(NodeGroup):
             self._commit_reduced(tick, g, x[:, g.idx], None, None, "fused")
 
 
-@register_estimator("subspace", needs_own_sensor=True, params=(
-    Param("rank_tol", "number", 1e-9, "relative singular-value tolerance of the observability rank", lo=0,
-          hi=1, lo_open=True, hi_open=True),
-    Param("linearize_at", "vector", None, "state x_lin (n,) where F and H are linearized for the decomposition",
-          derived="the runs' common prior (their mean if they differ)"),
-    Param("diffuse", ("string", "boolean"), "full", "Step 5: 'full' diffuses the full reconstructions (the "
-          "paper's Algorithm 2), 'none' disables it (no messages), 'common' averages only the coordinates "
-          "observable at both ends of each link (true = 'full', false = 'none')", choices=DIFFUSE)))
+@register_estimator(
+    "subspace",
+    needs_own_sensor=True,
+    params=(
+        Param(
+            "rank_tol",
+            "number",
+            1e-9,
+            "relative singular-value tolerance of the observability rank",
+            lo=0,
+            hi=1,
+            lo_open=True,
+            hi_open=True,
+        ),
+        Param(
+            "linearize_at",
+            "vector",
+            None,
+            "state x_lin (n,) where F and H are linearized for the decomposition",
+            derived="the runs' common prior (their mean if they differ)",
+        ),
+        Param(
+            "diffuse",
+            ("string", "boolean"),
+            "full",
+            "Step 5: 'full' diffuses the full reconstructions (the "
+            "paper's Algorithm 2), 'none' disables it (no messages), 'common' averages only the coordinates "
+            "observable at both ends of each link (true = 'full', false = 'none')",
+            choices=DIFFUSE,
+        ),
+    ),
+)
 class SubspaceNode(FilterNode):
     """Reduced CUKF on the node's observable coordinates, state diffusion of the full reconstruction."""
 

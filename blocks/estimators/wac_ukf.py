@@ -48,8 +48,10 @@ class WACGroup(NodeGroup):
 MAX_ROUNDS = 1000
 
 
-@register_estimator("wac_ukf", params=(
-    Param("rounds", "integer", 5, "consensus rounds L per tick, each carrying (x, P)", lo=1, hi=MAX_ROUNDS),))
+@register_estimator(
+    "wac_ukf",
+    params=(Param("rounds", "integer", 5, "consensus rounds L per tick, each carrying (x, P)", lo=1, hi=MAX_ROUNDS),),
+)
 class WACNode(FilterNode):
     """Local UKF followed by ``rounds`` consensus rounds on (x, P)."""
 

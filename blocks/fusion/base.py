@@ -81,12 +81,15 @@ def register_fusion_rule(cls: type[FusionRule]) -> type[FusionRule]:
         raise BlockError(f"register_fusion_rule: {cls!r} must be a FusionRule subclass with a name")
     bad = set(cls.applies_to) - set(FUSION_TYPES)
     if not cls.applies_to or bad:
-        raise BlockError(f"fusion rule '{cls.name}': applies_to must be a non-empty subset of {FUSION_TYPES}, "
-                         f"got {sorted(cls.applies_to)}")
+        raise BlockError(
+            f"fusion rule '{cls.name}': applies_to must be a non-empty subset of {FUSION_TYPES}, "
+            f"got {sorted(cls.applies_to)}"
+        )
     missing = [q for q in cls.needs if q not in QUANTITIES]
     if missing:
-        raise BlockError(f"fusion rule '{cls.name}': unknown quantity {missing[0]!r} in needs; valid: "
-                         f"{', '.join(QUANTITIES)}")
+        raise BlockError(
+            f"fusion rule '{cls.name}': unknown quantity {missing[0]!r} in needs; valid: {', '.join(QUANTITIES)}"
+        )
     if not cls.summary:
         cls.summary = (cls.__doc__ or "").strip().split("\n")[0].strip()
     try:
@@ -120,18 +123,28 @@ def check_rule(name: Any, params: Mapping[str, Any] | None, fusion: str | None) 
     """The validated parameters of rule ``name`` for an estimator fusing ``fusion``. Raises ``ParamError``
     with key ``fusion_weights`` (bad or inapplicable rule) or ``fusion_params`` (bad parameters)."""
     if not isinstance(name, str):
-        raise ParamError(f"expected a rule name (string), got {name!r}; valid: {', '.join(rules_for(fusion))}",
-                         "fusion_weights")
+        raise ParamError(
+            f"expected a rule name (string), got {name!r}; valid: {', '.join(rules_for(fusion))}", "fusion_weights"
+        )
     if name not in FUSION_RULES:
         valid = rules_for(fusion)
-        raise ParamError(f"'{name}' is not valid (not a registered fusion-weight rule){did_you_mean(name, valid) or ';'}"
-                         f" valid: {', '.join(valid)}", "fusion_weights")
+        raise ParamError(
+            f"'{name}' is not valid (not a registered fusion-weight rule){did_you_mean(name, valid) or ';'}"
+            f" valid: {', '.join(valid)}",
+            "fusion_weights",
+        )
     cls = FUSION_RULES.get(name)
     if fusion not in cls.applies_to:
-        what = "does not fuse" if fusion is None else f"fuses {'information pairs' if fusion == 'information' else 'states'} ('{fusion}')"
-        raise ParamError(f"rule '{name}' applies to {' and '.join(repr(t) for t in sorted(cls.applies_to))} "
-                         f"fusion, but this estimator {what}; valid here: {', '.join(rules_for(fusion)) or 'none'}",
-                         "fusion_weights")
+        what = (
+            "does not fuse"
+            if fusion is None
+            else f"fuses {'information pairs' if fusion == 'information' else 'states'} ('{fusion}')"
+        )
+        raise ParamError(
+            f"rule '{name}' applies to {' and '.join(repr(t) for t in sorted(cls.applies_to))} "
+            f"fusion, but this estimator {what}; valid here: {', '.join(rules_for(fusion)) or 'none'}",
+            "fusion_weights",
+        )
     if params is not None and not isinstance(params, Mapping):
         raise ParamError(f"expected a table of parameters of rule '{name}', got {params!r}", "fusion_params")
     try:

@@ -58,11 +58,19 @@ class Innovation(FusionRule):
     applies_to = frozenset(FUSION_TYPES)
     needs = ("nis",)
     params = (
-        Param("window", "integer", 10, "local updates over which each node averages its normalized NIS", lo=1,
-              hi=10000),
+        Param(
+            "window", "integer", 10, "local updates over which each node averages its normalized NIS", lo=1, hi=10000
+        ),
         Param("gain", "number", 1.0, "decay of the weight factor per unit of excess mean NIS", lo=0, lo_open=True),
-        Param("floor", "number", 0.1, "smallest weight factor (share of the baseline weight kept)", lo=0, hi=1,
-              lo_open=True),
+        Param(
+            "floor",
+            "number",
+            0.1,
+            "smallest weight factor (share of the baseline weight kept)",
+            lo=0,
+            hi=1,
+            lo_open=True,
+        ),
     )
 
     def tracker(self, batch: int, L: int) -> NisWindow:

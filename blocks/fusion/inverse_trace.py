@@ -15,4 +15,4 @@ class InverseTrace(InverseTraceCI):
 
     name = "inverse_trace"
     applies_to = frozenset({"information"})
-    summary = ""     # from this docstring, not the inherited one of ``ci``
+    summary = ""  # from this docstring, not the inherited one of ``ci``

@@ -15,8 +15,7 @@ from dcukf.declare import Param
 
 PARAMS = (
     Param("iterations", "integer", 30, "Newton iterations at most per fusion", lo=1, hi=1000),
-    Param("tol", "number", 1e-10, "stop when the predicted decrease is below tol * |f|", lo=0, hi=1,
-          lo_open=True),
+    Param("tol", "number", 1e-10, "stop when the predicted decrease is below tol * |f|", lo=0, hi=1, lo_open=True),
 )
 
 
@@ -30,10 +29,10 @@ class OptimizedCI(FusionRule):
     needs = ("Omega",)
 
     def weights(self, inbox) -> np.ndarray:
-        base = inbox.weights()                                  # (K, B, L)
+        base = inbox.weights()  # (K, B, L)
         K, B, L = base.shape
         S = base > 0
-        Om = stack_field(inbox, "Omega")                        # (K, B, L, n, n)
+        Om = stack_field(inbox, "Omega")  # (K, B, L, n, n)
         n = Om.shape[-1]
         Om = np.moveaxis(Om, 0, 2).reshape(B * L, K, n, n)
         Sm = np.moveaxis(S, 0, 2).reshape(B * L, K)
@@ -45,5 +44,5 @@ class OptimizedCI(FusionRule):
         inv = np.where(Sm, 1.0 / trP, 0.0)
         inv = np.where(inv.sum(axis=1, keepdims=True) > 0, inv, Sm.astype(np.float64))
         starts = [bm, normalize(inv.T).T, normalize(Sm.astype(np.float64).T).T]
-        w = optimize_ci(Om, Sm, starts, self.criterion, self.iterations, self.tol)   # (B*L, K)
+        w = optimize_ci(Om, Sm, starts, self.criterion, self.iterations, self.tol)  # (B*L, K)
         return np.moveaxis(w.reshape(B, L, K), 2, 0)

@@ -64,21 +64,20 @@ def ci_objective(w: np.ndarray, Om: np.ndarray, criterion: str) -> np.ndarray:
 
 def _check(criterion: str) -> None:
     if criterion not in CRITERIA:
-        raise BlockError(f"covariance intersection: criterion {criterion!r} is not valid; valid: "
-                         f"{', '.join(CRITERIA)}")
+        raise BlockError(f"covariance intersection: criterion {criterion!r} is not valid; valid: {', '.join(CRITERIA)}")
 
 
 def _grad_hess(w: np.ndarray, Om: np.ndarray, criterion: str) -> tuple[np.ndarray, np.ndarray]:
     L, ok = cholesky(_combine(w, Om))
-    P = inv_from_cholesky(L)                                       # (M, n, n)
-    A = np.matmul(P[:, None], Om)                                  # (M, K, n, n): P Omega_k
+    P = inv_from_cholesky(L)  # (M, n, n)
+    A = np.matmul(P[:, None], Om)  # (M, K, n, n): P Omega_k
     if criterion == "det":
         g = -np.trace(A, axis1=-2, axis2=-1)
         H = np.einsum("mkab,mlba->mkl", A, A)
     else:
-        Bk = np.matmul(A, P[:, None])                              # P Omega_k P
+        Bk = np.matmul(A, P[:, None])  # P Omega_k P
         g = -np.trace(Bk, axis1=-2, axis2=-1)
-        H = 2.0 * np.einsum("mkab,mlab->mkl", Bk, A)               # 2 tr(P Om_k P Om_l P)
+        H = 2.0 * np.einsum("mkab,mlab->mkl", Bk, A)  # 2 tr(P Om_k P Om_l P)
         H = 0.5 * (H + np.swapaxes(H, -1, -2))
     return g, H
 
@@ -100,7 +99,7 @@ def _newton_direction(g: np.ndarray, H: np.ndarray, free: np.ndarray) -> np.ndar
     rhs[:, :K] = -g * Ff
     try:
         sol = np.linalg.solve(A, rhs[..., None])[..., 0]
-    except np.linalg.LinAlgError:   # an exactly singular system (degenerate input): no step for that problem
+    except np.linalg.LinAlgError:  # an exactly singular system (degenerate input): no step for that problem
         sol = np.zeros((M, K + 1))
         for m in range(M):
             try:
@@ -110,8 +109,14 @@ def _newton_direction(g: np.ndarray, H: np.ndarray, free: np.ndarray) -> np.ndar
     return np.where(np.isfinite(sol[:, :K]), sol[:, :K], 0.0) * Ff
 
 
-def optimize_ci(Om: np.ndarray, support: np.ndarray, starts: list[np.ndarray], criterion: str,
-                iterations: int = 30, tol: float = 1e-10) -> np.ndarray:
+def optimize_ci(
+    Om: np.ndarray,
+    support: np.ndarray,
+    starts: list[np.ndarray],
+    criterion: str,
+    iterations: int = 30,
+    tol: float = 1e-10,
+) -> np.ndarray:
     """Optimized CI weights (M, K) for information matrices Om (M, K, n, n) (symmetric positive definite on
     the support), support (M, K) bool (at least one slot per problem), starting weights ``starts`` (each
     (M, K), on the simplex over the support). f(result) <= f(every start), per problem."""
@@ -120,14 +125,15 @@ def optimize_ci(Om: np.ndarray, support: np.ndarray, starts: list[np.ndarray], c
     n = Om.shape[-1]
     fin = np.isfinite(Om).all(axis=(-2, -1))
     S = support & fin
-    S = np.where(S.any(axis=1)[:, None], S, support)       # nothing usable: keep the starts
-    Om = np.where((S & fin)[..., None, None], Om, np.eye(n))   # slots without weight never meet a NaN
-    st = np.stack([np.where(S, s, 0.0) for s in starts])          # (Q, M, K), evaluated in one call
+    S = np.where(S.any(axis=1)[:, None], S, support)  # nothing usable: keep the starts
+    Om = np.where((S & fin)[..., None, None], Om, np.eye(n))  # slots without weight never meet a NaN
+    st = np.stack([np.where(S, s, 0.0) for s in starts])  # (Q, M, K), evaluated in one call
     Q = st.shape[0]
-    fq = ci_objective(st.reshape(Q * M, K), np.broadcast_to(Om[None], (Q,) + Om.shape).reshape((Q * M,) + Om.shape[1:]),
-                      criterion).reshape(Q, M)
+    fq = ci_objective(
+        st.reshape(Q * M, K), np.broadcast_to(Om[None], (Q,) + Om.shape).reshape((Q * M,) + Om.shape[1:]), criterion
+    ).reshape(Q, M)
     w, f_best = st[0].copy(), fq[0].copy()
-    for q in range(1, Q):   # the first best start wins ties
+    for q in range(1, Q):  # the first best start wins ties
         better = fq[q] < f_best
         w = np.where(better[:, None], st[q], w)
         f_best = np.where(better, fq[q], f_best)
@@ -143,7 +149,7 @@ def optimize_ci(Om: np.ndarray, support: np.ndarray, starts: list[np.ndarray], c
         free = Sa & ((wa > 0) | (g < lam[:, None] - 1e-12 * np.abs(lam[:, None])))
         d = _newton_direction(g, H, free)
         stuck = (wa <= 0) & (d < 0)
-        if stuck.any():                              # a slot entering at zero but pushed below: leave it out
+        if stuck.any():  # a slot entering at zero but pushed below: leave it out
             free = free & ~stuck
             d = _newton_direction(g, H, free)
         slope = (g * d).sum(axis=1)

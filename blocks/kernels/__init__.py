@@ -32,13 +32,28 @@ def _outputs(n: int, M: int = 1) -> list[np.ndarray]:
 def _node_group_calls(n: int) -> list:
     """Calls of the prediction and fusion kernels for state dimension n on one node-run."""
     from dcukf.blocks.kernels import fusion, unscented
+
     dims, W = (0,) * n, np.full(2 * n + 1, 1.0 / 3.0)
     skip, code = np.zeros((1, 1), dtype=bool), np.empty((1, 1), dtype=np.int8)
     nbr, dl, c = np.zeros((1, 1), dtype=np.int64), np.ones((1, 1, 1), dtype=bool), np.ones((1, 1))
 
     def predict():
-        unscented.predict_linear(dims, *_state(n), skip[0], np.eye(n), np.zeros((1, n)), np.eye(n), W, 1.5, 1, True,
-                                 *_outputs(n), np.empty((1, n, n)), np.empty((1, n, n)), code[0])
+        unscented.predict_linear(
+            dims,
+            *_state(n),
+            skip[0],
+            np.eye(n),
+            np.zeros((1, n)),
+            np.eye(n),
+            W,
+            1.5,
+            1,
+            True,
+            *_outputs(n),
+            np.empty((1, n, n)),
+            np.empty((1, n, n)),
+            code[0],
+        )
 
     def fuse():
         st = [a.reshape((1,) + a.shape) for a in _state(n)]
@@ -48,9 +63,23 @@ def _node_group_calls(n: int) -> list:
         fusion.fuse_moments(dims, *st, nbr, dl, c, skip, *out, code)
 
     def predict_any():
-        unscented.predict_images(dims, *_state(n), skip[0], np.zeros((1, 2 * n + 1, n)), np.zeros((1, n)),
-                                 np.eye(n), W, W, 1.5, 1, True, *_outputs(n), np.empty((1, n, n)),
-                                 np.empty((1, n, n)), code[0])
+        unscented.predict_images(
+            dims,
+            *_state(n),
+            skip[0],
+            np.zeros((1, 2 * n + 1, n)),
+            np.zeros((1, n)),
+            np.eye(n),
+            W,
+            W,
+            1.5,
+            1,
+            True,
+            *_outputs(n),
+            np.empty((1, n, n)),
+            np.empty((1, n, n)),
+            code[0],
+        )
 
     return [predict, predict_any, fuse]
 
@@ -60,11 +89,30 @@ def _update_calls(n: int, p: int) -> list:
     from dcukf.blocks.kernels import unscented
 
     def update():
-        unscented.update_linear((0,) * n, (0,) * p, *_state(n), np.zeros(1, dtype=np.int64), 1, np.ones((1, p, n)),
-                                np.eye(p)[None], np.zeros((1, 1, p)), np.zeros((1, 1), dtype=bool),
-                                np.full(2 * n + 1, 1.0 / 3.0), 1.5, 1, True, *_outputs(n), np.empty((1, 1, p)),
-                                np.empty((1, 1, p, p)), np.empty((1, 1)), np.empty((1, 1, p, n)),
-                                np.empty((1, 1, p, p)), np.empty((1, 1, n, n)), np.empty((1, 1), dtype=np.int8))
+        unscented.update_linear(
+            (0,) * n,
+            (0,) * p,
+            *_state(n),
+            np.zeros(1, dtype=np.int64),
+            1,
+            np.ones((1, p, n)),
+            np.eye(p)[None],
+            np.zeros((1, 1, p)),
+            np.zeros((1, 1), dtype=bool),
+            np.full(2 * n + 1, 1.0 / 3.0),
+            1.5,
+            1,
+            True,
+            *_outputs(n),
+            np.empty((1, 1, p)),
+            np.empty((1, 1, p, p)),
+            np.empty((1, 1)),
+            np.empty((1, 1, p, n)),
+            np.empty((1, 1, p, p)),
+            np.empty((1, 1, n, n)),
+            np.empty((1, 1), dtype=np.int8),
+        )
+
     return [update]
 
 
@@ -72,14 +120,24 @@ def warm_kernels(n: int) -> float:
     """Compile (or load from the cache) the prediction and fusion kernels for state dimension n, once per
     process and n; seconds taken (0 when warm)."""
     from dcukf.blocks.kernels import fusion, unscented
-    return warm(f"node-group (n = {n})", _node_group_calls(n),
-                [unscented.predict_linear, unscented.predict_images, fusion.fuse_state, fusion.fuse_information,
-                 fusion.fuse_moments])
+
+    return warm(
+        f"node-group (n = {n})",
+        _node_group_calls(n),
+        [
+            unscented.predict_linear,
+            unscented.predict_images,
+            fusion.fuse_state,
+            fusion.fuse_information,
+            fusion.fuse_moments,
+        ],
+    )
 
 
 def warm_update(n: int, p: int) -> float:
     """As :func:`warm_kernels` for the linear update with p stacked outputs (compiled per (n, p))."""
     from dcukf.blocks.kernels import unscented
+
     return warm(f"update (n = {n}, p = {p})", _update_calls(n, p), [unscented.update_linear])
 
 

@@ -99,8 +99,7 @@ def fuse_state(dims, x, nbr, delivered, c, skip, xo, code):
 
 
 @njit
-def fuse_information(dims, x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_mean,
-                     xo, Po, Uo, Lio, Pio, code):
+def fuse_information(dims, x, P, U, Li, Pi, q, nbr, delivered, c, skip, information_mean, xo, Po, Uo, Lio, Pio, code):
     """Convex information fusion of the delivered (psi, Omega) for every receiver and run: x (B, L, n), Pi
     (B, L, n, n); q (B, L, n) receives Omega psi of every sender (information mean, computed once per
     sender); writes the fused x, P, U (= M^T), Li

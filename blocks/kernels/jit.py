@@ -27,6 +27,7 @@ def cache_dir() -> Path:
     if given:
         return Path(given)
     import platformdirs
+
     return Path(platformdirs.user_cache_dir("dcukf", appauthor=False)) / "numba"
 
 
@@ -91,6 +92,9 @@ def warm(name: str, calls: Sequence[Callable[[], object]], dispatchers: Sequence
     dt = time.perf_counter() - t0
     _warmed.add(name)
     if misses() > before:
-        print(f"dcukf: compiled the {name} kernels in {dt:.1f} s (cached in {cache_dir()})",
-              file=stream or sys.stderr, flush=True)
+        print(
+            f"dcukf: compiled the {name} kernels in {dt:.1f} s (cached in {cache_dir()})",
+            file=stream or sys.stderr,
+            flush=True,
+        )
     return dt

@@ -133,7 +133,7 @@ def chol_of_inverse(n, Om, K, Ki, M, Mi, P):
         for j in range(n):
             M[i, j] = Ki[n - 1 - j, n - 1 - i]
             Mi[i, j] = K[n - 1 - j, n - 1 - i]
-    for i in range(n):          # P = M M^T, M lower triangular
+    for i in range(n):  # P = M M^T, M lower triangular
         for j in range(i + 1):
             v = 0.0
             for k in range(j + 1):

@@ -64,8 +64,7 @@ def _commit_cov(n, m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, Pinv_given):
 
 
 @njit
-def predict_linear(dims, x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
-                   xo, Po, Uo, Lio, Pio, F, Sf, code):
+def predict_linear(dims, x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag, xo, Po, Uo, Lio, Pio, F, Sf, code):
     """One CUKF prediction through x -> A x + d for M node-runs (d = drift (M, n): B_d u, zeros without
     inputs), in the deviation form: the images of the deviations +/- s L_i are +/- s G_i with G = A L, so the
     mean of the images is A x + d (each +/- pair sums to zero) and P^- = sum_j Wc_j dY_j dY_j^T + Q =
@@ -87,7 +86,7 @@ def predict_linear(dims, x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
         if skip[m]:
             _keep(n, m, x, P, U, Li, Pi, xo, Po, Uo, Lio, Pio)
             continue
-        for r in range(n):      # G = A L, L[k, i] = U[i, k] (zero for k < i)
+        for r in range(n):  # G = A L, L[k, i] = U[i, k] (zero for k < i)
             for i in range(n):
                 v = 0.0
                 for k in range(i, n):
@@ -121,7 +120,7 @@ def predict_linear(dims, x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
             for r in range(n):
                 for q in range(n):
                     v = 0.0
-                    for i in range(q, n):   # Li lower triangular
+                    for i in range(q, n):  # Li lower triangular
                         v += G[r, i] * Li[m, i, q]
                     F[m, r, q] = t * v
         if not _commit_cov(n, m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, False):
@@ -130,8 +129,7 @@ def predict_linear(dims, x, P, U, Li, Pi, skip, A, drift, Q, Wc, s, c, diag,
 
 
 @njit
-def predict_images(dims, x, P, U, Li, Pi, skip, D, base, Q, Wm, Wc, s, c, diag,
-                   xo, Po, Uo, Lio, Pio, F, Sf, code):
+def predict_images(dims, x, P, U, Li, Pi, skip, D, base, Q, Wm, Wc, s, c, diag, xo, Po, Uo, Lio, Pio, F, Sf, code):
     """One CUKF prediction from the sigma points' images D (M, N, n) that the process model computed (any
     model, called from Python on all points at once; D is centred in place): x^- = base + sum_j Wm_j D_j
     (base: zeros, or phi(x) when D holds the images of the deviations), P^- = sum_j Wc_j dY_j dY_j^T + Q with
@@ -184,7 +182,7 @@ def predict_images(dims, x, P, U, Li, Pi, skip, D, base, Q, Wm, Wc, s, c, diag,
             for r in range(n):
                 for q in range(n):
                     v = 0.0
-                    for i in range(q, n):   # Li lower triangular
+                    for i in range(q, n):  # Li lower triangular
                         v += (D[m, c + i, r] - D[m, c + n + i, r]) * Li[m, i, q]
                     F[m, r, q] = g * v
         if not _commit_cov(n, m, Pn, Lw, Liw, xo, xn, Po, Uo, Lio, Pio, False):
@@ -193,8 +191,37 @@ def predict_images(dims, x, P, U, Li, Pi, skip, D, base, Q, Wm, Wc, s, c, diag,
 
 
 @njit
-def update_linear(dims, pdims, x, P, U, Li, Pi, idx, L, C, R, y, skip, Wc, s, c, diag,
-                  xo, Po, Uo, Lio, Pio, inno, S, nis, H, Sig, J, code):
+def update_linear(
+    dims,
+    pdims,
+    x,
+    P,
+    U,
+    Li,
+    Pi,
+    idx,
+    L,
+    C,
+    R,
+    y,
+    skip,
+    Wc,
+    s,
+    c,
+    diag,
+    xo,
+    Po,
+    Uo,
+    Lio,
+    Pio,
+    inno,
+    S,
+    nis,
+    H,
+    Sig,
+    J,
+    code,
+):
     """One CUKF update with linear sensors y = C x + v of the nodes ``idx`` (Lg,) of a group of L nodes, in
     every run (``pdims`` = (0,) * p: the stacked output dimension p as a compile-time constant, like n):
     node-run m = b L + idx[g]; C (Lg, p, n), R (Lg, p, p), y (B, Lg, p); skip (B, L). The state arrays are the

@@ -82,9 +82,11 @@ class ProcessModel(ABC):
         array. The base implementation covers m = 1 only (one sub-step is the period)."""
         if self.m == 1:
             return self.propagate(X, u)
-        raise BlockError(f"process model '{getattr(self, 'name', type(self).__name__)}': m = {self.m} sub-steps "
-                         f"with comminution = 'per_substep' needs step() (one sub-step); implement it or use "
-                         f"comminution = 'per_period'")
+        raise BlockError(
+            f"process model '{getattr(self, 'name', type(self).__name__)}': m = {self.m} sub-steps "
+            f"with comminution = 'per_substep' needs step() (one sub-step); implement it or use "
+            f"comminution = 'per_period'"
+        )
 
     @property
     def substep_transition(self) -> np.ndarray | None:
@@ -99,20 +101,24 @@ class ProcessModel(ABC):
         cached = self.__dict__.get("_Q_substep")
         if cached is None or cached[0] is not self.Q or cached[1] != self.m:
             from dcukf.blocks.models.comminution import substep_noise
-            Qs = substep_noise(self.Q, self.m, self.substep_transition,
-                               f"process model '{getattr(self, 'name', type(self).__name__)}'")
+
+            Qs = substep_noise(
+                self.Q, self.m, self.substep_transition, f"process model '{getattr(self, 'name', type(self).__name__)}'"
+            )
             cached = self.__dict__["_Q_substep"] = (self.Q, self.m, Qs)
         return cached[2]
 
-    def propagate_deviations(self, x: np.ndarray, dX: np.ndarray, u: np.ndarray | None = None
-                             ) -> tuple[np.ndarray, np.ndarray]:
+    def propagate_deviations(
+        self, x: np.ndarray, dX: np.ndarray, u: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(phi(x) (..., n), phi(x + dX) - phi(x) (..., N, n)) over one base period, for means x (..., n) and
         sigma-point deviations dX (..., N, n), computed without forming x + dX (models with
         ``deviations``); u broadcastable to (..., 1, n_u)."""
         raise NotImplementedError
 
-    def step_deviations(self, x: np.ndarray, dX: np.ndarray, u: np.ndarray | None = None
-                        ) -> tuple[np.ndarray, np.ndarray]:
+    def step_deviations(
+        self, x: np.ndarray, dX: np.ndarray, u: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`propagate_deviations` over one sub-step dt/m."""
         raise NotImplementedError
 
@@ -142,8 +148,9 @@ class ProcessModel(ABC):
             return None
         u = np.asarray(u, dtype=np.float64)
         if u.shape[-1] != self.n_u:
-            raise BlockError(f"process model: input u has {u.shape[-1]} entries per run, the model takes "
-                             f"n_u = {self.n_u}")
+            raise BlockError(
+                f"process model: input u has {u.shape[-1]} entries per run, the model takes n_u = {self.n_u}"
+            )
         return u
 
 

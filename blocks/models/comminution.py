@@ -81,14 +81,18 @@ def split_noise(A_s: np.ndarray, Q: np.ndarray, m: int, who: str = "process mode
             A_d = np.linalg.matrix_power(A_s, m)
             Qs = scipy.linalg.solve_discrete_lyapunov(A_d, Q - A_s @ Q @ A_s.T)
     except (np.linalg.LinAlgError, ValueError) as exc:
-        raise BlockError(f"{who}: cannot split Q over {m} sub-steps (sum_i A_s^i Q_s A_s^iT = Q is singular: "
-                         f"{exc}); use comminution = 'per_period'") from None
+        raise BlockError(
+            f"{who}: cannot split Q over {m} sub-steps (sum_i A_s^i Q_s A_s^iT = Q is singular: "
+            f"{exc}); use comminution = 'per_period'"
+        ) from None
     Qs = 0.5 * (Qs + Qs.T)
     scale = max(float(np.abs(Q).max()), np.finfo(float).tiny)
     err = float(np.abs(noise_sum(A_s, Qs, m) - Q).max()) / scale
     if not (np.all(np.isfinite(Qs)) and err < 1e-8):
-        raise BlockError(f"{who}: splitting Q over {m} sub-steps is ill-conditioned (relative residual "
-                         f"{err:.3g}); use comminution = 'per_period'")
+        raise BlockError(
+            f"{who}: splitting Q over {m} sub-steps is ill-conditioned (relative residual "
+            f"{err:.3g}); use comminution = 'per_period'"
+        )
     return Qs
 
 

@@ -42,9 +42,18 @@ class FMUModel(ProcessModel):
     ``"per_period"`` (:mod:`blocks.models.comminution`).
     """
 
-    def __init__(self, path: str | Path, dt: float, Q, m: int = 1, states: Sequence[str] | None = None,
-                 inputs: Sequence[str] = (), params: Mapping[str, float] | None = None,
-                 instance_name: str = "dcukf_filter_model", comminution: str = "per_substep"):
+    def __init__(
+        self,
+        path: str | Path,
+        dt: float,
+        Q,
+        m: int = 1,
+        states: Sequence[str] | None = None,
+        inputs: Sequence[str] = (),
+        params: Mapping[str, float] | None = None,
+        instance_name: str = "dcukf_filter_model",
+        comminution: str = "per_substep",
+    ):
         path = Path(path)
         who = f"FMU model '{path}'"
         check_comminution(comminution, who)
@@ -70,13 +79,16 @@ class FMUModel(ProcessModel):
         self._t = 0.0
         self.evaluations = 0
 
-    def _setup(self, who: str, Q, states: Sequence[str] | None, inputs: Sequence[str],
-               params: dict[str, float]) -> None:
+    def _setup(
+        self, who: str, Q, states: Sequence[str] | None, inputs: Sequence[str], params: dict[str, float]
+    ) -> None:
         """Check the configuration against the FMU's catalogue and prepare the value references."""
         cat = self._catalogue = self._file.catalogue
         if cat.model_exchange is None:
-            raise BlockError(f"{who}: not a Model Exchange FMU (the filter needs getDerivatives); "
-                             f"it offers {'Co-Simulation' if cat.co_simulation else 'no known interface'}")
+            raise BlockError(
+                f"{who}: not a Model Exchange FMU (the filter needs getDerivatives); "
+                f"it offers {'Co-Simulation' if cat.co_simulation else 'no known interface'}"
+            )
         if not cat.derivatives:
             raise BlockError(f"{who}: the model description lists no continuous-state derivatives")
         nameless = [d.name for d in cat.derivatives if d.state is None]
@@ -127,8 +139,10 @@ class FMUModel(ProcessModel):
         real = self._catalogue.real_names()
         bad = [nm for nm in names if nm not in real]
         if bad or not names:
-            raise BlockError(f"FMU model '{self.path}': {bad or 'no names'} are not Real/Float64 variables of the "
-                             f"FMU; valid: {sorted(real)}")
+            raise BlockError(
+                f"FMU model '{self.path}': {bad or 'no names'} are not Real/Float64 variables of the "
+                f"FMU; valid: {sorted(real)}"
+            )
         return names
 
     def outputs(self, X: np.ndarray, names: Sequence[str], u: np.ndarray | None = None) -> np.ndarray:
@@ -163,7 +177,9 @@ class FMUModel(ProcessModel):
             stage["k"] += 1
             return self.derivatives(x, uu)
 
-        return rk4(f, np.asarray(X, dtype=np.float64), u, self.dt if m == self.m else h, m)  # inner step dt/m either way
+        return rk4(
+            f, np.asarray(X, dtype=np.float64), u, self.dt if m == self.m else h, m
+        )  # inner step dt/m either way
 
     def propagate(self, X: np.ndarray, u: np.ndarray | None = None) -> np.ndarray:
         return self._rk4(X, u, self.m)

@@ -55,8 +55,19 @@ class LinearModel(ProcessModel):
 
     deviations = True
 
-    def __init__(self, A_d, Q, dt: float, B_d=None, A_c=None, state_names: tuple[str, ...] | None = None,
-                 name: str = "linear", m: int = 1, comminution: str = "per_substep", B_c=None):
+    def __init__(
+        self,
+        A_d,
+        Q,
+        dt: float,
+        B_d=None,
+        A_c=None,
+        state_names: tuple[str, ...] | None = None,
+        name: str = "linear",
+        m: int = 1,
+        comminution: str = "per_substep",
+        B_c=None,
+    ):
         A_d = np.atleast_2d(np.asarray(A_d, dtype=np.float64))
         if A_d.ndim != 2 or A_d.shape[0] != A_d.shape[1] or not np.all(np.isfinite(A_d)):
             raise BlockError(f"linear model '{name}': A_d must be a finite square matrix, got shape {A_d.shape}")
@@ -74,14 +85,18 @@ class LinearModel(ProcessModel):
         self.name = name
         self.A_s, self.B_s = A_d, B_d
         if self.m > 1 and self.A_c is None and self.comminution == "per_substep":
-            raise BlockError(f"linear model '{name}': m = {self.m} sub-steps with comminution = 'per_substep' "
-                             f"need the continuous matrix A (a discrete one-period map has no sub-step); use "
-                             f"substeps = 1 or comminution = 'per_period'")
+            raise BlockError(
+                f"linear model '{name}': m = {self.m} sub-steps with comminution = 'per_substep' "
+                f"need the continuous matrix A (a discrete one-period map has no sub-step); use "
+                f"substeps = 1 or comminution = 'per_period'"
+            )
         if self.m > 1 and self.A_c is not None:
             Bc = np.zeros((n, 0)) if B_c is None else np.asarray(B_c, dtype=np.float64).reshape(n, -1)
             if Bc.shape[1] != self.n_u:
-                raise BlockError(f"linear model '{name}': m = {self.m} sub-steps with known inputs need the "
-                                 f"continuous B ({n}, {self.n_u}), got {Bc.shape}")
+                raise BlockError(
+                    f"linear model '{name}': m = {self.m} sub-steps with known inputs need the "
+                    f"continuous B ({n}, {self.n_u}), got {Bc.shape}"
+                )
             self.A_s, self.B_s = zoh(self.A_c, Bc, self.dt / self.m)
 
     @property
@@ -104,19 +119,22 @@ class LinearModel(ProcessModel):
             Y = Y + np.matmul(u, Bm.T)
         return Y
 
-    def _deviations(self, A: np.ndarray, Bm: np.ndarray, x: np.ndarray, dX: np.ndarray, u
-                    ) -> tuple[np.ndarray, np.ndarray]:
+    def _deviations(
+        self, A: np.ndarray, Bm: np.ndarray, x: np.ndarray, dX: np.ndarray, u
+    ) -> tuple[np.ndarray, np.ndarray]:
         x0 = self._affine(A, Bm, np.asarray(x, dtype=np.float64)[..., None, :], u)[..., 0, :]
         return x0, np.matmul(np.asarray(dX, dtype=np.float64), A.T)
 
-    def propagate_deviations(self, x: np.ndarray, dX: np.ndarray, u: np.ndarray | None = None
-                             ) -> tuple[np.ndarray, np.ndarray]:
+    def propagate_deviations(
+        self, x: np.ndarray, dX: np.ndarray, u: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(A_d x + B_d u (..., n), dX A_d^T (..., N, n)): the mean's image and the deviations' images, the
         latter free of any cancellation against a large x."""
         return self._deviations(self.A_d, self.B_d, x, dX, u)
 
-    def step_deviations(self, x: np.ndarray, dX: np.ndarray, u: np.ndarray | None = None
-                        ) -> tuple[np.ndarray, np.ndarray]:
+    def step_deviations(
+        self, x: np.ndarray, dX: np.ndarray, u: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """As :meth:`propagate_deviations` over one sub-step (A_s, B_s)."""
         return self._deviations(self.A_s, self.B_s, x, dX, u)
 
@@ -132,9 +150,19 @@ class LinearModel(ProcessModel):
         return np.broadcast_to(self.A_d, x.shape[:-1] + self.A_d.shape).copy()
 
     @classmethod
-    def from_continuous(cls, A, dt: float, Q=None, B=None, sigma_w=None, B_w=None,
-                        state_names: tuple[str, ...] | None = None, name: str = "linear", m: int = 1,
-                        comminution: str = "per_substep") -> "LinearModel":
+    def from_continuous(
+        cls,
+        A,
+        dt: float,
+        Q=None,
+        B=None,
+        sigma_w=None,
+        B_w=None,
+        state_names: tuple[str, ...] | None = None,
+        name: str = "linear",
+        m: int = 1,
+        comminution: str = "per_substep",
+    ) -> "LinearModel":
         """Exact ZOH discretization of dx/dt = A x + B u. Give Q (n, n) per period, or sigma_w (with B_w,
         default I) for Q = Gamma diag(sigma_w^2) Gamma^T; m sub-steps for the ``per_substep`` reading."""
         A = np.atleast_2d(np.asarray(A, dtype=np.float64))
@@ -143,13 +171,19 @@ class LinearModel(ProcessModel):
         A_d, B_d = zoh(A, B, dt)
         if Q is None:
             Q = noise_covariance(A, dt, sigma_w, B_w)
-        return cls(A_d, Q, dt, B_d=B_d, A_c=A, state_names=state_names, name=name, m=m, comminution=comminution,
-                   B_c=B)
+        return cls(A_d, Q, dt, B_d=B_d, A_c=A, state_names=state_names, name=name, m=m, comminution=comminution, B_c=B)
 
     @classmethod
-    def from_statespace(cls, sys, dt: float, Q=None, known_inputs: Sequence[str | int] | None = None,
-                        noise_inputs: Sequence[str | int] | None = None, sigma_w=None,
-                        name: str = "linear") -> "LinearModel":
+    def from_statespace(
+        cls,
+        sys,
+        dt: float,
+        Q=None,
+        known_inputs: Sequence[str | int] | None = None,
+        noise_inputs: Sequence[str | int] | None = None,
+        sigma_w=None,
+        name: str = "linear",
+    ) -> "LinearModel":
         """From a python-control ``StateSpace`` (continuous: exact ZOH at dt; discrete: its dt must equal dt).
 
         known_inputs: the columns of B that are known inputs u (names or indices; default all except
@@ -173,7 +207,11 @@ class LinearModel(ProcessModel):
             return out
 
         nz = cols(noise_inputs or [], "noise input")
-        ku = cols(known_inputs, "known input") if known_inputs is not None else [i for i in range(B.shape[1]) if i not in nz]
+        ku = (
+            cols(known_inputs, "known input")
+            if known_inputs is not None
+            else [i for i in range(B.shape[1]) if i not in nz]
+        )
         states = tuple(getattr(sys, "state_labels", ())) or None
         sys_dt = getattr(sys, "dt", 0)
         if sys_dt in (0, None):

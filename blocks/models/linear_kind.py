@@ -29,10 +29,16 @@ class LinearKind(ProcessModelKind):
     params = (
         Param("A", "matrix", None, "(n, n) continuous dynamics (the one-period map if discrete)", derived=_FROM_PLANT),
         Param("B", "matrix", None, "(n, n_u) how the known inputs enter (with A)", derived=_FROM_PLANT),
-        Param("C", "table", None, "output = [row of n numbers]: each measured output as C x (with A)",
-              derived=_FROM_PLANT),
-        Param("G", "matrix", None, "(n, n_w) how the noise inputs enter dx/dt, for a derived Q (with A)",
-              derived="noise input i on the derivative of state i"),
+        Param(
+            "C", "table", None, "output = [row of n numbers]: each measured output as C x (with A)", derived=_FROM_PLANT
+        ),
+        Param(
+            "G",
+            "matrix",
+            None,
+            "(n, n_w) how the noise inputs enter dx/dt, for a derived Q (with A)",
+            derived="noise input i on the derivative of state i",
+        ),
         Param("discrete", "boolean", False, "A is the one-period map x_{k+1} = A x_k (needs A and model.Q)"),
     )
 
@@ -45,16 +51,25 @@ class LinearKind(ProcessModelKind):
         if A is None:
             for k in ("B", "C", "G"):
                 if values[k] is not None:
-                    raise ParamError(f"'{k}' is given without A; give A, B, C together, or none to take the "
-                                     f"built-in plant's matrices", k)
+                    raise ParamError(
+                        f"'{k}' is given without A; give A, B, C together, or none to take the "
+                        f"built-in plant's matrices",
+                        k,
+                    )
             if ctx.plant is None:
-                raise ParamError(f"no matrices given (A, C) and {ctx.label} is not a built-in plant; give A and C, "
-                                 f"or use another model kind", "kind")
+                raise ParamError(
+                    f"no matrices given (A, C) and {ctx.label} is not a built-in plant; give A and C, "
+                    f"or use another model kind",
+                    "kind",
+                )
             if values["discrete"]:
                 raise ParamError("discrete = true needs A given explicitly", "discrete")
             if "matrices" not in plant_functions(ctx.plant):
-                raise ParamError(f"no matrices given (A, C) and {ctx.label} has no linear model; give A and C, or "
-                                 f"use another model kind", "kind")
+                raise ParamError(
+                    f"no matrices given (A, C) and {ctx.label} has no linear model; give A and C, or "
+                    f"use another model kind",
+                    "kind",
+                )
             A, B, Cm = (np.asarray(m, dtype=np.float64) for m in plant_functions(ctx.plant)["matrices"](ctx.parameters))
             C = {nm: Cm[i] for i, nm in enumerate(ctx.plant.channel_names)}
             return {**values, "A": A, "B": B if B.size else None, "C": C, "from_plant": True}
@@ -62,11 +77,15 @@ class LinearKind(ProcessModelKind):
         if B is not None:
             matrix_shape(B, (n, None), "B")
             if B.shape[1] != len(ctx.input_names):
-                raise ParamError(f"B has {B.shape[1]} columns; it maps the {len(ctx.input_names)} known inputs "
-                                 f"{list(ctx.input_names)}", "B")
+                raise ParamError(
+                    f"B has {B.shape[1]} columns; it maps the {len(ctx.input_names)} known inputs "
+                    f"{list(ctx.input_names)}",
+                    "B",
+                )
         if C is None:
-            raise ParamError("missing required key 'C': a table output = [row of n numbers] giving each measured "
-                             "output as C x")
+            raise ParamError(
+                "missing required key 'C': a table output = [row of n numbers] giving each measured output as C x"
+            )
         C = {self._output(k, ctx): self._row(r, n, f"C.{k}") for k, r in C.items()}
         for key, o in ctx.sensor_outputs:
             if o not in C:
@@ -74,9 +93,12 @@ class LinearKind(ProcessModelKind):
         if G is not None:
             matrix_shape(G, (n, len(ctx.noise_names)), "G")
         if values["discrete"] and ctx.substeps > 1 and ctx.comminution == "per_substep":
-            raise ParamError(f"substeps = {ctx.substeps} with comminution = 'per_substep' needs a continuous A (a "
-                             f"discrete one-period map has no sub-step); use substeps = 1 or comminution = "
-                             f"'per_period'", "comminution")
+            raise ParamError(
+                f"substeps = {ctx.substeps} with comminution = 'per_substep' needs a continuous A (a "
+                f"discrete one-period map has no sub-step); use substeps = 1 or comminution = "
+                f"'per_period'",
+                "comminution",
+            )
         return {**values, "C": C, "from_plant": False}
 
     @staticmethod
@@ -97,24 +119,45 @@ class LinearKind(ProcessModelKind):
 
     def noise(self, values: Mapping, ctx, dt, sigma, G):
         if values.get("from_plant"):
-            return None    # the generic rules: the built-in plant's exact discretization
+            return None  # the generic rules: the built-in plant's exact discretization
         n = ctx.n
         if values["discrete"]:
-            raise ParamError(f"cannot derive Q for this model ({len(sigma)} noise inputs, {n} states, discrete "
-                             f"map); give model.Q")
+            raise ParamError(
+                f"cannot derive Q for this model ({len(sigma)} noise inputs, {n} states, discrete map); give model.Q"
+            )
         G = values["G"] if values["G"] is not None else G
         if G is None:
-            raise ParamError(f"cannot derive Q: {len(sigma)} noise inputs for {n} states; give model.G (n x n_w, "
-                             f"how the noise inputs enter dx/dt) or model.Q")
+            raise ParamError(
+                f"cannot derive Q: {len(sigma)} noise inputs for {n} states; give model.G (n x n_w, "
+                f"how the noise inputs enter dx/dt) or model.Q"
+            )
         from dcukf.blocks.models.linear import noise_covariance
-        return noise_covariance(values["A"], dt, sigma, B_w=G), "derived: Gamma G diag(sigma_w^2) G^T Gamma^T (exact ZOH)"
+
+        return noise_covariance(
+            values["A"], dt, sigma, B_w=G
+        ), "derived: Gamma G diag(sigma_w^2) G^T Gamma^T (exact ZOH)"
 
     def build(self, inputs: ModelInputs) -> ProcessModel:
         from dcukf.blocks.models.linear import LinearModel
+
         v = inputs.values
         need("linear", "the matrix A", v.get("A") is not None)
         if v.get("discrete"):
-            return LinearModel(v["A"], inputs.Q, inputs.dt, B_d=v.get("B"), state_names=inputs.state_names,
-                               m=inputs.substeps, comminution=inputs.comminution)
-        return LinearModel.from_continuous(v["A"], inputs.dt, Q=inputs.Q, B=v.get("B"), state_names=inputs.state_names,
-                                           m=inputs.substeps, comminution=inputs.comminution)
+            return LinearModel(
+                v["A"],
+                inputs.Q,
+                inputs.dt,
+                B_d=v.get("B"),
+                state_names=inputs.state_names,
+                m=inputs.substeps,
+                comminution=inputs.comminution,
+            )
+        return LinearModel.from_continuous(
+            v["A"],
+            inputs.dt,
+            Q=inputs.Q,
+            B=v.get("B"),
+            state_names=inputs.state_names,
+            m=inputs.substeps,
+            comminution=inputs.comminution,
+        )

@@ -110,8 +110,9 @@ class ProcessModelKind(ABC):
         (``None`` or ``'kind'``: the kind itself does not fit) or ``ContextError`` with a full key path."""
         return values
 
-    def noise(self, values: Mapping[str, Any], ctx: ModelContext, dt: float, sigma: np.ndarray,
-              G: np.ndarray | None) -> tuple[np.ndarray, str] | None:
+    def noise(
+        self, values: Mapping[str, Any], ctx: ModelContext, dt: float, sigma: np.ndarray, G: np.ndarray | None
+    ) -> tuple[np.ndarray, str] | None:
         """Q (n, n) per base period derived from the noise stds ``sigma`` (n_w,) entering dx/dt through
         ``G`` (n, n_w) or None, and how; None: the kind has no rule of its own (the generic ones apply)."""
         return None
@@ -129,6 +130,7 @@ PROCESS_MODELS: Registry[ProcessModelKind] = Registry("process model kind")
 
 def register_process_model(kind: str, *, replace: bool = False):
     """Class decorator registering a :class:`ProcessModelKind` subclass as process-model ``kind``."""
+
     def deco(cls: type[ProcessModelKind]) -> type[ProcessModelKind]:
         if not (isinstance(cls, type) and issubclass(cls, ProcessModelKind)):
             raise BlockError(f"process model kind '{kind}': {cls!r} is not a ProcessModelKind subclass")
@@ -139,6 +141,7 @@ def register_process_model(kind: str, *, replace: bool = False):
         except ValueError as exc:
             raise BlockError(str(exc)) from None
         return cls
+
     return deco
 
 
@@ -171,8 +174,11 @@ def check_model_values(kind: str, given: Mapping[str, Any], ctx: ModelContext) -
     for k in given:
         if k not in names:
             owners = [o for o in PROCESS_MODELS.owners_of(k) if o != kind]
-            where = (f"; '{k}' belongs to a {' or '.join(owners)} model (model.kind = '{owners[0]}'), not "
-                     f"'{kind}'") if owners else ""
+            where = (
+                (f"; '{k}' belongs to a {' or '.join(owners)} model (model.kind = '{owners[0]}'), not '{kind}'")
+                if owners
+                else ""
+            )
             raise ParamError(unknown(k, [*SHARED_KEYS, *names], f"'{kind}' model key") + where, str(k))
     return entry.check(check_params(entry.params, given, f"'{kind}' model key"), ctx)
 

@@ -31,9 +31,18 @@ class SystemModel(FMUModel):
     ``System.states``); inputs: the known inputs u (``component.variable``, free inputs); params:
     ``component.variable`` values over the SSD's bindings."""
 
-    def __init__(self, path: str | Path, dt: float, Q, m: int = 1, states: Sequence[str] | None = None,
-                 inputs: Sequence[str] = (), params: Mapping[str, float] | None = None,
-                 instance_name: str = "dcukf_filter_model", comminution: str = "per_substep"):
+    def __init__(
+        self,
+        path: str | Path,
+        dt: float,
+        Q,
+        m: int = 1,
+        states: Sequence[str] | None = None,
+        inputs: Sequence[str] = (),
+        params: Mapping[str, float] | None = None,
+        instance_name: str = "dcukf_filter_model",
+        comminution: str = "per_substep",
+    ):
         path = Path(path)
         who = f"system model '{path.name}'"
         check_comminution(comminution, who)
@@ -64,8 +73,9 @@ class SystemModel(FMUModel):
                 raise BlockError(f"{who}: component '{c.name}' ({c.source}) has no Model Exchange interface")
         names = tuple(states) if states is not None else system.states
         if sorted(names) != sorted(system.states):
-            raise BlockError(f"{who}: states {list(names)} must be every component's continuous states once: "
-                             f"{list(system.states)}")
+            raise BlockError(
+                f"{who}: states {list(names)} must be every component's continuous states once: {list(system.states)}"
+            )
         self.state_names, self.n = names, len(names)
         self.Q = check_Q(Q, self.n, who)
         self.name = system.name
@@ -88,14 +98,17 @@ class SystemModel(FMUModel):
             ins = tuple(n for n, v in c.catalogue.variables.items() if v.causality == "input" and v.real)
             self._in_names[c.name] = ins
             self._in_refs[c.name] = f.refs(ins, f"input of component '{c.name}'")
-            self._u0[c.name] = np.array([float(start[c.name].get(i, c.catalogue.variables[i].start or 0.0))
-                                         for i in ins])
+            self._u0[c.name] = np.array(
+                [float(start[c.name].get(i, c.catalogue.variables[i].start or 0.0)) for i in ins]
+            )
         self._known = []
         for j, nm in enumerate(inputs):
             comp, var = system.variable(nm)
             if (comp.name, var) in driven or var not in self._in_names[comp.name]:
-                raise BlockError(f"{who}: known input '{nm}' is not a free input of the system (a connection "
-                                 f"drives it, or it is not an input)")
+                raise BlockError(
+                    f"{who}: known input '{nm}' is not a free input of the system (a connection "
+                    f"drives it, or it is not an input)"
+                )
             self._known.append((j, comp.name, self._in_names[comp.name].index(var)))
         self.n_u = len(inputs)
         self._order = connection_order(system)
@@ -113,7 +126,7 @@ class SystemModel(FMUModel):
         """Every component's input values (points, n_in) at the points Xf (points, n), connections evaluated."""
         points = Xf.shape[0]
         U = {c: np.broadcast_to(u0, (points, u0.size)).copy() for c, u0 in self._u0.items()}
-        if u is not None:   # (points, n_u), from _flat_inputs
+        if u is not None:  # (points, n_u), from _flat_inputs
             for j, comp, col in self._known:
                 U[comp][:, col] = u[:, j]
         for k in self._order:
@@ -142,8 +155,7 @@ class SystemModel(FMUModel):
             if cols.size:
                 inst = self._inst[comp]
                 inst.set_time(self._t)
-                dx[:, cols] = inst.derivatives(np.ascontiguousarray(Xf[:, cols]), U[comp],
-                                               inputs=self._in_refs[comp])
+                dx[:, cols] = inst.derivatives(np.ascontiguousarray(Xf[:, cols]), U[comp], inputs=self._in_refs[comp])
         self.evaluations += Xf.shape[0]
         return dx.reshape(lead + (self.n,))
 

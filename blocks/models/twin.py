@@ -19,9 +19,18 @@ class TwinModel(ProcessModel):
     ``"per_period"`` (:mod:`blocks.models.comminution`).
     """
 
-    def __init__(self, f: Callable[[np.ndarray, np.ndarray | None], np.ndarray], n: int, dt: float, Q,
-                 m: int = 1, n_u: int = 0, state_names: tuple[str, ...] | None = None, name: str = "twin",
-                 comminution: str = "per_substep"):
+    def __init__(
+        self,
+        f: Callable[[np.ndarray, np.ndarray | None], np.ndarray],
+        n: int,
+        dt: float,
+        Q,
+        m: int = 1,
+        n_u: int = 0,
+        state_names: tuple[str, ...] | None = None,
+        name: str = "twin",
+        comminution: str = "per_substep",
+    ):
         if not (isinstance(m, (int, np.integer)) and m >= 1):
             raise BlockError(f"twin model '{name}': sub-steps m = {m!r} must be an integer >= 1")
         if not (dt > 0 and np.isfinite(dt)):
@@ -50,14 +59,26 @@ class TwinModel(ProcessModel):
         return self._rk4(X, u, self.dt / self.m, 1)
 
     @classmethod
-    def from_plant(cls, spec, dt: float, Q, m: int = 1, params: Mapping[str, float] | None = None,
-                   comminution: str = "per_substep") -> "TwinModel":
+    def from_plant(
+        cls, spec, dt: float, Q, m: int = 1, params: Mapping[str, float] | None = None, comminution: str = "per_substep"
+    ) -> "TwinModel":
         """Wrap a ``plants.spec.PlantSpec``'s vector field f(x, u, w=None, params) (noise-free)."""
         p = spec.default_params() if params is None else {**spec.default_params(), **params}
         unknown = set(p) - set(spec.default_params())
         if unknown:
-            raise BlockError(f"twin model '{spec.name}': unknown parameters {sorted(unknown)}; valid: "
-                             f"{sorted(spec.default_params())}")
+            raise BlockError(
+                f"twin model '{spec.name}': unknown parameters {sorted(unknown)}; valid: "
+                f"{sorted(spec.default_params())}"
+            )
         f = spec.f
-        return cls(lambda x, u: f(x, u, None, p), spec.n, dt, Q, m=m, n_u=len(spec.inputs),
-                   state_names=spec.state_names, name=spec.name, comminution=comminution)
+        return cls(
+            lambda x, u: f(x, u, None, p),
+            spec.n,
+            dt,
+            Q,
+            m=m,
+            n_u=len(spec.inputs),
+            state_names=spec.state_names,
+            name=spec.name,
+            comminution=comminution,
+        )

@@ -13,12 +13,21 @@ class TwinKind(ProcessModelKind):
 
     def check(self, values, ctx):
         if ctx.plant is None:
-            raise ParamError("'twin' needs a built-in plant (its numpy twin); for an FMU file use 'fmu', "
-                             "'linear' or 'python'", "kind")
+            raise ParamError(
+                "'twin' needs a built-in plant (its numpy twin); for an FMU file use 'fmu', 'linear' or 'python'",
+                "kind",
+            )
         return values
 
     def build(self, inputs: ModelInputs) -> ProcessModel:
         from dcukf.blocks.models.twin import TwinModel
+
         need("twin", "a built-in plant (its PlantSpec)", inputs.plant is not None)
-        return TwinModel.from_plant(inputs.plant, inputs.dt, inputs.Q, m=inputs.substeps, params=inputs.parameters,
-                                    comminution=inputs.comminution)
+        return TwinModel.from_plant(
+            inputs.plant,
+            inputs.dt,
+            inputs.Q,
+            m=inputs.substeps,
+            params=inputs.parameters,
+            comminution=inputs.comminution,
+        )

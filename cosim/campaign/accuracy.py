@@ -64,7 +64,7 @@ def divergence(err: np.ndarray, after: int = 20, threshold: float = 1e3) -> np.n
     nonfinite = ~np.all(np.isfinite(e), axis=(1, 2, 3))
     with np.errstate(invalid="ignore", over="ignore"):
         norms = np.linalg.norm(np.where(np.isfinite(e), e, 0.0), axis=-1)  # (R, T, L)
-    late = norms[:, after + 1:, :]
+    late = norms[:, after + 1 :, :]
     large = np.any(late > threshold, axis=(1, 2)) if late.size else np.zeros(e.shape[0], dtype=bool)
     return nonfinite | large
 
@@ -104,13 +104,12 @@ def steady_state_rmse(err: np.ndarray, after: int = 20, threshold: float = 1e3) 
     """
     e = as_array("err", err, 4)
     if e.shape[1] <= after + 1:
-        raise ValueError(f"err: needs more than after + 1 = {after + 1} ticks for a steady state, "
-                         f"got T = {e.shape[1]}")
+        raise ValueError(f"err: needs more than after + 1 = {after + 1} ticks for a steady state, got T = {e.shape[1]}")
     d = divergence(e, after, threshold)
     n_div, n_runs = int(np.sum(d)), int(e.shape[0])
     if n_div == n_runs:
         return SteadyState(float("nan"), n_div, n_runs)
-    ms = network_rmse(e[~d][:, after + 1:]) ** 2  # (R_c, T_s)
+    ms = network_rmse(e[~d][:, after + 1 :]) ** 2  # (R_c, T_s)
     return SteadyState(float(np.sqrt(np.mean(ms))), n_div, n_runs)
 
 

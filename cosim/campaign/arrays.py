@@ -32,8 +32,9 @@ def range_basis(Pi: np.ndarray) -> np.ndarray:
     if Pi.ndim != 2 or Pi.shape[0] != Pi.shape[1]:
         raise ValueError(f"Pi: expected a square (n, n) projector, got shape {Pi.shape}")
     if not np.allclose(Pi, Pi.T, atol=1e-10) or not np.allclose(Pi @ Pi, Pi, atol=1e-10):
-        raise ValueError("Pi: not an orthogonal projector (must be symmetric and idempotent, "
-                         "e.g. from dcukf.quotient.projector(V))")
+        raise ValueError(
+            "Pi: not an orthogonal projector (must be symmetric and idempotent, e.g. from dcukf.quotient.projector(V))"
+        )
     w, Q = np.linalg.eigh(0.5 * (Pi + Pi.T))
     U = Q[:, w > 0.5]
     if U.shape[1] == 0:

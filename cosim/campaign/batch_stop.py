@@ -26,6 +26,7 @@ from dcukf.cosim.run.observers import Observer
 #: seconds between two looks at the Dask stop event from a running batch
 POLL_S = 0.5
 
+
 class TickStop(Observer):
     """Raises KeyboardInterrupt (``Stopped`` for SIGTERM and SIGHUP) at the first tick after ``request_stop``; from its creation to ``close`` a stop
     signal is deferred to that tick. In the main thread only (a batch on a Dask thread sees no signal)."""
@@ -46,9 +47,10 @@ class TickStop(Observer):
 
 def _is_set(name: str) -> bool:
     from distributed import Event
+
     try:
         return bool(Event(name).is_set())
-    except Exception:      # no scheduler any more: the campaign is gone, stop
+    except Exception:  # no scheduler any more: the campaign is gone, stop
         return True
 
 

@@ -34,6 +34,7 @@ def _stop_running(client, stop: DaskStop, futures: dict, outcomes: Outcomes) -> 
     """Set the stop event, give the batches in flight ``GRACE_S`` to stop (their logs finalized as
     interrupted), keep those that finished meanwhile, cancel the rest."""
     from distributed import Event, wait
+
     try:
         Event(stop.name, client=client).set()
         wait(list(futures), timeout=GRACE_S)
@@ -43,7 +44,7 @@ def _stop_running(client, stop: DaskStop, futures: dict, outcomes: Outcomes) -> 
         if fut.status == "finished":
             try:
                 outcomes.done(b, fut.result())
-            except Exception:     # its record could not be kept: the run is rerun by --resume
+            except Exception:  # its record could not be kept: the run is rerun by --resume
                 pass
     try:
         client.cancel(list(futures))
@@ -61,12 +62,20 @@ def check_reachable(address: str) -> None:
         with socket.create_connection((parts.hostname, parts.port), timeout=min(5.0, CONNECT_S)):
             pass
     except OSError as exc:
-        raise CosimError(f"--dask {address}: no Dask scheduler reachable there ({exc.strerror or exc}); start "
-                         f"one (`dask scheduler`) and give its address, or use --dask local") from None
+        raise CosimError(
+            f"--dask {address}: no Dask scheduler reachable there ({exc.strerror or exc}); start "
+            f"one (`dask scheduler`) and give its address, or use --dask local"
+        ) from None
 
 
-def run_on_dask(address: str, task: Callable, batches: Iterator[list[int]], args_of: Callable[[list[int]], tuple],
-                outcomes: Outcomes, batch_bytes: int) -> None:
+def run_on_dask(
+    address: str,
+    task: Callable,
+    batches: Iterator[list[int]],
+    args_of: Callable[[list[int]], tuple],
+    outcomes: Outcomes,
+    batch_bytes: int,
+) -> None:
     """Run ``task(*args_of(batch))`` for every batch on the Dask cluster at ``address`` (``local``: a
     LocalCluster), reporting to ``outcomes``. ``batch_bytes``: the estimate of one batch, checked against
     the workers' memory limits. Re-raises KeyboardInterrupt after cancelling every task."""
@@ -80,14 +89,20 @@ def run_on_dask(address: str, task: Callable, batches: Iterator[list[int]], args
             from distributed import Client, LocalCluster, wait as dask_wait
     except ImportError:
         from dcukf.cosim.install_hint import install_hint
+
         raise CosimError(f"--dask needs the Dask extra: {install_hint('dask')}") from None
     cluster = client = stop = None
     futures: dict = {}
     try:
         if address == "local":
             with stop_signals_blocked():
-                cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                                       silence_logs=logging.CRITICAL)  # failures come back with the tasks
+                cluster = LocalCluster(
+                    n_workers=2,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.CRITICAL,
+                )  # failures come back with the tasks
                 client = Client(cluster)
         else:
             check_reachable(address)
@@ -95,9 +110,10 @@ def run_on_dask(address: str, task: Callable, batches: Iterator[list[int]], args
             try:
                 client = Client(address, timeout=CONNECT_S)
             except (OSError, TimeoutError) as exc:
-                raise CosimError(f"--dask {address}: could not connect to a Dask scheduler within "
-                                 f"{time.monotonic() - t0:.0f} s ({exc}); check the address, or use --dask local") \
-                    from None
+                raise CosimError(
+                    f"--dask {address}: could not connect to a Dask scheduler within "
+                    f"{time.monotonic() - t0:.0f} s ({exc}); check the address, or use --dask local"
+                ) from None
         workers = client.scheduler_info().get("workers", {})
         threads = sum(int(w.get("nthreads", 1)) for w in workers.values()) or 1
         for addr, w in workers.items():
@@ -106,7 +122,8 @@ def run_on_dask(address: str, task: Callable, batches: Iterator[list[int]], args
             if limit and need > limit:
                 raise CampaignMemoryError(
                     f"--dask {address}: worker {addr} has a memory limit of {human_bytes(limit)}, and "
-                    f"{w.get('nthreads', 1)} batch(es) at once need about {human_bytes(need)}; use a smaller --batch")
+                    f"{w.get('nthreads', 1)} batch(es) at once need about {human_bytes(need)}; use a smaller --batch"
+                )
         source = iter(batches)
         stop = DaskStop(f"dcukf-stop-{uuid.uuid4().hex}")
 
@@ -133,13 +150,13 @@ def run_on_dask(address: str, task: Callable, batches: Iterator[list[int]], args
                 try:
                     outcomes.done(b, fut.result())
                 except Exception as exc:
-                    if is_disk_full(exc):   # every batch would fail so: the campaign stops
+                    if is_disk_full(exc):  # every batch would fail so: the campaign stops
                         raise
                     outcomes.fail(b, f"Dask task failed on runs {b}: {_detail(exc)}")
                 submit_next()
     except KeyboardInterrupt:
         if client is not None and futures and stop is not None:
-            with ctrl_c_deferred():    # a second Ctrl-C must not cut the running batches' logs short
+            with ctrl_c_deferred():  # a second Ctrl-C must not cut the running batches' logs short
                 _stop_running(client, stop, futures, outcomes)
         raise
     finally:

@@ -19,15 +19,18 @@ def _mahalanobis(name_v: str, v: np.ndarray, name_S: str, S: np.ndarray) -> np.n
         raise ValueError(f"{name_v} {va.shape} and {name_S} {Sa.shape}: expected (..., m) and (..., m, m)")
     bad = ~(np.all(np.isfinite(va), axis=-1) & np.all(np.isfinite(Sa), axis=(-1, -2)))
     if np.any(bad):
-        raise ValueError(f"{name_v}/{name_S}: non-finite values at index {first_index(bad)}; "
-                         "leave divergent runs out before computing consistency")
+        raise ValueError(
+            f"{name_v}/{name_S}: non-finite values at index {first_index(bad)}; "
+            "leave divergent runs out before computing consistency"
+        )
     Sa = 0.5 * (Sa + np.swapaxes(Sa, -1, -2))
     try:
         Lc = np.linalg.cholesky(Sa)
     except np.linalg.LinAlgError:
         lam = np.linalg.eigvalsh(Sa)[..., 0]
-        raise ValueError(f"{name_S}: not positive definite at index {first_index(lam <= 0.0)} "
-                         f"(smallest eigenvalue {lam.min():.3g})") from None
+        raise ValueError(
+            f"{name_S}: not positive definite at index {first_index(lam <= 0.0)} (smallest eigenvalue {lam.min():.3g})"
+        ) from None
     z = np.linalg.solve(Lc, va[..., None])[..., 0]  # batched LAPACK; L is triangular, so this is L^-1 e
     return np.sum(z * z, axis=-1)
 
@@ -88,5 +91,7 @@ def mean_band(dof: int, samples: int, confidence: float = 0.95) -> tuple[float, 
     if int(samples) != samples or samples < 1:
         raise ValueError(f"samples: must be an integer >= 1, got {samples}")
     k = int(samples) * int(dof)
-    return (float(scipy.stats.chi2.ppf(0.5 * (1.0 - confidence), k)) / samples,
-            float(scipy.stats.chi2.ppf(0.5 * (1.0 + confidence), k)) / samples)
+    return (
+        float(scipy.stats.chi2.ppf(0.5 * (1.0 - confidence), k)) / samples,
+        float(scipy.stats.chi2.ppf(0.5 * (1.0 + confidence), k)) / samples,
+    )

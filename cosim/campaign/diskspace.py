@@ -65,13 +65,15 @@ def is_disk_full(exc: BaseException) -> bool:
 
 def disk_full_error(folder: Path, what: str = "") -> DiskFullError:
     """The one-line error of a full disk under ``folder``."""
-    return DiskFullError(f"the disk of {folder} is full ({human_bytes(free_bytes(folder))} free)"
-                         + (f" {what}" if what else ""))
+    return DiskFullError(
+        f"the disk of {folder} is full ({human_bytes(free_bytes(folder))} free)" + (f" {what}" if what else "")
+    )
 
 
 def estimated_log_bytes(scenario: Scenario, log_level: str) -> int:
     """Bytes of one run's MCAP log at ``log_level`` (see the module docstring; 0 for ``none``)."""
     from dcukf.cosim.run.log_writer import parse_level
+
     content, every = parse_level(log_level)
     if content == "none":
         return 0
@@ -91,10 +93,14 @@ def check_log_space(scenario: Scenario, runs: int, log_level: str, folder: Path)
     if need <= 0:
         return
     free = free_bytes(folder)
-    text = (f"{runs} run logs at log level {log_level} need about {human_bytes(need)}, and {folder} has "
-            f"{human_bytes(free)} free")
-    advice = ("use --log estimates (no diagnostics), --log full/10 (every 10th tick) or --log none (records "
-              "only), fewer --runs, or another --out")
+    text = (
+        f"{runs} run logs at log level {log_level} need about {human_bytes(need)}, and {folder} has "
+        f"{human_bytes(free)} free"
+    )
+    advice = (
+        "use --log estimates (no diagnostics), --log full/10 (every 10th tick) or --log none (records "
+        "only), fewer --runs, or another --out"
+    )
     if need > REFUSE_FACTOR * free:
         raise DiskFullError(f"{text}; {advice}")
     if need > free:
@@ -118,6 +124,7 @@ def tidy_unfinished_logs(out: Path, finished: set[int]) -> list[int]:
     """Remove the logs in ``out/logs`` that could not be finished and whose run has no record (they are
     rerun by ``--resume``), and leftover temporary record files; returns the runs whose logs were removed."""
     from dcukf.cosim.campaign.folder import log_files
+
     removed = []
     for k, path in sorted(log_files(out).items()):
         if k not in finished and not log_is_finished(path):

@@ -27,8 +27,13 @@ import numpy as np
 
 from dcukf.cosim.campaign import folder as campaign_folder
 from dcukf.cosim.campaign.batch_stop import TickStop
-from dcukf.cosim.campaign.diskspace import (DiskFullError, check_log_space, disk_full_error, is_disk_full,
-                                            tidy_unfinished_logs)
+from dcukf.cosim.campaign.diskspace import (
+    DiskFullError,
+    check_log_space,
+    disk_full_error,
+    is_disk_full,
+    tidy_unfinished_logs,
+)
 from dcukf.cosim.campaign.interrupts import ctrl_c_deferred
 from dcukf.cosim.campaign.signals import end_batch
 from dcukf.cosim.campaign.memory import plan_memory
@@ -44,17 +49,25 @@ from dcukf.cosim.config.schema import Scenario
 from dcukf.cosim.run.resolve import load_scenario, parse_scenario
 
 
-def batch_records(scenario: Scenario, result, gramian_window: int | None,
-                  ticked: Mapping | None = None) -> list[RunRecord]:
+def batch_records(
+    scenario: Scenario, result, gramian_window: int | None, ticked: Mapping | None = None
+) -> list[RunRecord]:
     """Per-run records of a ``BatchResult`` (in the worker: only reductions travel back), holding every
     registered run metric (``cosim.campaign.reductions``); ``ticked``: the per-tick metrics of the estimators
     whose states the store did not keep (``TickMetrics.ticked``)."""
     values = reduce_batch(scenario, result, gramian_window, ticked)
     records = []
     for b, k in enumerate(result.runs):
-        rec = RunRecord(run=k, seed=scenario.seed, scenario_hash=scenario.hash, data={}, nodes=dict(result.nodes),
-                        plant_failed=bool(result.plant_failed[b]), events=list(result.events.get(k, [])),
-                        wall={n: w / len(result.runs) for n, w in result.wall.items()})
+        rec = RunRecord(
+            run=k,
+            seed=scenario.seed,
+            scenario_hash=scenario.hash,
+            data={},
+            nodes=dict(result.nodes),
+            plant_failed=bool(result.plant_failed[b]),
+            events=list(result.events.get(k, [])),
+            wall={n: w / len(result.runs) for n, w in result.wall.items()},
+        )
         rec.data = {name: {m: v[b] for m, v in per.items()} for name, per in values.items()}
         records.append(rec)
     return records
@@ -83,25 +96,37 @@ class ScenarioSource:
             return sc.with_overrides(**self.overrides) if self.overrides else sc
 
 
-@blas_limited   # one BLAS thread per batch process by default, in every engine (cosim/run/threads.py)
-def run_batch_task(source: ScenarioSource, runs: Sequence[int], log_dir: str | None, log_level: str,
-                   gramian_window: int | None = None,
-                   progress: Callable[[int], None] | None = None, observers: Callable | None = None) -> list[RunRecord]:
+@blas_limited  # one BLAS thread per batch process by default, in every engine (cosim/run/threads.py)
+def run_batch_task(
+    source: ScenarioSource,
+    runs: Sequence[int],
+    log_dir: str | None,
+    log_level: str,
+    gramian_window: int | None = None,
+    progress: Callable[[int], None] | None = None,
+    observers: Callable | None = None,
+) -> list[RunRecord]:
     """One task: a lockstep batch of ``runs`` of the scenario (re-built in the worker from ``source``).
     Writes the MCAP logs and returns the run records. ``observers(setup, runs)``: more observers of the batch."""
     from dcukf.cosim.campaign.tick_metrics import TickMetrics, stateless_estimators
     from dcukf.cosim.run.master import run_batch
+
     scenario = source.load()
     setup = _setup_for(scenario, source.overrides)
-    stateless = stateless_estimators(scenario)   # their per-tick metrics are computed as the run goes
+    stateless = stateless_estimators(scenario)  # their per-tick metrics are computed as the run goes
     ticked = TickMetrics(scenario, runs, setup.ticks, stateless)
-    try:    # from here to the end of the tick loop a stop signal stops the batch at a tick (batch_stop)
+    try:  # from here to the end of the tick loop a stop signal stops the batch at a tick (batch_stop)
         more = list(observers(setup, list(runs))) if observers is not None else []
-        result = run_batch(setup, runs, log_dir=Path(log_dir) if log_dir else None, log_level=log_level,
-                           keep=("F", "J") if gramian_window else (),
-                           progress=None if progress is None else (lambda k: progress(k * len(runs))),
-                           observers=[TickStop(), ticked, *more],
-                           states=[e.name for e in setup.estimators if e.name not in stateless])
+        result = run_batch(
+            setup,
+            runs,
+            log_dir=Path(log_dir) if log_dir else None,
+            log_level=log_level,
+            keep=("F", "J") if gramian_window else (),
+            progress=None if progress is None else (lambda k: progress(k * len(runs))),
+            observers=[TickStop(), ticked, *more],
+            states=[e.name for e in setup.estimators if e.name not in stateless],
+        )
     finally:
         end_batch()
     return batch_records(scenario, result, gramian_window, ticked.ticked)
@@ -113,6 +138,7 @@ _setup_cache: dict[str, object] = {}
 def _setup_for(scenario: Scenario, overrides: dict):
     """The process's ``RunSetup`` of this scenario and overrides, assembled once (FMU instances reused)."""
     from dcukf.cosim.run.assembly import assemble, sha256_file
+
     # the same text in two folders may name two different FMU files or model modules (relative paths), and the
     # file at one path may be replaced by another build between two campaigns (so its content is in the key)
     fmu = scenario.plant.fmu
@@ -127,18 +153,22 @@ def _campaign_scenario(scenario: Scenario | str | Path, overrides: dict) -> tupl
     """The campaign's scenario rebuilt from its source exactly as every worker will rebuild it, and that source.
     A ``Scenario`` object must resolve its FMU and python model to the same files here as when it was loaded."""
     if not isinstance(scenario, (Scenario, str, os.PathLike)):
-        raise CosimError(f"run_campaign needs a Scenario, a built-in scenario name or a path to a .toml file; got "
-                         f"{type(scenario).__name__}")
+        raise CosimError(
+            f"run_campaign needs a Scenario, a built-in scenario name or a path to a .toml file; got "
+            f"{type(scenario).__name__}"
+        )
     given = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if overrides:
         given = given.with_overrides(**overrides)
     source = ScenarioSource.of(given)
     rebuilt = source.load() if isinstance(scenario, Scenario) else given
     if (rebuilt.plant.fmu, rebuilt.model.base_dir) != (given.plant.fmu, given.model.base_dir):
-        raise CosimError(f"scenario '{given.name}' was loaded in another working directory: rebuilt here, its "
-                         f"plant FMU / model folder are {rebuilt.plant.fmu} / {rebuilt.model.base_dir} instead of "
-                         f"{given.plant.fmu} / {given.model.base_dir}; load it from a file by absolute path, or "
-                         "run from the folder it was loaded in")
+        raise CosimError(
+            f"scenario '{given.name}' was loaded in another working directory: rebuilt here, its "
+            f"plant FMU / model folder are {rebuilt.plant.fmu} / {rebuilt.model.base_dir} instead of "
+            f"{given.plant.fmu} / {given.model.base_dir}; load it from a file by absolute path, or "
+            "run from the folder it was loaded in"
+        )
     return rebuilt, source
 
 
@@ -237,12 +267,22 @@ def _positive(value: int | None, what: str) -> None:
         raise CosimError(f"{what} must be an integer >= 1 (or None for the default), got {value!r}")
 
 
-def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = None, out: Path | str | None = None,
-                 workers: int | None = 1, dask: str | None = None, batch: int | None = None,
-                 log_level: str | None = None, resume: bool = False, force: bool = False,
-                 gramian_window: int | None = None,
-                 progress: Callable[[int], None] | None = None, observers: Callable | None = None,
-                 on_runs: Callable[[list[int], int, int], None] | None = None) -> CampaignResult:
+def run_campaign(
+    scenario: Scenario | str | Path,
+    *,
+    overrides: dict | None = None,
+    out: Path | str | None = None,
+    workers: int | None = 1,
+    dask: str | None = None,
+    batch: int | None = None,
+    log_level: str | None = None,
+    resume: bool = False,
+    force: bool = False,
+    gramian_window: int | None = None,
+    progress: Callable[[int], None] | None = None,
+    observers: Callable | None = None,
+    on_runs: Callable[[list[int], int, int], None] | None = None,
+) -> CampaignResult:
     """Run every run of ``scenario`` (a ``Scenario``, a built-in scenario name or a path to a TOML file) and
     return the records.
 
@@ -264,9 +304,12 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
     ``CampaignInterrupted`` (a KeyboardInterrupt) carrying the partial result.
     """
     from dcukf.cosim.run.assembly import check_options
+
     if observers is not None and (dask is not None or (workers or os.cpu_count() or 1) > 1):
-        raise CosimError("observers of the tick loop (e.g. the live view) need the campaign in this process: "
-                         "use workers=1 and no dask")
+        raise CosimError(
+            "observers of the tick loop (e.g. the live view) need the campaign in this process: "
+            "use workers=1 and no dask"
+        )
     _positive(workers, "workers")
     _positive(batch, "batch")
     if gramian_window is not None:
@@ -276,19 +319,29 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
     setup = _setup_for(scenario, source.overrides)
     check_options(setup)  # bad estimator options stop everything before any run
     level = log_level or scenario.log
-    key = campaign_folder.campaign_key(scenario, log_level=level, gramian_window=gramian_window,
-                                       fmu_sha256=setup.fmu_sha256)
+    key = campaign_folder.campaign_key(
+        scenario, log_level=level, gramian_window=gramian_window, fmu_sha256=setup.fmu_sha256
+    )
     out = Path(out) if out is not None else None
     k_workers = 2 if dask == "local" else (workers or os.cpu_count() or 1)
 
     def plan(todo: int):
-        return plan_memory(scenario, todo, workers=k_workers, workers_given=workers is not None or dask is not None,
-                           batch=batch, log_level=level, gramian_window=gramian_window, keep_records=out is None,
-                           available=None if dask in (None, "local") else 1 << 62)
+        return plan_memory(
+            scenario,
+            todo,
+            workers=k_workers,
+            workers_given=workers is not None or dask is not None,
+            batch=batch,
+            log_level=level,
+            gramian_window=gramian_window,
+            keep_records=out is None,
+            available=None if dask in (None, "local") else 1 << 62,
+        )
 
     plan(scenario.runs)  # refuse what cannot fit before the output folder is touched
     if dask not in (None, "local"):
         from dcukf.cosim.campaign.cluster import check_reachable
+
         check_reachable(dask)
     if out is not None:
         campaign_folder.prepare(out, key, resume=resume, force=force)
@@ -336,6 +389,7 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
     try:
         if dask is not None:
             from dcukf.cosim.campaign.cluster import run_on_dask
+
             run_on_dask(dask, run_batch_task, batches, args_of, outcomes, chosen.per_batch.total)
         elif chosen.workers == 1 or todo_count <= chosen.batch:
             for b in batches:
@@ -348,29 +402,42 @@ def run_campaign(scenario: Scenario | str | Path, *, overrides: dict | None = No
                         raise
                     outcomes.fail(b, f"{type(exc).__name__}: {exc}")
         else:
-            run_on_processes(run_batch_task, batches, args_of, outcomes,
-                             min(chosen.workers, -(-todo_count // chosen.batch)))
+            run_on_processes(
+                run_batch_task, batches, args_of, outcomes, min(chosen.workers, -(-todo_count // chosen.batch))
+            )
     except KeyboardInterrupt:
         interrupted = True
     except Exception as exc:
         if out is None or not is_disk_full(exc):
             raise
-        full = True    # not the exception: its traceback holds the batch's open log files (their space)
+        full = True  # not the exception: its traceback holds the batch's open log files (their space)
     records = RecordList(finished, folder=out) if out is not None else RecordList(finished, memory=memory)
-    result = CampaignResult(scenario=scenario, records=records, failed=outcomes.failed, wall=time.perf_counter() - t0,
-                            out=out, log_dir=log_dir, retried=outcomes.retried, interrupted=interrupted,
-                            runs=scenario.runs, _facts=acc)
+    result = CampaignResult(
+        scenario=scenario,
+        records=records,
+        failed=outcomes.failed,
+        wall=time.perf_counter() - t0,
+        out=out,
+        log_dir=log_dir,
+        retried=outcomes.retried,
+        interrupted=interrupted,
+        runs=scenario.runs,
+        _facts=acc,
+    )
     result._summary = acc.finish(records)
     if interrupted:
         raise CampaignInterrupted(result)
     if full:
-        gc.collect()   # the failed batch's log files are closed, so that removing them frees their space
-        error = disk_full_error(out)    # the free space when it filled up
+        gc.collect()  # the failed batch's log files are closed, so that removing them frees their space
+        error = disk_full_error(out)  # the free space when it filled up
         result.unfinished_logs_removed = tidy_unfinished_logs(out, set(result._run_indices()))
         removed = result.unfinished_logs_removed
-        error = DiskFullError(f"{error} while the campaign ran: {len(records)} of {scenario.runs} runs finished and "
-                              f"are kept" + (f", the unfinished logs of runs {removed} were removed" if removed
-                                             else "") + "; free space and rerun with --resume to finish")
+        error = DiskFullError(
+            f"{error} while the campaign ran: {len(records)} of {scenario.runs} runs finished and "
+            f"are kept"
+            + (f", the unfinished logs of runs {removed} were removed" if removed else "")
+            + "; free space and rerun with --resume to finish"
+        )
         result.stopped = str(error)
         raise CampaignDiskFull(str(error), result) from None
     return result

@@ -25,20 +25,36 @@ _RECORD = re.compile(r"run(\d+)\.npz")
 _LOG = re.compile(r"run(\d+)\.mcap")
 
 #: key field -> how the refusal names it
-LABELS = {"scenario": "scenario", "scenario_sha256": "scenario text (SHA-256)", "seed": "seed",
-          "duration_s": "duration [s]", "base_period_s": "base period [s]", "estimators": "estimators",
-          "log": "log level", "gramian_window": "Gramian window", "plant_fmu_sha256": "plant FMU (SHA-256)",
-          "dcukf": "dcukf version"}
+LABELS = {
+    "scenario": "scenario",
+    "scenario_sha256": "scenario text (SHA-256)",
+    "seed": "seed",
+    "duration_s": "duration [s]",
+    "base_period_s": "base period [s]",
+    "estimators": "estimators",
+    "log": "log level",
+    "gramian_window": "Gramian window",
+    "plant_fmu_sha256": "plant FMU (SHA-256)",
+    "dcukf": "dcukf version",
+}
 
 
 def campaign_key(scenario: Scenario, *, log_level: str, gramian_window: int | None, fmu_sha256: str) -> dict[str, str]:
     """What makes run k of this campaign what it is (all str): see the module docstring."""
     from dcukf import __version__
-    return {"scenario": scenario.name, "scenario_sha256": scenario.hash, "seed": str(scenario.seed),
-            "duration_s": str(scenario.duration), "base_period_s": str(scenario.delta),
-            "estimators": ",".join(e.name for e in scenario.estimators), "log": log_level,
-            "gramian_window": str(gramian_window) if gramian_window else "none",
-            "plant_fmu_sha256": fmu_sha256, "dcukf": __version__}
+
+    return {
+        "scenario": scenario.name,
+        "scenario_sha256": scenario.hash,
+        "seed": str(scenario.seed),
+        "duration_s": str(scenario.duration),
+        "base_period_s": str(scenario.delta),
+        "estimators": ",".join(e.name for e in scenario.estimators),
+        "log": log_level,
+        "gramian_window": str(gramian_window) if gramian_window else "none",
+        "plant_fmu_sha256": fmu_sha256,
+        "dcukf": __version__,
+    }
 
 
 def differences(theirs: dict[str, str], ours: dict[str, str]) -> list[str]:
@@ -77,8 +93,9 @@ def log_files(out: Path) -> dict[int, Path]:
 def _check_is_folder(out: Path) -> None:
     for p in (out, out / "records", out / "logs"):
         if p.exists() and not p.is_dir():
-            raise CosimError(f"output folder {out}: {p} is a file, not a folder; give --out a folder (missing "
-                             f"ones are created)")
+            raise CosimError(
+                f"output folder {out}: {p} is a file, not a folder; give --out a folder (missing ones are created)"
+            )
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():
@@ -101,8 +118,9 @@ def prepare(out: Path, key: dict[str, str], *, resume: bool, force: bool) -> Non
     summary are deleted). Creates ``out/records``."""
     out = Path(out)
     if resume and force:
-        raise CosimError("resume and force exclude each other: resume continues the campaign in the output "
-                         "folder, force deletes it")
+        raise CosimError(
+            "resume and force exclude each other: resume continues the campaign in the output folder, force deletes it"
+        )
     _check_is_folder(out)
     records, logs = record_files(out), log_files(out)
     if records or logs:
@@ -110,21 +128,28 @@ def prepare(out: Path, key: dict[str, str], *, resume: bool, force: bool) -> Non
             clear(out)
         elif not resume:
             held = ", ".join(f"{len(v)} {what}" for what, v in (("run records", records), ("logs", logs)) if v)
-            raise CosimError(f"output folder {out} already holds an earlier campaign ({held}); continue it with "
-                             f"--resume (resume=True), delete it first with --force (force=True), or give "
-                             f"another --out")
+            raise CosimError(
+                f"output folder {out} already holds an earlier campaign ({held}); continue it with "
+                f"--resume (resume=True), delete it first with --force (force=True), or give "
+                f"another --out"
+            )
         else:
             for k, path in sorted(records.items()):
                 theirs = _read_key(path)
                 if theirs is None:
-                    continue       # unreadable (a crash while writing): rerun
+                    continue  # unreadable (a crash while writing): rerun
                 if theirs != key:
-                    diff = differences(theirs, key) if theirs else [
-                        "its records carry no campaign key (written by an older dcukf)"]
-                    raise CosimError(f"cannot resume in {out}: its runs were made with other settings than this "
-                                     f"campaign (run {k}: {'; '.join(diff)}); resume continues a campaign with "
-                                     f"the same settings (only the number of runs may change): use another "
-                                     f"--out, or --force to delete the earlier runs")
+                    diff = (
+                        differences(theirs, key)
+                        if theirs
+                        else ["its records carry no campaign key (written by an older dcukf)"]
+                    )
+                    raise CosimError(
+                        f"cannot resume in {out}: its runs were made with other settings than this "
+                        f"campaign (run {k}: {'; '.join(diff)}); resume continues a campaign with "
+                        f"the same settings (only the number of runs may change): use another "
+                        f"--out, or --force to delete the earlier runs"
+                    )
     try:
         (out / "records").mkdir(parents=True, exist_ok=True)
     except OSError as exc:

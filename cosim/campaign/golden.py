@@ -37,8 +37,8 @@ from dcukf.logs.reader import LogData, read
 
 RTOL = 1e-6
 ATOL = 1e-9
-MAX_RUNS = 2        # default cap on the recorded runs
-MAX_STEPS = 50      # default cap on the recorded base periods (ticks 0..50)
+MAX_RUNS = 2  # default cap on the recorded runs
+MAX_STEPS = 50  # default cap on the recorded base periods (ticks 0..50)
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = 1
 _LOG_NAME = re.compile(r"run\d{4}\.mcap")
@@ -86,16 +86,32 @@ class Manifest:
         except FileNotFoundError:
             raise GoldenError(f"{path}: no such file") from None
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise GoldenError(f"{path}: not a readable golden manifest ({exc}); record the set again with "
-                              "'dcukf golden record'") from None
+            raise GoldenError(
+                f"{path}: not a readable golden manifest ({exc}); record the set again with 'dcukf golden record'"
+            ) from None
         if not isinstance(d, dict):
             raise GoldenError(f"{path}: a golden manifest is a JSON object, found {type(d).__name__}")
         if d.get("manifest_format") != MANIFEST_FORMAT:
-            raise GoldenError(f"{path}: manifest_format {d.get('manifest_format')!r} is not supported (this dcukf "
-                              f"reads format {MANIFEST_FORMAT}); record the set again with 'dcukf golden record'")
-        expected = {"scenario": str, "scenario_file": str, "scenario_sha256": str, "estimators": list, "seed": int,
-                    "runs": int, "duration": str, "ticks": int, "log_format": str, "dcukf_version": str,
-                    "fmus": dict, "rtol": (int, float), "atol": (int, float), "logs": list}
+            raise GoldenError(
+                f"{path}: manifest_format {d.get('manifest_format')!r} is not supported (this dcukf "
+                f"reads format {MANIFEST_FORMAT}); record the set again with 'dcukf golden record'"
+            )
+        expected = {
+            "scenario": str,
+            "scenario_file": str,
+            "scenario_sha256": str,
+            "estimators": list,
+            "seed": int,
+            "runs": int,
+            "duration": str,
+            "ticks": int,
+            "log_format": str,
+            "dcukf_version": str,
+            "fmus": dict,
+            "rtol": (int, float),
+            "atol": (int, float),
+            "logs": list,
+        }
         for key, typ in expected.items():
             if key not in d:
                 raise GoldenError(f"{path}: key '{key}' is missing; valid manifests have {', '.join(expected)}")
@@ -105,11 +121,22 @@ class Manifest:
         bad = [x for x in logs if not _LOG_NAME.fullmatch(x)]
         if bad or len(logs) != d["runs"]:
             raise GoldenError(f"{path}: key 'logs' must list {d['runs']} file names run0000.mcap, ...; got {logs}")
-        return cls(scenario=d["scenario"], scenario_file=d["scenario_file"], scenario_sha256=d["scenario_sha256"],
-                   estimators=tuple(str(e) for e in d["estimators"]), seed=d["seed"], runs=d["runs"],
-                   duration=d["duration"], ticks=d["ticks"], log_format=d["log_format"],
-                   dcukf_version=d["dcukf_version"], fmus={str(k): str(v) for k, v in d["fmus"].items()},
-                   rtol=float(d["rtol"]), atol=float(d["atol"]), logs=logs)
+        return cls(
+            scenario=d["scenario"],
+            scenario_file=d["scenario_file"],
+            scenario_sha256=d["scenario_sha256"],
+            estimators=tuple(str(e) for e in d["estimators"]),
+            seed=d["seed"],
+            runs=d["runs"],
+            duration=d["duration"],
+            ticks=d["ticks"],
+            log_format=d["log_format"],
+            dcukf_version=d["dcukf_version"],
+            fmus={str(k): str(v) for k, v in d["fmus"].items()},
+            rtol=float(d["rtol"]),
+            atol=float(d["atol"]),
+            logs=logs,
+        )
 
     def settings(self) -> dict:
         """The ``run_campaign`` overrides that reproduce the recorded runs."""
@@ -164,11 +191,21 @@ class CheckResult:
         """(run, difference) of the earliest differing value: smallest tick, then the truth before the sensors
         before the estimators (a cause before its effects at the same tick), then the lowest run; a structural
         difference (missing topic or field, message count) only when no value differs."""
-        values = [(k, t.first) for k, r in self.reports.items() for t in r.topics.values()
-                  if t.first is not None and t.first.kind == "value"]
+        values = [
+            (k, t.first)
+            for k, r in self.reports.items()
+            for t in r.topics.values()
+            if t.first is not None and t.first.kind == "value"
+        ]
         if values:
-            return min(values, key=lambda kd: (kd[1].tick if kd[1].tick is not None else kd[1].message,
-                                               _causal_rank(kd[1].topic), kd[0]))
+            return min(
+                values,
+                key=lambda kd: (
+                    kd[1].tick if kd[1].tick is not None else kd[1].message,
+                    _causal_rank(kd[1].topic),
+                    kd[0],
+                ),
+            )
         found = [(k, r.first) for k, r in self.reports.items() if r.first is not None]
         return found[0] if found else None
 
@@ -189,38 +226,57 @@ class CheckResult:
         at = f"tick {d.tick}" if d.tick is not None else f"message {d.message}"
         if d.t is not None:
             at += f" (t={d.t:.9g} s)"
-        return (f"{where} at {at}: new {_show(d.a)}, golden {_show(d.b)} (|new - golden| = {d.deviation:.3g}; "
-                f"tolerance {self.tolerance})")
+        return (
+            f"{where} at {at}: new {_show(d.a)}, golden {_show(d.b)} (|new - golden| = {d.deviation:.3g}; "
+            f"tolerance {self.tolerance})"
+        )
 
     def to_dict(self) -> dict:
         """The check as plain data (``dcukf golden check --json``): scenario, folder, tolerances, ``ok``, the
         provenance notes, the manifest, the first difference (its line and the difference) and each run's
         diff report."""
         first = self.first
-        return {"scenario": self.name, "folder": str(self.folder), "ok": self.ok, "rtol": self.rtol,
-                "atol": self.atol, "notes": list(self.notes), "manifest": asdict(self.manifest),
-                "first_difference": None if first is None else {"run": first[0], "text": self.first_difference(),
-                                                                  **first[1].to_dict()},
-                "runs": {str(k): r.to_dict() for k, r in self.reports.items()}}
+        return {
+            "scenario": self.name,
+            "folder": str(self.folder),
+            "ok": self.ok,
+            "rtol": self.rtol,
+            "atol": self.atol,
+            "notes": list(self.notes),
+            "manifest": asdict(self.manifest),
+            "first_difference": None
+            if first is None
+            else {"run": first[0], "text": self.first_difference(), **first[1].to_dict()},
+            "runs": {str(k): r.to_dict() for k, r in self.reports.items()},
+        }
 
     def format(self, verbose: bool = False) -> str:
         """The check's report: provenance notes, then OK or the first difference and the per-run summary;
         ``verbose`` adds every differing run's per-topic report."""
         m = self.manifest
-        lines = [f"{self.name}: {m.runs} run(s) of {m.duration} s (seed {m.seed}) against {self.folder} "
-                 f"(recorded with dcukf {m.dcukf_version})"]
+        lines = [
+            f"{self.name}: {m.runs} run(s) of {m.duration} s (seed {m.seed}) against {self.folder} "
+            f"(recorded with dcukf {m.dcukf_version})"
+        ]
         lines += [f"  note: {n}" for n in self.notes]
         if self.ok:
             n_topics = max((len(r.topics) for r in self.reports.values()), default=0)
-            lines.append(f"{self.name}: OK: {len(self.reports)} run(s) x {n_topics} topics agree within "
-                         f"{self.tolerance}")
+            lines.append(
+                f"{self.name}: OK: {len(self.reports)} run(s) x {n_topics} topics agree within {self.tolerance}"
+            )
             return "\n".join(lines)
         lines.append(f"{self.name}: DIFFERENT: first difference: {self.first_difference().split(': ', 1)[1]}")
         for k, r in self.reports.items():
             bad = sum(not t.ok for t in r.topics.values())
-            lines.append(f"  run {k}: " + ("ok" if r.ok else f"{bad} of {len(r.topics)} topic(s) differ: "
-                                           + ", ".join(sorted((n for n, t in r.topics.items() if not t.ok),
-                                                       key=_causal_rank))))
+            lines.append(
+                f"  run {k}: "
+                + (
+                    "ok"
+                    if r.ok
+                    else f"{bad} of {len(r.topics)} topic(s) differ: "
+                    + ", ".join(sorted((n for n, t in r.topics.items() if not t.ok), key=_causal_rank))
+                )
+            )
             if verbose and not r.ok:
                 lines += ["    " + ln for ln in r.format().splitlines()]
         return "\n".join(lines)
@@ -232,18 +288,21 @@ def as_scenario(scenario: Scenario | str | os.PathLike[str]) -> Scenario:
     if isinstance(scenario, Scenario):
         return scenario
     if not isinstance(scenario, (str, os.PathLike)):
-        raise GoldenError(f"a golden trace needs a Scenario, a built-in scenario name or a path to a .toml file; "
-                          f"got {type(scenario).__name__}")
+        raise GoldenError(
+            f"a golden trace needs a Scenario, a built-in scenario name or a path to a .toml file; "
+            f"got {type(scenario).__name__}"
+        )
     return load_scenario(scenario)
 
 
-def default_settings(scenario: Scenario, *, runs: int | None = None, seed: int | None = None,
-                     duration: object | None = None) -> dict:
+def default_settings(
+    scenario: Scenario, *, runs: int | None = None, seed: int | None = None, duration: object | None = None
+) -> dict:
     """Runs, seed and duration [s] of a recording: the given values, else the scenario's own, capped at
     ``MAX_RUNS`` runs and ``MAX_STEPS`` base periods. Validated like ``Scenario.with_overrides``."""
-    with warnings.catch_warnings():           # the run itself shows the scenario's warnings, once
+    with warnings.catch_warnings():  # the run itself shows the scenario's warnings, once
         warnings.simplefilter("ignore", ScenarioWarning)
-        sc = scenario.with_overrides(runs=runs, seed=seed, duration=duration)   # validates the given values
+        sc = scenario.with_overrides(runs=runs, seed=seed, duration=duration)  # validates the given values
         if runs is None:
             sc = sc.with_overrides(runs=min(sc.runs, MAX_RUNS))
         if duration is None and sc.grid.steps > MAX_STEPS:
@@ -275,34 +334,56 @@ def _run(scenario: Scenario, settings: dict, out: Path) -> list[Path]:
 
 def _fmus(meta: dict[str, str]) -> dict[str, str]:
     """FMU file name -> sha256 from a log's metadata (keys ``fmu.<file name>.sha256``)."""
-    return {k[len("fmu."):-len(".sha256")]: v for k, v in sorted(meta.items())
-            if k.startswith("fmu.") and k.endswith(".sha256")}
+    return {
+        k[len("fmu.") : -len(".sha256")]: v
+        for k, v in sorted(meta.items())
+        if k.startswith("fmu.") and k.endswith(".sha256")
+    }
 
 
-def _manifest(scenario: Scenario, settings: dict, log0: LogData, rtol: float, atol: float,
-              runs: int) -> Manifest:
+def _manifest(scenario: Scenario, settings: dict, log0: LogData, rtol: float, atol: float, runs: int) -> Manifest:
     meta = log0.metadata
-    return Manifest(scenario=scenario.name, scenario_file=meta.get("scenario_file", f"{scenario.name}.toml"),
-                    scenario_sha256=scenario.hash, estimators=tuple(e.name for e in scenario.estimators),
-                    seed=int(settings["seed"]), runs=runs, duration=str(settings["duration"]),
-                    ticks=int(meta.get("ticks", 0)), log_format=meta.get("log_format", "?"),
-                    dcukf_version=meta.get("version.dcukf", "?"), fmus=_fmus(meta), rtol=float(rtol),
-                    atol=float(atol), logs=tuple(f"run{k:04d}.mcap" for k in range(runs)))
+    return Manifest(
+        scenario=scenario.name,
+        scenario_file=meta.get("scenario_file", f"{scenario.name}.toml"),
+        scenario_sha256=scenario.hash,
+        estimators=tuple(e.name for e in scenario.estimators),
+        seed=int(settings["seed"]),
+        runs=runs,
+        duration=str(settings["duration"]),
+        ticks=int(meta.get("ticks", 0)),
+        log_format=meta.get("log_format", "?"),
+        dcukf_version=meta.get("version.dcukf", "?"),
+        fmus=_fmus(meta),
+        rtol=float(rtol),
+        atol=float(atol),
+        logs=tuple(f"run{k:04d}.mcap" for k in range(runs)),
+    )
 
 
-def provenance_notes(old: Manifest, new: Manifest, old_text: str | None = None, new_text: str | None = None,
-                     max_diff_lines: int = 40) -> list[str]:
+def provenance_notes(
+    old: Manifest, new: Manifest, old_text: str | None = None, new_text: str | None = None, max_diff_lines: int = 40
+) -> list[str]:
     """What differs between the recording ``old`` and the new runs ``new`` besides the traces: the scenario
     text (with a unified diff when both texts are given), each FMU's sha256, the log format, the estimators
     and the dcukf version; one plain sentence each."""
     notes = []
     if old.scenario_sha256 != new.scenario_sha256:
-        note = (f"the scenario text differs from the recorded one (sha256 {old.scenario_sha256[:16]}... recorded, "
-                f"{new.scenario_sha256[:16]}... now)")
+        note = (
+            f"the scenario text differs from the recorded one (sha256 {old.scenario_sha256[:16]}... recorded, "
+            f"{new.scenario_sha256[:16]}... now)"
+        )
         if old_text is not None and new_text is not None:
-            lines = list(difflib.unified_diff(old_text.splitlines(), new_text.splitlines(),
-                                              f"recorded {old.scenario_file}", f"now {new.scenario_file}",
-                                              n=0, lineterm=""))
+            lines = list(
+                difflib.unified_diff(
+                    old_text.splitlines(),
+                    new_text.splitlines(),
+                    f"recorded {old.scenario_file}",
+                    f"now {new.scenario_file}",
+                    n=0,
+                    lineterm="",
+                )
+            )
             if len(lines) > max_diff_lines:
                 lines = lines[:max_diff_lines] + [f"... ({len(lines) - max_diff_lines} more diff lines)"]
             note += ":\n" + "\n".join("      " + ln for ln in lines)
@@ -311,8 +392,10 @@ def provenance_notes(old: Manifest, new: Manifest, old_text: str | None = None, 
     came = {f: h for f, h in new.fmus.items() if f not in old.fmus}
     for f in sorted(set(old.fmus) & set(new.fmus)):
         if old.fmus[f] != new.fmus[f]:
-            notes.append(f"FMU {f}: its sha256 differs from the recorded one (another file under the same name): "
-                         f"recorded {old.fmus[f]}, now {new.fmus[f]}")
+            notes.append(
+                f"FMU {f}: its sha256 differs from the recorded one (another file under the same name): "
+                f"recorded {old.fmus[f]}, now {new.fmus[f]}"
+            )
     if len(gone) == 1 and len(came) == 1:
         (f0, h0), (f1, h1) = next(iter(gone.items())), next(iter(came.items()))
         notes.append(f"FMU changed: the recording used {f0} (sha256 {h0}), these runs use {f1} (sha256 {h1})")
@@ -320,11 +403,12 @@ def provenance_notes(old: Manifest, new: Manifest, old_text: str | None = None, 
         notes += [f"FMU {f} (sha256 {h}) was used by the recording, not by these runs" for f, h in gone.items()]
         notes += [f"FMU {f} (sha256 {h}) is used by these runs, not by the recording" for f, h in came.items()]
     if old.log_format != new.log_format:
-        notes.append(f"the log format differs: recorded in format {old.log_format}, these runs write format "
-                     f"{new.log_format} (topics or fields may differ for that reason alone)")
+        notes.append(
+            f"the log format differs: recorded in format {old.log_format}, these runs write format "
+            f"{new.log_format} (topics or fields may differ for that reason alone)"
+        )
     if old.estimators != new.estimators:
-        notes.append(f"the estimators differ: recorded {', '.join(old.estimators)}; now "
-                     f"{', '.join(new.estimators)}")
+        notes.append(f"the estimators differ: recorded {', '.join(old.estimators)}; now {', '.join(new.estimators)}")
     if old.dcukf_version != new.dcukf_version:
         notes.append(f"recorded with dcukf {old.dcukf_version}, this is dcukf {new.dcukf_version}")
     return notes
@@ -372,9 +456,17 @@ def _write_set(folder: Path, logs: list[Path], manifest: Manifest) -> None:
 
 
 # ------------------------------------------------------------------------------------------------ record
-def record(scenario: Scenario | str | os.PathLike[str], directory: str | os.PathLike[str], *,
-           runs: int | None = None, seed: int | None = None, duration: object | None = None,
-           rtol: float = RTOL, atol: float = ATOL, keep_unchanged: bool = False) -> RecordResult:
+def record(
+    scenario: Scenario | str | os.PathLike[str],
+    directory: str | os.PathLike[str],
+    *,
+    runs: int | None = None,
+    seed: int | None = None,
+    duration: object | None = None,
+    rtol: float = RTOL,
+    atol: float = ATOL,
+    keep_unchanged: bool = False,
+) -> RecordResult:
     """Record the golden set of ``scenario`` (a Scenario, built-in name or TOML path) in
     ``<directory>/<scenario name>/``: K runs (``runs``, default the scenario's capped at ``MAX_RUNS``), seed
     ``seed`` (default the scenario's), ``duration`` [s] (default the scenario's capped at ``MAX_STEPS`` base
@@ -401,13 +493,17 @@ def record(scenario: Scenario | str | os.PathLike[str], directory: str | os.Path
                 reasons = _settings_changes(old, manifest)
                 if not reasons:
                     for k, (new, name) in enumerate(zip(logs, old.logs)):
-                        report = diff(new_log0 if k == 0 else new, old_log0 if k == 0 else folder / name,
-                                      rtol=old.rtol, atol=old.atol)
+                        report = diff(
+                            new_log0 if k == 0 else new,
+                            old_log0 if k == 0 else folder / name,
+                            rtol=old.rtol,
+                            atol=old.atol,
+                        )
                         if not report.ok:
                             first = report.first.describe() if report.first is not None else "differs"
                             reasons.append(f"run {k} moved beyond tolerance: {first}")
                             break
-            except (DcukfError, OSError) as exc:   # unreadable manifest or golden log: rewrite the set
+            except (DcukfError, OSError) as exc:  # unreadable manifest or golden log: rewrite the set
                 reasons = [f"the existing set is unusable: {exc}"]
             if not reasons:
                 return RecordResult(sc.name, folder, old, "unchanged", notes=notes)
@@ -425,24 +521,38 @@ def load_manifest(directory: str | os.PathLike[str], name: str) -> Manifest:
     if not path.is_file():
         d = Path(directory)
         there = sorted(p.parent.name for p in d.glob(f"*/{MANIFEST}")) if d.is_dir() else []
-        where = (f"golden sets there: {', '.join(there)}" if there else
-                 ("no golden set there" if d.is_dir() else "that folder does not exist"))
-        raise GoldenError(f"no golden traces of scenario '{name}' in {d} (no {path}; {where}); record them with "
-                          f"'dcukf golden record SCENARIO --dir {d}'")
+        where = (
+            f"golden sets there: {', '.join(there)}"
+            if there
+            else ("no golden set there" if d.is_dir() else "that folder does not exist")
+        )
+        raise GoldenError(
+            f"no golden traces of scenario '{name}' in {d} (no {path}; {where}); record them with "
+            f"'dcukf golden record SCENARIO --dir {d}'"
+        )
     manifest = Manifest.load(path)
     if manifest.scenario != name:
-        raise GoldenError(f"{path}: records scenario '{manifest.scenario}', not '{name}' (the folder of a golden "
-                          "set is named after its scenario)")
+        raise GoldenError(
+            f"{path}: records scenario '{manifest.scenario}', not '{name}' (the folder of a golden "
+            "set is named after its scenario)"
+        )
     missing = [f for f in manifest.logs if not (folder / f).is_file()]
     if missing:
-        raise GoldenError(f"{folder}: the manifest lists {', '.join(missing)}, which is not there; record the set "
-                          "again with 'dcukf golden record'")
+        raise GoldenError(
+            f"{folder}: the manifest lists {', '.join(missing)}, which is not there; record the set "
+            "again with 'dcukf golden record'"
+        )
     return manifest
 
 
-def check(scenario: Scenario | str | os.PathLike[str], directory: str | os.PathLike[str], *,
-          rtol: float | None = None, atol: float | None = None,
-          out: str | os.PathLike[str] | None = None) -> CheckResult:
+def check(
+    scenario: Scenario | str | os.PathLike[str],
+    directory: str | os.PathLike[str],
+    *,
+    rtol: float | None = None,
+    atol: float | None = None,
+    out: str | os.PathLike[str] | None = None,
+) -> CheckResult:
     """Re-run ``scenario`` with the runs, seed and duration of its golden set in ``<directory>/<name>/`` and
     compare every topic of every run with the recorded logs at ``rtol``/``atol`` (default: the manifest's).
     ``out`` keeps the new runs there (``logs/run*.mcap``); by default they go to a temporary folder.

@@ -27,15 +27,15 @@ def ctrl_c_deferred() -> Iterator[None]:
     finally:
         # signal.signal runs a pending handler first, so a signal delivered up to here is recorded
         for s, h in handlers.items():
-            signal.signal(s, signal.SIG_DFL if h is None else h)   # None: not set by Python
+            signal.signal(s, signal.SIG_DFL if h is None else h)  # None: not set by Python
         for signum in dict.fromkeys(caught):
             handler = handlers[signum]
             if callable(handler):
-                handler(signum, None)               # SIGINT's default handler raises KeyboardInterrupt
+                handler(signum, None)  # SIGINT's default handler raises KeyboardInterrupt
             elif handler == signal.SIG_DFL:
                 if signum == signal.SIGINT:
                     raise KeyboardInterrupt
-                signal.raise_signal(signum)         # the default action (SIGTERM, SIGHUP: the process ends)
+                signal.raise_signal(signum)  # the default action (SIGTERM, SIGHUP: the process ends)
 
 
 @contextmanager
@@ -63,4 +63,4 @@ def sigint_blocked() -> Iterator[None]:
         try:
             yield
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)   # a pending SIGINT is recorded now
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a pending SIGINT is recorded now

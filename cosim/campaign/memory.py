@@ -62,6 +62,7 @@ def human_bytes(nbytes: float) -> str:
 def estimator_nodes(scenario: Scenario) -> dict[str, int]:
     """Estimator name -> number of node blocks it runs (1 for a centralized kind, else the graph's nodes)."""
     from dcukf.blocks.estimators.registry import ESTIMATORS
+
     out = {}
     for e in scenario.estimators:
         central = e.kind in ESTIMATORS and ESTIMATORS.get(e.kind).centralized
@@ -91,14 +92,21 @@ class BatchMemory:
 
     def describe(self) -> str:
         """The parts in words, largest first."""
-        parts = {"estimator results (x, P per tick and node)": self.results, "truth and noise": self.truth,
-                 "metric reduction": self.reduction, "logs": self.logs, "blocks and messages": self.setup,
-                 "process": self.process, "message delay buffers": self.delays}
+        parts = {
+            "estimator results (x, P per tick and node)": self.results,
+            "truth and noise": self.truth,
+            "metric reduction": self.reduction,
+            "logs": self.logs,
+            "blocks and messages": self.setup,
+            "process": self.process,
+            "message delay buffers": self.delays,
+        }
         return ", ".join(f"{k} {human_bytes(v)}" for k, v in sorted(parts.items(), key=lambda kv: -kv[1]))
 
 
-def batch_memory(scenario: Scenario, batch: int, *, log_level: str | None = None,
-                 gramian_window: int | None = None) -> BatchMemory:
+def batch_memory(
+    scenario: Scenario, batch: int, *, log_level: str | None = None, gramian_window: int | None = None
+) -> BatchMemory:
     """The bytes one lockstep batch of ``batch`` runs of ``scenario`` allocates in its process (see the
     module docstring for what is counted)."""
     B, T, n = int(batch), scenario.grid.ticks, scenario.n
@@ -112,8 +120,16 @@ def batch_memory(scenario: Scenario, batch: int, *, log_level: str | None = None
     outputs = sum(s.p for s in scenario.sensors)
     truth = B * T * (n + len(scenario.plant.noise) + outputs) * F64 + B * n * F64
     logs = T * LOG_BYTES_PER_TICK + (B * LOG_BYTES_PER_RUN if level != "none" else 0)
-    return BatchMemory(batch=B, results=results, truth=truth, reduction=reduction, logs=logs,
-                       setup=BATCH_FIXED_BYTES, process=PROCESS_BYTES, delays=delay_bytes(scenario, B))
+    return BatchMemory(
+        batch=B,
+        results=results,
+        truth=truth,
+        reduction=reduction,
+        logs=logs,
+        setup=BATCH_FIXED_BYTES,
+        process=PROCESS_BYTES,
+        delays=delay_bytes(scenario, B),
+    )
 
 
 def delay_bytes(scenario: Scenario, batch: int) -> int:
@@ -121,10 +137,11 @@ def delay_bytes(scenario: Scenario, batch: int) -> int:
     and run, the arrival and in-flight counts of the last ``max_delay`` + 1 ticks (int64 each), and per
     estimator node the message history it keeps, min(horizon, max_delay) + 1 ticks of (x, P) per run."""
     from dcukf.cosim.core.links import link_model
+
     net = scenario.network
     try:
         D = int(getattr(link_model(net.links, net.link_values), "max_delay", 0) or 0)
-    except Exception:     # a bad link model is reported by the scenario checks, not here
+    except Exception:  # a bad link model is reported by the scenario checks, not here
         return 0
     if D <= 0:
         return 0
@@ -163,9 +180,10 @@ def available_memory() -> int:
             avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
         except (ValueError, OSError, AttributeError):
             avail = 1 << 62  # unknown: do not refuse on a guess
-    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
-                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
-                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+    for limit_file, usage_file in (
+        ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+        ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes"),
+    ):
         try:
             limit_text = Path(limit_file).read_text().strip()
             if limit_text == "max":
@@ -194,9 +212,18 @@ class Plan:
         return self.workers * self.per_batch.total + self.main
 
 
-def plan_memory(scenario: Scenario, todo: int, *, workers: int, workers_given: bool, batch: int | None,
-                log_level: str | None = None, gramian_window: int | None = None, keep_records: bool = False,
-                available: int | None = None) -> Plan:
+def plan_memory(
+    scenario: Scenario,
+    todo: int,
+    *,
+    workers: int,
+    workers_given: bool,
+    batch: int | None,
+    log_level: str | None = None,
+    gramian_window: int | None = None,
+    keep_records: bool = False,
+    available: int | None = None,
+) -> Plan:
     """Choose the batch size (``batch`` when given, else the ``todo`` runs split evenly over the workers,
     at most ``DEFAULT_BATCH``, made smaller until the batches fit) so that ``workers`` batches at once fit
     in ``BUDGET_FRACTION`` of ``available`` bytes (default: ``available_memory()``). Fewer workers are used
@@ -209,10 +236,12 @@ def plan_memory(scenario: Scenario, todo: int, *, workers: int, workers_given: b
     main = todo * record_bytes(scenario, gramian_window=gramian_window) if keep_records else 0
     kw = dict(log_level=log_level, gramian_window=gramian_window)
     one = batch_memory(scenario, 1, **kw)
-    per_run = batch_memory(scenario, 2, **kw).total - one.total           # the estimate is affine in B
+    per_run = batch_memory(scenario, 2, **kw).total - one.total  # the estimate is affine in B
     fixed = one.total - per_run
-    what = (f"scenario '{scenario.name}' ({scenario.grid.ticks:,} ticks, {len(scenario.estimators)} "
-            f"estimators, n = {scenario.n})")
+    what = (
+        f"scenario '{scenario.name}' ({scenario.grid.ticks:,} ticks, {len(scenario.estimators)} "
+        f"estimators, n = {scenario.n})"
+    )
     avail_text = f"{human_bytes(budget)} usable ({BUDGET_FRACTION:.0%} of the {human_bytes(avail)} available)"
 
     def fits(k: int, b: int) -> bool:
@@ -222,21 +251,26 @@ def plan_memory(scenario: Scenario, todo: int, *, workers: int, workers_given: b
         extra = f" plus {human_bytes(main)} of records kept in memory (give an output folder)" if main else ""
         raise CampaignMemoryError(
             f"{what}: one run needs about {human_bytes(one.total)} ({one.describe()}){extra}, more than the "
-            f"{avail_text}; shorten the duration, select fewer estimators or lower the log level")
+            f"{avail_text}; shorten the duration, select fewer estimators or lower the log level"
+        )
     k = workers
     if not workers_given:
         while k > 1 and not fits(k, 1):
             k -= 1
     if batch is not None:
-        batch = max(1, min(int(batch), todo))   # a batch holds at most the runs there are
+        batch = max(1, min(int(batch), todo))  # a batch holds at most the runs there are
         if not fits(k, batch):
             most = max(0, (budget - main) // k - fixed) // per_run
             need = batch_memory(scenario, batch, **kw)
-            hint = (f"at most {most} runs per batch fit with {k} worker{'s' if k > 1 else ''}" if most >= 1 else
-                    "not even one run per batch fits with this many workers; use fewer workers")
+            hint = (
+                f"at most {most} runs per batch fit with {k} worker{'s' if k > 1 else ''}"
+                if most >= 1
+                else "not even one run per batch fits with this many workers; use fewer workers"
+            )
             raise CampaignMemoryError(
                 f"{what}: a batch of {batch} runs needs about {human_bytes(need.total)} per worker ({need.describe()}), "
-                f"x {k} worker{'s' if k > 1 else ''} more than the {avail_text}; {hint}")
+                f"x {k} worker{'s' if k > 1 else ''} more than the {avail_text}; {hint}"
+            )
         size = batch
     else:
         size = max(1, min(DEFAULT_BATCH, math.ceil(max(todo, 1) / k)))
@@ -245,5 +279,6 @@ def plan_memory(scenario: Scenario, todo: int, *, workers: int, workers_given: b
         if not fits(k, size):
             raise CampaignMemoryError(
                 f"{what}: one run needs about {human_bytes(one.total)} per worker ({one.describe()}), x {k} workers more "
-                f"than the {avail_text}; use fewer workers, shorten the duration or select fewer estimators")
+                f"than the {avail_text}; use fewer workers, shorten the duration or select fewer estimators"
+            )
     return Plan(batch=size, workers=k, per_batch=batch_memory(scenario, size, **kw), main=main, budget=budget)

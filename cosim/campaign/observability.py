@@ -19,8 +19,12 @@ from dcukf.cosim.campaign.arrays import as_array, check_square, first_index, ran
 
 
 # ------------------------------------------------------------------------------------------------ Gramian
-def collective_information(J: np.ndarray, neighbours: Sequence[Sequence[int]] | np.ndarray,
-                           sampled: np.ndarray | None = None, delivered: np.ndarray | None = None) -> np.ndarray:
+def collective_information(
+    J: np.ndarray,
+    neighbours: Sequence[Sequence[int]] | np.ndarray,
+    sampled: np.ndarray | None = None,
+    delivered: np.ndarray | None = None,
+) -> np.ndarray:
     """J^col_{l,t} = sum over j in N_l of J_{j,t} (Definition "collective"; an empty sum is zero).
 
     J (..., T, L, n, n): per-node realized information increments H^T (R + Σ)^{-1} H (zero where the node did
@@ -52,8 +56,10 @@ def collective_information(J: np.ndarray, neighbours: Sequence[Sequence[int]] | 
             raise ValueError(f"sampled: expected shape {Ja.shape[:-2]} (..., T, L), got {s.shape}")
         Ja = np.where(s[..., None, None], Ja, 0.0)
     if not np.all(np.isfinite(Ja)):
-        raise ValueError(f"J: non-finite entry at index {first_index(~np.isfinite(Ja))}; pass `sampled` to mask "
-                         "ticks without a sample, and leave divergent runs out")
+        raise ValueError(
+            f"J: non-finite entry at index {first_index(~np.isfinite(Ja))}; pass `sampled` to mask "
+            "ticks without a sample, and leave divergent runs out"
+        )
     if delivered is None:
         Jc = np.einsum("lj,...jab->...lab", A, Ja)
     else:
@@ -103,8 +109,10 @@ def windowed_gramian(F: np.ndarray, J_col: np.ndarray, N: int) -> np.ndarray:
         try:
             M = np.linalg.solve(Fa[..., ticks - j + 1, :, :], M)
         except np.linalg.LinAlgError:
-            raise ValueError("F: a realized linearization is singular, so Φ(k, n) = Φ(n, k)⁻¹ does not exist "
-                             "(eq. (17) needs invertible F)") from None
+            raise ValueError(
+                "F: a realized linearization is singular, so Φ(k, n) = Φ(n, k)⁻¹ does not exist "
+                "(eq. (17) needs invertible F)"
+            ) from None
         acc += np.swapaxes(M, -1, -2) @ Ja[..., ticks - j, :, :] @ M
     G[..., ticks, :, :] = 0.5 * (acc + np.swapaxes(acc, -1, -2))
     return G
@@ -182,8 +190,9 @@ def nullspace(A: np.ndarray, C: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
     return Vt[r:nx].T.copy()
 
 
-def local_and_collective_ranks(A: np.ndarray, C_by_node: Sequence[np.ndarray],
-                               rtol: float = 1e-9) -> tuple[list[int], int]:
+def local_and_collective_ranks(
+    A: np.ndarray, C_by_node: Sequence[np.ndarray], rtol: float = 1e-9
+) -> tuple[list[int], int]:
     """Local observability ranks of (A, C_l) for every node and the collective rank of (A, [C_1; ...; C_L]).
 
     C_by_node: one (p_l, n) output matrix per node (the rows of the sensors the node holds).
@@ -194,7 +203,6 @@ def local_and_collective_ranks(A: np.ndarray, C_by_node: Sequence[np.ndarray],
     Cs = [np.atleast_2d(np.asarray(C, dtype=np.float64)) for C in C_by_node]
     local = [observability_rank(A, C, rtol) for C in Cs]
     return local, observability_rank(A, np.vstack(Cs), rtol)
-
 
 
 # ------------------------------------------------------------------------------- error map on the quotient
@@ -228,6 +236,7 @@ def invariant_subspace_in_kernel(A: np.ndarray, C: np.ndarray, rtol: float = 1e-
         _, s, Vt = np.linalg.svd(M)
         r = int(np.sum(s > tol))
         return Vt[r:].T
+
     Q = null(C)
     while Q.shape[1]:
         R = A @ Q
@@ -240,8 +249,9 @@ def invariant_subspace_in_kernel(A: np.ndarray, C: np.ndarray, rtol: float = 1e-
     return Q
 
 
-def quotient_spectral_radius(Phi: np.ndarray, Pi: np.ndarray, nodes: int, steps: int = 1,
-                             rtol: float = 1e-6) -> QuotientRadius:
+def quotient_spectral_radius(
+    Phi: np.ndarray, Pi: np.ndarray, nodes: int, steps: int = 1, rtol: float = 1e-6
+) -> QuotientRadius:
     """Spectral radius of a network's linear error map on the quotient by the invisible subspace V.
 
     Phi (L n, L n): the map e_k -> e_{k+steps} of the stacked node errors [e_1; ...; e_L] (node blocks of n)
@@ -262,8 +272,9 @@ def quotient_spectral_radius(Phi: np.ndarray, Pi: np.ndarray, nodes: int, steps:
     Pi = np.asarray(Pi, dtype=np.float64)
     n = Pi.shape[0]
     if int(nodes) != nodes or nodes < 1 or Phi.shape[0] != nodes * n:
-        raise ValueError(f"Phi: expected ({nodes} x {n}, {nodes} x {n}) for L = {nodes} nodes of n = {n}, "
-                         f"got {Phi.shape}")
+        raise ValueError(
+            f"Phi: expected ({nodes} x {n}, {nodes} x {n}) for L = {nodes} nodes of n = {n}, got {Phi.shape}"
+        )
     if int(steps) != steps or steps < 1:
         raise ValueError(f"steps: must be an integer >= 1, got {steps}")
     U = range_basis(Pi) if not np.allclose(Pi, np.eye(n)) else np.eye(n)
@@ -272,7 +283,7 @@ def quotient_spectral_radius(Phi: np.ndarray, Pi: np.ndarray, nodes: int, steps:
     D = Phi.shape[0]
     if S.shape[1]:
         Qf, _ = np.linalg.qr(S, mode="complete")
-        Z = Qf[:, S.shape[1]:]
+        Z = Qf[:, S.shape[1] :]
     else:
         Z = np.eye(D)
     ev = np.linalg.eigvals(Z.T @ Phi @ Z) if Z.shape[1] else np.zeros(0, dtype=complex)

@@ -16,10 +16,14 @@ def check_plant_fmu(scenario: Scenario) -> None:
     if scenario.plant.fmu is None:
         return
     from dcukf.plants.fmi import open_fmu
+
     path = Path(scenario.plant.fmu)
     try:
         with open_fmu(path) as fmu:
             fmu.instantiate("cs", "dcukf-preflight").close()
     except PlantError as exc:
-        raise ScenarioError(f"the plant FMU {path} cannot be instantiated for Co-Simulation: {exc}",
-                            file=scenario.path or "<scenario>", key="plant.fmu") from None
+        raise ScenarioError(
+            f"the plant FMU {path} cannot be instantiated for Co-Simulation: {exc}",
+            file=scenario.path or "<scenario>",
+            key="plant.fmu",
+        ) from None

@@ -49,8 +49,8 @@ GRACE_S = 10.0
 WATCH_S = 1.0
 
 
-_busy = False   # in a worker: a batch is running
-_stops = 0      # in a worker: stop signals received during the running batch
+_busy = False  # in a worker: a batch is running
+_stops = 0  # in a worker: stop signals received during the running batch
 
 
 def _worker_init(scratch: str | None = None, reason=None) -> None:
@@ -68,17 +68,18 @@ def _worker_init(scratch: str | None = None, reason=None) -> None:
         if _busy:
             told = (reason.value if reason is not None else 0) or signum
             stopped.append(told)
-            if request_stop(told):   # the tick loop is running: it stops at its next tick, logs finalized
+            if request_stop(told):  # the tick loop is running: it stops at its next tick, logs finalized
                 return
             global _stops
             _stops += 1
-            if _stops == 1:   # a second signal (the group's, then the parent's) must not cut the logs short
+            if _stops == 1:  # a second signal (the group's, then the parent's) must not cut the logs short
                 raise interrupt_for(told, " (a worker)")
             return
         signal.signal(signum, signal.SIG_DFL)
         os.kill(os.getpid(), signum)
+
     signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGHUP, stop)     # a closed terminal: the same as SIGTERM
+    signal.signal(signal.SIGHUP, stop)  # a closed terminal: the same as SIGTERM
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="dcukf-parent-watch").start()
     default_hook = sys.unraisablehook
 
@@ -87,6 +88,7 @@ def _worker_init(scratch: str | None = None, reason=None) -> None:
         # its __del__: that is the stop, already reported, not an error of its own to print
         if not stopped:
             default_hook(info)
+
     sys.unraisablehook = unraisable
 
 
@@ -119,16 +121,17 @@ class _Pool:
     """One ProcessPoolExecutor and the worker processes it started (joined by ``close``)."""
 
     def __init__(self, workers: int, ctx, scratch: str | None = None):
-        self.reason = ctx.Value("i", 0, lock=False)   # the stop signal, for the workers (``_worker_init``)
+        self.reason = ctx.Value("i", 0, lock=False)  # the stop signal, for the workers (``_worker_init``)
         self.executor: ProcessPoolExecutor | None = ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(scratch, self.reason))
+            max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(scratch, self.reason)
+        )
         self.processes: dict[int, mp.Process] = {}
 
     def submit(self, fn: Callable, *args) -> Future:
         try:
             with sigint_blocked():
                 fut = self.executor.submit(_call, fn, *args)
-        finally:   # a Ctrl-C held back by the block is raised as it ends: the worker just started is ours too
+        finally:  # a Ctrl-C held back by the block is raised as it ends: the worker just started is ours too
             self._know_workers()
         self.wake()
         return fut
@@ -171,7 +174,7 @@ class _Pool:
             if p.sentinel in pending:
                 _signal(p, signal.SIGKILL)
         if manager is not None:
-            manager.join(timeout=grace)   # it joins the workers and closes the queues
+            manager.join(timeout=grace)  # it joins the workers and closes the queues
             if manager.is_alive():
                 # stuck reading a result that a killed worker left half written (seen once after SIGTERM to
                 # the group: the process then hung at exit, joining this thread): every worker is gone, so
@@ -207,8 +210,9 @@ def _stop_tracker() -> None:
     """Stop the resource tracker (it is restarted on demand by the next multiprocessing user)."""
     gc.collect()  # the pools' queues unregister their semaphores when collected
     from multiprocessing.synchronize import SemLock
+
     if any(isinstance(o, SemLock) and getattr(o._semlock, "name", None) is not None for o in gc.get_objects()):
-        return    # a named semaphore it tracks is still in use here: it ends when this process does
+        return  # a named semaphore it tracks is still in use here: it ends when this process does
     tracker = getattr(resource_tracker, "_resource_tracker", None)
     stop = getattr(tracker, "_stop", None)
     if stop is not None:
@@ -218,8 +222,13 @@ def _stop_tracker() -> None:
             pass
 
 
-def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Callable[[list[int]], tuple],
-                     outcomes: Outcomes, workers: int) -> None:
+def run_on_processes(
+    task: Callable,
+    batches: Iterator[list[int]],
+    args_of: Callable[[list[int]], tuple],
+    outcomes: Outcomes,
+    workers: int,
+) -> None:
     """Run ``task(*args_of(batch))`` for every batch on ``workers`` spawned processes, reporting to
     ``outcomes``; see the module docstring. Re-raises KeyboardInterrupt after stopping and joining every
     worker."""
@@ -228,19 +237,19 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
     if threading.current_thread() is threading.main_thread():
         resource_tracker.ensure_running()  # started now, outside the SIGINT block it would undo
     suspects: deque[list[int]] = deque()
-    waiting: deque[list[int]] = deque()   # taken from the source but refused by a pool that had just broken
+    waiting: deque[list[int]] = deque()  # taken from the source but refused by a pool that had just broken
     in_flight: dict[Future, tuple[list[int], bool]] = {}
     source = iter(batches)
     pool: _Pool | None = None
     interrupted = stopping = False
-    reason: int | None = None     # the stop signal, when one stopped the campaign
+    reason: int | None = None  # the stop signal, when one stopped the campaign
     scratch = tempfile.mkdtemp(prefix="dcukf-workers-")
     try:
         pool = _Pool(workers, ctx, scratch)
         while True:
             refused = False
             while len(in_flight) < workers:
-                if suspects:                      # a suspect runs alone
+                if suspects:  # a suspect runs alone
                     if not in_flight:
                         b = suspects.popleft()
                         try:
@@ -254,7 +263,7 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
                     break
                 try:
                     in_flight[pool.submit(task, *args_of(b))] = (b, False)
-                except BrokenProcessPool:         # broke after the last wait: b never ran
+                except BrokenProcessPool:  # broke after the last wait: b never ran
                     waiting.appendleft(b)
                     refused = True
                     break
@@ -264,7 +273,7 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
             while in_flight and not finished:
                 finished = wait(in_flight, timeout=WATCH_S, return_when=FIRST_COMPLETED)[0]
                 if not finished and any(p.exitcode is not None for p in pool.processes.values()):
-                    pool.wake()    # a worker is gone: let the executor notice (and break the pool)
+                    pool.wake()  # a worker is gone: let the executor notice (and break the pool)
             broken = _collect(finished, in_flight, outcomes)
             if broken or refused:
                 # the pool is dead: every batch still in flight went with it
@@ -277,9 +286,9 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
                         outcomes.fail(b, f"worker process crashed on runs {b} (again when rerun alone)")
                     else:
                         suspects.append(b)
-    except BaseException as exc:   # Ctrl-C, or an error here: the batches still running are abandoned
+    except BaseException as exc:  # Ctrl-C, or an error here: the batches still running are abandoned
         interrupted = isinstance(exc, KeyboardInterrupt)
-        reason = getattr(exc, "signum", signal.SIGINT) if interrupted else None   # Stopped: SIGTERM, SIGHUP
+        reason = getattr(exc, "signum", signal.SIGINT) if interrupted else None  # Stopped: SIGTERM, SIGHUP
         stopping = True
         raise
     finally:
@@ -290,7 +299,7 @@ def run_on_processes(task: Callable, batches: Iterator[list[int]], args_of: Call
                 old = {s: signal.signal(s, signal.SIG_IGN) for s in STOP_SIGNALS}
             try:
                 pool.close(stop=stopping, reason=reason)
-                if interrupted:   # batches that finished while the workers stopped are kept (their logs are)
+                if interrupted:  # batches that finished while the workers stopped are kept (their logs are)
                     _keep_finished(in_flight, outcomes)
             finally:
                 for s, h in (old or {}).items():
@@ -308,8 +317,9 @@ def _keep_finished(in_flight: dict[Future, tuple[list[int], bool]], outcomes: Ou
             outcomes.done(b, fut.result())
 
 
-def _collect(finished, in_flight: dict[Future, tuple[list[int], bool]],
-             outcomes: Outcomes) -> list[tuple[list[int], bool]]:
+def _collect(
+    finished, in_flight: dict[Future, tuple[list[int], bool]], outcomes: Outcomes
+) -> list[tuple[list[int], bool]]:
     """Report the finished futures; returns the batches lost to a broken pool (with their ``alone`` flag)."""
     broken = []
     for fut in finished:
@@ -319,11 +329,11 @@ def _collect(finished, in_flight: dict[Future, tuple[list[int], bool]],
         except BrokenProcessPool:
             broken.append((b, alone))
             continue
-        except KeyboardInterrupt:   # the worker got SIGTERM from someone else
+        except KeyboardInterrupt:  # the worker got SIGTERM from someone else
             outcomes.fail(b, f"worker process was stopped by a signal while running runs {b}")
             continue
-        except Exception as exc:    # the batch raised: report its runs, the others go on
-            if is_disk_full(exc):   # except on a full disk: every batch would fail so, the campaign stops
+        except Exception as exc:  # the batch raised: report its runs, the others go on
+            if is_disk_full(exc):  # except on a full disk: every batch would fail so, the campaign stops
                 raise
             outcomes.fail(b, f"batch of runs {b} failed: {_detail(exc)}")
             continue

@@ -25,16 +25,25 @@ class RunProgress:
     ``file`` is a terminal) chooses the bar or the lines; ``position`` / ``leave`` place the bar (under an
     overall bar: position 1, not left)."""
 
-    def __init__(self, desc: str, runs: int, ticks: int, *, file: TextIO | None = None, tty: bool | None = None,
-                 position: int = 0, leave: bool = True) -> None:
+    def __init__(
+        self,
+        desc: str,
+        runs: int,
+        ticks: int,
+        *,
+        file: TextIO | None = None,
+        tty: bool | None = None,
+        position: int = 0,
+        leave: bool = True,
+    ) -> None:
         self.desc, self.file = desc, file if file is not None else sys.stderr
         self.tty = _is_tty(self.file) if tty is None else tty
         self.t0 = time.perf_counter()
         self.bar = None
         if self.tty:
             from tqdm import tqdm
-            self.bar = tqdm(total=runs * ticks, unit="tick", desc=desc, file=self.file, position=position,
-                            leave=leave)
+
+            self.bar = tqdm(total=runs * ticks, unit="tick", desc=desc, file=self.file, position=position, leave=leave)
 
     def ticks(self, n: int) -> None:
         """``n`` more run-ticks done (the bar only)."""
@@ -48,8 +57,11 @@ class RunProgress:
         first = done - len(runs)
         elapsed = time.perf_counter() - self.t0
         for i, k in enumerate(runs):
-            print(f"{self.desc}: run {k} finished ({first + i + 1}/{total} runs, {elapsed:.1f} s)", file=self.file,
-                  flush=True)
+            print(
+                f"{self.desc}: run {k} finished ({first + i + 1}/{total} runs, {elapsed:.1f} s)",
+                file=self.file,
+                flush=True,
+            )
 
     def close(self) -> None:
         if self.bar is not None:
@@ -75,6 +87,7 @@ class OverallProgress:
         self.bar = None
         if self.tty:
             from tqdm import tqdm
+
             self.bar = tqdm(total=total, unit="campaign", desc=what, file=self.file, position=0, leave=True)
 
     def start(self, name: str) -> None:
@@ -85,8 +98,7 @@ class OverallProgress:
             print(f"{self.what}: campaign {self.index}/{self.total}: {name}", file=self.file, flush=True)
 
     def inner(self, desc: str, runs: int, ticks: int) -> RunProgress:
-        return RunProgress(desc, runs, ticks, file=self.file, tty=self.tty, position=1 if self.tty else 0,
-                           leave=False)
+        return RunProgress(desc, runs, ticks, file=self.file, tty=self.tty, position=1 if self.tty else 0, leave=False)
 
     def done(self) -> None:
         if self.bar is not None:

@@ -39,9 +39,14 @@ class RunRecord:
 
     def save(self, path: Path) -> None:
         """Write the record to ``path`` (an .npz file, replaced atomically)."""
-        arrays = {"run": self.run, "seed": self.seed, "scenario_hash": self.scenario_hash,
-                  "plant_failed": self.plant_failed, "events": np.array(self.events, dtype=str),
-                  "campaign_key": json.dumps(self.key, sort_keys=True)}
+        arrays = {
+            "run": self.run,
+            "seed": self.seed,
+            "scenario_hash": self.scenario_hash,
+            "plant_failed": self.plant_failed,
+            "events": np.array(self.events, dtype=str),
+            "campaign_key": json.dumps(self.key, sort_keys=True),
+        }
         for name, d in self.data.items():
             for k, v in d.items():
                 arrays[f"{name}|{k}"] = v
@@ -60,9 +65,16 @@ class RunRecord:
         """The record stored in ``path`` (a record written before campaign keys existed has ``key == {}``)."""
         with np.load(path) as z:
             key = json.loads(str(z["campaign_key"])) if "campaign_key" in z.files else {}
-            rec = cls(run=int(z["run"]), seed=int(z["seed"]), scenario_hash=str(z["scenario_hash"]), data={},
-                      nodes={}, plant_failed=bool(z["plant_failed"]), events=[str(e) for e in z["events"]],
-                      key=key)
+            rec = cls(
+                run=int(z["run"]),
+                seed=int(z["seed"]),
+                scenario_hash=str(z["scenario_hash"]),
+                data={},
+                nodes={},
+                plant_failed=bool(z["plant_failed"]),
+                events=[str(e) for e in z["events"]],
+                key=key,
+            )
             for k in z.files:
                 if "|" not in k:
                     continue
@@ -86,11 +98,12 @@ class RecordList(Sequence[RunRecord]):
     campaign folder (each read when asked for, nothing kept), or by records held in memory (a campaign
     without an output folder)."""
 
-    def __init__(self, runs: Sequence[int], *, folder: Path | None = None,
-                 memory: Mapping[int, RunRecord] | None = None):
+    def __init__(
+        self, runs: Sequence[int], *, folder: Path | None = None, memory: Mapping[int, RunRecord] | None = None
+    ):
         if (folder is None) == (memory is None):
             raise ValueError("RecordList needs exactly one of folder and memory")
-        self._runs = np.unique(np.asarray(runs, dtype=np.int64))   # sorted; an array('q') is not copied to ints
+        self._runs = np.unique(np.asarray(runs, dtype=np.int64))  # sorted; an array('q') is not copied to ints
         self._folder = folder
         self._memory = memory
 

@@ -82,11 +82,18 @@ def _register(registry: Registry[Metric], name: str, doc: str, replace: bool, **
         text = doc or (fn.__doc__ or "").strip().split("\n")[0]
         registry.add(name, Metric(name, text, fn, **how), replace=replace)
         return fn
+
     return deco
 
 
-def run_metric(name: str, doc: str = "", *, replace: bool = False, per_tick: str | None = None,
-               states: bool | Callable[[Scenario, str], bool] = True):
+def run_metric(
+    name: str,
+    doc: str = "",
+    *,
+    replace: bool = False,
+    per_tick: str | None = None,
+    states: bool | Callable[[Scenario, str], bool] = True,
+):
     """Register ``f(batch: EstimatorBatch) -> per-run values`` as the record metric ``name``.
 
     ``per_tick``: the values are (B, T), one per tick, and the function gives the same value for a tick when
@@ -103,8 +110,9 @@ def summary_metric(name: str, doc: str = "", *, replace: bool = False):
     return _register(SUMMARY_METRICS, name, doc, replace)
 
 
-def summary_fold(name: str, doc: str, add: Callable[[Any, Any], Any], finish: Callable[[Any], Any], *,
-                 replace: bool = False) -> Metric:
+def summary_fold(
+    name: str, doc: str, add: Callable[[Any, Any], Any], finish: Callable[[Any], Any], *, replace: bool = False
+) -> Metric:
     """Register the summary metric ``name`` by its one-pass form (``Fold(add, finish)``); its ``compute``
     is the fold over all runs at once, so both give the same value."""
     fold = Fold(add, finish)
@@ -117,8 +125,9 @@ class BatchContext:
     projector Π onto V^⊥ (identity without a declared invisible subspace) with an orthonormal basis U
     (n, m) of its range."""
 
-    def __init__(self, scenario: Scenario, result, gramian_window: int | None = None,
-                 ticked: Mapping[str, Any] | None = None):
+    def __init__(
+        self, scenario: Scenario, result, gramian_window: int | None = None, ticked: Mapping[str, Any] | None = None
+    ):
         self.scenario = scenario
         self.result = result
         self.gramian_window = gramian_window
@@ -153,7 +162,7 @@ class EstimatorBatch:
     @cached_property
     def err(self) -> np.ndarray:
         e = accuracy.project_errors(self.store["x"] - self.ctx.result.x_true[:, :, None, :], self.ctx.Pi)
-        if self.present is not None:   # an absent node's error counts nowhere (zero, and left out of the RMSE)
+        if self.present is not None:  # an absent node's error counts nowhere (zero, and left out of the RMSE)
             e = np.where(self.present[None, :, :, None], e, 0.0)
         return e
 
@@ -266,8 +275,8 @@ def gramian_floors(scenario: Scenario, st: dict, Pi: np.ndarray, N: int) -> np.n
     nbr = [[graph.index(j) for j in graph.neighbours(v)] for v in graph.nodes]
     if "J" not in st:  # no node made any update in the batch
         st = dict(st, J=np.full(st["F"].shape, np.nan))
-    F = np.array(st["F"])                                         # (B, T, L, n, n)
-    F[:, 0] = np.eye(F.shape[-1])                                 # tick 0 has no prediction (never used)
+    F = np.array(st["F"])  # (B, T, L, n, n)
+    F[:, 0] = np.eye(F.shape[-1])  # tick 0 has no prediction (never used)
     J = np.nan_to_num(st["J"], nan=0.0)
     ok = np.isfinite(F).all(axis=(1, 2, 3, 4)) & ~st["diverged"].any(axis=(1, 2))
     out = np.full((F.shape[0], F.shape[2]), np.nan)
@@ -278,8 +287,9 @@ def gramian_floors(scenario: Scenario, st: dict, Pi: np.ndarray, N: int) -> np.n
     return out
 
 
-def reduce_batch(scenario: Scenario, result, gramian_window: int | None = None,
-                 ticked: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+def reduce_batch(
+    scenario: Scenario, result, gramian_window: int | None = None, ticked: Mapping[str, Any] | None = None
+) -> dict[str, dict[str, Any]]:
     """Every registered run metric of every estimator of a ``BatchResult``: {estimator: {metric: values}}
     with values indexable by the batch position of a run (metrics that do not apply are left out).
     ``ticked``: per estimator whose store kept no x and P, its ``TickMetrics`` entry (the per-tick metrics)."""
@@ -332,7 +342,7 @@ def _add_steady(state, e: EstimatorRecords):
         d = r.data[e.name]
         if bool(d["diverged"]):
             continue
-        tail = np.asarray(d["rmse"], dtype=np.float64)[after + 1:]
+        tail = np.asarray(d["rmse"], dtype=np.float64)[after + 1 :]
         total = _plus(total, _exact(float(np.dot(tail, tail))))
         count += tail.size
     return total, count
@@ -343,18 +353,27 @@ def _finish_steady(state) -> float:
     return float(np.sqrt(float(total / count))) if count else float("nan")
 
 
-summary_fold("steady_state_rmse", "Steady-state network-average RMSE over the converged runs and ticks t > "
-             "metrics.steady_after.", _add_steady, _finish_steady)
+summary_fold(
+    "steady_state_rmse",
+    "Steady-state network-average RMSE over the converged runs and ticks t > metrics.steady_after.",
+    _add_steady,
+    _finish_steady,
+)
 
 
 def _add_count(test: Callable[[Any, str], bool]):
     def add(state, e: EstimatorRecords) -> int:
         return (state or 0) + sum(1 for r in e.records if test(r, e.name))
+
     return add
 
 
-summary_fold("diverged", "Number of divergent runs.",
-             _add_count(lambda r, name: bool(r.data[name]["diverged"])), lambda s: int(s or 0))
+summary_fold(
+    "diverged",
+    "Number of divergent runs.",
+    _add_count(lambda r, name: bool(r.data[name]["diverged"])),
+    lambda s: int(s or 0),
+)
 summary_fold("runs", "Number of finished runs.", _add_count(lambda r, name: True), lambda s: int(s or 0))
 
 
@@ -362,8 +381,9 @@ def _add_diverged_runs(state, e: EstimatorRecords) -> list[int]:
     return (state or []) + [int(r.run) for r in e.records if bool(r.data[e.name]["diverged"])]
 
 
-summary_fold("diverged_runs", "Indices of the divergent runs (ascending).", _add_diverged_runs,
-             lambda s: sorted(s or []))
+summary_fold(
+    "diverged_runs", "Indices of the divergent runs (ascending).", _add_diverged_runs, lambda s: sorted(s or [])
+)
 
 
 def _add_scalars(state, e: EstimatorRecords):
@@ -372,15 +392,21 @@ def _add_scalars(state, e: EstimatorRecords):
     for r in e.records:
         c = np.asarray(r.data[e.name]["scalars"], dtype=np.float64)
         if c.ndim != 2 or np.any(c < 0) or not np.all(np.isfinite(c)):
-            raise ValueError(f"estimator '{e.name}', run {r.run}: scalar counts must be a finite (T, L) array "
-                             f">= 0, got shape {c.shape}")
+            raise ValueError(
+                f"estimator '{e.name}', run {r.run}: scalar counts must be a finite (T, L) array "
+                f">= 0, got shape {c.shape}"
+            )
         total += Fraction(float(c.sum()))
         count += c.size
     return total, count
 
 
-summary_fold("scalars_per_node_per_tick", "Mean scalars broadcast per node per tick.", _add_scalars,
-             lambda s: float(s[0] / s[1]) if s and s[1] else float("nan"))
+summary_fold(
+    "scalars_per_node_per_tick",
+    "Mean scalars broadcast per node per tick.",
+    _add_scalars,
+    lambda s: float(s[0] / s[1]) if s and s[1] else float("nan"),
+)
 
 
 def _add_wall(state, e: EstimatorRecords):
@@ -390,13 +416,18 @@ def _add_wall(state, e: EstimatorRecords):
     return total
 
 
-summary_fold("wall_s", "Filter wall time [s] (its blocks and message exchange), summed over the runs.",
-             _add_wall, lambda s: float(s) if s is not None else 0.0)
+summary_fold(
+    "wall_s",
+    "Filter wall time [s] (its blocks and message exchange), summed over the runs.",
+    _add_wall,
+    lambda s: float(s) if s is not None else 0.0,
+)
 
 
 def summarize(scenario: Scenario, name: str, records: Sequence) -> dict[str, Any]:
     """Every registered summary metric of estimator ``name`` over ``records`` (in registration order)."""
     view = EstimatorRecords(scenario, name, list(records))
     return {m.name: m.compute(view) for m in SUMMARY_METRICS}
+
 
 from dcukf.cosim.campaign import subspace_metrics as _subspace_metrics  # noqa: E402,F401  (registers the ob_* run metrics)

@@ -14,8 +14,19 @@ from contextlib import contextmanager
 
 from dcukf.cosim.run.interruption import Stopped
 
-__all__ = ["STOP_SIGNALS", "Stopped", "begin_batch", "end_batch", "exit_code", "last_signal", "request_stop",
-           "stop_requested", "stop_signal", "stop_signals_as_interrupt", "stopped_by"]
+__all__ = [
+    "STOP_SIGNALS",
+    "Stopped",
+    "begin_batch",
+    "end_batch",
+    "exit_code",
+    "last_signal",
+    "request_stop",
+    "stop_requested",
+    "stop_signal",
+    "stop_signals_as_interrupt",
+    "stopped_by",
+]
 
 #: the signals that stop a campaign as Ctrl-C does
 STOP_SIGNALS: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -78,7 +89,7 @@ def stop_signal() -> int | None:
 
 def _handler(signum, frame) -> None:
     _received.append(signum)
-    if not stop_requested() and request_stop(signum):   # the tick loop stops at its next tick; a second signal: now
+    if not stop_requested() and request_stop(signum):  # the tick loop stops at its next tick; a second signal: now
         return
     if signum == signal.SIGINT:
         raise KeyboardInterrupt

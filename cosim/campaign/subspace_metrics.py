@@ -34,6 +34,7 @@ def _offline(scenario, name: str) -> tuple[list[np.ndarray], list[np.ndarray], l
     key = (scenario.hash, name)
     if key not in _BASES:
         from dcukf.cosim.run.assembly import assemble
+
         setup = assemble(scenario)
         try:
             est = next(e for e in setup.estimators if e.name == name)
@@ -93,22 +94,26 @@ def _ob(b: EstimatorBatch) -> dict[str, np.ndarray] | None:
         return cached
     Us, F_oo, Q_ob = _offline(b.scenario, b.name)
     st = b.store
-    err = st["x"] - b.ctx.result.x_true[:, :, None, :]           # (B, T, L, n)
+    err = st["x"] - b.ctx.result.x_true[:, :, None, :]  # (B, T, L, n)
     B, T, L, _ = err.shape
     after = b.scenario.metrics.steady_after
-    out = {"ob_rank": np.tile(np.array([U.shape[1] for U in Us], dtype=np.int64), (B, 1)),
-           "ob_rmse": np.full((B, L), np.nan), "ob_peak": np.full((B, L), np.inf),
-           "ob_lam": np.full((B, L), np.nan), "ob_lam_min": np.full((B, L), np.nan),
-           "ob_rho": np.full((B, L), np.nan)}
+    out = {
+        "ob_rank": np.tile(np.array([U.shape[1] for U in Us], dtype=np.int64), (B, 1)),
+        "ob_rmse": np.full((B, L), np.nan),
+        "ob_peak": np.full((B, L), np.inf),
+        "ob_lam": np.full((B, L), np.nan),
+        "ob_lam_min": np.full((B, L), np.nan),
+        "ob_rho": np.full((B, L), np.nan),
+    }
     for l, U in enumerate(Us):
-        z = err[:, :, l] @ U                                      # (B, T, r)
-        sq = np.sum(z * z, axis=-1)                               # (B, T)
-        steady = sq[:, after + 1:] if after + 1 < T else sq[:, -1:]
+        z = err[:, :, l] @ U  # (B, T, r)
+        sq = np.sum(z * z, axis=-1)  # (B, T)
+        steady = sq[:, after + 1 :] if after + 1 < T else sq[:, -1:]
         with np.errstate(invalid="ignore", over="ignore"):
             out["ob_rmse"][:, l] = np.sqrt(steady.mean(axis=1))
             peak = np.sqrt(steady.max(axis=1))
         out["ob_peak"][:, l] = np.where(np.isfinite(peak), peak, np.inf)
-        P = st["P"][:, :, l]                                      # (B, T, n, n)
+        P = st["P"][:, :, l]  # (B, T, n, n)
         finite = np.isfinite(P).all(axis=(1, 2, 3))
         if U.shape[1] and finite.any():
             Pob = np.swapaxes(U, 0, 1) @ P[finite] @ U
@@ -125,14 +130,20 @@ def _metric(key: str):
     def f(b: EstimatorBatch):
         v = _ob(b)
         return None if v is None else v[key]
+
     return f
 
 
-for _key, _doc in (("ob_rank", "(L,) local observable rank r_l of each node (subspace only)"),
-                   ("ob_rmse", "(L,) steady-state RMSE of the observable-subspace error U_l^T (x̂_l - x) (subspace only)"),
-                   ("ob_peak", "(L,) max over t > steady_after of ||U_l^T (x̂_l - x)|| (subspace only)"),
-                   ("ob_lam", "(L,) max over the ticks of λmax(U_l^T P_l U_l) (subspace only)"),
-                   ("ob_lam_min", "(L,) min over the ticks of λmin(U_l^T P_l U_l) (subspace only)"),
-                   ("ob_rho", "(L,) effective per-tick contraction of the reduced filter's noise-free error over "
-                              "the steady window, in the metric of P^ob (subspace only)")):
+for _key, _doc in (
+    ("ob_rank", "(L,) local observable rank r_l of each node (subspace only)"),
+    ("ob_rmse", "(L,) steady-state RMSE of the observable-subspace error U_l^T (x̂_l - x) (subspace only)"),
+    ("ob_peak", "(L,) max over t > steady_after of ||U_l^T (x̂_l - x)|| (subspace only)"),
+    ("ob_lam", "(L,) max over the ticks of λmax(U_l^T P_l U_l) (subspace only)"),
+    ("ob_lam_min", "(L,) min over the ticks of λmin(U_l^T P_l U_l) (subspace only)"),
+    (
+        "ob_rho",
+        "(L,) effective per-tick contraction of the reduced filter's noise-free error over "
+        "the steady window, in the metric of P^ob (subspace only)",
+    ),
+):
     run_metric(_key, _doc, states=lambda sc, name: _kind_of(sc, name) == "subspace")(_metric(_key))

@@ -89,7 +89,7 @@ def strict_json(value: Any) -> Any:
         return {str(k): strict_json(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [strict_json(v) for v in value]
-    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):   # numpy scalar or array
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):  # numpy scalar or array
         return strict_json(value.tolist())
     if isinstance(value, float) and not math.isfinite(value):
         return None

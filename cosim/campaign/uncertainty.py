@@ -29,8 +29,9 @@ class Interval(NamedTuple):
         return bool(self.lower <= x <= self.upper)
 
 
-def bootstrap_indices(n_runs: int, resamples: int = 2000,
-                      seed: int | Sequence[int] | np.random.SeedSequence = 0) -> np.ndarray:
+def bootstrap_indices(
+    n_runs: int, resamples: int = 2000, seed: int | Sequence[int] | np.random.SeedSequence = 0
+) -> np.ndarray:
     """(resamples, n_runs) run indices drawn uniformly with replacement from ``np.random.default_rng(seed)``
     (``seed``: a ``SeedSequence``, or an int / entropy list for one). One matrix serves every statistic of a campaign, so
     two estimators' statistics are resampled jointly (paired: the same runs, hence the same noise)."""
@@ -81,7 +82,7 @@ def bootstrap_interval(statistic, n_runs: int, indices: np.ndarray, confidence: 
         z0 = scipy.stats.norm.ppf(share)
         d = jack.mean() - jack
         den = 6.0 * np.sum(d * d) ** 1.5
-        a = float(np.sum(d ** 3) / den) if den > 0 else 0.0
+        a = float(np.sum(d**3) / den) if den > 0 else 0.0
         z = scipy.stats.norm.ppf([lo_q, hi_q])
         q = scipy.stats.norm.cdf(z0 + (z0 + z) / (1.0 - a * (z0 + z)))
         method = "BCa"
@@ -102,6 +103,7 @@ def pooled_rmse(mse: np.ndarray, converged: np.ndarray):
         k = c[idx].sum(axis=-1)
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.sqrt(m[idx].sum(axis=-1) / k)
+
     return stat
 
 
@@ -113,6 +115,7 @@ def pooled_mean(values: np.ndarray, used: np.ndarray):
     def stat(idx: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore", divide="ignore"):
             return v[idx].sum(axis=-1) / c[idx].sum(axis=-1)
+
     return stat
 
 

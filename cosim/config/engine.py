@@ -30,11 +30,13 @@ from dcukf.cosim.errors import ScenarioError
 ENGINE_KEYS = ("kind", "broker", "federates", "timeout", "filters")
 ENGINE_KINDS = ("embedded", "helics")
 #: filter kind -> its keys (besides ``kind``) and whether each is a time [s]
-FILTER_KEYS: Mapping[str, Mapping[str, bool]] = MappingProxyType({
-    "delay": {"delay": True},
-    "random_drop": {"p": False},
-    "random_delay": {"max": True},
-})
+FILTER_KEYS: Mapping[str, Mapping[str, bool]] = MappingProxyType(
+    {
+        "delay": {"delay": True},
+        "random_drop": {"p": False},
+        "random_delay": {"max": True},
+    }
+)
 DEFAULT_TIMEOUT = 30.0
 
 
@@ -47,8 +49,9 @@ class HelicsFilter:
     values: Mapping[str, Any]
 
     def describe(self) -> str:
-        vals = ", ".join(f"{k} = {v / NS_PER_S:g} s" if FILTER_KEYS[self.kind][k] else f"{k} = {v:g}"
-                         for k, v in self.values.items())
+        vals = ", ".join(
+            f"{k} = {v / NS_PER_S:g} s" if FILTER_KEYS[self.kind][k] else f"{k} = {v:g}" for k, v in self.values.items()
+        )
         return f"{self.kind} ({vals})"
 
 
@@ -70,15 +73,15 @@ def time_ns(value: object, key: str) -> int:
     if q < 0:
         raise ScenarioError(f"must be >= 0, got {value!r}", key=key)
     if q.denominator != 1:
-        raise ScenarioError(f"{value!r} s is not a whole number of nanoseconds (HELICS time is integer ns)",
-                            key=key)
+        raise ScenarioError(f"{value!r} s is not a whole number of nanoseconds (HELICS time is integer ns)", key=key)
     return int(q)
 
 
 def _filter(raw: object, key: str) -> HelicsFilter:
     if not isinstance(raw, dict):
-        raise ScenarioError(f"expected a table like {{ kind = \"delay\", delay = 0.05 }}, got {type_name(raw)} "
-                            f"{raw!r}", key=key)
+        raise ScenarioError(
+            f'expected a table like {{ kind = "delay", delay = 0.05 }}, got {type_name(raw)} {raw!r}', key=key
+        )
     kind = as_choice(raw.get("kind", ""), f"{key}.kind", tuple(FILTER_KEYS))
     t = Table(raw, key, ("kind", *FILTER_KEYS[kind]))
     values: dict[str, Any] = {}
@@ -93,10 +96,10 @@ def engine_table(t: Table) -> EngineSpec:
     kind = as_choice(t.get("kind", "embedded"), t.path("kind"), ENGINE_KINDS)
     broker = as_str(t.get("broker"), t.path("broker")) if t.has("broker") else None
     if broker is not None and not broker.strip():
-        raise ScenarioError("empty broker address; give e.g. \"tcp://127.0.0.1:23404\"", key=t.path("broker"))
+        raise ScenarioError('empty broker address; give e.g. "tcp://127.0.0.1:23404"', key=t.path("broker"))
     federates = as_int(t.get("federates"), t.path("federates"), lo=1) if t.has("federates") else None
     timeout = as_float(t.get("timeout", DEFAULT_TIMEOUT), t.path("timeout"), positive=True)
-    filters = tuple(_filter(f, f"{t.path('filters')}[{i}]")
-                    for i, f in enumerate(as_list(t.get("filters", []), t.path("filters"))))
+    filters = tuple(
+        _filter(f, f"{t.path('filters')}[{i}]") for i, f in enumerate(as_list(t.get("filters", []), t.path("filters")))
+    )
     return EngineSpec(kind=kind, broker=broker, federates=federates, timeout=timeout, filters=filters)
-

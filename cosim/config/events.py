@@ -24,15 +24,20 @@ def _tick(t: Table, k: str, grid: Grid, *, last: bool) -> int:
     n = time / grid.delta
     if n.denominator != 1:
         lo = grid.time(int(n))
-        raise ScenarioError(f"t = {float(time):g} s is not on the base grid: valid times are multiples of the base "
-                            f"period {grid.delta} s (= {float(grid.delta):g} s), e.g. {float(lo):g} or "
-                            f"{float(lo + grid.delta):g}", key=key)
+        raise ScenarioError(
+            f"t = {float(time):g} s is not on the base grid: valid times are multiples of the base "
+            f"period {grid.delta} s (= {float(grid.delta):g} s), e.g. {float(lo):g} or "
+            f"{float(lo + grid.delta):g}",
+            key=key,
+        )
     n = int(n)
     ok = 0 < n <= grid.steps if last else 0 <= n < grid.steps
     if not ok:
-        raise ScenarioError(f"t = {float(time):g} s is outside the run: valid are {'' if last else '0 <= '}t "
-                            f"{'<=' if last else '<'} {float(grid.duration):g} s (the duration)"
-                            + (" and t > 0" if last else ""), key=key)
+        raise ScenarioError(
+            f"t = {float(time):g} s is outside the run: valid are {'' if last else '0 <= '}t "
+            f"{'<=' if last else '<'} {float(grid.duration):g} s (the duration)" + (" and t > 0" if last else ""),
+            key=key,
+        )
     return n
 
 
@@ -51,14 +56,17 @@ def _variable(t: Table, cat: Catalogue, plant: Plant) -> tuple[str, float]:
             why = f"it has causality '{cat.variables[name].causality}'"
         else:
             raise ScenarioError(unknown(name, valid, "input or tunable parameter"), key=key)
-        raise ScenarioError(f"{cat.label}: events change known inputs or tunable parameters; '{name}' is neither: "
-                            f"{why}; valid: {', '.join(valid) if valid else '(none)'}", key=key)
-    cat.check(name, "input" if name in cat.known_inputs else "parameter", key)   # Real variables only
+        raise ScenarioError(
+            f"{cat.label}: events change known inputs or tunable parameters; '{name}' is neither: "
+            f"{why}; valid: {', '.join(valid) if valid else '(none)'}",
+            key=key,
+        )
+    cat.check(name, "input" if name in cat.known_inputs else "parameter", key)  # Real variables only
     if name in plant.inputs:
         return name, float(plant.inputs[name])
     if name in plant.parameters:
         return name, float(plant.parameters[name])
-    if plant.spec is not None:   # a built-in plant: its declared default
+    if plant.spec is not None:  # a built-in plant: its declared default
         defaults = {p.name: p.default for p in (*plant.spec.params, *plant.spec.inputs)}
         if name in defaults:
             return name, float(defaults[name])
@@ -76,15 +84,18 @@ def events_tables(tables: list[Table], cat: Catalogue, plant: Plant, grid: Grid)
         name, initial = _variable(t, cat, plant)
         kind = as_choice(t.get("kind"), t.path("kind"), EVENT_KINDS)
         start = _tick(t, "time", grid, last=False)
-        value = cat.value(name, t.get("value"), t.path("value")) if kind != "step" else \
-            as_float(t.get("value"), t.path("value"))
+        value = (
+            cat.value(name, t.get("value"), t.path("value"))
+            if kind != "step"
+            else as_float(t.get("value"), t.path("value"))
+        )
         stop = _tick(t, "stop", grid, last=True) if t.has("stop") else None
         if kind == "ramp" and stop is None:
             raise ScenarioError("a ramp needs 'stop', the time it reaches 'value' [s]", key=t.key)
         if stop is not None and stop <= start:
-            raise ScenarioError(f"stop = {float(grid.time(stop)):g} s must be after time = "
-                                f"{float(grid.time(start)):g} s", key=t.path("stop"))
-        out.append(EventSpec(variable=name, kind=kind, start=start, value=value, initial=initial, stop=stop,
-                             key=t.key))
+            raise ScenarioError(
+                f"stop = {float(grid.time(stop)):g} s must be after time = {float(grid.time(start)):g} s",
+                key=t.path("stop"),
+            )
+        out.append(EventSpec(variable=name, kind=kind, start=start, value=value, initial=initial, stop=stop, key=t.key))
     return tuple(out)
-

@@ -29,7 +29,7 @@ SCENARIO_DIR: Path | None = _on_disk(importlib.resources.files(BUILTIN_PACKAGE))
 def _builtin_resources() -> dict[str, Any]:
     """Name -> ``importlib.resources`` resource of every built-in scenario (``dcukf/scenarios/*.toml``)."""
     root = importlib.resources.files(BUILTIN_PACKAGE)
-    return {r.name[:-len(".toml")]: r for r in root.iterdir() if r.name.endswith(".toml") and r.is_file()}
+    return {r.name[: -len(".toml")]: r for r in root.iterdir() if r.name.endswith(".toml") and r.is_file()}
 
 
 def builtin_source(name: str) -> tuple[str, Path]:
@@ -37,8 +37,9 @@ def builtin_source(name: str) -> tuple[str, Path]:
     ``<name>.toml``, for a package that is not on disk). A ScenarioError lists the valid names otherwise."""
     resources = _builtin_resources()
     if name not in resources:
-        raise ScenarioError(unknown(name, sorted(resources), "built-in scenario") + " (or give a path to a .toml "
-                            "file)", key="scenario")
+        raise ScenarioError(
+            unknown(name, sorted(resources), "built-in scenario") + " (or give a path to a .toml file)", key="scenario"
+        )
     res = resources[name]
     label = _on_disk(res) or Path(f"{name}.toml")
     try:
@@ -55,7 +56,7 @@ def read_scenario(path_or_name: str | Path) -> Scenario:
         if not p.is_file():
             raise ScenarioError("scenario file not found", file=p)
         try:
-            text = p.read_text(encoding="utf-8-sig")   # a byte-order mark some editors write is dropped
+            text = p.read_text(encoding="utf-8-sig")  # a byte-order mark some editors write is dropped
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(f"cannot read the scenario file ({exc})", file=p) from None
     else:

@@ -61,30 +61,64 @@ def _grid(v: Mapping[str, Any]) -> networkx.Graph:
     return networkx.relabel_nodes(g, {(r, c): r * cols + c for r, c in g.nodes})
 
 
-GRAPH_KINDS: dict[str, GraphKind] = {k.kind: k for k in (
-    GraphKind("ring", "a cycle 1-2-...-N-1", (_nodes(3),), lambda v: networkx.cycle_graph(v["nodes"])),
-    GraphKind("grid", "a rows x cols lattice (4-neighbour), ids row-major", (
-        Param("rows", "integer", REQUIRED, "rows of the lattice", lo=1),
-        Param("cols", "integer", REQUIRED, "columns of the lattice", lo=1)), _grid),
-    GraphKind("random_geometric", "N points uniform in the unit square, joined within distance radius", (
-        _nodes(), Param("radius", "number", REQUIRED, "connection distance in the unit square", lo=0.0,
-                        lo_open=True, hi=math.sqrt(2.0)), _SEED),
-        lambda v: networkx.random_geometric_graph(v["nodes"], v["radius"], seed=v["seed"])),
-    GraphKind("small_world", "Watts-Strogatz: a ring joining k nearest neighbours, each edge rewired with "
-              "probability p", (
-        _nodes(3), Param("k", "integer", REQUIRED, "neighbours per node in the ring (even)", lo=2),
-        Param("p", "number", REQUIRED, "rewiring probability", lo=0.0, hi=1.0), _SEED), _small_world),
-    GraphKind("complete", "every pair of nodes joined", (_nodes(2),),
-              lambda v: networkx.complete_graph(v["nodes"])),
-)}
+GRAPH_KINDS: dict[str, GraphKind] = {
+    k.kind: k
+    for k in (
+        GraphKind("ring", "a cycle 1-2-...-N-1", (_nodes(3),), lambda v: networkx.cycle_graph(v["nodes"])),
+        GraphKind(
+            "grid",
+            "a rows x cols lattice (4-neighbour), ids row-major",
+            (
+                Param("rows", "integer", REQUIRED, "rows of the lattice", lo=1),
+                Param("cols", "integer", REQUIRED, "columns of the lattice", lo=1),
+            ),
+            _grid,
+        ),
+        GraphKind(
+            "random_geometric",
+            "N points uniform in the unit square, joined within distance radius",
+            (
+                _nodes(),
+                Param(
+                    "radius",
+                    "number",
+                    REQUIRED,
+                    "connection distance in the unit square",
+                    lo=0.0,
+                    lo_open=True,
+                    hi=math.sqrt(2.0),
+                ),
+                _SEED,
+            ),
+            lambda v: networkx.random_geometric_graph(v["nodes"], v["radius"], seed=v["seed"]),
+        ),
+        GraphKind(
+            "small_world",
+            "Watts-Strogatz: a ring joining k nearest neighbours, each edge rewired with probability p",
+            (
+                _nodes(3),
+                Param("k", "integer", REQUIRED, "neighbours per node in the ring (even)", lo=2),
+                Param("p", "number", REQUIRED, "rewiring probability", lo=0.0, hi=1.0),
+                _SEED,
+            ),
+            _small_world,
+        ),
+        GraphKind(
+            "complete", "every pair of nodes joined", (_nodes(2),), lambda v: networkx.complete_graph(v["nodes"])
+        ),
+    )
+}
 
 
 def generate_graph(raw: object, key: str) -> tuple[list[int], list[tuple[int, int]], str]:
     """The nodes (1..N), edges and a one-line description of ``[network] generate = {...}`` (``raw``: that
     table, at ``key``). Errors name ``<key>.<name>``; a disconnected result is refused."""
     if not isinstance(raw, dict):
-        raise ScenarioError(f"expected a table {{ kind = '<generator>', ... }}, got {type_name(raw)} {raw!r}; "
-                            f"valid kinds: {', '.join(GRAPH_KINDS)}", key=key)
+        raise ScenarioError(
+            f"expected a table {{ kind = '<generator>', ... }}, got {type_name(raw)} {raw!r}; "
+            f"valid kinds: {', '.join(GRAPH_KINDS)}",
+            key=key,
+        )
     if "kind" not in raw:
         raise ScenarioError(f"missing required key 'kind'; valid: {', '.join(GRAPH_KINDS)}", key=key)
     kind = as_choice(raw["kind"], f"{key}.kind", list(GRAPH_KINDS))
@@ -99,12 +133,17 @@ def generate_graph(raw: object, key: str) -> tuple[list[int], list[tuple[int, in
     parts = list(networkx.connected_components(g))
     if len(parts) > 1:
         sizes = sorted((len(p) for p in parts), reverse=True)
-        hint = {"random_geometric": "raise radius or try another seed",
-                "small_world": "lower p or raise k, or try another seed"}.get(kind, "")
-        raise ScenarioError(f"the generated graph {described} is not connected: {len(parts)} parts of "
-                            f"{', '.join(map(str, sizes[:10]))}{', ...' if len(sizes) > 10 else ''} nodes"
-                            f"{'; ' + hint if hint else ''} (one-hop fusion cannot carry information between "
-                            f"parts)", key=key)
+        hint = {
+            "random_geometric": "raise radius or try another seed",
+            "small_world": "lower p or raise k, or try another seed",
+        }.get(kind, "")
+        raise ScenarioError(
+            f"the generated graph {described} is not connected: {len(parts)} parts of "
+            f"{', '.join(map(str, sizes[:10]))}{', ...' if len(sizes) > 10 else ''} nodes"
+            f"{'; ' + hint if hint else ''} (one-hop fusion cannot carry information between "
+            f"parts)",
+            key=key,
+        )
     nodes = [int(v) + 1 for v in sorted(g.nodes)]
     edges = sorted((min(a, b) + 1, max(a, b) + 1) for a, b in g.edges)
     return nodes, edges, described
@@ -123,8 +162,9 @@ def _shown(line: str) -> str:
     return f"a line of {len(text)} characters that is not an edge (is this file an edge list?)"
 
 
-def read_edge_list(value: object, key: str, base_dir: Path,
-                   nodes: list[int] | None) -> tuple[list[int], list[tuple[int, int]], str]:
+def read_edge_list(
+    value: object, key: str, base_dir: Path, nodes: list[int] | None
+) -> tuple[list[int], list[tuple[int, int]], str]:
     """The nodes, edges and a description of an edge-list file (``value``: its path relative to the
     scenario's folder ``base_dir``). One edge ``a b`` per line (integer node ids >= 1, separated by spaces,
     tabs or a comma); ``#`` starts a comment; blank lines are skipped. ``nodes``: the ids given by
@@ -134,8 +174,9 @@ def read_edge_list(value: object, key: str, base_dir: Path,
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ScenarioError(f"edge-list file not found: {path} (paths are relative to the scenario file)",
-                            key=key) from None
+        raise ScenarioError(
+            f"edge-list file not found: {path} (paths are relative to the scenario file)", key=key
+        ) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"cannot read the edge-list file {path}: {exc}", key=key) from None
     known = None if nodes is None else set(nodes)
@@ -155,18 +196,18 @@ def read_edge_list(value: object, key: str, base_dir: Path,
             raise ScenarioError(f"{where}: node ids are integers >= 1, got {_shown(raw)}", key=key) from None
         for v in (a, b):
             if v < 1:
-                raise ScenarioError(f"{where}: node ids are integers >= 1 (0 is the centralized filter), got {v}",
-                                    key=key)
+                raise ScenarioError(
+                    f"{where}: node ids are integers >= 1 (0 is the centralized filter), got {v}", key=key
+                )
             if known is not None and v not in known:
-                raise ScenarioError(f"{where}: node {v} is not in network.nodes; valid nodes: {sorted(known)}",
-                                    key=key)
+                raise ScenarioError(f"{where}: node {v} is not in network.nodes; valid nodes: {sorted(known)}", key=key)
         if a == b:
-            raise ScenarioError(f"{where}: self-loop {a} {b}: neighbourhoods include the node itself already",
-                                key=key)
+            raise ScenarioError(f"{where}: self-loop {a} {b}: neighbourhoods include the node itself already", key=key)
         pair = (min(a, b), max(a, b))
         if pair in seen:
-            raise ScenarioError(f"{where}: edge {a} {b} listed twice (also line {seen[pair]}); edges are "
-                                f"undirected", key=key)
+            raise ScenarioError(
+                f"{where}: edge {a} {b} listed twice (also line {seen[pair]}); edges are undirected", key=key
+            )
         seen[pair] = lineno
         edges.append(pair)
     if not edges and (nodes is None or len(nodes) > 1):
@@ -183,4 +224,3 @@ def graph_kinds_markdown() -> str:
             head = f"| `{gk.kind}` | {gk.doc} " if i == 0 else "| | "
             rows.append(f"{head}| `{p.name}` | {p.type_text()} | {p.default_text()} | {p.valid()} | {p.doc} |")
     return "\n".join(rows)
-

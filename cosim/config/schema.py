@@ -38,10 +38,15 @@ def as_log_level(v: object, key: str) -> str:
         base, _, every = v.partition("/")
         as_choice(base, key, LOG_LEVELS[:2])
         if not every.isdigit() or int(every) < 1:
-            raise ScenarioError(f"'{v}': the part after '/' must be a whole number of ticks >= 1 (e.g. "
-                                f"'{base}/10' logs every 10th tick)", key=key)
+            raise ScenarioError(
+                f"'{v}': the part after '/' must be a whole number of ticks >= 1 (e.g. "
+                f"'{base}/10' logs every 10th tick)",
+                key=key,
+            )
         return f"{base}/{int(every)}"
     return as_choice(v, key, LOG_LEVELS)
+
+
 WEIGHT_RULES = ("metropolis", "uniform", "matrix")
 #: Upper bounds that keep a typo from asking for the impossible (the memory a campaign needs is checked on
 #: top of these when it starts).
@@ -104,6 +109,7 @@ class Plant:
         if self.builtin is None:
             return None
         from dcukf.plants.registry import get_plant
+
         return get_plant(self.builtin)
 
     @property
@@ -185,7 +191,7 @@ class Sensor:
     @property
     def R(self) -> np.ndarray:
         """(p, p) measurement-noise covariance diag(std^2)."""
-        return np.diag(self.std ** 2)
+        return np.diag(self.std**2)
 
     def samples_at(self, n: int) -> bool:
         """Whether the sensor samples at tick n: n >= offset and (n - offset) mod every == 0."""
@@ -265,13 +271,14 @@ class Network:
     link_values: Mapping[str, Any]
     outages: tuple[OutageSpec, ...]
     origin: str = "edges"
-    topology: TopologySpec = field(default_factory=TopologySpec)   # [network.topology] (time-varying graphs)
-    membership: tuple[MembershipSpec, ...] = ()                    # [[network.membership]]
+    topology: TopologySpec = field(default_factory=TopologySpec)  # [network.topology] (time-varying graphs)
+    membership: tuple[MembershipSpec, ...] = ()  # [[network.membership]]
 
     @property
     def switching(self) -> bool:
         """True when the graph varies in time (a topology model other than static, or a membership entry)."""
         return self.topology.model != "static" or bool(self.membership)
+
 
 @dataclass(frozen=True)
 class EstimatorSpec:
@@ -323,8 +330,8 @@ class Scenario:
     metrics: Metrics
     overrides: Mapping[str, Any] = field(default_factory=dict)
     plugins: tuple[str, ...] = ()
-    engine: EngineSpec = field(default_factory=EngineSpec)   # the [engine] table (cosim.config.engine)
-    events: tuple[EventSpec, ...] = ()   # the [[events]] entries, in file order (cosim.config.events)
+    engine: EngineSpec = field(default_factory=EngineSpec)  # the [engine] table (cosim.config.engine)
+    events: tuple[EventSpec, ...] = ()  # the [[events]] entries, in file order (cosim.config.events)
 
     @property
     def n(self) -> int:
@@ -357,12 +364,19 @@ class Scenario:
         for e in self.estimators:
             if e.name == name:
                 return e
-        raise ScenarioError(unknown(name, [e.name for e in self.estimators], "estimator"), file=self.path,
-                            key="estimators")
+        raise ScenarioError(
+            unknown(name, [e.name for e in self.estimators], "estimator"), file=self.path, key="estimators"
+        )
 
-    def with_overrides(self, *, runs: int | None = None, seed: int | None = None,
-                       estimators: Sequence[str] | None = None, duration: object | None = None,
-                       log: str | None = None) -> "Scenario":
+    def with_overrides(
+        self,
+        *,
+        runs: int | None = None,
+        seed: int | None = None,
+        estimators: Sequence[str] | None = None,
+        duration: object | None = None,
+        log: str | None = None,
+    ) -> "Scenario":
         """A new scenario with runs, seed, a subset of the estimators (by name, in the given order),
         duration [s] or log level replaced; validated like the file. ``overrides`` records the changes."""
         changes: dict[str, Any] = {}
@@ -387,12 +401,17 @@ class Scenario:
                 changes["grid"] = grid = Grid.for_duration(self.grid.delta, d)
                 check_ticks(grid, "duration")
                 if not self.metrics.steady_given:
-                    changes["metrics"] = dataclasses.replace(self.metrics,
-                                                             steady_after=default_steady_after(grid.steps))
+                    changes["metrics"] = dataclasses.replace(
+                        self.metrics, steady_after=default_steady_after(grid.steps)
+                    )
                 elif self.metrics.steady_after >= grid.steps:
-                    warn_scenario(f"the run has {grid.steps} steps, so the steady-state window (ticks > "
-                                  f"metrics.steady_after = {self.metrics.steady_after}) is empty: steady-state "
-                                  f"RMSEs will be null", file=self.path or "<overrides>", key="duration")
+                    warn_scenario(
+                        f"the run has {grid.steps} steps, so the steady-state window (ticks > "
+                        f"metrics.steady_after = {self.metrics.steady_after}) is empty: steady-state "
+                        f"RMSEs will be null",
+                        file=self.path or "<overrides>",
+                        key="duration",
+                    )
                 done["duration"] = str(d)
         except ScenarioError as exc:
             raise exc.at(file=self.path or "<overrides>") from None
@@ -408,6 +427,8 @@ def default_steady_after(steps: int) -> int:
 def check_ticks(grid: Grid, key: str) -> None:
     """A run of at most ``MAX_TICKS`` base ticks."""
     if grid.steps > MAX_TICKS:
-        raise ScenarioError(f"{grid.steps:,} base periods of {grid.delta} s is more than dcukf runs "
-                            f"({MAX_TICKS:,} ticks at most); shorten the duration or lengthen the base period",
-                            key=key)
+        raise ScenarioError(
+            f"{grid.steps:,} base periods of {grid.delta} s is more than dcukf runs "
+            f"({MAX_TICKS:,} ticks at most); shorten the duration or lengthen the base period",
+            key=key,
+        )

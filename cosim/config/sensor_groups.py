@@ -30,8 +30,13 @@ from dcukf.cosim.errors import ScenarioError
 
 GROUP_KEYS = ("name", "nodes", "outputs", "cycle", "std", "period", "offset")
 _NAMES = ("node", "index")
-_OPS = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b, ast.Mult: lambda a, b: a * b,
-        ast.FloorDiv: lambda a, b: a // b, ast.Mod: lambda a, b: a % b}
+_OPS = {
+    ast.Add: lambda a, b: a + b,
+    ast.Sub: lambda a, b: a - b,
+    ast.Mult: lambda a, b: a * b,
+    ast.FloorDiv: lambda a, b: a // b,
+    ast.Mod: lambda a, b: a % b,
+}
 
 
 def _evaluate(expr: str, env: Mapping[str, int], where: str, key: str) -> int:
@@ -39,8 +44,10 @@ def _evaluate(expr: str, env: Mapping[str, int], where: str, key: str) -> int:
     try:
         tree = ast.parse(expr.strip(), mode="eval")
     except SyntaxError:
-        raise ScenarioError(f"{where}: '{{{expr}}}' is not an integer expression of node and index (e.g. "
-                            f"{{node}}, {{3*index-2}})", key=key) from None
+        raise ScenarioError(
+            f"{where}: '{{{expr}}}' is not an integer expression of node and index (e.g. {{node}}, {{3*index-2}})",
+            key=key,
+        ) from None
 
     def ev(n: ast.AST) -> int:
         if isinstance(n, ast.Expression):
@@ -49,8 +56,7 @@ def _evaluate(expr: str, env: Mapping[str, int], where: str, key: str) -> int:
             return n.value
         if isinstance(n, ast.Name):
             if n.id not in env:
-                raise ScenarioError(f"{where}: '{{{expr}}}' uses '{n.id}'; valid names: {', '.join(_NAMES)}",
-                                    key=key)
+                raise ScenarioError(f"{where}: '{{{expr}}}' uses '{n.id}'; valid names: {', '.join(_NAMES)}", key=key)
             return env[n.id]
         if isinstance(n, ast.UnaryOp) and isinstance(n.op, (ast.USub, ast.UAdd)):
             v = ev(n.operand)
@@ -60,8 +66,9 @@ def _evaluate(expr: str, env: Mapping[str, int], where: str, key: str) -> int:
             if isinstance(n.op, (ast.FloorDiv, ast.Mod)) and b == 0:
                 raise ScenarioError(f"{where}: '{{{expr}}}' divides by zero", key=key)
             return _OPS[type(n.op)](a, b)
-        raise ScenarioError(f"{where}: '{{{expr}}}' may only use integers, node, index, + - * // % and "
-                            f"parentheses", key=key)
+        raise ScenarioError(
+            f"{where}: '{{{expr}}}' may only use integers, node, index, + - * // % and parentheses", key=key
+        )
 
     return ev(tree)
 
@@ -117,8 +124,11 @@ def group_periods(tables: Sequence[Table], default: Fraction | None) -> dict[str
 def _group_nodes(g: Table, graph_nodes: Sequence[int]) -> list[int]:
     key = g.path("nodes")
     raw = g.get("nodes", "all")
-    valid = f"valid nodes: {list(graph_nodes)}" if len(graph_nodes) <= 20 else \
-        f"valid nodes: {graph_nodes[0]} .. {graph_nodes[-1]} ({len(graph_nodes)} nodes)"
+    valid = (
+        f"valid nodes: {list(graph_nodes)}"
+        if len(graph_nodes) <= 20
+        else f"valid nodes: {graph_nodes[0]} .. {graph_nodes[-1]} ({len(graph_nodes)} nodes)"
+    )
     if raw == "all":
         return list(graph_nodes)
     if isinstance(raw, dict):
@@ -135,8 +145,10 @@ def _group_nodes(g: Table, graph_nodes: Sequence[int]) -> list[int]:
         if dup:
             raise ScenarioError(f"node ids listed more than once: {dup}", key=key)
     else:
-        raise ScenarioError(f"expected \"all\", an array of node ids or a table {{ first, last, step }}, got "
-                            f"{type_name(raw)} {raw!r}", key=key)
+        raise ScenarioError(
+            f'expected "all", an array of node ids or a table {{ first, last, step }}, got {type_name(raw)} {raw!r}',
+            key=key,
+        )
     if not picked:
         raise ScenarioError("the group picks no node", key=key)
     known = set(graph_nodes)
@@ -149,8 +161,10 @@ def _group_nodes(g: Table, graph_nodes: Sequence[int]) -> list[int]:
 def _templates(g: Table) -> tuple[str, list[list[str]]]:
     """('outputs' | 'cycle', the list of template lists to cycle over)."""
     if g.has("outputs") == g.has("cycle"):
-        raise ScenarioError("give exactly one of outputs = [names] (every node) or cycle = [[names], ...] "
-                            "(cycled over the nodes)", key=g.key)
+        raise ScenarioError(
+            "give exactly one of outputs = [names] (every node) or cycle = [[names], ...] (cycled over the nodes)",
+            key=g.key,
+        )
     if g.has("outputs"):
         names = as_list(g.get("outputs"), g.path("outputs"))
         if not names:
@@ -169,16 +183,25 @@ def _templates(g: Table) -> tuple[str, list[list[str]]]:
     return "cycle", out
 
 
-def expand_groups(tables: Sequence[Table], periods: Mapping[str, Fraction], grid: Grid, cat: Catalogue,
-                  graph_nodes: Sequence[int], taken: dict[str, str]) -> tuple[Sensor, ...]:
+def expand_groups(
+    tables: Sequence[Table],
+    periods: Mapping[str, Fraction],
+    grid: Grid,
+    cat: Catalogue,
+    graph_nodes: Sequence[int],
+    taken: dict[str, str],
+) -> tuple[Sensor, ...]:
     """The sensors of every group, in group order then node order. ``periods``: from :func:`group_periods`;
     ``taken``: sensor name -> key path of the names already used (extended here)."""
     out: list[Sensor] = []
     for gi, g in enumerate(tables):
         name = as_str(g.get("name", f"g{gi + 1}"), g.path("name"))
         if not name or any(c in name for c in "/ ,"):
-            raise ScenarioError(f"group name {name!r} must be non-empty without '/', ',' or spaces (it prefixes "
-                                f"the sensor names <name>_<node>)", key=g.path("name"))
+            raise ScenarioError(
+                f"group name {name!r} must be non-empty without '/', ',' or spaces (it prefixes "
+                f"the sensor names <name>_<node>)",
+                key=g.path("name"),
+            )
         picked = _group_nodes(g, graph_nodes)
         which, lists = _templates(g)
         std_raw = g.get("std")
@@ -189,8 +212,10 @@ def expand_groups(tables: Sequence[Table], periods: Mapping[str, Fraction], grid
             cycle_periods = [periods[pk]]
         ok = g.path("offset")
         raw_offset = g.get("offset", 0)
-        offsets = [as_int(v, f"{ok}[{j}]" if isinstance(raw_offset, list) else ok, lo=0)
-                   for j, v in enumerate(_cycled(raw_offset, ok))]
+        offsets = [
+            as_int(v, f"{ok}[{j}]" if isinstance(raw_offset, list) else ok, lo=0)
+            for j, v in enumerate(_cycled(raw_offset, ok))
+        ]
         for index, node in enumerate(picked, start=1):
             c = (index - 1) % len(lists)
             base_key = g.path(which) if which == "outputs" else f"{g.path('cycle')}[{c}]"
@@ -208,8 +233,11 @@ def expand_groups(tables: Sequence[Table], periods: Mapping[str, Fraction], grid
                 outs.append(nm)
             if isinstance(std_raw, list):
                 if len(std_raw) != len(outs):
-                    raise ScenarioError(f"{len(std_raw)} stds for the {len(outs)} outputs of node {node} "
-                                        f"({outs}); give one number or one per output", key=g.path("std"))
+                    raise ScenarioError(
+                        f"{len(std_raw)} stds for the {len(outs)} outputs of node {node} "
+                        f"({outs}); give one number or one per output",
+                        key=g.path("std"),
+                    )
                 std = np.array([as_float(x, f"{g.path('std')}[{j}]", positive=True) for j, x in enumerate(std_raw)])
             else:
                 std = np.full(len(outs), as_float(std_raw, g.path("std"), positive=True))
@@ -220,14 +248,28 @@ def expand_groups(tables: Sequence[Table], periods: Mapping[str, Fraction], grid
             o_index = (index - 1) % len(offsets)
             offset = offsets[o_index]
             if offset > grid.steps:
-                raise ScenarioError(f"node {node}'s sensor would never sample: its first sample is tick {offset} "
-                                    f"but the run ends at tick {grid.steps}; valid offsets: 0 .. {grid.steps}",
-                                    key=g.path("offset"))
+                raise ScenarioError(
+                    f"node {node}'s sensor would never sample: its first sample is tick {offset} "
+                    f"but the run ends at tick {grid.steps}; valid offsets: 0 .. {grid.steps}",
+                    key=g.path("offset"),
+                )
             sname = f"{name}_{node}"
             if sname in taken:
-                raise ScenarioError(f"sensor name '{sname}' (group '{name}', node {node}) already used by "
-                                    f"{taken[sname]}", key=g.path("name"))
+                raise ScenarioError(
+                    f"sensor name '{sname}' (group '{name}', node {node}) already used by {taken[sname]}",
+                    key=g.path("name"),
+                )
             taken[sname] = f"{g.key} (node {node})"
-            out.append(Sensor(name=sname, node=node, outputs=tuple(outs), std=frozen(std), period=period,
-                              every=every, offset=offset, key=f"{g.key} (node {node})"))
+            out.append(
+                Sensor(
+                    name=sname,
+                    node=node,
+                    outputs=tuple(outs),
+                    std=frozen(std),
+                    period=period,
+                    every=every,
+                    offset=offset,
+                    key=f"{g.key} (node {node})",
+                )
+            )
     return tuple(out)

@@ -43,12 +43,16 @@ def _edge(v: object, key: str, graph: Graph) -> tuple[int, int]:
     a, b = (as_int(x, f"{key}[{j}]") for j, x in enumerate(e))
     for node in (a, b):
         if node not in graph.nodes:
-            raise ScenarioError(f"node {node} in edge [{a}, {b}] is not in the graph; valid nodes: "
-                                f"{list(graph.nodes)}", key=key)
+            raise ScenarioError(
+                f"node {node} in edge [{a}, {b}] is not in the graph; valid nodes: {list(graph.nodes)}", key=key
+            )
     pair = (min(a, b), max(a, b))
     if pair not in graph.edges:
-        raise ScenarioError(f"[{a}, {b}] is not an edge of the network graph; a schedule switches among the "
-                            f"graph's edges: {[list(x) for x in graph.edges]}", key=key)
+        raise ScenarioError(
+            f"[{a}, {b}] is not an edge of the network graph; a schedule switches among the "
+            f"graph's edges: {[list(x) for x in graph.edges]}",
+            key=key,
+        )
     return pair
 
 
@@ -62,46 +66,67 @@ def topology_table(t: Table, graph: Graph, grid: Grid, notes: list[tuple[str, st
         if tt.has(k) and k not in MODEL_KEYS[model]:
             owners = [m for m, ks in MODEL_KEYS.items() if k in ks]
             valid = ", ".join(MODEL_KEYS[model]) or "none besides model"
-            raise ScenarioError(f"key '{k}' belongs to topology model '{owners[0]}', not '{model}'; keys of "
-                                f"'{model}': {valid}", key=tt.path(k))
+            raise ScenarioError(
+                f"key '{k}' belongs to topology model '{owners[0]}', not '{model}'; keys of '{model}': {valid}",
+                key=tt.path(k),
+            )
     for k in MODEL_KEYS[model]:
         if not tt.has(k):
             raise ScenarioError(f"topology model '{model}' needs '{k}'", key=tt.path(k))
     if model == "bernoulli":
         return TopologySpec(model, p=probability(tt.get("p"), tt.path("p")))
     if model == "markov":
-        return TopologySpec(model, p_fail=probability(tt.get("p_fail"), tt.path("p_fail")),
-                            p_repair=probability(tt.get("p_repair"), tt.path("p_repair")))
+        return TopologySpec(
+            model,
+            p_fail=probability(tt.get("p_fail"), tt.path("p_fail")),
+            p_repair=probability(tt.get("p_repair"), tt.path("p_repair")),
+        )
     if model == "static":
         return TopologySpec()
     entries = tt.tables("schedule", SCHEDULE_KEYS, required=True)
     if not entries:
-        raise ScenarioError("a schedule needs at least one entry (start = 0.0, edges = [[a, b], ...])",
-                            key=tt.path("schedule"))
+        raise ScenarioError(
+            "a schedule needs at least one entry (start = 0.0, edges = [[a, b], ...])", key=tt.path("schedule")
+        )
     out = []
     last: tuple[Fraction, int, str] | None = None
     for e in entries:
         start = _time(e.get("start"), e.path("start"))
         if last is None and start != 0:
-            raise ScenarioError(f"the first schedule entry must start at 0 (the graph at tick 0), got "
-                                f"{e.get('start')!r}", key=e.path("start"))
+            raise ScenarioError(
+                f"the first schedule entry must start at 0 (the graph at tick 0), got {e.get('start')!r}",
+                key=e.path("start"),
+            )
         if last is not None and start <= last[0]:
-            raise ScenarioError(f"start times must be strictly increasing: {e.get('start')!r} s is not after the "
-                                f"previous entry's {last[2]} s", key=e.path("start"))
+            raise ScenarioError(
+                f"start times must be strictly increasing: {e.get('start')!r} s is not after the "
+                f"previous entry's {last[2]} s",
+                key=e.path("start"),
+            )
         tick = grid.tick_at_or_after(start)
         if last is not None and tick == last[1]:
-            raise ScenarioError(f"start = {e.get('start')!r} s falls on the same tick ({tick}) as the previous "
-                                f"entry's {last[2]} s (base period {grid.delta} s); starts must be on different "
-                                f"ticks", key=e.path("start"))
+            raise ScenarioError(
+                f"start = {e.get('start')!r} s falls on the same tick ({tick}) as the previous "
+                f"entry's {last[2]} s (base period {grid.delta} s); starts must be on different "
+                f"ticks",
+                key=e.path("start"),
+            )
         if start >= grid.duration:
-            notes.append((e.path("start"), f"the schedule entry starts at {e.get('start')!r} s, at or after the "
-                                           f"end of the run ({grid.duration} s): it has no effect"))
+            notes.append(
+                (
+                    e.path("start"),
+                    f"the schedule entry starts at {e.get('start')!r} s, at or after the "
+                    f"end of the run ({grid.duration} s): it has no effect",
+                )
+            )
         edges: dict[tuple[int, int], int] = {}
         for i, v in enumerate(as_list(e.get("edges"), e.path("edges"))):
             pair = _edge(v, f"{e.path('edges')}[{i}]", graph)
             if pair in edges:
-                raise ScenarioError(f"edge {list(pair)} listed twice (also at {e.path('edges')}[{edges[pair]}]); "
-                                    f"edges are undirected", key=f"{e.path('edges')}[{i}]")
+                raise ScenarioError(
+                    f"edge {list(pair)} listed twice (also at {e.path('edges')}[{edges[pair]}]); edges are undirected",
+                    key=f"{e.path('edges')}[{i}]",
+                )
             edges[pair] = i
         out.append((start, tuple(sorted(edges))))
         last = (start, tick, repr(e.get("start")))
@@ -116,22 +141,31 @@ def membership_tables(t: Table, graph: Graph, grid: Grid) -> tuple[MembershipSpe
     for m in t.tables("membership", MEMBERSHIP_KEYS):
         node = as_int(m.get("node"), m.path("node"))
         if node not in graph.nodes:
-            raise ScenarioError(f"node {node} is not in the graph; valid nodes: {list(graph.nodes)}",
-                                key=m.path("node"))
+            raise ScenarioError(
+                f"node {node} is not in the graph; valid nodes: {list(graph.nodes)}", key=m.path("node")
+            )
         if node in seen:
-            raise ScenarioError(f"node {node} has a membership entry already ({seen[node]}); give one entry per "
-                                f"node with its join and/or leave", key=m.path("node"))
+            raise ScenarioError(
+                f"node {node} has a membership entry already ({seen[node]}); give one entry per "
+                f"node with its join and/or leave",
+                key=m.path("node"),
+            )
         seen[node] = m.key
         if not (m.has("join") or m.has("leave")):
-            raise ScenarioError(f"a membership entry gives join = <time> and/or leave = <time> [s] for node {node}",
-                                key=m.key)
+            raise ScenarioError(
+                f"a membership entry gives join = <time> and/or leave = <time> [s] for node {node}", key=m.key
+            )
         join = _time(m.get("join"), m.path("join")) if m.has("join") else None
         leave = _time(m.get("leave"), m.path("leave")) if m.has("leave") else None
         if join is not None and leave is not None and leave <= join:
-            raise ScenarioError(f"leave = {m.get('leave')!r} s must be after join = {m.get('join')!r} s",
-                                key=m.path("leave"))
+            raise ScenarioError(
+                f"leave = {m.get('leave')!r} s must be after join = {m.get('join')!r} s", key=m.path("leave")
+            )
         if join is not None and leave is not None and grid.tick_at_or_after(leave) <= grid.tick_at_or_after(join):
-            raise ScenarioError(f"leave = {m.get('leave')!r} s falls on the join tick {grid.tick_at_or_after(join)} "
-                                f"(base period {grid.delta} s): the node would never be a member", key=m.path("leave"))
+            raise ScenarioError(
+                f"leave = {m.get('leave')!r} s falls on the join tick {grid.tick_at_or_after(join)} "
+                f"(base period {grid.delta} s): the node would never be a member",
+                key=m.path("leave"),
+            )
         out.append(MembershipSpec(node, join, leave))
     return tuple(out)

@@ -42,9 +42,11 @@ def as_name(v: object, key: str) -> str:
     separators), safe as a folder name: the scenario name is the default output folder."""
     s = as_str(v, key)
     if not _NAME.fullmatch(s) or s in (".", ".."):
-        raise ScenarioError(f"{s!r} is not a valid name: use letters, digits, '_', '-' and '.', starting with a "
-                            f"letter or digit, at most 100 characters (it names the output folder runs/<name>)",
-                            key=key)
+        raise ScenarioError(
+            f"{s!r} is not a valid name: use letters, digits, '_', '-' and '.', starting with a "
+            f"letter or digit, at most 100 characters (it names the output folder runs/<name>)",
+            key=key,
+        )
     return s
 
 
@@ -135,15 +137,17 @@ def as_cov(v: object, key: str, n: int, *, definite: bool) -> np.ndarray:
     elif isinstance(v, (int, float)) and not isinstance(v, bool):
         P = as_float(v, key) * np.eye(n)
     else:
-        raise ScenarioError(f"expected a covariance: a number s (s I), an array of {n} variances or an "
-                            f"{n}x{n} matrix; got {type_name(v)} {v!r}", key=key)
+        raise ScenarioError(
+            f"expected a covariance: a number s (s I), an array of {n} variances or an "
+            f"{n}x{n} matrix; got {type_name(v)} {v!r}",
+            key=key,
+        )
     w = np.linalg.eigvalsh(P) if n else np.zeros(0)
     scale = max(1.0, float(np.abs(P).max())) if n else 1.0
     if definite and (n and w.min() <= 1e-14 * scale):
         raise ScenarioError(f"covariance must be positive definite (smallest eigenvalue {w.min():.3g})", key=key)
     if n and w.min() < -1e-12 * scale:
-        raise ScenarioError(f"covariance must be positive semidefinite (smallest eigenvalue {w.min():.3g})",
-                            key=key)
+        raise ScenarioError(f"covariance must be positive semidefinite (smallest eigenvalue {w.min():.3g})", key=key)
     return P
 
 
@@ -158,9 +162,11 @@ class Table:
         self.allowed = tuple(allowed)
         for k in data:
             if k not in self.allowed:
-                raise ScenarioError(f"unknown key '{k}'{did_you_mean(k, self.allowed) or ';'} valid keys here: "
-                                    f"{', '.join(self.allowed)}",
-                                    key=self.path(k))
+                raise ScenarioError(
+                    f"unknown key '{k}'{did_you_mean(k, self.allowed) or ';'} valid keys here: "
+                    f"{', '.join(self.allowed)}",
+                    key=self.path(k),
+                )
 
     def path(self, k: str) -> str:
         return f"{self.key}.{k}" if self.key else k

@@ -75,7 +75,7 @@ def _variable_graph(system: System) -> dict[tuple[str, str], list[tuple[str, str
 def algebraic_loop(system: System) -> list[str] | None:
     """The first algebraic loop of ``system`` as ``["a.y", "b.u", "b.v", "a.u", "a.y"]``, or None."""
     edges = _variable_graph(system)
-    state: dict[tuple[str, str], int] = {}   # 1 on the DFS path, 2 done
+    state: dict[tuple[str, str], int] = {}  # 1 on the DFS path, 2 done
     path: list[tuple[str, str]] = []
 
     def visit(v) -> list[tuple[str, str]] | None:
@@ -83,7 +83,7 @@ def algebraic_loop(system: System) -> list[str] | None:
         path.append(v)
         for w in edges.get(v, ()):
             if state.get(w) == 1:
-                return path[path.index(w):] + [w]
+                return path[path.index(w) :] + [w]
             if w not in state:
                 found = visit(w)
                 if found:
@@ -117,8 +117,12 @@ def _derived_order(system: System) -> tuple[str, ...]:
     return tuple(out)
 
 
-def plan_coupling(system: System, algorithm: str = "gauss_seidel", order: Sequence[str] | None = None,
-                  steps: Mapping[str, int] | None = None) -> CouplingPlan:
+def plan_coupling(
+    system: System,
+    algorithm: str = "gauss_seidel",
+    order: Sequence[str] | None = None,
+    steps: Mapping[str, int] | None = None,
+) -> CouplingPlan:
     """Check and fix how ``system`` is stepped; CosimError names an algebraic loop, an unknown algorithm or
     component, an order that is not a permutation of the components, or a step that is not a positive integer."""
     label = system.path.name
@@ -126,24 +130,32 @@ def plan_coupling(system: System, algorithm: str = "gauss_seidel", order: Sequen
         raise CosimError(f"{label}: coupling '{algorithm}' is not known; valid: {', '.join(COUPLINGS)}")
     loop = algebraic_loop(system)
     if loop:
-        raise CosimError(f"{label}: algebraic loop (direct feed-through all around): {' -> '.join(loop)}; "
-                         f"break it with a component whose output does not depend directly on its input")
+        raise CosimError(
+            f"{label}: algebraic loop (direct feed-through all around): {' -> '.join(loop)}; "
+            f"break it with a component whose output does not depend directly on its input"
+        )
     names = system.component_names
     if order is not None:
         order = tuple(order)
         if sorted(order) != sorted(names):
-            raise CosimError(f"{label}: the coupling order {list(order)} must name every component once: "
-                             f"{list(names)}")
+            raise CosimError(f"{label}: the coupling order {list(order)} must name every component once: {list(names)}")
     steps = dict(steps or {})
     for nm, m in steps.items():
         if nm not in names:
-            raise CosimError(f"{label}: a communication step for '{nm}', which is not a component; components: "
-                             f"{', '.join(names)}")
+            raise CosimError(
+                f"{label}: a communication step for '{nm}', which is not a component; components: {', '.join(names)}"
+            )
         if not isinstance(m, int) or isinstance(m, bool) or m < 1:
-            raise CosimError(f"{label}: the communication step of '{nm}' is {m!r}; give a positive integer "
-                             f"multiple of the base period")
-    return CouplingPlan(algorithm, order if order is not None else _derived_order(system),
-                        {nm: steps.get(nm, 1) for nm in names}, connection_order(system))
+            raise CosimError(
+                f"{label}: the communication step of '{nm}' is {m!r}; give a positive integer "
+                f"multiple of the base period"
+            )
+    return CouplingPlan(
+        algorithm,
+        order if order is not None else _derived_order(system),
+        {nm: steps.get(nm, 1) for nm in names},
+        connection_order(system),
+    )
 
 
 def _split(names: Sequence[str], system: System, what: str) -> list[tuple[str, str]]:
@@ -151,7 +163,7 @@ def _split(names: Sequence[str], system: System, what: str) -> list[tuple[str, s
     for nm in names:
         try:
             comp, var = system.variable(nm)
-        except PlantError as exc:   # names the system, the component and the variable
+        except PlantError as exc:  # names the system, the component and the variable
             raise CosimError(f"{what}: {exc}") from None
         out.append((comp.name, var))
     return out
@@ -164,10 +176,20 @@ class SystemPlant:
     ``component.variable``; ``parameters`` override the SSD's bindings.
     """
 
-    def __init__(self, system: System, plan: CouplingPlan, batch: int, step: Fraction, *, states: Sequence[str],
-                 initial: Sequence[str] | None = None, noise: Sequence[str] = (),
-                 inputs: Mapping[str, float] | None = None, outputs: Sequence[str] = (),
-                 parameters: Mapping[str, float] | None = None):
+    def __init__(
+        self,
+        system: System,
+        plan: CouplingPlan,
+        batch: int,
+        step: Fraction,
+        *,
+        states: Sequence[str],
+        initial: Sequence[str] | None = None,
+        noise: Sequence[str] = (),
+        inputs: Mapping[str, float] | None = None,
+        outputs: Sequence[str] = (),
+        parameters: Mapping[str, float] | None = None,
+    ):
         self.system, self.plan = system, plan
         self.batch = int(batch)
         self.step_size = Fraction(step)
@@ -190,19 +212,26 @@ class SystemPlant:
                     self._files[key] = open_fmu(c.fmu)
             self._file = {c.name: self._files[str(c.fmu)] for c in system.components}
             ref = {}
-            for comp, var in {*self._read, *self._noise, *((c.start) for c in plan.connections),
-                              *((c.end) for c in plan.connections)}:
+            for comp, var in {
+                *self._read,
+                *self._noise,
+                *((c.start) for c in plan.connections),
+                *((c.end) for c in plan.connections),
+            }:
                 ref[(comp, var)] = self._file[comp].refs([var], f"variable of component '{comp}'")
             self._ref = ref
-            self._noise_of = {c: [(j, ref[(c, v)]) for j, (cc, v) in enumerate(self._noise) if cc == c]
-                              for c in system.component_names}
+            self._noise_of = {
+                c: [(j, ref[(c, v)]) for j, (cc, v) in enumerate(self._noise) if cc == c]
+                for c in system.component_names
+            }
             self._into = {c: [k for k in plan.connections if k.end[0] == c] for c in system.component_names}
             self._feeds = {k.end: k for k in plan.connections}
             comps = {c.name: c for c in system.components}
             self._ft = {(c, o): ins for c in comps for o, ins in comps[c].feedthrough.items()}
             for b in range(self.batch):
-                self._inst.append({c.name: self._file[c.name].instantiate("cs", f"{c.name}.run{b}")
-                                   for c in system.components})
+                self._inst.append(
+                    {c.name: self._file[c.name].instantiate("cs", f"{c.name}.run{b}") for c in system.components}
+                )
         except BaseException:
             self.close()
             raise
@@ -252,8 +281,9 @@ class SystemPlant:
 
     def _read_all(self, b: int, inst) -> None:
         self._vals[b] = [inst[c].get_reals(self._ref[(c, v)])[0] for c, v in self._read]
-        self.connection_values[b] = [k.factor * inst[k.start[0]].get_reals(self._ref[k.start])[0] + k.offset
-                                     for k in self.system.connections]
+        self.connection_values[b] = [
+            k.factor * inst[k.start[0]].get_reals(self._ref[k.start])[0] + k.offset for k in self.system.connections
+        ]
 
     def _publish(self, tick: int) -> None:
         vals = self._vals

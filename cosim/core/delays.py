@@ -76,8 +76,9 @@ def _edge_key(text: str) -> tuple[int, int]:
             raise ValueError
         a, b = int(parts[0]), int(parts[1])
     except ValueError:
-        raise ParamError(f"edge {text!r} must be written 'a-b' with node ids a and b (e.g. \"1-2\")",
-                         "per_link") from None
+        raise ParamError(
+            f"edge {text!r} must be written 'a-b' with node ids a and b (e.g. \"1-2\")", "per_link"
+        ) from None
     return a, b
 
 
@@ -86,12 +87,22 @@ class FixedDelay(_Comparable):
     """A fixed delay in whole base ticks on every directed link (or per edge), with Bernoulli loss p on top."""
 
     params = (
-        Param("ticks", "integer", 0, "delay d of every directed link (ticks): a message sent at tick s arrives at "
-              "s + d", lo=0, hi=MAX_DELAY_TICKS),
-        Param("per_link", "table", None, "delays per undirected edge, \"a-b\" = ticks (both directions); edges not "
-              "named keep 'ticks'", derived="none"),
-        Param("p", "number", 0.0, "loss probability per directed link per tick (on top of the delay)", lo=0.0,
-              hi=1.0),
+        Param(
+            "ticks",
+            "integer",
+            0,
+            "delay d of every directed link (ticks): a message sent at tick s arrives at s + d",
+            lo=0,
+            hi=MAX_DELAY_TICKS,
+        ),
+        Param(
+            "per_link",
+            "table",
+            None,
+            "delays per undirected edge, \"a-b\" = ticks (both directions); edges not named keep 'ticks'",
+            derived="none",
+        ),
+        Param("p", "number", 0.0, "loss probability per directed link per tick (on top of the delay)", lo=0.0, hi=1.0),
     )
     ticks: int
     per_link: Mapping | None
@@ -103,8 +114,10 @@ class FixedDelay(_Comparable):
         for key, v in dict(self.per_link or {}).items():
             edge = _edge_key(key)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v <= MAX_DELAY_TICKS:
-                raise ParamError(f"delay of edge '{key}' must be an integer from 0 to {MAX_DELAY_TICKS:,} (ticks), "
-                                 f"got {v!r}", "per_link")
+                raise ParamError(
+                    f"delay of edge '{key}' must be an integer from 0 to {MAX_DELAY_TICKS:,} (ticks), got {v!r}",
+                    "per_link",
+                )
             if frozenset(edge) in {frozenset(e) for e in table}:
                 raise ParamError(f"edge '{key}' is given twice", "per_link")
             table[edge] = int(v)
@@ -116,9 +129,11 @@ class FixedDelay(_Comparable):
         for e in self._table:
             if e not in edges:
                 a, b = sorted(e)
-                raise ParamError(f"edge '{a}-{b}' is not an edge of the network; edges: "
-                                 f"{', '.join(f'{x}-{y}' for x, y in sorted(tuple(sorted(f)) for f in edges))}",
-                                 "per_link")
+                raise ParamError(
+                    f"edge '{a}-{b}' is not an edge of the network; edges: "
+                    f"{', '.join(f'{x}-{y}' for x, y in sorted(tuple(sorted(f)) for f in edges))}",
+                    "per_link",
+                )
 
     def link_delays(self, links: tuple[Link, ...]) -> np.ndarray:
         """(n_links,) int: the delay of each directed link."""
@@ -140,15 +155,31 @@ class RandomDelay(_Comparable):
     """A delay drawn per message (seeded per run): geometric truncated to [0, max], or a given pmf; loss p."""
 
     params = (
-        Param("distribution", "string", "geometric", "law of the delay d (ticks) of each message: 'geometric' "
-              "P(d = k) ~ q (1 - q)^k for k = 0..max, or 'pmf' P(d = k) = pmf[k]", choices=DISTRIBUTIONS),
+        Param(
+            "distribution",
+            "string",
+            "geometric",
+            "law of the delay d (ticks) of each message: 'geometric' "
+            "P(d = k) ~ q (1 - q)^k for k = 0..max, or 'pmf' P(d = k) = pmf[k]",
+            choices=DISTRIBUTIONS,
+        ),
         Param("q", "number", 0.5, "geometric: success probability (1: no delay)", lo=0.0, hi=1.0, lo_open=True),
-        Param("max", "integer", 5, "geometric: the largest delay (ticks; the law is truncated there)", lo=0,
-              hi=MAX_DELAY_TICKS),
-        Param("pmf", "vector", None, "pmf: the probabilities of d = 0, 1, ..., len - 1 (non-negative, sum 1)",
-              derived="none (required for 'pmf')"),
-        Param("p", "number", 0.0, "loss probability per directed link per tick (on top of the delay)", lo=0.0,
-              hi=1.0),
+        Param(
+            "max",
+            "integer",
+            5,
+            "geometric: the largest delay (ticks; the law is truncated there)",
+            lo=0,
+            hi=MAX_DELAY_TICKS,
+        ),
+        Param(
+            "pmf",
+            "vector",
+            None,
+            "pmf: the probabilities of d = 0, 1, ..., len - 1 (non-negative, sum 1)",
+            derived="none (required for 'pmf')",
+        ),
+        Param("p", "number", 0.0, "loss probability per directed link per tick (on top of the delay)", lo=0.0, hi=1.0),
     )
     distribution: str
     q: float
@@ -165,8 +196,9 @@ class RandomDelay(_Comparable):
             if w.size > MAX_DELAY_TICKS + 1:
                 raise ParamError(f"has {w.size:,} entries; delays up to {MAX_DELAY_TICKS:,} ticks are accepted", "pmf")
             if w.size == 0 or (w < 0).any() or abs(w.sum() - 1.0) > 1e-9:
-                raise ParamError(f"must be non-negative probabilities summing to 1, got {w.tolist()} "
-                                 f"(sum {w.sum():g})", "pmf")
+                raise ParamError(
+                    f"must be non-negative probabilities summing to 1, got {w.tolist()} (sum {w.sum():g})", "pmf"
+                )
             cdf = np.cumsum(w)
             cdf[-1] = 1.0
             self._cdf = cdf
@@ -188,7 +220,7 @@ class RandomDelay(_Comparable):
     def draw(self, tick, links, rngs, memory) -> np.ndarray:
         up = _loss(self.p, len(links), rngs)
         u = np.empty((len(rngs), len(links)))
-        for k, g in enumerate(rngs):   # after the loss uniforms of the same run and tick
+        for k, g in enumerate(rngs):  # after the loss uniforms of the same run and tick
             u[k] = g.random(len(links))
         d = np.searchsorted(self._cdf, u.T, side="right")
         memory["delays"] = np.minimum(d, self.max_delay).astype(np.int64)

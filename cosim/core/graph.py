@@ -39,12 +39,12 @@ class Graph:
                 if v not in known:
                     raise ScenarioError(f"node {v} is not in the graph; valid nodes: {sorted(known)}", key=ek)
             if a == b:
-                raise ScenarioError(f"self-loop [{a}, {b}]: neighbourhoods include the node itself already",
-                                    key=ek)
+                raise ScenarioError(f"self-loop [{a}, {b}]: neighbourhoods include the node itself already", key=ek)
             pair = (min(a, b), max(a, b))
             if pair in seen:
-                raise ScenarioError(f"edge {list(pair)} listed twice (also at {key}.edges[{seen[pair]}]); "
-                                    f"edges are undirected", key=ek)
+                raise ScenarioError(
+                    f"edge {list(pair)} listed twice (also at {key}.edges[{seen[pair]}]); edges are undirected", key=ek
+                )
             seen[pair] = i
         return cls(tuple(sorted(nodes)), tuple(sorted(seen)))
 
@@ -92,4 +92,3 @@ class Graph:
             i, j = self.index(a), self.index(b)
             A[i, j] = A[j, i] = True
         return A
-

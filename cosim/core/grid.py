@@ -25,7 +25,7 @@ def to_fraction(value: object, key: str = "value") -> Fraction:
     """An exact rational from a scenario value: int, float (by its decimal repr) or a string such as
     ``"3/20"`` or ``"0.15"``. Booleans, non-finite floats and other types raise ``ScenarioError`` at ``key``."""
     if isinstance(value, bool):
-        raise ScenarioError(f"expected a number (int, float or a string like \"3/20\"), got {value!r}", key=key)
+        raise ScenarioError(f'expected a number (int, float or a string like "3/20"), got {value!r}', key=key)
     if isinstance(value, Fraction):
         return value
     if isinstance(value, int):
@@ -38,10 +38,12 @@ def to_fraction(value: object, key: str = "value") -> Fraction:
         try:
             return Fraction(value.strip())
         except (ValueError, ZeroDivisionError):
-            raise ScenarioError(f"cannot read {value!r} as an exact rational; write e.g. 0.05, \"3/20\" or 2",
-                                key=key) from None
-    raise ScenarioError(f"expected a number (int, float or a string like \"3/20\"), got {type(value).__name__} "
-                        f"{value!r}", key=key)
+            raise ScenarioError(
+                f'cannot read {value!r} as an exact rational; write e.g. 0.05, "3/20" or 2', key=key
+            ) from None
+    raise ScenarioError(
+        f'expected a number (int, float or a string like "3/20"), got {type(value).__name__} {value!r}', key=key
+    )
 
 
 def positive_fraction(value: object, key: str = "value") -> Fraction:
@@ -60,9 +62,13 @@ def fraction_gcd(values: list[Fraction]) -> Fraction:
     return Fraction(math.gcd(*(v.numerator * (den // v.denominator) for v in values)), den)
 
 
-def base_period(periods: Mapping[str, Fraction], given: Fraction | None = None, *,
-                given_key: str = "base_period",
-                max_ticks: int = MAX_TICKS_PER_PERIOD) -> Fraction:
+def base_period(
+    periods: Mapping[str, Fraction],
+    given: Fraction | None = None,
+    *,
+    given_key: str = "base_period",
+    max_ticks: int = MAX_TICKS_PER_PERIOD,
+) -> Fraction:
     """The base period Δ [s] for the sampling ``periods`` (key path -> period [s]).
 
     Δ is the exact gcd of the periods, or ``given``, which must divide every period. A period of more than
@@ -77,19 +83,23 @@ def base_period(periods: Mapping[str, Fraction], given: Fraction | None = None, 
         bad = {k: p for k, p in periods.items() if (p / given).denominator != 1}
         if bad:
             listed = ", ".join(f"{k} = {_show(p)} s (= {_show(p / given)} base periods)" for k, p in bad.items())
-            raise ScenarioError(f"base period {_show(given)} s does not divide every sampling period: {listed}; "
-                                f"a valid base period is any divisor of {_show(fraction_gcd(list(periods.values())))} s",
-                                key=given_key)
+            raise ScenarioError(
+                f"base period {_show(given)} s does not divide every sampling period: {listed}; "
+                f"a valid base period is any divisor of {_show(fraction_gcd(list(periods.values())))} s",
+                key=given_key,
+            )
         delta = given
     else:
         delta = fraction_gcd(list(periods.values()))
     too_long = {k: p for k, p in periods.items() if p / delta > max_ticks}
     if too_long:
         listed = ", ".join(f"{k} = {_show(p)} s ({p / delta} ticks)" for k, p in periods.items())
-        raise ScenarioError(f"sampling periods {', '.join(too_long)} are not commensurate with the others within "
-                            f"{max_ticks} base ticks per period: base period {_show(delta)} s gives {listed}; "
-                            f"valid periods share a common divisor of at least 1/{max_ticks} of each",
-                            key=next(iter(too_long)))
+        raise ScenarioError(
+            f"sampling periods {', '.join(too_long)} are not commensurate with the others within "
+            f"{max_ticks} base ticks per period: base period {_show(delta)} s gives {listed}; "
+            f"valid periods share a common divisor of at least 1/{max_ticks} of each",
+            key=next(iter(too_long)),
+        )
     return delta
 
 
@@ -103,8 +113,9 @@ def ticks_of(period: Fraction, delta: Fraction, key: str = "period") -> int:
     """How many base ticks ``period`` spans; it must be a whole number >= 1."""
     k = period / delta
     if k.denominator != 1 or k < 1:
-        raise ScenarioError(f"{_show(period)} s is not a whole number of base periods {_show(delta)} s "
-                            f"(= {_show(k)})", key=key)
+        raise ScenarioError(
+            f"{_show(period)} s is not a whole number of base periods {_show(delta)} s (= {_show(k)})", key=key
+        )
     return int(k)
 
 
@@ -120,8 +131,7 @@ class Schedule:
 
     def __post_init__(self) -> None:
         if self.every < 1 or self.offset < 0:
-            raise ValueError(f"Schedule needs every >= 1 and offset >= 0, got every={self.every}, "
-                             f"offset={self.offset}")
+            raise ValueError(f"Schedule needs every >= 1 and offset >= 0, got every={self.every}, offset={self.offset}")
 
     def samples_at(self, n: int) -> bool:
         """Whether the sensor samples at tick ``n``."""
@@ -154,17 +164,22 @@ class Grid:
         if self.steps < 0:
             raise ValueError(f"Grid.steps must be >= 0, got {self.steps}")
         if (self.delta * NS_PER_S).denominator != 1:
-            raise ScenarioError(f"base period {_show(self.delta)} s is not a whole number of nanoseconds; log "
-                                f"time is integer ns, so choose periods that are multiples of 1 ns",
-                                key="base_period")
+            raise ScenarioError(
+                f"base period {_show(self.delta)} s is not a whole number of nanoseconds; log "
+                f"time is integer ns, so choose periods that are multiples of 1 ns",
+                key="base_period",
+            )
 
     @classmethod
     def for_duration(cls, delta: Fraction, duration: Fraction, key: str = "duration") -> "Grid":
         """The grid covering [0, duration]; ``duration`` must be a whole number of base periods."""
         steps = duration / delta
         if steps.denominator != 1 or steps < 0:
-            raise ScenarioError(f"{_show(duration)} s is not a whole number of base periods {_show(delta)} s "
-                                f"(= {_show(steps)}); valid durations are multiples of {_show(delta)} s", key=key)
+            raise ScenarioError(
+                f"{_show(duration)} s is not a whole number of base periods {_show(delta)} s "
+                f"(= {_show(steps)}); valid durations are multiples of {_show(delta)} s",
+                key=key,
+            )
         return cls(delta, int(steps))
 
     @property

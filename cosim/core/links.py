@@ -56,8 +56,15 @@ class Outage:
             raise ValueError("an Outage names exactly one of link or node")
 
     @classmethod
-    def from_times(cls, grid: Grid, start: Fraction, stop: Fraction | None, *, link: tuple[int, int] | None = None,
-                   node: int | None = None) -> "Outage":
+    def from_times(
+        cls,
+        grid: Grid,
+        start: Fraction,
+        stop: Fraction | None,
+        *,
+        link: tuple[int, int] | None = None,
+        node: int | None = None,
+    ) -> "Outage":
         """Convert [start, stop) [s] to ticks exactly: silent at ticks n with start <= nΔ < stop
         (``stop`` None: until the end of the run)."""
         a = grid.tick_at_or_after(start)
@@ -88,8 +95,7 @@ class LinkModel(ABC):
         self.values = MappingProxyType(checked)
 
     @abstractmethod
-    def draw(self, tick: int, links: tuple[Link, ...], rngs: Sequence[np.random.Generator],
-             memory: dict) -> np.ndarray:
+    def draw(self, tick: int, links: tuple[Link, ...], rngs: Sequence[np.random.Generator], memory: dict) -> np.ndarray:
         """(n_links, B) bool delivered flags of every directed link (``links`` order) at ``tick``.
 
         Called once per tick, in tick order from 0, for one batch of B = len(rngs) runs: run k draws only
@@ -100,8 +106,9 @@ class LinkModel(ABC):
     #: sent (the delayed exchange of the master is used only for a model with max_delay > 0)
     max_delay: int = 0
 
-    def delays(self, tick: int, links: tuple[Link, ...], rngs: Sequence[np.random.Generator],
-               memory: dict) -> np.ndarray | None:
+    def delays(
+        self, tick: int, links: tuple[Link, ...], rngs: Sequence[np.random.Generator], memory: dict
+    ) -> np.ndarray | None:
         """(n_links, B) int delays (ticks) of the messages sent at ``tick`` (called right after ``draw`` of the
         same tick), or None: every message arrives in the tick it is sent (the default)."""
         return None
@@ -126,12 +133,14 @@ LINK_MODELS: Registry[type[LinkModel]] = Registry("link model")
 
 def register_link_model(kind: str, *, replace: bool = False):
     """Class decorator registering a ``LinkModel`` subclass as ``kind`` (sets ``cls.kind``)."""
+
     def deco(cls: type[LinkModel]) -> type[LinkModel]:
         if not (isinstance(cls, type) and issubclass(cls, LinkModel)):
             raise TypeError(f"link model '{kind}': {cls!r} is not a LinkModel subclass")
         LINK_MODELS.add(kind, cls, replace=replace)
         cls.kind = kind
         return cls
+
     return deco
 
 
@@ -163,7 +172,7 @@ class BernoulliLinks(LinkModel):
 
     def draw(self, tick, links, rngs, memory) -> np.ndarray:
         u = np.empty((len(rngs), len(links)))
-        for k, g in enumerate(rngs):   # one stream per run: run k's draws do not depend on B
+        for k, g in enumerate(rngs):  # one stream per run: run k's draws do not depend on B
             u[k] = g.random(len(links))
         return (u >= self.p).T
 
@@ -224,8 +233,10 @@ class LinkState:
         shape = (len(self.links), self.batch)
         up = np.array(self.network.model.draw(tick, self.links, self.rngs, self._memory), dtype=bool)
         if up.shape != shape:
-            raise ValueError(f"link model {self.network.model!r}: draw returned shape {up.shape} at tick {tick}, "
-                             f"expected (n_links, B) = {shape}")
+            raise ValueError(
+                f"link model {self.network.model!r}: draw returned shape {up.shape} at tick {tick}, "
+                f"expected (n_links, B) = {shape}"
+            )
         if self._win.size:
             silent = ((self._win[..., 0] <= tick) & (tick < self._win[..., 1])).any(axis=1)
             up[silent] = False
@@ -241,8 +252,10 @@ class LinkState:
         d = model.delays(tick, self.links, self.rngs, self._memory)
         d = np.zeros(shape, dtype=np.int64) if d is None else np.asarray(d)
         if d.shape != shape or not np.issubdtype(d.dtype, np.integer) or (d < 0).any() or (d > self.max_delay).any():
-            raise ValueError(f"link model {model!r}: delays at tick {tick} must be integers in [0, max_delay = "
-                             f"{self.max_delay}] of shape (n_links, B) = {shape}, got {d.dtype} {d.shape}")
+            raise ValueError(
+                f"link model {model!r}: delays at tick {tick} must be integers in [0, max_delay = "
+                f"{self.max_delay}] of shape (n_links, B) = {shape}, got {d.dtype} {d.shape}"
+            )
         d = d.astype(np.int64)
         W = self.max_delay + 1
         i, b = np.nonzero(up)

@@ -53,10 +53,19 @@ class FmuPlant:
     parameters: {name: value} set on every instance before initialization.
     """
 
-    def __init__(self, path: str | Path, batch: int, step: Fraction, *, states: Sequence[str],
-                 initial: Sequence[str] | None = None, noise: Sequence[str] = (),
-                 inputs: Mapping[str, float] | None = None, outputs: Sequence[str] = (),
-                 parameters: Mapping[str, float] | None = None):
+    def __init__(
+        self,
+        path: str | Path,
+        batch: int,
+        step: Fraction,
+        *,
+        states: Sequence[str],
+        initial: Sequence[str] | None = None,
+        noise: Sequence[str] = (),
+        inputs: Mapping[str, float] | None = None,
+        outputs: Sequence[str] = (),
+        parameters: Mapping[str, float] | None = None,
+    ):
         self.path = Path(path)
         self.batch = int(batch)
         self.step_size = Fraction(step)

@@ -41,7 +41,7 @@ class Topology:
     p: float = 1.0
     p_fail: float = 0.0
     p_repair: float = 1.0
-    presence: tuple[tuple[int, int, int], ...] = field(default_factory=tuple)   # (node, join tick, leave tick)
+    presence: tuple[tuple[int, int, int], ...] = field(default_factory=tuple)  # (node, join tick, leave tick)
 
     def __post_init__(self) -> None:
         if self.model not in TOPOLOGY_MODELS:
@@ -115,14 +115,15 @@ class TopologyState:
         self._up: np.ndarray | None = None
         ends = np.array(g.edges, dtype=np.int64).reshape(-1, 2)
         self._ends = np.array([[g.index(int(a)), g.index(int(b))] for a, b in ends], dtype=np.int64).reshape(-1, 2)
-        self._entries = [(start, np.array([e in edges for e in g.edges], dtype=bool))
-                         for start, edges in topology.schedule]
+        self._entries = [
+            (start, np.array([e in edges for e in g.edges], dtype=bool)) for start, edges in topology.schedule
+        ]
         eid = {e: i for i, e in enumerate(g.edges)}
         self.link_edge = np.array([eid[(min(s, r), max(s, r))] for s, r in g.links], dtype=np.int64)
 
     def _uniforms(self) -> np.ndarray:
         u = np.empty((self.batch, self._E))
-        for k, g in enumerate(self.rngs):   # one stream per run: run k's draws do not depend on B
+        for k, g in enumerate(self.rngs):  # one stream per run: run k's draws do not depend on B
             u[k] = g.random(self._E)
         return u.T
 
@@ -167,4 +168,3 @@ class TopologyState:
     def links_up(self, tick: int) -> np.ndarray:
         """(n_links, B) bool: directed link (``graph.links`` order) over an edge that is up at ``tick``."""
         return self.edges_up(tick)[self.link_edge]
-

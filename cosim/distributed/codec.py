@@ -56,10 +56,10 @@ def decode(data: bytes) -> object:
     """The tree that ``encode`` wrote; CosimError for bytes that are not such a message."""
     try:
         (n,) = struct.unpack_from(">I", data, 0)
-        header = orjson.loads(data[4:4 + n])
+        header = orjson.loads(data[4 : 4 + n])
     except (struct.error, orjson.JSONDecodeError) as exc:
         raise CosimError(f"a HELICS message is not a dcukf message ({exc})") from None
-    body = memoryview(data)[4 + n:]
+    body = memoryview(data)[4 + n :]
 
     def walk(v: object) -> object:
         if isinstance(v, dict):

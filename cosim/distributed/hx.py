@@ -21,12 +21,13 @@ from dcukf.cosim.errors import CosimError
 
 try:
     import helics as h
-except ImportError:   # pragma: no cover - the [helics] extra is missing
+except ImportError:  # pragma: no cover - the [helics] extra is missing
     from dcukf.cosim.install_hint import install_hint
+
     raise CosimError(f"the HELICS engine needs the helics package: {install_hint('helics')}") from None
 
 DEFAULT_PORT = 23404
-HEARTBEAT_MS = 500   # HELICS's tick (heartbeat period)
+HEARTBEAT_MS = 500  # HELICS's tick (heartbeat period)
 JOIN_TIMEOUT = 300.0  # s: the longest wait for every federate to join (processes start slowly on a busy machine)
 
 
@@ -36,19 +37,22 @@ def _timing(timeout: float) -> str:
     to ``timeout``."""
     lost = max(1.0, min(5.0, timeout / 2))
     return f"--tick={HEARTBEAT_MS}ms --timeout={int(lost * 1000)}ms --networktimeout={int(timeout * 1000)}ms"
+
+
 _LOST = re.compile(r"lost comms with (\d+)")
 
 
 def parse_address(address: str) -> tuple[str, int]:
     """(host, port) of ``tcp://HOST:PORT``, ``HOST:PORT`` or ``PORT``."""
     text = address.strip()
-    text = text[len("tcp://"):] if text.startswith("tcp://") else text
+    text = text[len("tcp://") :] if text.startswith("tcp://") else text
     host, _, port = text.rpartition(":")
     try:
         p = int(port)
     except ValueError:
-        raise CosimError(f"broker address {address!r}: expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:"
-                         f"{DEFAULT_PORT}") from None
+        raise CosimError(
+            f"broker address {address!r}: expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:{DEFAULT_PORT}"
+        ) from None
     if not 1 <= p <= 65534:
         raise CosimError(f"broker address {address!r}: port {p} is not in 1 .. 65534")
     return host or "127.0.0.1", p
@@ -144,15 +148,19 @@ class Federate:
         try:
             h.helicsFederateInfoSetCoreTypeFromString(fi, "zmq")
             h.helicsFederateInfoSetCoreInitString(
-                fi, f"--federates=1 --broker={address(host, port)} {_timing(timeout)}")
+                fi, f"--federates=1 --broker={address(host, port)} {_timing(timeout)}"
+            )
             h.helicsFederateInfoSetFlagOption(fi, h.HELICS_FLAG_UNINTERRUPTIBLE, True)
             h.helicsFederateInfoSetFlagOption(fi, h.HELICS_FLAG_TERMINATE_ON_ERROR, True)
             h.helicsFederateInfoSetTimeProperty(fi, h.HELICS_PROPERTY_TIME_DELTA, 1e-9)
             h.helicsFederateInfoSetIntegerProperty(fi, h.HELICS_PROPERTY_INT_LOG_LEVEL, h.HELICS_LOG_LEVEL_WARNING)
             self._f = h.helicsCreateCombinationFederate(name, fi)
         except h.HelicsException as exc:
-            raise _wrap(f"federate '{name}' cannot join the broker at {address(host, port)} within {timeout:g} s "
-                        f"(is `dcukf helics broker` running there?)", exc) from None
+            raise _wrap(
+                f"federate '{name}' cannot join the broker at {address(host, port)} within {timeout:g} s "
+                f"(is `dcukf helics broker` running there?)",
+                exc,
+            ) from None
         finally:
             h.helicsFederateInfoFree(fi)
         self._names: dict[str, str] = {}
@@ -178,8 +186,11 @@ class Federate:
 
     def add_filters(self, filters: Sequence[HelicsFilter], endpoint_name: str) -> None:
         """HELICS's own filters on every message ``endpoint_name`` sends (``cosim.config.engine``)."""
-        types = {"delay": h.HELICS_FILTER_TYPE_DELAY, "random_drop": h.HELICS_FILTER_TYPE_RANDOM_DROP,
-                 "random_delay": h.HELICS_FILTER_TYPE_RANDOM_DELAY}
+        types = {
+            "delay": h.HELICS_FILTER_TYPE_DELAY,
+            "random_drop": h.HELICS_FILTER_TYPE_RANDOM_DROP,
+            "random_delay": h.HELICS_FILTER_TYPE_RANDOM_DELAY,
+        }
         for i, f in enumerate(filters):
             if f.kind not in FILTER_KEYS:
                 raise CosimError(f"unknown HELICS filter kind '{f.kind}'; valid: {', '.join(FILTER_KEYS)}")
@@ -197,8 +208,12 @@ class Federate:
     # --- time --------------------------------------------------------------------------------------------
     def enter(self, check: Callable[[], None] | None = None) -> None:
         """Enter executing mode (time 0) once every federate of the federation has joined."""
-        self._wait("entering executing mode (waiting for every federate to join)",
-                   lambda: h.helicsFederateEnterExecutingMode(self._f), check, max(self.timeout, JOIN_TIMEOUT))
+        self._wait(
+            "entering executing mode (waiting for every federate to join)",
+            lambda: h.helicsFederateEnterExecutingMode(self._f),
+            check,
+            max(self.timeout, JOIN_TIMEOUT),
+        )
         self._names = self._federate_names()
 
     def request(self, t_ns: int, what: str, check: Callable[[], None] | None = None) -> int:
@@ -207,8 +222,9 @@ class Federate:
         self.time_ns = from_seconds(granted)
         return self.time_ns
 
-    def _wait(self, what: str, call: Callable[[], object], check: Callable[[], None] | None,
-              limit: float | None = None) -> object:
+    def _wait(
+        self, what: str, call: Callable[[], object], check: Callable[[], None] | None, limit: float | None = None
+    ) -> object:
         """``call`` (a blocking HELICS call), bounded: a watchdog thread raises a local HELICS error in this
         federate (which ends the call and, with terminate-on-error, the federation) when the call takes longer
         than ``limit`` (default ``timeout``) or when ``check`` raises."""
@@ -240,9 +256,11 @@ class Federate:
                 except CosimError as exc:
                     fired = exc
             if fired is None and time.monotonic() - since > self._limit:
-                fired = CosimError(f"federate '{self.name}': no progress for {self._limit:g} s while {self._what} "
-                                   f"(engine.timeout; joining: at least {JOIN_TIMEOUT:g} s); a federate of the "
-                                   f"federation is stuck, gone or was never started")
+                fired = CosimError(
+                    f"federate '{self.name}': no progress for {self._limit:g} s while {self._what} "
+                    f"(engine.timeout; joining: at least {JOIN_TIMEOUT:g} s); a federate of the "
+                    f"federation is stuck, gone or was never started"
+                )
             if fired is not None and self._since is not None:
                 self._fired = fired
                 try:
@@ -274,6 +292,7 @@ class Federate:
                 for key in ("cores", "brokers"):
                     for child in node.get(key) or []:
                         walk(child)
+
         walk(state if isinstance(state, dict) else {})
         return out
 
@@ -295,8 +314,13 @@ class Federate:
         out = []
         while h.helicsEndpointHasMessage(endpoint):
             m = h.helicsEndpointGetMessage(endpoint)
-            out.append((h.helicsMessageGetBytes(m), from_seconds(h.helicsMessageGetTime(m)),
-                        h.helicsMessageGetOriginalSource(m)))
+            out.append(
+                (
+                    h.helicsMessageGetBytes(m),
+                    from_seconds(h.helicsMessageGetTime(m)),
+                    h.helicsMessageGetOriginalSource(m),
+                )
+            )
             h.helicsMessageFree(m)
         return out
 

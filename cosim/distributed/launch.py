@@ -27,8 +27,13 @@ from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.resolve import load_scenario
 
 #: the overrides a federate process is started with, as ``dcukf helics federate`` options
-OVERRIDE_FLAGS = {"runs": "--runs", "seed": "--seed", "duration": "--duration", "estimators": "--estimators",
-                  "log": "--log"}
+OVERRIDE_FLAGS = {
+    "runs": "--runs",
+    "seed": "--seed",
+    "duration": "--duration",
+    "estimators": "--estimators",
+    "log": "--log",
+}
 
 
 @dataclass
@@ -77,8 +82,9 @@ class _Children:
         with open(out, "wb") as fh:
             # in a session of its own: the terminal's Ctrl-C / SIGHUP and a `timeout` or `kill` of our process
             # group reach only this process, which stops the federation (``stop``)
-            proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                                    start_new_session=True)
+            proc = subprocess.Popen(
+                cmd, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True
+            )
         self.procs[name] = (proc, out, nodes)
 
     def last_line(self, name: str) -> str:
@@ -96,8 +102,10 @@ class _Children:
             rc = proc.poll()
             if rc is not None and rc != 0:
                 why = self.last_line(name)
-                raise CosimError(f"filter federate '{name}' (nodes {', '.join(map(str, nodes))}) exited with code "
-                                 f"{rc}{': ' + why if why else ''} (its output: {out})")
+                raise CosimError(
+                    f"filter federate '{name}' (nodes {', '.join(map(str, nodes))}) exited with code "
+                    f"{rc}{': ' + why if why else ''} (its output: {out})"
+                )
 
     def wait(self, timeout: float) -> None:
         deadline = time.monotonic() + timeout
@@ -121,10 +129,18 @@ class _Children:
         shutil.rmtree(self.scratch, ignore_errors=True)
 
 
-def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None = None, out: Path | str | None = None,
-               federates: int | None = None, broker: str | None = None, timeout: float | None = None,
-               progress: Callable[[int], None] | None = None, python: str = sys.executable,
-               extra_args: Sequence[str] = ()) -> HelicsRun:
+def run_helics(
+    scenario: str | Path,
+    *,
+    overrides: Mapping[str, object] | None = None,
+    out: Path | str | None = None,
+    federates: int | None = None,
+    broker: str | None = None,
+    timeout: float | None = None,
+    progress: Callable[[int], None] | None = None,
+    python: str = sys.executable,
+    extra_args: Sequence[str] = (),
+) -> HelicsRun:
     """Run every run of ``scenario`` (a built-in name or a TOML path) as one lockstep batch on HELICS.
 
     ``federates``: filter federates (node groups; default ``[engine] federates``, else one per node);
@@ -141,19 +157,26 @@ def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None =
     if overrides:
         sc = sc.with_overrides(**overrides)
     if sc.network.switching:
-        raise CosimError(f"scenario '{sc.name}': the HELICS engine runs static graphs only; network.topology / "
-                         f"network.membership (a time-varying graph) need the in-process engine (dcukf run)")
+        raise CosimError(
+            f"scenario '{sc.name}': the HELICS engine runs static graphs only; network.topology / "
+            f"network.membership (a time-varying graph) need the in-process engine (dcukf run)"
+        )
     eng = sc.engine
     timeout = float(timeout if timeout is not None else eng.timeout)
-    groups = split_nodes(sc.nodes, federates if federates is not None else eng.federates,
-                         "--federates" if federates is not None else f"{sc.path or sc.name}: engine.federates")
+    groups = split_nodes(
+        sc.nodes,
+        federates if federates is not None else eng.federates,
+        "--federates" if federates is not None else f"{sc.path or sc.name}: engine.federates",
+    )
     setup = assemble(sc)
     check_options(setup)
     if getattr(setup.network.model.model, "max_delay", 0):
         setup.close()
-        raise CosimError(f"network.links.model = '{sc.network.links}' delays messages, which the HELICS engine does "
-                         f"not model (its filters hold messages by HELICS time instead); run it with the "
-                         f"in-process or processes engine")
+        raise CosimError(
+            f"network.links.model = '{sc.network.links}' delays messages, which the HELICS engine does "
+            f"not model (its filters hold messages by HELICS time instead); run it with the "
+            f"in-process or processes engine"
+        )
     t_start = time.perf_counter()
     out = Path(out) if out is not None else None
     tmp = None
@@ -168,22 +191,42 @@ def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None =
     address = broker or eng.broker
     own_broker = None
     children = _Children(folder)
-    try:   # Ctrl-C, SIGTERM, SIGHUP: every process stopped, the logs finalized as interrupted
+    try:  # Ctrl-C, SIGTERM, SIGHUP: every process stopped, the logs finalized as interrupted
         try:
             if address is None:
                 own_broker = hx.Broker(len(groups) + 1, "127.0.0.1", hx.free_port(), timeout)
                 address = own_broker.address
             ref = scenario_ref(scenario)
             for group in groups:
-                cmd = [python, "-m", "dcukf.commands.cli", "helics", "federate", ref,
-                       "--nodes", ",".join(map(str, group)), "--broker", address, "--timeout", f"{timeout:g}",
-                       *override_args(overrides), *extra_args]
+                cmd = [
+                    python,
+                    "-m",
+                    "dcukf.commands.cli",
+                    "helics",
+                    "federate",
+                    ref,
+                    "--nodes",
+                    ",".join(map(str, group)),
+                    "--broker",
+                    address,
+                    "--timeout",
+                    f"{timeout:g}",
+                    *override_args(overrides),
+                    *extra_args,
+                ]
                 children.start(federate_name(group), group, cmd)
             try:
-                batch, stats = run_plant_federate(setup, range(sc.runs), address, timeout=timeout, log_dir=log_dir,
-                                                  progress=progress, check=children.check)
+                batch, stats = run_plant_federate(
+                    setup,
+                    range(sc.runs),
+                    address,
+                    timeout=timeout,
+                    log_dir=log_dir,
+                    progress=progress,
+                    check=children.check,
+                )
             except CosimError as exc:
-                time.sleep(0.2)   # a filter process that died: its own exit is the better reason
+                time.sleep(0.2)  # a filter process that died: its own exit is the better reason
                 try:
                     children.check()
                 except CosimError as child:
@@ -193,7 +236,7 @@ def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None =
             children.wait(timeout)
             children.check()
         finally:
-            with ctrl_c_deferred():   # a second Ctrl-C must not leave a process running
+            with ctrl_c_deferred():  # a second Ctrl-C must not leave a process running
                 children.stop()
                 if own_broker is not None:
                     own_broker.wait(min(timeout, 5.0))
@@ -202,14 +245,28 @@ def run_helics(scenario: str | Path, *, overrides: Mapping[str, object] | None =
                     tmp.cleanup()
                 setup.close()
     except KeyboardInterrupt:
-        camp = CampaignResult(scenario=sc, records=[], failed={}, wall=time.perf_counter() - t_start, out=out,
-                              log_dir=log_dir, interrupted=True, runs=sc.runs)
+        camp = CampaignResult(
+            scenario=sc,
+            records=[],
+            failed={},
+            wall=time.perf_counter() - t_start,
+            out=out,
+            log_dir=log_dir,
+            interrupted=True,
+            runs=sc.runs,
+        )
         raise CampaignInterrupted(camp) from None
     records = batch_records(sc, batch, None)
     if out is not None:
         save_records(out, records)
-    camp = CampaignResult(scenario=sc, records=sorted(records, key=lambda r: r.run), failed={},
-                          wall=time.perf_counter() - t_start, out=out, log_dir=log_dir)
+    camp = CampaignResult(
+        scenario=sc,
+        records=sorted(records, key=lambda r: r.run),
+        failed={},
+        wall=time.perf_counter() - t_start,
+        out=out,
+        log_dir=log_dir,
+    )
     return HelicsRun(campaign=camp, stats=stats, timing=dict(batch.timing))
 
 
@@ -218,4 +275,3 @@ def save_records(out: Path, records: Sequence[RunRecord]) -> None:
     (out / "records").mkdir(parents=True, exist_ok=True)
     for r in records:
         r.save(record_path(out, r.run))
-

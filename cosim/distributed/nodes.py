@@ -29,8 +29,14 @@ import numpy as np
 from dcukf.blocks.ports import Delivery, Message, NodeBlock
 from dcukf.cosim.config.schema import Scenario
 from dcukf.cosim.distributed import codec
-from dcukf.cosim.distributed.plan import (CENTRAL_NODE, REPORT_ENDPOINT, Timeline, federate_name, node_endpoint,
-                                          sensor_key)
+from dcukf.cosim.distributed.plan import (
+    CENTRAL_NODE,
+    REPORT_ENDPOINT,
+    Timeline,
+    federate_name,
+    node_endpoint,
+    sensor_key,
+)
 from dcukf.cosim.errors import CosimError
 from dcukf.cosim.run.assembly import RunSetup
 from dcukf.cosim.run.exchange import gather, slot_links
@@ -56,20 +62,24 @@ class FilterFederate:
         for spec in setup.estimators:
             built = spec.build_blocks(B)
             rounds = max([rounds, *(b.rounds for b in built)])
-            self.blocks[spec.name] = [b for b in built
-                                      if b.node in self.nodes or (central and b.node == CENTRAL_NODE)]
+            self.blocks[spec.name] = [b for b in built if b.node in self.nodes or (central and b.node == CENTRAL_NODE)]
         self.timeline = Timeline(sc.grid.delta_ns, rounds, sc.grid.ticks)
         self.graph = sc.network.graph
-        self.sensors = {s.name: s for s in setup.sensors
-                        if any(s.name in b.sensors for bl in self.blocks.values() for b in bl)}
+        self.sensors = {
+            s.name: s for s in setup.sensors if any(s.name in b.sensors for bl in self.blocks.values() for b in bl)
+        }
         self.full = sc.log == "full"
         self.u = setup.known_inputs(B)
         self.links = setup.network.start(B, setup.streams(self.runs).links)
         index = {lk: i for i, lk in enumerate(self.links.links)}
         self._index = index
         #: per (estimator, node) the link row of each neighbour slot of the block (blocks that exchange)
-        self.slots = {(name, b.node): slot_links(index, b.node, b.neighbours)
-                      for name, bl in self.blocks.items() for b in bl if b.rounds}
+        self.slots = {
+            (name, b.node): slot_links(index, b.node, b.neighbours)
+            for name, bl in self.blocks.items()
+            for b in bl
+            if b.rounds
+        }
         self._seen = {(name, b.node): 0 for name, bl in self.blocks.items() for b in bl}
         self._pending: dict[tuple[int, int], dict[int, tuple[int, dict]]] = {}
 
@@ -109,8 +119,10 @@ class FilterFederate:
             if s.samples_at(n):
                 sub = self.subs[name]
                 if not self.fed.updated(sub):
-                    raise CosimError(f"filter federate '{self.name}': no sample of sensor '{name}' from the plant "
-                                     f"federate at tick {n}")
+                    raise CosimError(
+                        f"filter federate '{self.name}': no sample of sensor '{name}' from the plant "
+                        f"federate at tick {n}"
+                    )
                 samples[name] = np.asarray(self.fed.vector(sub), dtype=np.float64).reshape(self.B, s.p)
         clock = time.perf_counter
         for name, blocks in self.blocks.items():
@@ -120,9 +132,15 @@ class FilterFederate:
                     blk.predict(n, self.u)
                 blk.update(n, {s: samples[s] for s in blk.sensors if s in samples})
             walls[name] += clock() - t0
-        state = {"mask": self.links.mask_array(n),
-                 "scalars": {name: np.zeros(len(bl)) for name, bl in self.blocks.items()},
-                 "delivered": {}, "lost": {}, "sent": {}, "ages": {}, "own": {}}
+        state = {
+            "mask": self.links.mask_array(n),
+            "scalars": {name: np.zeros(len(bl)) for name, bl in self.blocks.items()},
+            "delivered": {},
+            "lost": {},
+            "sent": {},
+            "ages": {},
+            "own": {},
+        }
         self._send(n, 0, state, walls)
         return state
 
@@ -145,9 +163,16 @@ class FilterFederate:
         for v, msgs in per_node.items():
             if v not in self.endpoints:
                 continue
-            data = codec.encode({"tick": n, "round": r, "sender": v,
-                                 "msgs": {name: {"fields": dict(m.fields), "symmetric": sorted(m.symmetric)}
-                                          for name, m in msgs.items()}})
+            data = codec.encode(
+                {
+                    "tick": n,
+                    "round": r,
+                    "sender": v,
+                    "msgs": {
+                        name: {"fields": dict(m.fields), "symmetric": sorted(m.symmetric)} for name, m in msgs.items()
+                    },
+                }
+            )
             for j in self.graph.neighbours(v):
                 if j != v:
                     self.fed.send(self.endpoints[v], node_endpoint(j), data)
@@ -187,7 +212,7 @@ class FilterFederate:
                     continue
                 box = inboxes.get(blk.node, {})
                 mine = own.get(blk.node, {}).get(name)
-                delivered = gather(mask_array, self.slots[(name, blk.node)], True)    # (K, B)
+                delivered = gather(mask_array, self.slots[(name, blk.node)], True)  # (K, B)
                 inbox = []
                 for k, j in enumerate(blk.neighbours):
                     if j == blk.node:
@@ -208,7 +233,7 @@ class FilterFederate:
             walls[name] += clock() - t0
             failures = []
             for b in blocks:
-                new = b.failures[self._seen[(name, b.node)]:]
+                new = b.failures[self._seen[(name, b.node)] :]
                 failures += [[f.node, f.tick, f.run, f.matrix, f.detail] for f in new]
                 self._seen[(name, b.node)] = len(b.failures)
             pre = f"{name}|"
@@ -217,27 +242,34 @@ class FilterFederate:
                 "x": np.stack([e.x for e in ests], axis=1) if ests else None,
                 "P": np.stack([e.P for e in ests], axis=1) if ests else None,
                 "diverged": np.stack([e.diverged for e in ests], axis=1) if ests else None,
-                "scalars": state["scalars"][name], "diagnostics": diags, "failures": failures,
-                "delivered": {k[len(pre):]: v for k, v in state["delivered"].items() if k.startswith(pre)},
-                "lost": {k[len(pre):]: v for k, v in state["lost"].items() if k.startswith(pre)},
-                "sent": {k[len(pre):]: v for k, v in state["sent"].items() if k.startswith(pre)},
-                "ages": {k[len(pre):]: v for k, v in state["ages"].items() if k.startswith(pre)},
-                "wall": walls[name]}
+                "scalars": state["scalars"][name],
+                "diagnostics": diags,
+                "failures": failures,
+                "delivered": {k[len(pre) :]: v for k, v in state["delivered"].items() if k.startswith(pre)},
+                "lost": {k[len(pre) :]: v for k, v in state["lost"].items() if k.startswith(pre)},
+                "sent": {k[len(pre) :]: v for k, v in state["sent"].items() if k.startswith(pre)},
+                "ages": {k[len(pre) :]: v for k, v in state["ages"].items() if k.startswith(pre)},
+                "wall": walls[name],
+            }
         report = {"tick": n, "federate": self.name, "nodes": list(self.nodes), "estimators": out}
         if n == 0:
             sc = self.scenario
-            report["scenario"] = {"name": sc.name, "hash": sc.hash, "runs": self.runs, "ticks": sc.grid.ticks,
-                                  "overrides": {k: (list(v) if isinstance(v, tuple) else v)
-                                                for k, v in sc.overrides.items()}}
+            report["scenario"] = {
+                "name": sc.name,
+                "hash": sc.hash,
+                "runs": self.runs,
+                "ticks": sc.grid.ticks,
+                "overrides": {k: (list(v) if isinstance(v, tuple) else v) for k, v in sc.overrides.items()},
+            }
         self.fed.send(self.report_ep, REPORT_ENDPOINT, codec.encode(report))
 
 
-def run_filter_federate(setup: RunSetup, nodes: Sequence[int], broker: str, *, timeout: float,
-                        check=None) -> None:
+def run_filter_federate(setup: RunSetup, nodes: Sequence[int], broker: str, *, timeout: float, check=None) -> None:
     """Join the federation at ``broker`` as the filter federate of ``nodes`` and run every tick of the
     scenario's runs (0 .. runs - 1, one lockstep batch). A failure stops the whole federation with a HELICS
     global error naming this federate, and is raised here as a ``CosimError``."""
     from dcukf.cosim.distributed import hx
+
     sc = setup.scenario
     central = bool(nodes) and nodes[0] == sc.nodes[0]
     ff = FilterFederate(setup, nodes, range(sc.runs), central=central)
@@ -251,8 +283,10 @@ def run_filter_federate(setup: RunSetup, nodes: Sequence[int], broker: str, *, t
         raise
     except BaseException as exc:
         tick = fed.time_ns // ff.timeline.delta_ns
-        text = (f"filter federate '{ff.name}' (nodes {', '.join(map(str, ff.nodes))}) failed at tick {tick}: "
-                f"{type(exc).__name__}: {exc}")
+        text = (
+            f"filter federate '{ff.name}' (nodes {', '.join(map(str, ff.nodes))}) failed at tick {tick}: "
+            f"{type(exc).__name__}: {exc}"
+        )
         fed.error(text)
         raise CosimError(text) from exc
     finally:

@@ -24,7 +24,7 @@ from dcukf.cosim.errors import CosimError
 
 PLANT_FEDERATE = "dcukf_plant"
 REPORT_ENDPOINT = "dcukf/reports"
-CENTRAL_NODE = 0   # the node id of a centralized estimator's single block
+CENTRAL_NODE = 0  # the node id of a centralized estimator's single block
 
 
 def sensor_key(sensor: str) -> str:
@@ -48,8 +48,9 @@ def split_nodes(nodes: Sequence[int], federates: int | None, given_as: str = "--
     nodes = list(nodes)
     k = len(nodes) if federates is None else federates
     if not 1 <= k <= len(nodes):
-        raise CosimError(f"{given_as} = {k}: the network has {len(nodes)} nodes, so 1 .. {len(nodes)} filter "
-                         f"federates are possible")
+        raise CosimError(
+            f"{given_as} = {k}: the network has {len(nodes)} nodes, so 1 .. {len(nodes)} filter federates are possible"
+        )
     size, extra = divmod(len(nodes), k)
     out, i = [], 0
     for g in range(k):
@@ -67,8 +68,10 @@ def parse_nodes(text: str, nodes: Sequence[int]) -> tuple[int, ...]:
         raise CosimError(f"--nodes {text!r}: expected comma-separated node ids such as 1,2") from None
     unknown = [v for v in want if v not in nodes]
     if not want or unknown:
-        raise CosimError(f"--nodes {text!r}: {'no node given' if not want else f'no node {unknown} in the scenario'}"
-                         f"; its nodes are {list(nodes)}")
+        raise CosimError(
+            f"--nodes {text!r}: {'no node given' if not want else f'no node {unknown} in the scenario'}"
+            f"; its nodes are {list(nodes)}"
+        )
     return tuple(v for v in nodes if v in want)
 
 
@@ -82,9 +85,11 @@ class Timeline:
 
     def __post_init__(self) -> None:
         if self.delta_ns <= self.stages:
-            raise CosimError(f"the base period is {self.delta_ns} ns, but a tick needs {self.stages + 1} ns of HELICS "
-                             f"time for its {self.stages} stages (R = {self.rounds} exchange rounds); use a base period "
-                             f"of at least {self.stages + 1} ns")
+            raise CosimError(
+                f"the base period is {self.delta_ns} ns, but a tick needs {self.stages + 1} ns of HELICS "
+                f"time for its {self.stages} stages (R = {self.rounds} exchange rounds); use a base period "
+                f"of at least {self.stages + 1} ns"
+            )
 
     @property
     def stages(self) -> int:

@@ -46,16 +46,26 @@ class FederationStats:
 class _Tick:
     """What the plant saw at one tick, held until the filter federates' reports of it arrive."""
 
-    def __init__(self, tick: int, events: list, x: np.ndarray, w: np.ndarray, samples: dict, clean: dict,
-                 connections: np.ndarray):
+    def __init__(
+        self, tick: int, events: list, x: np.ndarray, w: np.ndarray, samples: dict, clean: dict, connections: np.ndarray
+    ):
         self.tick, self.events, self.x, self.w, self.samples, self.clean = tick, events, x, w, samples, clean
         self.connections = connections
 
 
-def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, timeout: float,
-                       log_dir: Path | None = None, log_level: str | None = None, keep: Sequence[str] = (),
-                       progress: Callable[[int], None] | None = None, observers: Sequence[Observer] = (),
-                       check: Callable[[], None] | None = None) -> tuple[BatchResult, FederationStats]:
+def run_plant_federate(
+    setup: RunSetup,
+    runs: Sequence[int],
+    broker: str,
+    *,
+    timeout: float,
+    log_dir: Path | None = None,
+    log_level: str | None = None,
+    keep: Sequence[str] = (),
+    progress: Callable[[int], None] | None = None,
+    observers: Sequence[Observer] = (),
+    check: Callable[[], None] | None = None,
+) -> tuple[BatchResult, FederationStats]:
     """Run the plant federate of ``runs`` (one lockstep batch) in the federation at ``broker``; returns the
     batch's results (as ``run_batch`` does) and the federation's statistics. Every log is finalized whatever
     happens; a failure anywhere in the federation stops the run with a ``CosimError`` naming the federate.
@@ -81,8 +91,7 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
     watch = DivergenceWatch(setup.metrics, B, {name: len(nodes) for name, nodes in order.items()})
     stats = FederationStats(ages={name: {} for name in order})
     links = setup.network.directed_links()
-    timing = result.timing = {"plant": 0.0, "messaging": 0.0, "logging": 0.0, "wait": 0.0, "startup": 0.0,
-                              "total": 0.0}
+    timing = result.timing = {"plant": 0.0, "messaging": 0.0, "logging": 0.0, "wait": 0.0, "startup": 0.0, "total": 0.0}
     clock = time.perf_counter
     loop_start = clock()
     tick = 0
@@ -128,18 +137,26 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
                     sent[int(key)] = sent.get(int(key), 0) + int(count)
                 for key, d in part["delivered"].items():
                     j, l = map(int, key.split("|"))
-                    delivered, lost = counter.delivered[(j, l)], counter.lost[(j, l)]   # rows: in place
+                    delivered, lost = counter.delivered[(j, l)], counter.lost[(j, l)]  # rows: in place
                     delivered += d
                     lost += part["lost"][key]
                 for key, ages in part["ages"].items():
                     stats.ages[name].setdefault(key, []).extend((t, int(a)) for a in ages)
-            for (j, l) in links:   # what a HELICS filter dropped or is still delaying: sent, not fused
+            for j, l in links:  # what a HELICS filter dropped or is still delaying: sent, not fused
                 lost = counter.lost[(j, l)]
                 lost += np.maximum(sent.get(j, 0) - counter.delivered[(j, l)] - lost, 0)
-            counter.age_array[counter.delivered_array > 0] = 0   # what arrived is fused in the tick it was sent
-            step = EstimatorTick(name=name, nodes=list(nodes), x=x, P=P, diverged=div,
-                                 exceeded=watch.check(name, t, x, seen.x), scalars=scalars, diagnostics=diags,
-                                 counter=counter)
+            counter.age_array[counter.delivered_array > 0] = 0  # what arrived is fused in the tick it was sent
+            step = EstimatorTick(
+                name=name,
+                nodes=list(nodes),
+                x=x,
+                P=P,
+                diverged=div,
+                exceeded=watch.check(name, t, x, seen.x),
+                scalars=scalars,
+                diagnostics=diags,
+                counter=counter,
+            )
             t1 = clock()
             timing["messaging"] += t1 - t0
             obs.estimator(t, step)
@@ -157,8 +174,10 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
             _check_federation(setup, runs, got, stats)
         missing = [name for name in stats.federates if name not in got]
         if missing:
-            raise CosimError(f"no report of tick {t} from the filter federate(s) {', '.join(missing)}: they left "
-                             f"the federation early (see their output)")
+            raise CosimError(
+                f"no report of tick {t} from the filter federate(s) {', '.join(missing)}: they left "
+                f"the federation early (see their output)"
+            )
         return got
 
     try:
@@ -171,7 +190,7 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
         t0 = clock()
         fed.enter(check)
         timing["wait"] += clock() - t0
-        timing["startup"] = clock() - loop_start   # until every federate had joined
+        timing["startup"] = clock() - loop_start  # until every federate had joined
         inbox: dict[int, dict[str, dict]] = {}
         held: _Tick | None = None
         for tick in range(T):
@@ -182,7 +201,7 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
                 hand_over(held, reports_of(tick - 1, inbox))
             t0 = clock()
             if tick > 0:
-                for text, fields in events_of_scenario.step_commencing(tick - 1, plant):   # as the master does
+                for text, fields in events_of_scenario.step_commencing(tick - 1, plant):  # as the master does
                     obs.event_in_every_run(B, tick - 1, text, "scenario", **fields)
                 plant.step(tick, streams.process(tick - 1))
             timing["plant"] += clock() - t0
@@ -191,13 +210,14 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
             samples, clean = sampling.frames(tick, plant.y, streams.sensor(tick), ~plant.failed)
             for name in samples:
                 fed.publish(pubs[name], samples[name].ravel())
-            held = _Tick(tick, events, plant.x.copy(), streams.process(tick), samples, clean,
-                         plant.connection_values.copy())
+            held = _Tick(
+                tick, events, plant.x.copy(), streams.process(tick), samples, clean, plant.connection_values.copy()
+            )
         t0 = clock()
         fed.request(tl.end, f"the end: waiting for the reports of tick {T - 1}", check)
         timing["wait"] += clock() - t0
         hand_over(held, reports_of(T - 1, inbox))
-    except KeyboardInterrupt as exc:   # Ctrl-C, SIGTERM or SIGHUP: the text names the signal
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP: the text names the signal
         obs.stopped(f"{interruption(exc)} at tick {tick}", tick)
         if fed is not None:
             fed.error(f"the plant federate was {interruption(exc)} at tick {tick}")
@@ -222,21 +242,28 @@ def run_plant_federate(setup: RunSetup, runs: Sequence[int], broker: str, *, tim
     return result, stats
 
 
-def _check_federation(setup: RunSetup, runs: Sequence[int], reports: Mapping[str, dict],
-                      stats: FederationStats) -> None:
+def _check_federation(
+    setup: RunSetup, runs: Sequence[int], reports: Mapping[str, dict], stats: FederationStats
+) -> None:
     """The first reports: every filter federate runs this scenario and these runs, and together they hold
     every node exactly once."""
     sc = setup.scenario
     held: dict[int, str] = {}
     for name, rep in reports.items():
         info = rep.get("scenario", {})
-        if info.get("hash") != sc.hash or list(info.get("runs", [])) != list(runs) or \
-                info.get("ticks") != sc.grid.ticks or dict(info.get("overrides", {})) != _plain(sc.overrides):
-            raise CosimError(f"filter federate '{name}' runs scenario '{info.get('name')}' (sha256 "
-                             f"{str(info.get('hash'))[:12]}, runs {info.get('runs')}, {info.get('ticks')} ticks, "
-                             f"overrides {info.get('overrides')}), but the plant federate runs '{sc.name}' (sha256 "
-                             f"{sc.hash[:12]}, runs {list(runs)}, {sc.grid.ticks} ticks, overrides "
-                             f"{_plain(sc.overrides)}); start every federate with the same scenario file and options")
+        if (
+            info.get("hash") != sc.hash
+            or list(info.get("runs", [])) != list(runs)
+            or info.get("ticks") != sc.grid.ticks
+            or dict(info.get("overrides", {})) != _plain(sc.overrides)
+        ):
+            raise CosimError(
+                f"filter federate '{name}' runs scenario '{info.get('name')}' (sha256 "
+                f"{str(info.get('hash'))[:12]}, runs {info.get('runs')}, {info.get('ticks')} ticks, "
+                f"overrides {info.get('overrides')}), but the plant federate runs '{sc.name}' (sha256 "
+                f"{sc.hash[:12]}, runs {list(runs)}, {sc.grid.ticks} ticks, overrides "
+                f"{_plain(sc.overrides)}); start every federate with the same scenario file and options"
+            )
         for node in rep["nodes"]:
             if node in held:
                 raise CosimError(f"node {node} is held by two filter federates, '{held[node]}' and '{name}'")
@@ -244,8 +271,10 @@ def _check_federation(setup: RunSetup, runs: Sequence[int], reports: Mapping[str
         stats.federates[name] = list(rep["nodes"])
     missing = [v for v in sc.nodes if v not in held]
     if missing:
-        raise CosimError(f"no filter federate holds node(s) {missing} of scenario '{sc.name}'; start "
-                         f"`dcukf helics federate {sc.name} --nodes {','.join(map(str, missing))}` too")
+        raise CosimError(
+            f"no filter federate holds node(s) {missing} of scenario '{sc.name}'; start "
+            f"`dcukf helics federate {sc.name} --nodes {','.join(map(str, missing))}` too"
+        )
 
 
 def _plain(overrides: Mapping) -> dict:

@@ -51,6 +51,7 @@ def truth_fmu(scenario: Scenario) -> Path:
         return Path(plant.ssp)
     if plant.builtin is not None:
         from dcukf.plants.build import build_fmu
+
         return build_fmu(plant.builtin, fmi_version=plant.fmi_version)
     return Path(plant.fmu)
 
@@ -59,6 +60,7 @@ def variable_units(fmu_path: Path, names) -> dict[str, str]:
     """name -> unit of the FMU variables ``names`` that declare a unit (its modelDescription.xml); empty for an
     SSP system (``.ssp`` / ``.ssd``: its components' units are not collected yet)."""
     from dcukf.plants.fmi import read_catalogue
+
     if fmu_path.suffix.lower() in (".ssp", ".ssd"):
         return {}
     variables = read_catalogue(fmu_path).variables
@@ -75,25 +77,48 @@ def system_plant(scenario: Scenario, batch: int, outputs: tuple[str, ...]):
     (``cosim.core.coupling``)."""
     from dcukf.cosim.core.coupling import SystemPlant, plan_coupling
     from dcukf.plants.ssp import read_system
+
     pl = scenario.plant
     system = read_system(pl.ssp)
     plan = plan_coupling(system, pl.coupling, pl.order, dict(pl.steps))
-    return SystemPlant(system, plan, batch, scenario.delta, states=pl.state, initial=pl.initial_state,
-                       noise=pl.noise_names, inputs=dict(pl.inputs), outputs=outputs, parameters=dict(pl.parameters))
+    return SystemPlant(
+        system,
+        plan,
+        batch,
+        scenario.delta,
+        states=pl.state,
+        initial=pl.initial_state,
+        noise=pl.noise_names,
+        inputs=dict(pl.inputs),
+        outputs=outputs,
+        parameters=dict(pl.parameters),
+    )
 
 
 def process_model(scenario: Scenario, fmu_path: Path) -> ProcessModel:
     """The filter's process model over one base period Δ: the registered kind ``scenario.model.kind``
     (``blocks.models.registry``) built from the scenario's model section."""
     from dcukf.blocks.models.registry import ModelInputs, build_process_model
+
     m, plant = scenario.model, scenario.plant
     f = None
-    if m.get("f") is not None:   # a python vector field: tried once at the initial estimate
+    if m.get("f") is not None:  # a python vector field: tried once at the initial estimate
         f = model_f(m)
         _check_python_f(scenario, f, dict(m.parameters))
-    inputs = ModelInputs(dt=float(scenario.delta), Q=m.Q, substeps=m.substeps, parameters=m.parameters,
-                         state_names=plant.state, input_names=tuple(plant.inputs), plant=plant.spec, values=m.values,
-                         f=f, fmu=fmu_path, name=m.get("f", ""), comminution=m.comminution)
+    inputs = ModelInputs(
+        dt=float(scenario.delta),
+        Q=m.Q,
+        substeps=m.substeps,
+        parameters=m.parameters,
+        state_names=plant.state,
+        input_names=tuple(plant.inputs),
+        plant=plant.spec,
+        values=m.values,
+        f=f,
+        fmu=fmu_path,
+        name=m.get("f", ""),
+        comminution=m.comminution,
+    )
     return build_process_model(m.kind, inputs)
 
 
@@ -111,14 +136,21 @@ def _check_python_f(scenario: Scenario, f: Callable, params: Mapping[str, float]
     try:
         dx = np.asarray(f(x, u, None, params), dtype=np.float64)
     except Exception as exc:
-        raise ScenarioError(f"'{scenario.model.get('f')}' failed when called as f(x (1, {n}), u, None, params) at the "
-                            f"initial estimate: {type(exc).__name__}: {exc}", key=key) from None
+        raise ScenarioError(
+            f"'{scenario.model.get('f')}' failed when called as f(x (1, {n}), u, None, params) at the "
+            f"initial estimate: {type(exc).__name__}: {exc}",
+            key=key,
+        ) from None
     if dx.shape != (1, n):
-        raise ScenarioError(f"'{scenario.model.get('f')}' returned shape {dx.shape} for x of shape (1, {n}); f(x, u, w, "
-                            f"params) must return dx/dt with the shape of x (..., n)", key=key)
+        raise ScenarioError(
+            f"'{scenario.model.get('f')}' returned shape {dx.shape} for x of shape (1, {n}); f(x, u, w, "
+            f"params) must return dx/dt with the shape of x (..., n)",
+            key=key,
+        )
     if not np.all(np.isfinite(dx)):
-        raise ScenarioError(f"'{scenario.model.get('f')}' returned non-finite values {dx[0].tolist()} at the initial "
-                            f"estimate", key=key)
+        raise ScenarioError(
+            f"'{scenario.model.get('f')}' returned non-finite values {dx[0].tolist()} at the initial estimate", key=key
+        )
 
 
 def _python_h(scenario: Scenario, sensor: Sensor) -> Callable[[np.ndarray], np.ndarray]:
@@ -135,23 +167,37 @@ def _python_h(scenario: Scenario, sensor: Sensor) -> Callable[[np.ndarray], np.n
     try:
         vals = h(x, params)
     except Exception as exc:
-        raise ScenarioError(f"'{m.get('h')}' failed when called as h(x (1, {scenario.n}), params) at the initial "
-                            f"estimate: {type(exc).__name__}: {exc}", key="model.h") from None
+        raise ScenarioError(
+            f"'{m.get('h')}' failed when called as h(x (1, {scenario.n}), params) at the initial "
+            f"estimate: {type(exc).__name__}: {exc}",
+            key="model.h",
+        ) from None
     if not isinstance(vals, Mapping):
-        raise ScenarioError(f"'{m.get('h')}' returned {type(vals).__name__}; h(x, params) must return a mapping "
-                            f"{{output name: array (...,)}}", key="model.h")
+        raise ScenarioError(
+            f"'{m.get('h')}' returned {type(vals).__name__}; h(x, params) must return a mapping "
+            f"{{output name: array (...,)}}",
+            key="model.h",
+        )
     missing = [o for o in outs if o not in vals]
     if missing:
-        raise ScenarioError(f"'{m.get('h')}' gives no value for {missing} (sensor '{sensor.name}' measures "
-                            f"{list(outs)}); it returned {sorted(map(str, vals))}", key="model.h")
+        raise ScenarioError(
+            f"'{m.get('h')}' gives no value for {missing} (sensor '{sensor.name}' measures "
+            f"{list(outs)}); it returned {sorted(map(str, vals))}",
+            key="model.h",
+        )
     try:
         y = hs(x)
     except ValueError as exc:
-        raise ScenarioError(f"'{m.get('h')}': the values for {list(outs)} do not have the leading shape (1,) of x "
-                            f"(1, {scenario.n}): {exc}", key="model.h") from None
+        raise ScenarioError(
+            f"'{m.get('h')}': the values for {list(outs)} do not have the leading shape (1,) of x "
+            f"(1, {scenario.n}): {exc}",
+            key="model.h",
+        ) from None
     if not np.all(np.isfinite(y)):
-        raise ScenarioError(f"'{m.get('h')}' returned non-finite values {y[0].tolist()} for {list(outs)} at the initial "
-                            f"estimate", key="model.h")
+        raise ScenarioError(
+            f"'{m.get('h')}' returned non-finite values {y[0].tolist()} for {list(outs)} at the initial estimate",
+            key="model.h",
+        )
     return hs
 
 
@@ -170,7 +216,7 @@ def _python_family(scenario: Scenario, outputs: Sequence[str]) -> dict:
         names = tuple(sorted(vals))
         if not all(isinstance(k, str) and np.shape(vals[k]) == (2,) for k in names):
             return {}
-    except Exception:   # _python_h reports a failing h at one point; a plain h here
+    except Exception:  # _python_h reports a failing h at one point; a plain h here
         return {}
 
     def every(x: np.ndarray, names=names) -> np.ndarray:
@@ -188,6 +234,7 @@ def fmu_output_model(scenario: Scenario, fmu_path: Path, model: ProcessModel):
     a separate instance (the caller closes it). Built-in plants use their twin's h, linear models C.
     """
     from dcukf.blocks.models.fmu import FMUModel
+
     m, plant = scenario.model, scenario.plant
     if plant.spec is not None or not plant.model_exchange:
         return None
@@ -196,13 +243,24 @@ def fmu_output_model(scenario: Scenario, fmu_path: Path, model: ProcessModel):
     if m.kind != "python" or m.get("h") is not None:
         return None
     from dcukf.blocks.errors import BlockError
+
     try:
-        return FMUModel(fmu_path, float(scenario.delta), np.zeros((plant.n, plant.n)), states=plant.state,
-                        inputs=tuple(plant.inputs), params=dict(m.parameters), instance_name="dcukf_sensor_model")
+        return FMUModel(
+            fmu_path,
+            float(scenario.delta),
+            np.zeros((plant.n, plant.n)),
+            states=plant.state,
+            inputs=tuple(plant.inputs),
+            params=dict(m.parameters),
+            instance_name="dcukf_sensor_model",
+        )
     except BlockError as exc:
-        raise ScenarioError(f"a python model without h evaluates the sensors through the FMU's Model Exchange "
-                            f"interface, which failed: {exc}; plant.state must be the FMU's continuous states, "
-                            f"or give model.h", key="model.h") from None
+        raise ScenarioError(
+            f"a python model without h evaluates the sensors through the FMU's Model Exchange "
+            f"interface, which failed: {exc}; plant.state must be the FMU's continuous states, "
+            f"or give model.h",
+            key="model.h",
+        ) from None
 
 
 def sensor_model(scenario: Scenario, sensor: Sensor, fmu=None) -> SensorModel:
@@ -211,15 +269,17 @@ def sensor_model(scenario: Scenario, sensor: Sensor, fmu=None) -> SensorModel:
     ``fmu``: the ``FMUModel`` from ``fmu_output_model`` whose outputs give h when no other h applies.
     """
     m, plant = scenario.model, scenario.plant
-    if m.get("C") is not None:    # output rows C (a linear model)
+    if m.get("C") is not None:  # output rows C (a linear model)
         return SensorModel.linear(sensor.name, np.stack([m.get("C")[o] for o in sensor.outputs]), sensor.R)
-    if m.get("h") is not None:    # a python h
-        return SensorModel(sensor.name, _python_h(scenario, sensor), sensor.R,
-                           **_python_family(scenario, sensor.outputs))
+    if m.get("h") is not None:  # a python h
+        return SensorModel(
+            sensor.name, _python_h(scenario, sensor), sensor.R, **_python_family(scenario, sensor.outputs)
+        )
     if plant.spec is not None:
         return SensorModel.from_plant(plant.spec, sensor.outputs, sensor.R, name=sensor.name, params=m.parameters)
     if fmu is not None:
         from dcukf.blocks.errors import BlockError
+
         outs = sensor.outputs
         try:
             fmu.check_outputs(outs)
@@ -228,8 +288,11 @@ def sensor_model(scenario: Scenario, sensor: Sensor, fmu=None) -> SensorModel:
         u = _probe_point(scenario)[1]
         u = None if u is None else u[0]
         return SensorModel(sensor.name, lambda x, outs=outs, u=u: fmu.outputs(x, outs, u), sensor.R)
-    raise ScenarioError(f"sensor '{sensor.name}': the '{m.kind}' model gives no measurement function for "
-                        f"{plant.label}; give model.h (python) or linear C rows", key="sensors")
+    raise ScenarioError(
+        f"sensor '{sensor.name}': the '{m.kind}' model gives no measurement function for "
+        f"{plant.label}; give model.h (python) or linear C rows",
+        key="sensors",
+    )
 
 
 @dataclass
@@ -244,7 +307,7 @@ class EstimatorSetup:
     kind: str
     build: Callable[[int], object]
     build_blocks: Callable[[int], list]
-    switch_rule: str | None = None   # the weight rule recomputed per tick on a time-varying graph
+    switch_rule: str | None = None  # the weight rule recomputed per tick on a time-varying graph
 
 
 @dataclass
@@ -252,7 +315,7 @@ class NetworkSetup:
     """The links of the scenario (link model and outages), bound per batch."""
 
     model: NetworkLinks
-    topology: Topology | None = None   # a time-varying graph (None: static, every node present)
+    topology: Topology | None = None  # a time-varying graph (None: static, every node present)
 
     @property
     def graph(self):
@@ -278,20 +341,29 @@ class RunSetup:
     sensor_models: dict[str, SensorModel]
     network: NetworkSetup
     estimators: list[EstimatorSetup] = field(default_factory=list)
-    extra_models: list = field(default_factory=list, repr=False)   # e.g. an FMU instance evaluating h
+    extra_models: list = field(default_factory=list, repr=False)  # e.g. an FMU instance evaluating h
     _plants: dict[int, object] = field(default_factory=dict, repr=False)
 
     def plant(self, batch: int):
         """The truth's B FMU instances, created once per batch size and reused (``FmuPlant.reset``)."""
         from dcukf.cosim.core.plant_driver import FmuPlant
+
         if batch not in self._plants:
             pl = self.scenario.plant
             if pl.ssp is not None:
                 self._plants[batch] = system_plant(self.scenario, batch, self.output_names)
                 return self._plants[batch]
-            self._plants[batch] = FmuPlant(self.fmu_path, batch, self.scenario.delta, states=pl.state,
-                                           initial=pl.initial_state, noise=pl.noise_names, inputs=dict(pl.inputs),
-                                           outputs=self.output_names, parameters=dict(pl.parameters))
+            self._plants[batch] = FmuPlant(
+                self.fmu_path,
+                batch,
+                self.scenario.delta,
+                states=pl.state,
+                initial=pl.initial_state,
+                noise=pl.noise_names,
+                inputs=dict(pl.inputs),
+                outputs=self.output_names,
+                parameters=dict(pl.parameters),
+            )
         return self._plants[batch]
 
     def close(self) -> None:
@@ -359,14 +431,23 @@ class RunSetup:
         """The random streams of a batch of ``runs`` (``cosim.run.streams.RunStreams``): initial states, process
         and sensor noise drawn ``chunk`` ticks at a time, link and topology generators."""
         from dcukf.cosim.run.streams import CHUNK, RunStreams
+
         sc = self.scenario
-        return RunStreams(sc.seed, runs, self.ticks, x0_mean=np.asarray(sc.initial.mean, dtype=np.float64),
-                          x0_chol=self.x0_chol, process_std=sc.plant.noise_std,
-                          sensor_std=[s.std for s in self.sensors], chunk=CHUNK if chunk is None else chunk)
+        return RunStreams(
+            sc.seed,
+            runs,
+            self.ticks,
+            x0_mean=np.asarray(sc.initial.mean, dtype=np.float64),
+            x0_chol=self.x0_chol,
+            process_std=sc.plant.noise_std,
+            sensor_std=[s.std for s in self.sensors],
+            chunk=CHUNK if chunk is None else chunk,
+        )
 
     def scenario_events(self):
         """The scenario's timed ``[[events]]`` as a manipulator (``cosim.run.events.ScenarioEvents``)."""
         from dcukf.cosim.run.events import ScenarioEvents
+
         return ScenarioEvents(self.scenario.events, self.scenario.delta, self.ticks)
 
     def manipulators(self, streams, estimators, tables):
@@ -374,11 +455,14 @@ class RunSetup:
         graph, if any, over the (spec, group) ``estimators`` and their neighbour ``tables`` (name ->
         ``NeighbourTable``)."""
         from dcukf.cosim.run.manipulators import Manipulators
+
         parts = [self.scenario_events()]
         if self.network.topology is not None:
             from dcukf.cosim.run.topology_schedule import TopologySchedule
-            parts.append(TopologySchedule(self.network.topology, streams.topology, estimators, tables, self.priors,
-                                          self.ticks))
+
+            parts.append(
+                TopologySchedule(self.network.topology, streams.topology, estimators, tables, self.priors, self.ticks)
+            )
         return Manipulators(parts)
 
     def known_inputs(self, batch: int) -> np.ndarray:
@@ -389,7 +473,7 @@ class RunSetup:
     # --- provenance -----------------------------------------------------------------------------------
     @property
     def scenario_filename(self) -> str:
-        return (self.scenario.path.name if self.scenario.path else f"{self.scenario.name}.toml")
+        return self.scenario.path.name if self.scenario.path else f"{self.scenario.name}.toml"
 
     @cached_property
     def fmu_sha256(self) -> str:
@@ -403,14 +487,21 @@ class RunSetup:
 
     def metadata(self, run: int) -> dict[str, str]:
         """The MCAP metadata record of run ``run`` (all values str)."""
-        meta = {"scenario": self.scenario.name, "scenario_file": self.scenario_filename,
-                "scenario_sha256": self.scenario.hash, "seed": str(self.scenario.seed), "run": str(run),
-                "runs": str(self.scenario.runs), "base_period": str(self.scenario.delta),
-                "ticks": str(self.scenario.grid.ticks), "states": ",".join(self.scenario.plant.state),
-                "estimators": ",".join(e.name for e in self.estimators),
-                # the FMU by file name and content, never by its folder: the same run logs the same bytes anywhere
-                f"fmu.{self.fmu_path.name}.sha256": self.fmu_sha256,
-                "overrides": repr(dict(self.scenario.overrides))}
+        meta = {
+            "scenario": self.scenario.name,
+            "scenario_file": self.scenario_filename,
+            "scenario_sha256": self.scenario.hash,
+            "seed": str(self.scenario.seed),
+            "run": str(run),
+            "runs": str(self.scenario.runs),
+            "base_period": str(self.scenario.delta),
+            "ticks": str(self.scenario.grid.ticks),
+            "states": ",".join(self.scenario.plant.state),
+            "estimators": ",".join(e.name for e in self.estimators),
+            # the FMU by file name and content, never by its folder: the same run logs the same bytes anywhere
+            f"fmu.{self.fmu_path.name}.sha256": self.fmu_sha256,
+            "overrides": repr(dict(self.scenario.overrides)),
+        }
         if self.units:
             meta[UNITS_KEY] = format_units(self.units)
         meta.update({f"version.{k}": v for k, v in versions().items()})
@@ -451,31 +542,44 @@ class SensorSetup:
 def assemble(scenario: Scenario) -> RunSetup:
     """Build the ``RunSetup`` of ``scenario`` (FMU built or located, models, estimator factories)."""
     fmu_path = truth_fmu(scenario)
-    try:   # the models' own checks name the key; the file is the scenario's
+    try:  # the models' own checks name the key; the file is the scenario's
         model = process_model(scenario, fmu_path)
         fmu_h = fmu_output_model(scenario, fmu_path, model)
         sensors = {s.name: sensor_model(scenario, s, fmu_h) for s in scenario.sensors}
     except ScenarioError as exc:
         raise exc.at(file=scenario.path or "<scenario>") from None
-    setup = RunSetup(scenario=scenario, fmu_path=fmu_path, model=model, sensor_models=sensors,
-                     network=NetworkSetup(link_model_for(scenario),
-                                          topology_for(scenario) if scenario.network.switching else None),
-                     extra_models=[fmu_h] if fmu_h is not None and fmu_h is not model else [])
+    setup = RunSetup(
+        scenario=scenario,
+        fmu_path=fmu_path,
+        model=model,
+        sensor_models=sensors,
+        network=NetworkSetup(link_model_for(scenario), topology_for(scenario) if scenario.network.switching else None),
+        extra_models=[fmu_h] if fmu_h is not None and fmu_h is not model else [],
+    )
     configs = node_configs_for(scenario)
 
     for spec in scenario.estimators:
+
         def build(batch: int, x0=None, P0=None, spec=spec, factory=build_group):
             if x0 is None or P0 is None:
                 x0, P0 = scenario.initial_estimates(batch)
-            return factory(spec.kind, nodes=configs, model=model, sensors=sensors, x0=x0, P0=P0,
-                           options=dict(spec.options))
-        setup.estimators.append(EstimatorSetup(spec.name, spec.kind, build,
-                                               functools.partial(build, factory=build_estimator),
-                                               switching_rule(scenario, spec.options)))
+            return factory(
+                spec.kind, nodes=configs, model=model, sensors=sensors, x0=x0, P0=P0, options=dict(spec.options)
+            )
+
+        setup.estimators.append(
+            EstimatorSetup(
+                spec.name,
+                spec.kind,
+                build,
+                functools.partial(build, factory=build_estimator),
+                switching_rule(scenario, spec.options),
+            )
+        )
     return setup
 
 
-@blas_limited   # the builds factorize n x n matrices (subspace: SVDs); in the campaign's process too
+@blas_limited  # the builds factorize n x n matrices (subspace: SVDs); in the campaign's process too
 def check_options(setup: RunSetup) -> None:
     """Build every estimator once for B = 1 so option errors surface before anything runs."""
     for e in setup.estimators:
@@ -483,7 +587,9 @@ def check_options(setup: RunSetup) -> None:
             e.build(1)
         except Exception as exc:
             from dcukf.blocks.errors import BlockError
+
             if isinstance(exc, BlockError):
-                raise ScenarioError(f"estimator '{e.name}' ({e.kind}): {exc}", key="estimators",
-                                    file=setup.scenario.path) from None
+                raise ScenarioError(
+                    f"estimator '{e.name}' ({e.kind}): {exc}", key="estimators", file=setup.scenario.path
+                ) from None
             raise

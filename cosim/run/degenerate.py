@@ -23,32 +23,44 @@ def check_degenerate(scenario: Scenario) -> None:
     net = scenario.network
     top = net.topology
     if top.model == "bernoulli" and top.p == 0.0:
-        raise ScenarioError("p = 0.0: no edge is ever up, so the communication graph is not connected at any tick "
-                            f"({_ADVICE}); use p > 0, or the estimator kind 'isolated' for nodes that never talk",
-                            key="network.topology.p")
+        raise ScenarioError(
+            "p = 0.0: no edge is ever up, so the communication graph is not connected at any tick "
+            f"({_ADVICE}); use p > 0, or the estimator kind 'isolated' for nodes that never talk",
+            key="network.topology.p",
+        )
     if top.model == "schedule":
         used = [edges for start, edges in top.schedule if start < scenario.grid.duration]
         union = Graph.from_edges(net.graph.nodes, sorted({e for edges in used for e in edges}))
         parts = union.components()
         if len(parts) > 1:
-            raise ScenarioError(f"over the whole schedule the communication graph is never connected: the edges of "
-                                f"its phases join only {[list(p) for p in parts]} ({_ADVICE}); add edges joining "
-                                f"them to some phase", key="network.topology.schedule")
+            raise ScenarioError(
+                f"over the whole schedule the communication graph is never connected: the edges of "
+                f"its phases join only {[list(p) for p in parts]} ({_ADVICE}); add edges joining "
+                f"them to some phase",
+                key="network.topology.schedule",
+            )
     T = scenario.grid.ticks
     for i, m in enumerate(net.membership):
         key = f"network.membership[{i}]"
         if m.join is not None and scenario.grid.tick_at_or_after(m.join) >= T:
-            raise ScenarioError(f"node {m.node} joins at {m.join} s, at or after the end of the run "
-                                f"({scenario.grid.duration} s): it is never a member; drop it from network.nodes or "
-                                f"join earlier", key=f"{key}.join")
+            raise ScenarioError(
+                f"node {m.node} joins at {m.join} s, at or after the end of the run "
+                f"({scenario.grid.duration} s): it is never a member; drop it from network.nodes or "
+                f"join earlier",
+                key=f"{key}.join",
+            )
         if m.leave is not None and scenario.grid.tick_at_or_after(m.leave) == 0:
-            raise ScenarioError(f"node {m.node} leaves at {m.leave} s, at tick 0: it is never a member; drop it from "
-                                f"network.nodes or leave later", key=f"{key}.leave")
+            raise ScenarioError(
+                f"node {m.node} leaves at {m.leave} s, at tick 0: it is never a member; drop it from "
+                f"network.nodes or leave later",
+                key=f"{key}.leave",
+            )
     _check_delays(scenario)
 
 
 def _check_delays(scenario: Scenario) -> None:
     from dcukf.cosim.core.links import link_model
+
     net = scenario.network
     if net.links != "delay" or not net.graph.edges:
         return
@@ -59,7 +71,11 @@ def _check_delays(scenario: Scenario) -> None:
             continue
         horizon = e.options.get("horizon", HORIZON.default)
         if isinstance(horizon, int) and shortest > horizon:
-            warn_scenario(f"estimator '{e.name}': every message arrives at least {shortest} ticks late "
-                          f"(network.links), older than its horizon = {horizon} ticks, so it drops every message and "
-                          f"runs as the isolated filter; raise options.horizon to at least {shortest}, shorten the "
-                          f"delays, or use kind 'isolated'", file=scenario.path, key=f"estimators[{i}].options.horizon")
+            warn_scenario(
+                f"estimator '{e.name}': every message arrives at least {shortest} ticks late "
+                f"(network.links), older than its horizon = {horizon} ticks, so it drops every message and "
+                f"runs as the isolated filter; raise options.horizon to at least {shortest}, shorten the "
+                f"delays, or use kind 'isolated'",
+                file=scenario.path,
+                key=f"estimators[{i}].options.horizon",
+            )

@@ -32,16 +32,17 @@ class DelayedExchange(Exchange):
     graph, refused when the scenario is resolved). ``stale``: the kind's ``supports_delays`` flag (a group
     without it gets only the messages of the current tick: horizon 0)."""
 
-    def __init__(self, group, table: NeighbourTable, links: LinkState, timing: MutableMapping[str, float],
-                 stale: bool = False):
+    def __init__(
+        self, group, table: NeighbourTable, links: LinkState, timing: MutableMapping[str, float], stale: bool = False
+    ):
         super().__init__(group, table, links, timing)
         self.horizon = int(group.horizon) if stale else 0
         if stale:
             group.limit_history(links.max_delay)
         self.W = links.max_delay + 1
         n_links, B = len(links.links), links.batch
-        self.pending = np.zeros((self.W, n_links, B), dtype=np.int64)   # messages arriving at ticks = slot mod W
-        self.sent = deque(maxlen=self.horizon + 1)   # per past tick (newest first): messages per link (n_links,)
+        self.pending = np.zeros((self.W, n_links, B), dtype=np.int64)  # messages arriving at ticks = slot mod W
+        self.sent = deque(maxlen=self.horizon + 1)  # per past tick (newest first): messages per link (n_links,)
 
     def rounds(self, tick: int, up: np.ndarray | None, scalars: np.ndarray, counter: MessageCounter) -> None:
         clock = time.perf_counter
@@ -51,7 +52,7 @@ class DelayedExchange(Exchange):
         delay = self.links.delay_array(tick)
         age = self.links.age_array(tick)
         use = np.where((age >= 0) & (age <= self.horizon), age, -1)
-        ages = table.gather(use, 0)                 # (K, B, L); self and padding: this tick's own
+        ages = table.gather(use, 0)  # (K, B, L); self and padding: this tick's own
         delivered = ages >= 0
         self.timing["messaging"] += clock() - t0
         per_link = np.zeros(table.n_links, dtype=np.int64)
@@ -66,8 +67,15 @@ class DelayedExchange(Exchange):
         self._account(tick, mask, delay, use, per_link, counter)
         self.timing["messaging"] += clock() - t0
 
-    def _account(self, tick: int, up: np.ndarray, delay: np.ndarray, use: np.ndarray, per_link: np.ndarray,
-                 counter: MessageCounter) -> None:
+    def _account(
+        self,
+        tick: int,
+        up: np.ndarray,
+        delay: np.ndarray,
+        use: np.ndarray,
+        per_link: np.ndarray,
+        counter: MessageCounter,
+    ) -> None:
         n = per_link[:, None]
         counter.lost_array += np.where(up, 0, n)
         i, b = np.nonzero(up & (n > 0))
@@ -75,7 +83,7 @@ class DelayedExchange(Exchange):
         now = tick % self.W
         arrived = self.pending[now].copy()
         self.pending[now] = 0
-        history = np.stack(list(self.sent))                 # (depth, n_links): index a = sent at tick - a
+        history = np.stack(list(self.sent))  # (depth, n_links): index a = sent at tick - a
         got = use >= 0
         links = np.arange(len(per_link))[:, None]
         fused = np.where(got, history[np.minimum(np.maximum(use, 0), len(history) - 1), links], 0)

@@ -22,8 +22,9 @@ class DivergenceWatch:
         self.flags = {name: np.zeros((batch, L), dtype=bool) for name, L in nodes.items()}
         self.fresh: dict[str, np.ndarray] = {}
 
-    def check(self, name: str, tick: int, x: np.ndarray, x_true: np.ndarray,
-              present: np.ndarray | None = None) -> np.ndarray:
+    def check(
+        self, name: str, tick: int, x: np.ndarray, x_true: np.ndarray, present: np.ndarray | None = None
+    ) -> np.ndarray:
         """(B, L) bool: which nodes have diverged by the error up to ``tick`` (x (B, L, n), x_true (B, n));
         ``present`` (L,): the nodes that are members at ``tick`` (an absent node is never flagged, and a node
         is judged afresh from its join)."""
@@ -49,15 +50,22 @@ class DivergenceWatch:
         new = self.fresh.pop(name, None)
         if new is None:
             return []
-        return [(int(b), int(li), f"{name}: node {nodes[li]} diverged at tick {tick}: error norm above "
-                                  f"metrics.diverge_threshold = {self.threshold:g} after steady_after = {self.after}")
-                for b, li in np.argwhere(new)]
+        return [
+            (
+                int(b),
+                int(li),
+                f"{name}: node {nodes[li]} diverged at tick {tick}: error norm above "
+                f"metrics.diverge_threshold = {self.threshold:g} after steady_after = {self.after}",
+            )
+            for b, li in np.argwhere(new)
+        ]
 
 
 def failure_text(name: str, node: int, tick: int, matrix: str, detail: str) -> str:
     """The event text of a node's numerical failure (a covariance that stopped being positive definite)."""
-    return (f"{name}: node {node} diverged at tick {tick}: covariance '{matrix}' is not positive "
-            f"definite {detail}".rstrip())
+    return (
+        f"{name}: node {node} diverged at tick {tick}: covariance '{matrix}' is not positive definite {detail}".rstrip()
+    )
 
 
 def announce(observer, watch: DivergenceWatch, tick: int, step, failures: Sequence[tuple]) -> None:
@@ -67,5 +75,11 @@ def announce(observer, watch: DivergenceWatch, tick: int, step, failures: Sequen
     for b, li, text in watch.new_events(step.name, tick, step.nodes):
         observer.event(b, tick, text, "divergence", estimator=step.name, node=step.nodes[li])
     for node, ft, run, matrix, detail in failures:
-        observer.event(int(run), int(ft), failure_text(step.name, int(node), int(ft), matrix, detail), "divergence",
-                       estimator=step.name, node=int(node))
+        observer.event(
+            int(run),
+            int(ft),
+            failure_text(step.name, int(node), int(ft), matrix, detail),
+            "divergence",
+            estimator=step.name,
+            node=int(node),
+        )

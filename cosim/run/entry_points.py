@@ -17,7 +17,7 @@ from dcukf.errors import unknown
 #: the entry-point group of installed plugins: each entry names a module (imported) or a ``module:function``
 #: (imported and called with no arguments) that registers estimator kinds, process models, link models, ...
 PLUGIN_GROUP = "dcukf.plugins"
-_LOADED: dict[str, str] = {}   # entry-point name -> value, of those loaded in this process
+_LOADED: dict[str, str] = {}  # entry-point name -> value, of those loaded in this process
 
 
 def load_installed_plugins() -> tuple[str, ...]:
@@ -32,8 +32,10 @@ def load_installed_plugins() -> tuple[str, ...]:
             if callable(obj) and not isinstance(obj, ModuleType):
                 obj()
         except Exception as exc:
-            raise CosimError(f"plugin '{ep.name}' = '{ep.value}' (entry-point group {PLUGIN_GROUP}) failed to "
-                             f"load: {type(exc).__name__}: {exc}") from None
+            raise CosimError(
+                f"plugin '{ep.name}' = '{ep.value}' (entry-point group {PLUGIN_GROUP}) failed to "
+                f"load: {type(exc).__name__}: {exc}"
+            ) from None
         _LOADED[ep.name] = ep.value
     return tuple(_LOADED)
 
@@ -48,8 +50,10 @@ def import_scenario_module(mod_name: str, base_dir: Path | None, key: str) -> Mo
         try:
             mod = importlib.import_module(mod_name)
         except ImportError as exc:
-            raise ScenarioError(f"cannot import module '{mod_name}' ({exc}); it must be importable or lie in the "
-                                f"scenario's folder", key=key) from None
+            raise ScenarioError(
+                f"cannot import module '{mod_name}' ({exc}); it must be importable or lie in the scenario's folder",
+                key=key,
+            ) from None
     finally:
         if added:
             sys.path.remove(str(base_dir))

@@ -22,8 +22,16 @@ class EstimatorRun:
         self.nodes = [int(v) for v in group.nodes]
         self.wall = 0.0
 
-    def tick(self, tick: int, u: np.ndarray, samples, up: np.ndarray | None, manipulator: Manipulator,
-             watch: DivergenceWatch, x_true: np.ndarray) -> EstimatorTick:
+    def tick(
+        self,
+        tick: int,
+        u: np.ndarray,
+        samples,
+        up: np.ndarray | None,
+        manipulator: Manipulator,
+        watch: DivergenceWatch,
+        x_true: np.ndarray,
+    ) -> EstimatorTick:
         """The estimator's tick: known inputs u (B, n_u), the tick's ``samples`` (``SampleFrame``), ``up`` the
         links whose edge is up (n_links, B) or None, the true state x_true (B, n)."""
         t0 = time.perf_counter()
@@ -35,11 +43,21 @@ class EstimatorRun:
         scalars, counter = self.exchange.run(tick, up)
         x, P, diverged = g.estimate()
         present = manipulator.members(tick, name)
-        if present is not None and not present.all():   # an absent node counts nowhere
+        if present is not None and not present.all():  # an absent node counts nowhere
             diverged = diverged & present
-        step = EstimatorTick(name=name, nodes=self.nodes, x=x, P=P, diverged=diverged,
-                             exceeded=watch.check(name, tick, x, x_true, present), scalars=scalars,
-                             diagnostics=g.diagnostics(), counter=counter, links_up=up, members=present)
+        step = EstimatorTick(
+            name=name,
+            nodes=self.nodes,
+            x=x,
+            P=P,
+            diverged=diverged,
+            exceeded=watch.check(name, tick, x, x_true, present),
+            scalars=scalars,
+            diagnostics=g.diagnostics(),
+            counter=counter,
+            links_up=up,
+            members=present,
+        )
         self.wall += time.perf_counter() - t0
         return step
 

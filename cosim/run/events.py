@@ -55,13 +55,18 @@ class ScenarioEvents(Manipulator):
             if edge is None:
                 continue
             t = float(self.delta * tick)
-            what = {"set": f"set to {e.value:g}", "step": f"stepped by {e.value:g}",
-                    "ramp": f"ramped to {e.value:g} by t = {float(self.delta * (e.stop or 0)):g} s"}[e.kind]
+            what = {
+                "set": f"set to {e.value:g}",
+                "step": f"stepped by {e.value:g}",
+                "ramp": f"ramped to {e.value:g} by t = {float(self.delta * (e.stop or 0)):g} s",
+            }[e.kind]
             if edge == "starts":
                 text = f"scenario event {e.key}: {e.variable} {what} at t = {t:g} s"
             else:
-                text = f"scenario event {e.key} {'reaches its value' if e.kind == 'ramp' else 'ends'}: " \
-                       f"{e.variable} at t = {t:g} s"
+                text = (
+                    f"scenario event {e.key} {'reaches its value' if e.kind == 'ramp' else 'ends'}: "
+                    f"{e.variable} at t = {t:g} s"
+                )
             text += f" (now {self.current[e.variable]:g})"
             out.append((text, {"variable": e.variable, "value": self.current[e.variable], "event": e.key}))
         return out

@@ -24,13 +24,19 @@ from dcukf.cosim.core.links import LinkState, MessageCounter
 Link = tuple[int, int]
 
 
-def slot_links(index: Mapping[Link, int], node: int, neighbours: Sequence[int],
-               valid: Sequence[bool] | None = None) -> np.ndarray:
+def slot_links(
+    index: Mapping[Link, int], node: int, neighbours: Sequence[int], valid: Sequence[bool] | None = None
+) -> np.ndarray:
     """(K,) the link row of each neighbour slot of ``node`` (``index``: directed link -> row); the own slot and
     the padding (``valid`` False) get the fill row ``len(index)``."""
     fill = len(index)
-    return np.array([index[(int(j), node)] if (valid is None or valid[k]) and int(j) != node else fill
-                     for k, j in enumerate(neighbours)], dtype=np.int64)
+    return np.array(
+        [
+            index[(int(j), node)] if (valid is None or valid[k]) and int(j) != node else fill
+            for k, j in enumerate(neighbours)
+        ],
+        dtype=np.int64,
+    )
 
 
 def gather(per_link: np.ndarray, rows: np.ndarray, fill: object) -> np.ndarray:
@@ -51,8 +57,9 @@ class NeighbourTable:
         index = {lk: i for i, lk in enumerate(links)}
         nodes = [int(v) for v in group.nodes]
         self.n_links = len(links)
-        self.rows = np.ascontiguousarray(np.stack([slot_links(index, v, ids[l], valid[l])
-                                                   for l, v in enumerate(nodes)]).T)
+        self.rows = np.ascontiguousarray(
+            np.stack([slot_links(index, v, ids[l], valid[l]) for l, v in enumerate(nodes)]).T
+        )
         where = {v: i for i, v in enumerate(nodes)}
         self.sender = np.array([where.get(s, len(nodes)) for s, _ in links], dtype=np.int64)
         self.pos = np.array([[where.get(int(j), 0) for j in row] for row in ids], dtype=np.int64)
@@ -107,13 +114,15 @@ class ImmediateExchange(Exchange):
             self.timing["messaging"] += clock() - t0
 
 
-def exchange_for(group, kind: str, links: Sequence[Link], state: LinkState,
-                 timing: MutableMapping[str, float]) -> Exchange:
+def exchange_for(
+    group, kind: str, links: Sequence[Link], state: LinkState, timing: MutableMapping[str, float]
+) -> Exchange:
     """The exchange of ``group`` (of estimator ``kind``) over a batch's link ``state``: delayed when the link
     model delays messages (late messages kept where the kind ``supports`` delays)."""
     table = NeighbourTable(group, links)
     if state.max_delay > 0:
         from dcukf.cosim.run.capabilities import supports
         from dcukf.cosim.run.delayed import DelayedExchange
+
         return DelayedExchange(group, table, state, timing, supports(kind, "delays"))
     return ImmediateExchange(group, table, state, timing)

@@ -36,6 +36,7 @@ def _foxglove():
         import foxglove
     except ImportError as exc:  # pragma: no cover - depends on the installation
         from dcukf.cosim.install_hint import install_hint
+
         raise CosimError(f"the live view needs foxglove-sdk: {install_hint('live')} (import failed: {exc})") from None
     return foxglove
 
@@ -59,8 +60,15 @@ class LiveServer:
     (the oldest are dropped beyond); ``linger``: seconds ``close()`` keeps serving a subscribed client. ``close()``
     stops it (also as a context manager)."""
 
-    def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1", wait: float = 0.0,
-                 backlog: int = 1 << 16, linger: float = 2.0, announce=None) -> None:
+    def __init__(
+        self,
+        port: int = DEFAULT_PORT,
+        host: str = "127.0.0.1",
+        wait: float = 0.0,
+        backlog: int = 1 << 16,
+        linger: float = 2.0,
+        announce=None,
+    ) -> None:
         fg = _foxglove()
         self._fg = fg
         self.context = fg.Context()
@@ -82,9 +90,16 @@ class LiveServer:
         if self.server is not None:
             return
         from dcukf.cosim.run.live_relay import SubprotocolRelay
-        try:   # the SDK on a private port; the public one takes both subprotocols (live_relay)
-            self.server = self._fg.start_server(name="dcukf", host="127.0.0.1", port=0, context=self.context,
-                                                message_backlog_size=self.backlog, server_listener=self._subscribed)
+
+        try:  # the SDK on a private port; the public one takes both subprotocols (live_relay)
+            self.server = self._fg.start_server(
+                name="dcukf",
+                host="127.0.0.1",
+                port=0,
+                context=self.context,
+                message_backlog_size=self.backlog,
+                server_listener=self._subscribed,
+            )
             self.relay = SubprotocolRelay(f"ws://127.0.0.1:{int(self.server.port)}", self.host, self.port)
             self.relay.start()
         except Exception as exc:
@@ -107,8 +122,11 @@ class LiveServer:
         if ch is None:
             fg = self._fg
             ch = self._channels[topic] = fg.Channel(
-                topic, schema=fg.Schema(name=schema_name, encoding=schema_encoding, data=schema),
-                message_encoding=encoding, context=self.context)
+                topic,
+                schema=fg.Schema(name=schema_name, encoding=schema_encoding, data=schema),
+                message_encoding=encoding,
+                context=self.context,
+            )
         return ch
 
     def wait_for_subscribers(self) -> None:
@@ -156,11 +174,11 @@ class _Counter:
     for a batch."""
 
     def __init__(self, counter, b: int) -> None:
-        self.delivered = {k: v[b:b + 1] for k, v in counter.delivered.items()}
-        self.lost = {k: v[b:b + 1] for k, v in counter.lost.items()}
+        self.delivered = {k: v[b : b + 1] for k, v in counter.delivered.items()}
+        self.lost = {k: v[b : b + 1] for k, v in counter.lost.items()}
         for name in ("age", "in_flight", "dropped"):
             if hasattr(counter, name):
-                setattr(self, name, {k: v[b:b + 1] for k, v in getattr(counter, name).items()})
+                setattr(self, name, {k: v[b : b + 1] for k, v in getattr(counter, name).items()})
 
 
 class LiveView(Observer):
@@ -172,10 +190,12 @@ class LiveView(Observer):
         self.b = list(runs).index(self.run) if runs else 0
         self.encoder = SignalEncoder(setup)
         level = setup.log_level if str(setup.log_level) != "none" else "full"
-        self.selection = LogSelection.of(str(level))   # the file's channels and ticks
+        self.selection = LogSelection.of(str(level))  # the file's channels and ticks
         schema = self.encoder.protocol.descriptor_set()
-        self._ch = {topic: server.channel(topic, kind, PROTO_ENCODING, PROTO_ENCODING, schema)
-                    for topic, kind in self.selection.topics(setup)}
+        self._ch = {
+            topic: server.channel(topic, kind, PROTO_ENCODING, PROTO_ENCODING, schema)
+            for topic, kind in self.selection.topics(setup)
+        }
         self._events = server.channel(EVENTS.example, EVENTS.name, "json", "jsonschema", EVENTS.schema_bytes())
         server.start()
         server.wait_for_subscribers()
@@ -186,30 +206,37 @@ class LiveView(Observer):
 
     def _event(self, tick: int, text: str, kind: str, **fields: object) -> None:
         import json
+
         tns = self.encoder.tns
         t_ns = tns[min(tick, len(tns) - 1)] if tns else 0
-        msg = {"t": t_ns / 1e9, "text": text, "kind": kind, "tick": int(tick), "run": self.run,
-               **{k: (v.item() if isinstance(v, np.generic) else v) for k, v in fields.items()}}
+        msg = {
+            "t": t_ns / 1e9,
+            "text": text,
+            "kind": kind,
+            "tick": int(tick),
+            "run": self.run,
+            **{k: (v.item() if isinstance(v, np.generic) else v) for k, v in fields.items()},
+        }
         self._events.log(json.dumps(msg).encode(), log_time=t_ns)
 
     def truth(self, tick: int, x: np.ndarray, w: np.ndarray, u: np.ndarray) -> None:
         b = self.b
         if not self.selection.logged(tick):
-            self.encoder.remember_truth(x[b:b + 1])
+            self.encoder.remember_truth(x[b : b + 1])
             return
-        self._log(TRUTH.example, tick, self.encoder.truth(tick, x[b:b + 1], w[b:b + 1], u[b:b + 1])[0])
+        self._log(TRUTH.example, tick, self.encoder.truth(tick, x[b : b + 1], w[b : b + 1], u[b : b + 1])[0])
 
     def plant(self, tick: int, connections: Sequence[str], units: Sequence[str], values: np.ndarray) -> None:
         if PLANT.example in self._ch and self.selection.logged(tick):
             b = self.b
-            self._log(PLANT.example, tick, self.encoder.plant(tick, connections, units, values[b:b + 1])[0])
+            self._log(PLANT.example, tick, self.encoder.plant(tick, connections, units, values[b : b + 1])[0])
 
     def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray]) -> None:
         if not self.selection.logged(tick):
             return
         b = self.b
-        one = {k: v[b:b + 1] for k, v in samples.items()}
-        one_clean = {k: v[b:b + 1] for k, v in clean.items()}
+        one = {k: v[b : b + 1] for k, v in samples.items()}
+        one_clean = {k: v[b : b + 1] for k, v in clean.items()}
         for topic, data in self.encoder.sensors(tick, one, one_clean, 1):
             self._log(topic, tick, data[0])
 
@@ -217,11 +244,15 @@ class LiveView(Observer):
         if not self.selection.logged(tick):
             return
         b = self.b
-        one = replace(step, x=step.x[b:b + 1], P=step.P[b:b + 1], diverged=step.diverged[b:b + 1],
-                      exceeded=step.exceeded[b:b + 1],
-                      diagnostics=[{k: (v if k == "sensors" else v[b:b + 1]) for k, v in d.items()}
-                                   for d in step.diagnostics],
-                      counter=_Counter(step.counter, b))
+        one = replace(
+            step,
+            x=step.x[b : b + 1],
+            P=step.P[b : b + 1],
+            diverged=step.diverged[b : b + 1],
+            exceeded=step.exceeded[b : b + 1],
+            diagnostics=[{k: (v if k == "sensors" else v[b : b + 1]) for k, v in d.items()} for d in step.diagnostics],
+            counter=_Counter(step.counter, b),
+        )
         name = step.name
         self._log(f"/estimators/{name}/estimate", tick, self.encoder.estimate(tick, one)[0])
         diag = self.encoder.diagnostics(tick, one) if self.selection.diagnostics else None

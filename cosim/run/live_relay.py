@@ -16,7 +16,7 @@ from __future__ import annotations
 import asyncio
 import threading
 
-SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")   # what clients may speak; the SDK speaks the first
+SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")  # what clients may speak; the SDK speaks the first
 
 
 class SubprotocolRelay:
@@ -56,10 +56,17 @@ class SubprotocolRelay:
     async def _serve(self) -> None:
         from websockets.asyncio.server import serve
         from websockets.typing import Subprotocol
+
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
-        async with serve(self._client, self.host, self.port, subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS], max_size=None,
-                         compression=None) as server:
+        async with serve(
+            self._client,
+            self.host,
+            self.port,
+            subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS],
+            max_size=None,
+            compression=None,
+        ) as server:
             self.port = int(next(iter(server.sockets)).getsockname()[1])
             self._ready.set()
             await self._stop.wait()
@@ -69,13 +76,18 @@ class SubprotocolRelay:
         from websockets.asyncio.client import connect
         from websockets.exceptions import ConnectionClosed
         from websockets.typing import Subprotocol
-        async with connect(self.upstream, subprotocols=[Subprotocol(SUBPROTOCOLS[0])], max_size=None, compression=None) as up:
+
+        async with connect(
+            self.upstream, subprotocols=[Subprotocol(SUBPROTOCOLS[0])], max_size=None, compression=None
+        ) as up:
+
             async def pump(source, sink) -> None:
                 try:
                     async for frame in source:
                         await sink.send(frame)
                 except ConnectionClosed:
                     pass
+
             tasks = [asyncio.create_task(pump(client, up)), asyncio.create_task(pump(up, client))]
             _, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
             for task in pending:

@@ -33,8 +33,10 @@ def parse_level(level: str) -> tuple[str, int]:
     if base == "none" and not every:
         return "none", 1
     if base not in CONTENTS or (every and (not every.isdigit() or int(every) < 1)):
-        raise CosimError(f"log level '{level}' is not valid; valid: full, estimates, none, or full/K, estimates/K "
-                         "(every K-th tick, K >= 1)")
+        raise CosimError(
+            f"log level '{level}' is not valid; valid: full, estimates, none, or full/K, estimates/K "
+            "(every K-th tick, K >= 1)"
+        )
     return base, int(every) if every else 1
 
 
@@ -65,8 +67,9 @@ class LogSelection:
         the sensors of every node that samples at a recorded tick, per estimator its estimate, diagnostics
         (``full`` only) and network."""
         from dcukf.logs.schemas import DIAGNOSTICS, ESTIMATE, NETWORK, PLANT, SENSOR, TRUTH
+
         out = [(TRUTH.example, TRUTH.name)]
-        if setup.scenario.plant.ssp is not None:   # an SSP system: its connections (/plant/connections)
+        if setup.scenario.plant.ssp is not None:  # an SSP system: its connections (/plant/connections)
             out.append((PLANT.example, PLANT.name))
         ticks = range(0, setup.ticks, self.every)
         for node, sensors in setup.sensors_by_node().items():
@@ -88,8 +91,9 @@ class SignalEncoder:
         sc = setup.scenario
         self.protocol: Protocol = protocol(tuple(sc.plant.state))
         types = self.protocol.messages
-        self._enc = {k: BatchEncoder(types, types[k]) for k in ("Truth", "Sensor", "Estimate", "Diagnostics",
-                                                                "Network", "Plant")}
+        self._enc = {
+            k: BatchEncoder(types, types[k]) for k in ("Truth", "Sensor", "Estimate", "Diagnostics", "Network", "Plant")
+        }
         self.tns = [sc.grid.t_ns(n) for n in range(sc.grid.ticks)]
         self.t = [float(n * sc.delta) for n in range(sc.grid.ticks)]
         self._node_sensors = setup.sensors_by_node()
@@ -106,15 +110,15 @@ class SignalEncoder:
 
     def plant(self, tick: int, connections: Sequence[str], units: Sequence[str], values: np.ndarray) -> list[bytes]:
         """One ``/plant/connections`` message per run: values (B, K) of the connections, their names and units."""
-        return self._enc["Plant"].encode(*M.plant_batch(tick, self.t[tick], values, connections, units),
-                                         len(values))
+        return self._enc["Plant"].encode(*M.plant_batch(tick, self.t[tick], values, connections, units), len(values))
 
     def remember_truth(self, x: np.ndarray) -> None:
         """Keep x (B, n) for the errors of a tick whose truth is not encoded."""
         self._x_true = x
 
-    def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray],
-                batch: int) -> list[tuple[str, list[bytes]]]:
+    def sensors(
+        self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray], batch: int
+    ) -> list[tuple[str, list[bytes]]]:
         """(topic, one message per run) for every node that sampled: every output of the node, NaN where its
         sensor did not sample at this tick."""
         out = []
@@ -126,8 +130,12 @@ class SignalEncoder:
             gap = {s.name: np.full((batch, s.p), np.nan) for s in sensors if s.name not in samples}
             y = np.concatenate([samples[s.name] if s.name in samples else gap[s.name] for s in sensors], axis=1)
             yc = np.concatenate([clean[s.name] if s.name in clean else gap[s.name] for s in sensors], axis=1)
-            out.append((f"/sensors/{node}", self._enc["Sensor"].encode(
-                *M.sensor_batch(tick, self.t[tick], y, yc, sampled, outputs), batch)))
+            out.append(
+                (
+                    f"/sensors/{node}",
+                    self._enc["Sensor"].encode(*M.sensor_batch(tick, self.t[tick], y, yc, sampled, outputs), batch),
+                )
+            )
         return out
 
     def estimate(self, tick: int, step: EstimatorTick) -> list[bytes]:
@@ -136,9 +144,10 @@ class SignalEncoder:
         x, P = step.x, step.P
         truth = None if self._x_true is None else self._x_true[:, None, :]
         derived = M.estimate_fields(x, P, truth, self._Pi, self._U)
-        div = step.diverged | step.exceeded   # either way the node diverged
-        return self._enc["Estimate"].encode(*M.estimate_batch(tick, self.t[tick], step.nodes, x, P, div, derived),
-                                            len(x))
+        div = step.diverged | step.exceeded  # either way the node diverged
+        return self._enc["Estimate"].encode(
+            *M.estimate_batch(tick, self.t[tick], step.nodes, x, P, div, derived), len(x)
+        )
 
     def diagnostics(self, tick: int, step: EstimatorTick) -> list[bytes] | None:
         """One diagnostics message per run, or None when no node reported any."""
@@ -146,7 +155,8 @@ class SignalEncoder:
             return None
         B = len(step.x)
         return self._enc["Diagnostics"].encode(
-            *M.diagnostics_batch(tick, self.t[tick], step.nodes, step.diagnostics, B), B)
+            *M.diagnostics_batch(tick, self.t[tick], step.nodes, step.diagnostics, B), B
+        )
 
     def network(self, tick: int, step: EstimatorTick) -> list[bytes]:
         """One network message per run: scalars per node; per directed link the messages delivered / lost,
@@ -161,14 +171,28 @@ class SignalEncoder:
             if table is None:
                 return None
             return np.stack([table[lk] for lk in self._links], axis=1) if K else np.zeros((B, 0))
+
         delivered, lost = rows("delivered"), rows("lost")
         age = rows("age")
         if age is not None:
             age = np.where(age >= 0, age, np.nan).astype(np.float64)
-        up = None if step.links_up is None else np.ascontiguousarray(step.links_up.T)   # (B, n_links)
+        up = None if step.links_up is None else np.ascontiguousarray(step.links_up.T)  # (B, n_links)
         return self._enc["Network"].encode(
-            *M.network_batch(tick, self.t[tick], step.nodes, step.scalars, self._links, delivered, lost, age,
-                             rows("in_flight"), rows("dropped"), up), B)
+            *M.network_batch(
+                tick,
+                self.t[tick],
+                step.nodes,
+                step.scalars,
+                self._links,
+                delivered,
+                lost,
+                age,
+                rows("in_flight"),
+                rows("dropped"),
+                up,
+            ),
+            B,
+        )
 
 
 class LogWriter(Observer):
@@ -207,8 +231,9 @@ class LogWriter(Observer):
 
     def plant(self, tick: int, connections: Sequence[str], units: Sequence[str], values: np.ndarray) -> None:
         if self._logged(tick):
-            self._write("/plant/connections", self.encoder.tns[tick],
-                        self.encoder.plant(tick, connections, units, values))
+            self._write(
+                "/plant/connections", self.encoder.tns[tick], self.encoder.plant(tick, connections, units, values)
+            )
 
     def sensors(self, tick: int, samples: Mapping[str, np.ndarray], clean: Mapping[str, np.ndarray]) -> None:
         if not self._logged(tick):
@@ -248,6 +273,7 @@ class LogWriter(Observer):
                 log.event(t_ns, text, kind="interruption", tick=tick)
             finally:
                 log.close("interrupted", text)
+
         self._close_each(finish)
 
     def close(self) -> None:

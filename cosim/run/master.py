@@ -35,10 +35,17 @@ from dcukf.cosim.run.observers import BatchResult, Observer, Observers, ResultSt
 from dcukf.cosim.run.sampling import Sampling
 
 
-def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = None,
-              log_level: str | None = None, keep: Sequence[str] = (),
-              progress: Callable[[int], None] | None = None, observers: Sequence[Observer] = (),
-              states: Collection[str] | None = None) -> BatchResult:
+def run_batch(
+    setup: RunSetup,
+    runs: Sequence[int],
+    *,
+    log_dir: Path | None = None,
+    log_level: str | None = None,
+    keep: Sequence[str] = (),
+    progress: Callable[[int], None] | None = None,
+    observers: Sequence[Observer] = (),
+    states: Collection[str] | None = None,
+) -> BatchResult:
     """Simulate runs ``runs`` in lockstep and return their results; write one MCAP file per run to
     ``log_dir`` (unless the log level is ``none``). Every log is finalized whatever happens.
 
@@ -47,6 +54,7 @@ def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = No
     ``states``: the estimators whose x and P the result store keeps for every tick (None: all).
     Each estimator is one node group (``blocks.estimators.group``): no Python loop over nodes in the tick."""
     from dcukf.cosim.run.log_writer import LogWriter  # logging stays behind one seam
+
     runs = list(runs)
     B, T, level = len(runs), setup.ticks, log_level or setup.log_level
     streams = setup.streams(runs)
@@ -57,8 +65,10 @@ def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = No
     obs = Observers([store, *([writer] if writer else []), *observers])
     timing = result.timing = {"plant": 0.0, "messaging": 0.0, "logging": 0.0, "total": 0.0}
     links = setup.network.start(B, streams.links)
-    estimators = [EstimatorRun(spec.name, g, exchange_for(g, spec.kind, setup.network.directed_links(), links,
-                                                          timing)) for spec, g in groups]
+    estimators = [
+        EstimatorRun(spec.name, g, exchange_for(g, spec.kind, setup.network.directed_links(), links, timing))
+        for spec, g in groups
+    ]
     manipulator = setup.manipulators(streams, groups, {e.name: e.exchange.table for e in estimators})
     watch = DivergenceWatch(setup.metrics, B, {e.name: len(e.nodes) for e in estimators})
     sampling, plant, u = Sampling(setup.sensors, T), setup.plant(B), setup.known_inputs(B)
@@ -68,7 +78,7 @@ def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = No
         for tick in range(T):
             with timed("plant"):
                 if tick > 0:
-                    for text, fields in manipulator.step_commencing(tick - 1, plant):   # e.g. a timed event
+                    for text, fields in manipulator.step_commencing(tick - 1, plant):  # e.g. a timed event
                         obs.event_in_every_run(B, tick - 1, text, "scenario", **fields)
                     plant.step(tick, streams.process(tick - 1))
             for f in plant.failures:  # that run stops here: its log is finalized before this tick
@@ -88,7 +98,7 @@ def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = No
                     announce(obs, watch, tick, step, est.failures())
             if progress is not None:
                 progress(1)
-    except KeyboardInterrupt as exc:   # Ctrl-C, SIGTERM or SIGHUP: the text names the signal
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP: the text names the signal
         obs.stopped(f"{interruption(exc)} at tick {tick}", tick)
         raise
     except BaseException as exc:
@@ -105,6 +115,7 @@ def run_batch(setup: RunSetup, runs: Sequence[int], *, log_dir: Path | None = No
 
 def stopwatch(timing: MutableMapping[str, float]) -> Callable[[str], AbstractContextManager[None]]:
     """``with timed(part):`` adds the seconds spent in the block to ``timing[part]``."""
+
     @contextmanager
     def timed(part: str) -> Iterator[None]:
         t0 = time.perf_counter()
@@ -112,4 +123,5 @@ def stopwatch(timing: MutableMapping[str, float]) -> Callable[[str], AbstractCon
             yield
         finally:
             timing[part] += time.perf_counter() - t0
+
     return timed

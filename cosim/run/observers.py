@@ -36,8 +36,8 @@ class EstimatorTick:
     scalars: np.ndarray
     diagnostics: Sequence[Mapping[str, np.ndarray]]
     counter: MessageCounter
-    links_up: np.ndarray | None = None   # (n_links, B) the link's edge is up (time-varying graphs; None: static)
-    members: np.ndarray | None = None    # (L,) the node is a member (time-varying graphs; None: static)
+    links_up: np.ndarray | None = None  # (n_links, B) the link's edge is up (time-varying graphs; None: static)
+    members: np.ndarray | None = None  # (L,) the node is a member (time-varying graphs; None: static)
 
 
 class Observer:
@@ -133,7 +133,7 @@ class BatchResult:
     wall: dict[str, float] = field(default_factory=dict)
     logs: list[Path] = field(default_factory=list)
     timing: dict[str, float] = field(default_factory=dict)
-    present: dict[str, np.ndarray] = field(default_factory=dict)   # per estimator (T, L) membership (if any)
+    present: dict[str, np.ndarray] = field(default_factory=dict)  # per estimator (T, L) membership (if any)
 
 
 class ResultStore(Observer):
@@ -151,8 +151,15 @@ class ResultStore(Observer):
     node did not compute them; left out for an estimator whose nodes report the key with different shapes
     (``subspace`` reports F, J in each node's reduced coordinates)."""
 
-    def __init__(self, runs: Sequence[int], ticks: int, n: int, estimators: Mapping[str, list[int]],
-                 keep: Sequence[str] = (), states: Collection[str] | None = None):
+    def __init__(
+        self,
+        runs: Sequence[int],
+        ticks: int,
+        n: int,
+        estimators: Mapping[str, list[int]],
+        keep: Sequence[str] = (),
+        states: Collection[str] | None = None,
+    ):
         B, T = len(runs), ticks
         self.result = BatchResult(runs=list(runs), ticks=T, x_true=np.full((B, T, n), np.nan))
         self.result.events = {k: [] for k in runs}
@@ -161,9 +168,12 @@ class ResultStore(Observer):
         for name, nodes in estimators.items():
             L = len(nodes)
             self.result.estimates[name] = {
-                "diverged": np.zeros((B, T, L), dtype=bool), "exceeded": np.zeros((B, T, L), dtype=bool),
-                "scalars": np.zeros((T, L)), "messages": np.zeros((B, T, 4), dtype=np.int64),
-                "age": np.full((B, T), np.nan)}
+                "diverged": np.zeros((B, T, L), dtype=bool),
+                "exceeded": np.zeros((B, T, L), dtype=bool),
+                "scalars": np.zeros((T, L)),
+                "messages": np.zeros((B, T, 4), dtype=np.int64),
+                "age": np.full((B, T), np.nan),
+            }
             if states is None or name in states:
                 self.result.estimates[name].update(x=np.full((B, T, L, n), np.nan), P=np.full((B, T, L, n, n), np.nan))
             self.result.nodes[name] = list(nodes)
@@ -201,7 +211,7 @@ class ResultStore(Observer):
         if step.members is not None:
             self.result.present.setdefault(step.name, np.ones((T, L), dtype=bool))[tick] = step.members
         skipped = self._skipped[step.name]
-        stacked = getattr(step.diagnostics, "stacked", None)   # a node group's (B, L, ...) view, no node loop
+        stacked = getattr(step.diagnostics, "stacked", None)  # a node group's (B, L, ...) view, no node loop
         for key in self.keep:
             if key in skipped:
                 continue
@@ -209,7 +219,7 @@ class ResultStore(Observer):
                 try:
                     arr = stacked(key)
                 except ValueError:
-                    arr = False          # nodes report it in different coordinates: the loop below decides
+                    arr = False  # nodes report it in different coordinates: the loop below decides
                 if arr is None:
                     continue
                 if arr is not False:
@@ -223,7 +233,7 @@ class ResultStore(Observer):
                 shape = np.shape(d[key])[1:]
                 if key not in store:
                     store[key] = np.full((B, T, L) + shape, np.nan)
-                if store[key].shape[3:] != shape:   # nodes report it in different coordinates
+                if store[key].shape[3:] != shape:  # nodes report it in different coordinates
                     skipped.add(key)
                     del store[key]
                     break

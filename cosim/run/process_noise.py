@@ -17,6 +17,7 @@ from dcukf.declare import ParamError
 def twin_functions(name: str) -> dict[str, Callable]:
     """The optional linear functions of a built-in twin (``matrices``, ``discretize``)."""
     from dcukf.plants.registry import get_plant
+
     return plant_functions(get_plant(name))
 
 
@@ -32,7 +33,7 @@ def process_noise(model: ModelSpec, plant: Plant, grid: Grid, ctx: ModelContext)
     dt = float(grid.delta)
     spec = plant.spec
     sigma = plant.noise_std
-    if spec is not None:   # built-ins: noise input w_i enters the derivative of state i
+    if spec is not None:  # built-ins: noise input w_i enters the derivative of state i
         G_default: np.ndarray | None = np.eye(n)[:, [spec.noise_names.index(nm) for nm in plant.noise]]
     else:
         G_default = np.eye(n) if len(sigma) == n else None
@@ -48,7 +49,8 @@ def process_noise(model: ModelSpec, plant: Plant, grid: Grid, ctx: ModelContext)
         Q = twin_functions(spec.name)["discretize"](dt, full, model.parameters)[2]
         return Q, "derived: Gamma diag(sigma_w^2) Gamma^T (exact ZOH of the built-in linear plant)"
     if G_default is None:
-        raise ScenarioError(f"cannot derive Q for this model ({len(sigma)} noise inputs, {n} states); give model.Q",
-                            key="model")
-    Q = dt ** 2 * (G_default * sigma ** 2) @ G_default.T
+        raise ScenarioError(
+            f"cannot derive Q for this model ({len(sigma)} noise inputs, {n} states); give model.Q", key="model"
+        )
+    Q = dt**2 * (G_default * sigma**2) @ G_default.T
     return Q, "derived: Delta^2 diag(sigma_w^2), noise input i entering the derivative of state i"

@@ -81,14 +81,28 @@ def model_h(model: ModelSpec) -> Callable | None:
 def model_context(scenario: Scenario) -> ModelContext:
     """What a process-model kind checks its keys against: the plant, the sensors, the shared model keys."""
     plant, model = scenario.plant, scenario.model
-    measured = tuple((f"{s.key}.outputs[{j}]" if s.key.startswith("sensors[") else s.key, o)
-                     for s in scenario.sensors for j, o in enumerate(s.outputs))
-    return ModelContext(n=plant.n, state_names=plant.state, input_names=tuple(plant.inputs),
-                        noise_names=plant.noise_names, outputs=plant.outputs, sensor_outputs=measured,
-                        plant=plant.spec, label=plant.label, model_exchange=plant.model_exchange,
-                        event_indicators=plant.event_indicators, continuous_states=plant.continuous_states,
-                        parameters=model.parameters, substeps=model.substeps, comminution=model.comminution,
-                        entry_point=lambda ref, k: resolve_entry_point(ref, model.base_dir, f"model.{k}"))
+    measured = tuple(
+        (f"{s.key}.outputs[{j}]" if s.key.startswith("sensors[") else s.key, o)
+        for s in scenario.sensors
+        for j, o in enumerate(s.outputs)
+    )
+    return ModelContext(
+        n=plant.n,
+        state_names=plant.state,
+        input_names=tuple(plant.inputs),
+        noise_names=plant.noise_names,
+        outputs=plant.outputs,
+        sensor_outputs=measured,
+        plant=plant.spec,
+        label=plant.label,
+        model_exchange=plant.model_exchange,
+        event_indicators=plant.event_indicators,
+        continuous_states=plant.continuous_states,
+        parameters=model.parameters,
+        substeps=model.substeps,
+        comminution=model.comminution,
+        entry_point=lambda ref, k: resolve_entry_point(ref, model.base_dir, f"model.{k}"),
+    )
 
 
 def check_model(scenario: Scenario) -> ModelSpec:
@@ -107,21 +121,26 @@ def check_model(scenario: Scenario) -> ModelSpec:
     model = dataclasses.replace(model, values=_frozen(values))
     Q, source = process_noise(model, scenario.plant, scenario.grid, ctx)
     if model.Q is None and not scenario.plant.noise:
-        warn_scenario(f"{scenario.plant.label} has no process-noise inputs in plant.noise, so the filter's Q is zero "
-                      f"and it will trust its model completely (overconfident if the model is not exact); give "
-                      f"model.Q, or name the noise inputs in [plant.noise]", file=scenario.path or "<scenario>",
-                      key="model.Q")
+        warn_scenario(
+            f"{scenario.plant.label} has no process-noise inputs in plant.noise, so the filter's Q is zero "
+            f"and it will trust its model completely (overconfident if the model is not exact); give "
+            f"model.Q, or name the noise inputs in [plant.noise]",
+            file=scenario.path or "<scenario>",
+            key="model.Q",
+        )
     return dataclasses.replace(model, Q=frozen(Q), Q_source=source)
 
 
 def _frozen(values: Mapping[str, Any]) -> Mapping[str, Any]:
     """A read-only copy of validated values: arrays frozen, tables (e.g. a linear model's C rows) too."""
+
     def freeze(v: Any) -> Any:
         if isinstance(v, np.ndarray):
             return frozen(v)
         if isinstance(v, Mapping):
             return MappingProxyType({k: freeze(x) for k, x in v.items()})
         return v
+
     return MappingProxyType({k: freeze(v) for k, v in values.items()})
 
 
@@ -138,9 +157,10 @@ def import_plugins(scenario: Scenario) -> None:
             import_scenario_module(name, base_dir, key)
         except ScenarioError:
             raise
-        except Exception as exc:   # the plugin's own code failed (e.g. a kind registered twice)
-            raise ScenarioError(f"importing plugin module '{name}' failed: {type(exc).__name__}: {exc}",
-                                key=key) from None
+        except Exception as exc:  # the plugin's own code failed (e.g. a kind registered twice)
+            raise ScenarioError(
+                f"importing plugin module '{name}' failed: {type(exc).__name__}: {exc}", key=key
+            ) from None
 
 
 def _check_values(registry: Registry, kind: str, given: Mapping[str, Any], key: str, what: str) -> None:
@@ -167,14 +187,18 @@ def check_estimators(scenario: Scenario) -> None:
         key = f"estimators[{i}]"
         if e.kind not in ESTIMATORS:
             raise ScenarioError(unknown(e.kind, ESTIMATORS.kinds(), "estimator kind"), key=f"{key}.kind")
-        try:   # a fusion-weight rule that does not apply to this kind, or bad rule parameters
+        try:  # a fusion-weight rule that does not apply to this kind, or bad rule parameters
             ESTIMATORS.get(e.kind).check_fusion(e.options)
         except ParamError as exc:
-            raise ScenarioError(f"estimator '{e.name}' ({e.kind}): {exc.detail}", key=f"{key}.options.{exc.key}") from None
+            raise ScenarioError(
+                f"estimator '{e.name}' ({e.kind}): {exc.detail}", key=f"{key}.options.{exc.key}"
+            ) from None
         _check_values(ESTIMATORS, e.kind, e.options, f"{key}.options", f"{e.kind} option")
         if ESTIMATORS.get(e.kind).needs_own_sensor and bare:
-            raise ScenarioError(f"estimator '{e.name}' ({e.kind}) needs a sensor at every node; nodes without one: "
-                                f"{bare}", key=f"{key}.kind")
+            raise ScenarioError(
+                f"estimator '{e.name}' ({e.kind}) needs a sensor at every node; nodes without one: {bare}",
+                key=f"{key}.kind",
+            )
 
 
 def check_links(scenario: Scenario) -> None:
@@ -183,7 +207,7 @@ def check_links(scenario: Scenario) -> None:
     if net.links not in LINK_MODELS:
         raise ScenarioError(unknown(net.links, LINK_MODELS.kinds(), "link model"), key="network.links.model")
     _check_values(LINK_MODELS, net.links, net.link_values, "network.links", f"{net.links} link-model key")
-    try:   # what only the model can check (e.g. a delay table's entries and that its edges are the network's)
+    try:  # what only the model can check (e.g. a delay table's entries and that its edges are the network's)
         link_model(net.links, net.link_values).check_graph(net.graph)
     except ParamError as exc:
         raise ScenarioError(exc.detail, key=f"network.links.{exc.key}" if exc.key else "network.links") from None
@@ -194,28 +218,41 @@ def check_topology(scenario: Scenario) -> None:
     estimator that fuses recomputes its weights per tick on the edges that are up, so its rule must be one
     that can be recomputed (``blocks.weights.SWITCHING_RULES``): a given matrix or table cannot."""
     from dcukf.blocks.weights import SWITCHING_RULES
+
     net = scenario.network
     if not net.switching:
         return
-    what = (f"network.topology.model = '{net.topology.model}'" if net.topology.model != "static"
-            else "network.membership")
+    what = (
+        f"network.topology.model = '{net.topology.model}'" if net.topology.model != "static" else "network.membership"
+    )
     if getattr(link_model(net.links, net.link_values), "max_delay", 0) > 0:
-        raise ScenarioError(f"link model '{net.links}' delays messages, which this version cannot combine with a "
-                            f"time-varying graph ({what}): use one of them, or delays of 0 ticks",
-                            key="network.links.model")
+        raise ScenarioError(
+            f"link model '{net.links}' delays messages, which this version cannot combine with a "
+            f"time-varying graph ({what}): use one of them, or delays of 0 ticks",
+            key="network.links.model",
+        )
     valid = " or ".join(repr(r) for r in SWITCHING_RULES)
     if net.weight_rule not in SWITCHING_RULES:
-        raise ScenarioError(f"weights = '{net.weight_rule}' cannot be used with a time-varying graph ({what}): "
-                            f"the weights are recomputed per tick on the edges that are up, which a given matrix "
-                            f"cannot be; use weights = {valid}", key="network.weights")
+        raise ScenarioError(
+            f"weights = '{net.weight_rule}' cannot be used with a time-varying graph ({what}): "
+            f"the weights are recomputed per tick on the edges that are up, which a given matrix "
+            f"cannot be; use weights = {valid}",
+            key="network.weights",
+        )
     for i, e in enumerate(scenario.estimators):
         if not ESTIMATORS.get(e.kind).fuses:
             continue
         rule = switching_rule(scenario, e.options)
         if rule not in SWITCHING_RULES:
             shown = e.options.get("weights")
-            shown = "a matrix" if not isinstance(shown, str) and not isinstance(shown, Mapping) else (
-                "a table" if isinstance(shown, Mapping) else repr(shown))
-            raise ScenarioError(f"estimator '{e.name}': weights = {shown} cannot be used with a time-varying graph "
-                                f"({what}): the weights are recomputed per tick on the edges that are up; use "
-                                f"weights = {valid}", key=f"estimators[{i}].options.weights")
+            shown = (
+                "a matrix"
+                if not isinstance(shown, str) and not isinstance(shown, Mapping)
+                else ("a table" if isinstance(shown, Mapping) else repr(shown))
+            )
+            raise ScenarioError(
+                f"estimator '{e.name}': weights = {shown} cannot be used with a time-varying graph "
+                f"({what}): the weights are recomputed per tick on the edges that are up; use "
+                f"weights = {valid}",
+                key=f"estimators[{i}].options.weights",
+            )

@@ -24,8 +24,11 @@ class Sampling:
         n = np.arange(ticks)[:, None]
         every = np.array([s.spec.every for s in sensors], dtype=np.int64)
         offset = np.array([s.spec.offset for s in sensors], dtype=np.int64)
-        self.schedule = (n >= offset) & ((n - offset) % np.maximum(every, 1) == 0) if len(sensors) else \
-            np.zeros((ticks, 0), dtype=bool)
+        self.schedule = (
+            (n >= offset) & ((n - offset) % np.maximum(every, 1) == 0)
+            if len(sensors)
+            else np.zeros((ticks, 0), dtype=bool)
+        )
 
     def frames(self, tick: int, y: np.ndarray, noise: np.ndarray, alive: np.ndarray) -> tuple[SampleFrame, SampleFrame]:
         """(noisy samples, clean outputs) of ``tick`` from the plant outputs y (B, n_outputs), the sensors'

@@ -15,7 +15,7 @@ import numpy as np
 
 # Indices of the per-run random sources.
 SOURCE_X0, SOURCE_PROCESS, SOURCE_SENSOR, SOURCE_LINKS = 0, 1, 10, 100
-SOURCE_TOPOLOGY = 200   # the edge draws of a random time-varying graph (cosim.core.topology)
+SOURCE_TOPOLOGY = 200  # the edge draws of a random time-varying graph (cosim.core.topology)
 
 #: ticks of noise drawn at once per stream
 CHUNK = 256
@@ -30,8 +30,9 @@ class _Chunked:
     """One noise source of a batch, (B, width) per tick, scaled by ``std`` (width,), drawn ``chunk`` ticks at a
     time from each run's stream (several streams side by side: a column block each)."""
 
-    def __init__(self, streams: Sequence[Sequence[np.random.Generator]], std: Sequence[np.ndarray], ticks: int,
-                 chunk: int):
+    def __init__(
+        self, streams: Sequence[Sequence[np.random.Generator]], std: Sequence[np.ndarray], ticks: int, chunk: int
+    ):
         self.streams, self.std = streams, [np.asarray(s, dtype=np.float64) for s in std]
         self.width = sum(s.size for s in self.std)
         self.ticks, self.chunk = ticks, max(1, int(chunk))
@@ -55,7 +56,7 @@ class _Chunked:
         for b, gens in enumerate(self.streams):
             o = 0
             for g, s in zip(gens, self.std):
-                block[b, :, o:o + s.size] = g.standard_normal((C, s.size)) * s
+                block[b, :, o : o + s.size] = g.standard_normal((C, s.size)) * s
                 o += s.size
         self.start, self.block = start, block
 
@@ -65,8 +66,18 @@ class RunStreams:
     noise held over [tΔ, (t+1)Δ), ``sensor(tick)`` (B, Σp) every sensor's noise side by side (sensor order),
     ``links`` and ``topology`` one Generator per run for the link model and a random time-varying graph."""
 
-    def __init__(self, seed: int, runs: Sequence[int], ticks: int, *, x0_mean: np.ndarray, x0_chol: np.ndarray,
-                 process_std: np.ndarray, sensor_std: Sequence[np.ndarray], chunk: int = CHUNK):
+    def __init__(
+        self,
+        seed: int,
+        runs: Sequence[int],
+        ticks: int,
+        *,
+        x0_mean: np.ndarray,
+        x0_chol: np.ndarray,
+        process_std: np.ndarray,
+        sensor_std: Sequence[np.ndarray],
+        chunk: int = CHUNK,
+    ):
         runs = list(runs)
         n = len(x0_mean)
         self.x0 = np.empty((len(runs), n))
@@ -74,8 +85,12 @@ class RunStreams:
             self.x0[b] = x0_mean + x0_chol @ run_streams(seed, k, SOURCE_X0).standard_normal(n)
         process_std = np.asarray(process_std, dtype=np.float64)
         self._process = _Chunked([[run_streams(seed, k, SOURCE_PROCESS)] for k in runs], [process_std], ticks, chunk)
-        self._sensor = _Chunked([[run_streams(seed, k, SOURCE_SENSOR + i) for i in range(len(sensor_std))]
-                                 for k in runs], sensor_std, ticks, chunk)
+        self._sensor = _Chunked(
+            [[run_streams(seed, k, SOURCE_SENSOR + i) for i in range(len(sensor_std))] for k in runs],
+            sensor_std,
+            ticks,
+            chunk,
+        )
         self.links = [run_streams(seed, k, SOURCE_LINKS) for k in runs]
         self.topology = [run_streams(seed, k, SOURCE_TOPOLOGY) for k in runs]
 

@@ -21,24 +21,35 @@ class TopologySchedule(Manipulator):
     ``estimators`` (spec, group) pairs with their neighbour ``tables``; ``priors`` node -> its initial
     estimate (a Gaussian: ``mean`` (n,), ``cov`` (n, n)); ``ticks`` the run length."""
 
-    def __init__(self, topology: Topology, rngs: Sequence[np.random.Generator], estimators: Sequence[tuple],
-                 tables: Mapping[str, NeighbourTable], priors: Mapping[int, object], ticks: int):
+    def __init__(
+        self,
+        topology: Topology,
+        rngs: Sequence[np.random.Generator],
+        estimators: Sequence[tuple],
+        tables: Mapping[str, NeighbourTable],
+        priors: Mapping[int, object],
+        ticks: int,
+    ):
         self.restarts = {spec.name: supports(spec.kind, "restart") for spec, _ in estimators}
         for spec, g in estimators:
             weights_ok = not g.rounds or supports(spec.kind, "weights")
             if not weights_ok or (topology.presence and not self.restarts[spec.name]):
-                raise CosimError(f"estimator '{spec.name}' ({spec.kind}) cannot recompute its weights or restart a "
-                                 f"joining node on a time-varying graph (network.topology / network.membership): "
-                                 f"its kind lacks supports_weights / supports_restart (a kind written node by "
-                                 f"node has neither); use a static graph with it")
+                raise CosimError(
+                    f"estimator '{spec.name}' ({spec.kind}) cannot recompute its weights or restart a "
+                    f"joining node on a time-varying graph (network.topology / network.membership): "
+                    f"its kind lacks supports_weights / supports_restart (a kind written node by "
+                    f"node has neither); use a static graph with it"
+                )
         self.topology, self.tables, self.priors = topology, tables, priors
-        streams: list = list(rngs) if topology.random else [None] * len(rngs)   # drawn from on a random graph only
+        streams: list = list(rngs) if topology.random else [None] * len(rngs)  # drawn from on a random graph only
         self.state = topology.start(streams)
         self.batch = len(rngs)
         self.rules = {spec.name: spec.switch_rule for spec, _ in estimators}
         graph = topology.graph
-        cols = {spec.name: np.array([graph.index(v) if v in graph.nodes else -1 for v in g.nodes], dtype=np.int64)
-                for spec, g in estimators}
+        cols = {
+            spec.name: np.array([graph.index(v) if v in graph.nodes else -1 for v in g.nodes], dtype=np.int64)
+            for spec, g in estimators
+        }
         pres = topology.presence_table(ticks)
         #: per estimator (T, L) bool: which of its nodes are members at each tick
         self.present = {name: np.where(c[None, :] >= 0, pres[:, np.maximum(c, 0)], True) for name, c in cols.items()}
@@ -50,7 +61,7 @@ class TopologySchedule(Manipulator):
         if self.restarts[name]:
             self._join(group, tick)
         if group.rounds and up is not None:
-            slot_up = self.tables[name].gather(up, False)    # (K, B, L); own slot and padding False
+            slot_up = self.tables[name].gather(up, False)  # (K, B, L); own slot and padding False
             group.set_current_weights(current_weights(self.rules[name], slot_up, self.tables[name].pos))
 
     def members(self, tick: int, name: str) -> np.ndarray:
@@ -66,8 +77,11 @@ class TopologySchedule(Manipulator):
         if not idx:
             return
         B = self.batch
-        x0 = np.stack([np.broadcast_to(self.priors[nodes[i]].mean, (B, len(self.priors[nodes[i]].mean)))
-                       for i in idx], axis=1)
-        P0 = np.stack([np.broadcast_to(self.priors[nodes[i]].cov, (B,) + np.shape(self.priors[nodes[i]].cov))
-                       for i in idx], axis=1)
+        x0 = np.stack(
+            [np.broadcast_to(self.priors[nodes[i]].mean, (B, len(self.priors[nodes[i]].mean))) for i in idx], axis=1
+        )
+        P0 = np.stack(
+            [np.broadcast_to(self.priors[nodes[i]].cov, (B,) + np.shape(self.priors[nodes[i]].cov)) for i in idx],
+            axis=1,
+        )
         group.restart(idx, x0, P0)

@@ -15,8 +15,9 @@ from dcukf.cosim.core.topology import Topology
 from dcukf.cosim.errors import ScenarioError
 
 
-def combination_weights(graph: Graph, rule: str = "metropolis", matrix: np.ndarray | None = None,
-                        key: str = "network.weights") -> np.ndarray:
+def combination_weights(
+    graph: Graph, rule: str = "metropolis", matrix: np.ndarray | None = None, key: str = "network.weights"
+) -> np.ndarray:
     """The combination-weight matrix C (L, L) in ``graph.nodes`` order, entry [j, l] = c_{j,l} (the weight
     node l gives to node j's message; columns sum to 1), computed and validated by ``blocks.weights``.
 
@@ -25,6 +26,7 @@ def combination_weights(graph: Graph, rule: str = "metropolis", matrix: np.ndarr
     """
     from dcukf.blocks import weights as bw
     from dcukf.blocks.errors import BlockError
+
     neigh = {v: graph.neighbours(v) for v in graph.nodes}
     if rule == "matrix":
         if matrix is None:
@@ -41,8 +43,9 @@ def combination_weights(graph: Graph, rule: str = "metropolis", matrix: np.ndarr
     return bw.as_matrix(w, graph.nodes)
 
 
-def node_configs(graph: Graph, weights: np.ndarray, sensors: Mapping[int, Sequence[str]] | None = None
-                 ) -> list[NodeConfig]:
+def node_configs(
+    graph: Graph, weights: np.ndarray, sensors: Mapping[int, Sequence[str]] | None = None
+) -> list[NodeConfig]:
     """One ``NodeConfig`` per node (``graph.nodes`` order): neighbourhood (self included), the weights
     c_{j,l} for j in the neighbourhood (column l of ``weights``), and the node's sensor names."""
     sensors = sensors or {}
@@ -65,6 +68,7 @@ def link_model_for(scenario: Scenario) -> NetworkLinks:
     """The scenario's links on its grid: the registered link model ``network.links`` with its values, and
     the outages (times converted to ticks exactly)."""
     from dcukf.declare import ParamError
+
     net = scenario.network
     outs = tuple(Outage.from_times(scenario.grid, o.start, o.stop, link=o.link, node=o.node) for o in net.outages)
     try:

@@ -28,6 +28,7 @@ GRID_GOVERNOR_SSD = Path(__file__).parents[1] / "grid_governor" / "power_grid_14
 
 def _grid_governor_components() -> Mapping[str, PlantSpec]:
     from dcukf.plants.grid_governor.components import components
+
     return components()
 
 
@@ -64,8 +65,8 @@ def build_system(name: str = "three_inertia_drive", fmi_version: int = 2, cache_
                 info.external_attr = 0o644 << 16
                 zf.writestr(info, content)
         os.replace(tmp, target)
-        if cache.resolve() != user_cache_dir().resolve():   # that one may be shared by other dcukf versions
-            for old in cache.glob(f"{name}-fmi{fmi_version}-*.ssp"):   # older builds of this system
+        if cache.resolve() != user_cache_dir().resolve():  # that one may be shared by other dcukf versions
+            for old in cache.glob(f"{name}-fmi{fmi_version}-*.ssp"):  # older builds of this system
                 if old != target:
                     old.unlink(missing_ok=True)
     except BaseException as exc:

@@ -11,5 +11,15 @@
 from dcukf.plants.fmi.catalogue import Catalogue, Derivative, Interface, Variable, read_catalogue
 from dcukf.plants.fmi.instance import FmuFile, FmuInstance, FmuMessage, Refs, open_fmu
 
-__all__ = ["Catalogue", "Derivative", "Interface", "Variable", "read_catalogue", "FmuFile", "FmuInstance",
-           "FmuMessage", "Refs", "open_fmu"]
+__all__ = [
+    "Catalogue",
+    "Derivative",
+    "Interface",
+    "Variable",
+    "read_catalogue",
+    "FmuFile",
+    "FmuInstance",
+    "FmuMessage",
+    "Refs",
+    "open_fmu",
+]

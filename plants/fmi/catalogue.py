@@ -120,14 +120,18 @@ def _check_file(path: Path) -> None:
         names = zf.namelist()
     if "modelDescription.xml" not in names:
         raise PlantError(f"'{path}' is not an FMU: the zip archive has no modelDescription.xml")
-    for name in names:   # the entries fmpy refuses to extract (FMI: forward slashes, relative paths)
+    for name in names:  # the entries fmpy refuses to extract (FMI: forward slashes, relative paths)
         if "\\" in name:
-            raise PlantError(f"'{path}' is not a valid FMU: zip entry {name!r} uses backslashes; FMI requires "
-                             f"forward slashes (fmpy refuses to extract it)")
+            raise PlantError(
+                f"'{path}' is not a valid FMU: zip entry {name!r} uses backslashes; FMI requires "
+                f"forward slashes (fmpy refuses to extract it)"
+            )
         if name.startswith("/") or ":" in name or ".." in name.split("/"):
-            raise PlantError(f"'{path}' is not a valid FMU: zip entry {name!r} is an absolute path, has a drive "
-                             f"letter or leaves the archive ('..'); entries must be relative paths inside the "
-                             f"FMU (fmpy refuses to extract it)")
+            raise PlantError(
+                f"'{path}' is not a valid FMU: zip entry {name!r} is an absolute path, has a drive "
+                f"letter or leaves the archive ('..'); entries must be relative paths inside the "
+                f"FMU (fmpy refuses to extract it)"
+            )
 
 
 def _unit(v) -> str:
@@ -140,8 +144,11 @@ def _unit(v) -> str:
 def _interface(iface) -> Interface | None:
     if iface is None:
         return None
-    return Interface(iface.modelIdentifier, bool(getattr(iface, "canGetAndSetFMUstate", False)),
-                     bool(getattr(iface, "canSerializeFMUstate", False)))
+    return Interface(
+        iface.modelIdentifier,
+        bool(getattr(iface, "canGetAndSetFMUstate", False)),
+        bool(getattr(iface, "canSerializeFMUstate", False)),
+    )
 
 
 def read_catalogue(path: str | os.PathLike) -> Catalogue:
@@ -162,23 +169,54 @@ def read_catalogue(path: str | os.PathLike) -> Catalogue:
     derivatives = []
     for d in md.derivatives:
         state = getattr(d.variable, "derivative", None)
-        derivatives.append(Derivative(d.variable.name, d.variable.valueReference,
-                                      None if state is None else state.name))
+        derivatives.append(
+            Derivative(d.variable.name, d.variable.valueReference, None if state is None else state.name)
+        )
     states = {d.state for d in derivatives}
-    variables = {v.name: Variable(v.name, int(v.valueReference), v.type or "", v.causality or "local",
-                                  v.variability or "continuous", v.initial, None if v.start is None else str(v.start),
-                                  _unit(v), v.description or "", v.name in states)
-                 for v in md.modelVariables}
+    variables = {
+        v.name: Variable(
+            v.name,
+            int(v.valueReference),
+            v.type or "",
+            v.causality or "local",
+            v.variability or "continuous",
+            v.initial,
+            None if v.start is None else str(v.start),
+            _unit(v),
+            v.description or "",
+            v.name in states,
+        )
+        for v in md.modelVariables
+    }
     de = md.defaultExperiment
-    experiment = {} if de is None else {
-        key: float(getattr(de, attr)) for key, attr in (("start", "startTime"), ("stop", "stopTime"),
-                                                        ("step", "stepSize"), ("tolerance", "tolerance"))
-        if getattr(de, attr) is not None}
+    experiment = (
+        {}
+        if de is None
+        else {
+            key: float(getattr(de, attr))
+            for key, attr in (
+                ("start", "startTime"),
+                ("stop", "stopTime"),
+                ("step", "stepSize"),
+                ("tolerance", "tolerance"),
+            )
+            if getattr(de, attr) is not None
+        }
+    )
     return Catalogue(
-        path=p, fmi_version=md.fmiVersion, model_name=md.modelName or "", token=md.guid or "",
-        description=md.description or "", generation_tool=md.generationTool or "",
-        co_simulation=_interface(md.coSimulation), model_exchange=_interface(md.modelExchange),
-        scheduled_execution=_interface(getattr(md, "scheduledExecution", None)), variables=variables,
-        derivatives=tuple(derivatives), n_continuous_states=int(md.numberOfContinuousStates or 0),
-        n_event_indicators=int(md.numberOfEventIndicators or 0), default_experiment=experiment,
-        platforms=tuple(fmpy.supported_platforms(str(p))))
+        path=p,
+        fmi_version=md.fmiVersion,
+        model_name=md.modelName or "",
+        token=md.guid or "",
+        description=md.description or "",
+        generation_tool=md.generationTool or "",
+        co_simulation=_interface(md.coSimulation),
+        model_exchange=_interface(md.modelExchange),
+        scheduled_execution=_interface(getattr(md, "scheduledExecution", None)),
+        variables=variables,
+        derivatives=tuple(derivatives),
+        n_continuous_states=int(md.numberOfContinuousStates or 0),
+        n_event_indicators=int(md.numberOfEventIndicators or 0),
+        default_experiment=experiment,
+        platforms=tuple(fmpy.supported_platforms(str(p))),
+    )

@@ -39,13 +39,22 @@ _LOG_LENGTH = 100
 _P, _D, _N = ctypes.c_void_p, ctypes.c_double, ctypes.c_size_t
 # role -> (C function, argument types), return type fmi2Status / fmi3Status (int); pointers are passed as addresses
 _CALLS = {
-    2: {"set": ("fmi2SetReal", (_P, _P, _N, _P)), "get": ("fmi2GetReal", (_P, _P, _N, _P)),
-        "step": ("fmi2DoStep", (_P, _D, _D, ctypes.c_int)), "time": ("fmi2SetTime", (_P, _D)),
-        "states": ("fmi2SetContinuousStates", (_P, _P, _N)), "der": ("fmi2GetDerivatives", (_P, _P, _N))},
-    3: {"set": ("fmi3SetFloat64", (_P, _P, _N, _P, _N)), "get": ("fmi3GetFloat64", (_P, _P, _N, _P, _N)),
-        "step": ("fmi3DoStep", (_P, _D, _D, ctypes.c_bool, _P, _P, _P, _P)), "time": ("fmi3SetTime", (_P, _D)),
+    2: {
+        "set": ("fmi2SetReal", (_P, _P, _N, _P)),
+        "get": ("fmi2GetReal", (_P, _P, _N, _P)),
+        "step": ("fmi2DoStep", (_P, _D, _D, ctypes.c_int)),
+        "time": ("fmi2SetTime", (_P, _D)),
+        "states": ("fmi2SetContinuousStates", (_P, _P, _N)),
+        "der": ("fmi2GetDerivatives", (_P, _P, _N)),
+    },
+    3: {
+        "set": ("fmi3SetFloat64", (_P, _P, _N, _P, _N)),
+        "get": ("fmi3GetFloat64", (_P, _P, _N, _P, _N)),
+        "step": ("fmi3DoStep", (_P, _D, _D, ctypes.c_bool, _P, _P, _P, _P)),
+        "time": ("fmi3SetTime", (_P, _D)),
         "states": ("fmi3SetContinuousStates", (_P, _P, _N)),
-        "der": ("fmi3GetContinuousStateDerivatives", (_P, _P, _N))},
+        "der": ("fmi3GetContinuousStateDerivatives", (_P, _P, _N)),
+    },
 }
 _ROLES = {"cs": ("set", "get", "step"), "me": ("set", "get", "time", "states", "der")}
 
@@ -79,8 +88,15 @@ def _listing(names: Sequence[str], limit: int = 40) -> str:
 
 
 def _offers(cat: Catalogue) -> str:
-    have = [label for label, iface in (("Co-Simulation", cat.co_simulation), ("Model Exchange", cat.model_exchange),
-                                       ("Scheduled Execution", cat.scheduled_execution)) if iface is not None]
+    have = [
+        label
+        for label, iface in (
+            ("Co-Simulation", cat.co_simulation),
+            ("Model Exchange", cat.model_exchange),
+            ("Scheduled Execution", cat.scheduled_execution),
+        )
+        if iface is not None
+    ]
     return " and ".join(have) if have else "no interface"
 
 
@@ -110,6 +126,7 @@ class FmuFile:
         self.directory = Path(folder)
         try:
             import fmpy
+
             fmpy.extract(str(self.path), folder)
         except Exception as exc:  # noqa: BLE001 - a broken archive, a full disk: the folder goes, the error stays
             self._cleanup()
@@ -121,12 +138,16 @@ class FmuFile:
         names = tuple(names)
         unknown = [n for n in names if n not in variables]
         if unknown:
-            raise PlantError(f"FMU '{self.name}': {what} {unknown} not found; valid Real/Float64 variables: "
-                             f"{_listing(self.catalogue.real_names())}")
+            raise PlantError(
+                f"FMU '{self.name}': {what} {unknown} not found; valid Real/Float64 variables: "
+                f"{_listing(self.catalogue.real_names())}"
+            )
         other = [f"{n} ({variables[n].type})" for n in names if not variables[n].real]
         if other:
-            raise PlantError(f"FMU '{self.name}': {what} {other} are not Real/Float64 variables, the only kind "
-                             f"this layer reads and sets")
+            raise PlantError(
+                f"FMU '{self.name}': {what} {other} are not Real/Float64 variables, the only kind "
+                f"this layer reads and sets"
+            )
         return Refs(names, [variables[n].value_reference for n in names])
 
     def instantiate(self, interface: str, name: str = "dcukf") -> FmuInstance:
@@ -186,14 +207,19 @@ class FmuInstance:
         folder = fmpy.platform_tuple if self._v3 else fmpy.platform
         library = Path("binaries", folder, iface.model_identifier + fmpy.sharedLibraryExtension)
         if not (file.directory / library).is_file():
-            raise PlantError(f"FMU '{file.name}' has no binary for this platform ({folder}): {library} is missing; "
-                             f"it has: {', '.join(cat.platforms) or 'no binaries'}")
+            raise PlantError(
+                f"FMU '{file.name}' has no binary for this platform ({folder}): {library} is missing; "
+                f"it has: {', '.join(cat.platforms) or 'no binaries'}"
+            )
         cls = {(2, "cs"): FMU2Slave, (2, "me"): FMU2Model, (3, "cs"): FMU3Slave, (3, "me"): FMU3Model}
         cwd = os.getcwd()  # fmpy changes into the binary's folder while loading and not back when loading fails
         try:
             self._fmu = cls[(self.fmi_version, interface)](
-                guid=cat.token, unzipDirectory=str(file.directory), modelIdentifier=iface.model_identifier,
-                instanceName=name)
+                guid=cat.token,
+                unzipDirectory=str(file.directory),
+                modelIdentifier=iface.model_identifier,
+                instanceName=name,
+            )
         except Exception as exc:  # noqa: BLE001 - fmpy raises bare Exceptions for a library that does not load
             raise PlantError(f"FMU '{file.name}': cannot load {library}: {exc}") from None
         finally:
@@ -203,8 +229,9 @@ class FmuInstance:
         if self._v3:
             self._flags = (ctypes.c_bool * 3)()  # eventHandlingNeeded, terminateSimulation, earlyReturn
             self._last_time = ctypes.c_double()
-            self._flag_addresses = tuple(ctypes.addressof(self._flags) + i * ctypes.sizeof(ctypes.c_bool)
-                                         for i in range(3)) + (ctypes.addressof(self._last_time),)
+            self._flag_addresses = tuple(
+                ctypes.addressof(self._flags) + i * ctypes.sizeof(ctypes.c_bool) for i in range(3)
+            ) + (ctypes.addressof(self._last_time),)
         self._instantiate()
         self._c = self._fmu.component
         file._instances.append(self)  # from here on, closing the file frees this instance
@@ -221,22 +248,30 @@ class FmuInstance:
     def _failed(self, call: str, status: int | None, detail: str = "") -> FmiCallError:
         new = min(self._logged - self._reported, len(self.log))
         self._reported = self._logged
-        messages = [m.text for m in list(self.log)[len(self.log) - new:]] if new else []
+        messages = [m.text for m in list(self.log)[len(self.log) - new :]] if new else []
         return FmiCallError(self.file.name, self.name, call, status, messages, detail)
 
     def _instantiate(self) -> None:
         from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
-                               fmi2CallbackLoggerTYPE)
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
 
         if self._v3:
+
             def log_message(env, status, category, message):
                 self._on_message(status, category, message)
+
             kwargs = {"logMessage": log_message}
             call = "fmi3InstantiateCoSimulation" if self.interface == "cs" else "fmi3InstantiateModelExchange"
         else:
+
             def logger(env, instance, status, category, message):
                 self._on_message(status, category, message)
+
             callbacks = fmi2CallbackFunctions()
             callbacks.logger = fmi2CallbackLoggerTYPE(logger)
             callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -265,6 +300,7 @@ class FmuInstance:
     def _refusal(self, why: str):
         def refuse(*_args):
             raise PlantError(f"FMU '{self.file.name}', instance '{self.name}': {why}")
+
         return refuse
 
     def _fmpy(self, method: str, *args, **kwargs):
@@ -299,18 +335,24 @@ class FmuInstance:
         self._fmpy("exitInitializationMode")
         self._initialized = True
         if self.interface == "me":
-            update, call = (("updateDiscreteStates", "fmi3UpdateDiscreteStates") if self._v3
-                            else ("newDiscreteStates", "fmi2NewDiscreteStates"))
+            update, call = (
+                ("updateDiscreteStates", "fmi3UpdateDiscreteStates")
+                if self._v3
+                else ("newDiscreteStates", "fmi2NewDiscreteStates")
+            )
             for _ in range(_MAX_EVENT_ITERATIONS):
                 needed, terminate = self._fmpy(update)[:2]
                 if terminate:
-                    raise self._failed(call, 0, "but asked to terminate the simulation during the initial event "
-                                                "iteration")
+                    raise self._failed(
+                        call, 0, "but asked to terminate the simulation during the initial event iteration"
+                    )
                 if not needed:
                     break
             else:
-                raise PlantError(f"FMU '{self.file.name}', instance '{self.name}': the initial event iteration did "
-                                 f"not converge in {_MAX_EVENT_ITERATIONS} iterations")
+                raise PlantError(
+                    f"FMU '{self.file.name}', instance '{self.name}': the initial event iteration did "
+                    f"not converge in {_MAX_EVENT_ITERATIONS} iterations"
+                )
             self._fmpy("enterContinuousTimeMode")
         return self
 
@@ -384,8 +426,9 @@ class FmuInstance:
             status = self._step(self._c, t, h, True, *self._flag_addresses)
             if status <= 1 and (self._flags[1] or self._flags[2]):
                 why = "terminateSimulation" if self._flags[1] else "an early return"
-                raise self._failed("fmi3DoStep", status, f"with {why} at t = {self._last_time.value!r} (from "
-                                                         f"t = {t!r} over {h!r} s)")
+                raise self._failed(
+                    "fmi3DoStep", status, f"with {why} at t = {self._last_time.value!r} (from t = {t!r} over {h!r} s)"
+                )
         else:
             status = self._step(self._c, t, h, 1)
         if status > 1:
@@ -414,10 +457,12 @@ class FmuInstance:
         n = self.n_states
         X = np.ascontiguousarray(X, dtype=np.float64)
         if X.ndim == 0 or X.shape[-1] != n:
-            raise PlantError(f"FMU '{self.file.name}': states have shape {X.shape}; this FMU has n = {n} "
-                             f"continuous states (..., {n})")
+            raise PlantError(
+                f"FMU '{self.file.name}': states have shape {X.shape}; this FMU has n = {n} "
+                f"continuous states (..., {n})"
+            )
         lead = X.shape[:-1]
-        Xf = X.reshape(int(np.prod(lead, dtype=np.int64)), n)   # not -1: a component without states has n = 0
+        Xf = X.reshape(int(np.prod(lead, dtype=np.int64)), n)  # not -1: a component without states has n = 0
         points = Xf.shape[0]
         p = n if read is None else read.n
         out = np.empty((points, p))
@@ -428,8 +473,10 @@ class FmuInstance:
             try:
                 Uf = np.ascontiguousarray(np.broadcast_to(np.asarray(U, dtype=np.float64), lead + (inputs.n,)))
             except ValueError:
-                raise PlantError(f"FMU '{self.file.name}': inputs have shape {np.shape(U)}, which does not "
-                                 f"broadcast to {lead + (inputs.n,)}") from None
+                raise PlantError(
+                    f"FMU '{self.file.name}': inputs have shape {np.shape(U)}, which does not "
+                    f"broadcast to {lead + (inputs.n,)}"
+                ) from None
             Uf = Uf.reshape(points, inputs.n)
             if inputs.n and points:
                 changed = np.empty(points, dtype=bool)
@@ -444,8 +491,7 @@ class FmuInstance:
             u_at, su, nu, u_vrs = Uf.ctypes.data, 8 * inputs.n, inputs.n, inputs.vr_address
         for i in range(points):
             if changed is not None and changed[i]:
-                status = (set_inputs(c, u_vrs, nu, u_at + su * i, nu) if v3
-                          else set_inputs(c, u_vrs, nu, u_at + su * i))
+                status = set_inputs(c, u_vrs, nu, u_at + su * i, nu) if v3 else set_inputs(c, u_vrs, nu, u_at + su * i)
                 if status > 1:
                     raise self._failed(self._names["set"], status, f"setting the inputs {list(inputs.names)}")
             status = set_states(c, x_at + sx * i, n)

@@ -26,11 +26,12 @@ from dcukf.plants.spec import Channel, PlantSpec, Variable
 
 _HERE = Path(__file__).parent
 GRID_CASE = "power_grid_14"
-OMEGA_S = 2.0 * np.pi * 60.0   # rad/s: the synchronous speed of the IEEE 14-bus case (60 Hz)
+OMEGA_S = 2.0 * np.pi * 60.0  # rad/s: the synchronous speed of the IEEE 14-bus case (60 Hz)
 
 
-def governor_f(x: np.ndarray, u: np.ndarray | None = None, w: np.ndarray | None = None,
-               params: Mapping[str, float] | None = None) -> np.ndarray:
+def governor_f(
+    x: np.ndarray, u: np.ndarray | None = None, w: np.ndarray | None = None, params: Mapping[str, float] | None = None
+) -> np.ndarray:
     """dPg/dt of the governor: x (..., 1) = [Pg] [p.u.], u (..., 1) = [omega] [rad/s], w (..., 1)."""
     p = {"T": 0.5, "R": 0.05, "omega_s": OMEGA_S, **(params or {})}
     x = np.asarray(x, dtype=np.float64)
@@ -51,10 +52,15 @@ def grid_spec() -> PlantSpec:
             M1 = float((params or {}).get("M1", base.default_params()["M1"]))
             dx[..., 1] += omega_s * np.asarray(u, dtype=np.float64)[..., 0] / M1
         return dx
-    return replace(base, name="grid14", description=base.description + "; machine 1's mechanical power is "
-                   "Pm1 + the input Pm_gov (the governor's)",
-                   inputs=(Variable("Pm_gov", 0.0, "", "governor's change of machine 1's mechanical power [p.u.]"),),
-                   f=grid_f, source_dir=_HERE / "grid")
+
+    return replace(
+        base,
+        name="grid14",
+        description=base.description + "; machine 1's mechanical power is Pm1 + the input Pm_gov (the governor's)",
+        inputs=(Variable("Pm_gov", 0.0, "", "governor's change of machine 1's mechanical power [p.u.]"),),
+        f=grid_f,
+        source_dir=_HERE / "grid",
+    )
 
 
 GOVERNOR = PlantSpec(
@@ -62,11 +68,20 @@ GOVERNOR = PlantSpec(
     description="Droop governor with a first-order turbine: T dPg/dt = -Pg - omega / (omega_s R) (grid component)",
     states=(Variable("Pg", 0.0, "", "change of mechanical power [p.u.]"),),
     inputs=(Variable("omega", 0.0, "rad/s", "speed deviation of the governed machine"),),
-    params=(Variable("T", 0.5, "s", "turbine time constant", positive=True),
-            Variable("R", 0.05, "", "droop [p.u. speed / p.u. power]", positive=True),
-            Variable("omega_s", OMEGA_S, "rad/s", "synchronous speed", positive=True)),
-    channels=(Channel("h_Pg", lambda x, params=None: np.asarray(x, dtype=np.float64)[..., 0], "",
-                      "the governor's change of mechanical power [p.u.]", row=(1.0,)),),
+    params=(
+        Variable("T", 0.5, "s", "turbine time constant", positive=True),
+        Variable("R", 0.05, "", "droop [p.u. speed / p.u. power]", positive=True),
+        Variable("omega_s", OMEGA_S, "rad/s", "synchronous speed", positive=True),
+    ),
+    channels=(
+        Channel(
+            "h_Pg",
+            lambda x, params=None: np.asarray(x, dtype=np.float64)[..., 0],
+            "",
+            "the governor's change of mechanical power [p.u.]",
+            row=(1.0,),
+        ),
+    ),
     f=governor_f,
     source_dir=_HERE / "governor",
 )

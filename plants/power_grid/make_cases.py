@@ -48,6 +48,7 @@ OUT_DIR = Path(__file__).resolve().parent / "cases"
 def _kvx_dense(sp) -> np.ndarray:
     """A kvxopt sparse matrix (what ANDES builds) as a dense complex numpy array."""
     from kvxopt import matrix
+
     return np.array(matrix(sp))
 
 
@@ -87,19 +88,30 @@ def build_case(name: str) -> dict:
             if not m.u.v[k]:
                 continue
             pos, p_s, q_s = static[m.gen.v[k]]
-            machines.append(dict(name=str(m.idx.v[k]), model=mname, bus=int(m.bus.v[k]), bus_pos=pos,
-                                 gen=str(m.gen.v[k]), P_g=p_s * float(m.gammap.v[k]),
-                                 Q_g=q_s * float(m.gammaq.v[k]), M=float(m.M.v[k]), D_case=float(m.D.v[k]),
-                                 xd1=float(m.xd1.v[k]), ra=float(m.ra.v[k])))
+            machines.append(
+                dict(
+                    name=str(m.idx.v[k]),
+                    model=mname,
+                    bus=int(m.bus.v[k]),
+                    bus_pos=pos,
+                    gen=str(m.gen.v[k]),
+                    P_g=p_s * float(m.gammap.v[k]),
+                    Q_g=q_s * float(m.gammaq.v[k]),
+                    M=float(m.M.v[k]),
+                    D_case=float(m.D.v[k]),
+                    xd1=float(m.xd1.v[k]),
+                    ra=float(m.ra.v[k]),
+                )
+            )
     machines.sort(key=lambda d: (d["bus"], d["name"]))
     with_machine = {d["gen"] for d in machines}
     Y_aug_bb = Y.copy()
-    for k in range(ss.PQ.n):   # loads as constant admittances at their power-flow voltage
+    for k in range(ss.PQ.n):  # loads as constant admittances at their power-flow voltage
         if ss.PQ.u.v[k]:
             i = bus_pos[ss.PQ.bus.v[k]]
             Y_aug_bb[i, i] += (ss.PQ.p0.v[k] - 1j * ss.PQ.q0.v[k]) / abs(V[i]) ** 2
     orphans = []
-    for idx, (pos, p, q) in static.items():   # a static generator without a machine: a negative load
+    for idx, (pos, p, q) in static.items():  # a static generator without a machine: a negative load
         if str(idx) not in with_machine:
             orphans.append(str(idx))
             Y_aug_bb[pos, pos] -= (p - 1j * q) / abs(V[pos]) ** 2
@@ -121,33 +133,59 @@ def build_case(name: str) -> dict:
     Emag, delta0 = np.abs(E), np.angle(E)
     dd = delta0[:, None] - delta0[None, :]
     Pe = Emag * np.sum(Emag[None, :] * (G * np.cos(dd) + B * np.sin(dd)), axis=1)
-    P_pf = np.array([d["P_g"] for d in machines]) + z.real * np.abs(
-        np.array([np.conj((d["P_g"] + 1j * d["Q_g"]) / V[d["bus_pos"]]) for d in machines])) ** 2
+    P_pf = (
+        np.array([d["P_g"] for d in machines])
+        + z.real * np.abs(np.array([np.conj((d["P_g"] + 1j * d["Q_g"]) / V[d["bus_pos"]]) for d in machines])) ** 2
+    )
 
     out_machines = []
     for i, d in enumerate(machines):
         D = d["D_case"] if d["D_case"] > 0 else ADDED_DAMPING_RATIO * d["M"]
-        out_machines.append({
-            "name": d["name"], "model": d["model"], "bus": d["bus"], "M": d["M"], "D": D,
-            "D_source": "case" if d["D_case"] > 0 else f"added: {ADDED_DAMPING_RATIO} M (case gives D = 0)",
-            "xd1": d["xd1"], "ra": d["ra"], "P_g": d["P_g"], "Q_g": d["Q_g"],
-            "E": float(Emag[i]), "delta0": float(delta0[i]), "Pm": float(Pe[i]),
-        })
+        out_machines.append(
+            {
+                "name": d["name"],
+                "model": d["model"],
+                "bus": d["bus"],
+                "M": d["M"],
+                "D": D,
+                "D_source": "case" if d["D_case"] > 0 else f"added: {ADDED_DAMPING_RATIO} M (case gives D = 0)",
+                "xd1": d["xd1"],
+                "ra": d["ra"],
+                "P_g": d["P_g"],
+                "Q_g": d["Q_g"],
+                "E": float(Emag[i]),
+                "delta0": float(delta0[i]),
+                "Pm": float(Pe[i]),
+            }
+        )
     return {
         "case": name,
         "title": title,
-        "source": {"package": "andes", "version": andes.__version__, "case_file": case_file,
-                   "generator": "plants/power_grid/make_cases.py"},
-        "units": {"power": f"p.u. on {ss.config.mva} MVA", "M": "s (M = 2H, system base)",
-                  "D": "p.u. power per p.u. speed (system base)", "angle": "rad", "admittance": "p.u."},
+        "source": {
+            "package": "andes",
+            "version": andes.__version__,
+            "case_file": case_file,
+            "generator": "plants/power_grid/make_cases.py",
+        },
+        "units": {
+            "power": f"p.u. on {ss.config.mva} MVA",
+            "M": "s (M = 2H, system base)",
+            "D": "p.u. power per p.u. speed (system base)",
+            "angle": "rad",
+            "admittance": "p.u.",
+        },
         "base_mva": float(ss.config.mva),
         "frequency_hz": float(ss.config.freq),
-        "method": ("power flow (ANDES Newton-Raphson); PQ loads -> constant admittance (P - jQ)/|V|^2 at the "
-                   "power-flow voltage; static generators without a machine -> negative admittance; machines "
-                   "behind z = ra + j xd1 with E = V + z conj(S/V); Kron reduction of the augmented network "
-                   "to the internal nodes Y_red = Y_ii - Y_ib Y_bb^-1 Y_bi = G + jB; Pm = Pe(delta0)"),
-        "damping": (f"D_i = {ADDED_DAMPING_RATIO} M_i where the case gives D_i = 0 (the ratio of the NPCC "
-                    "case's GENCLS machines)"),
+        "method": (
+            "power flow (ANDES Newton-Raphson); PQ loads -> constant admittance (P - jQ)/|V|^2 at the "
+            "power-flow voltage; static generators without a machine -> negative admittance; machines "
+            "behind z = ra + j xd1 with E = V + z conj(S/V); Kron reduction of the augmented network "
+            "to the internal nodes Y_red = Y_ii - Y_ib Y_bb^-1 Y_bi = G + jB; Pm = Pe(delta0)"
+        ),
+        "damping": (
+            f"D_i = {ADDED_DAMPING_RATIO} M_i where the case gives D_i = 0 (the ratio of the NPCC "
+            "case's GENCLS machines)"
+        ),
         "static_generators_without_machine": orphans,
         "check": {"power_flow_mismatch": pf_mismatch, "max_pe_vs_pf": float(np.max(np.abs(Pe - P_pf)))},
         "machines": out_machines,
@@ -174,8 +212,10 @@ def main(argv: list[str]) -> int:
     for nm in names:
         p = write_case(nm)
         d = json.loads(p.read_text())
-        print(f"{p}: {len(d['machines'])} machines, power-flow mismatch {d['check']['power_flow_mismatch']:.2e}, "
-              f"max |Pe - P_pf| {d['check']['max_pe_vs_pf']:.2e}")
+        print(
+            f"{p}: {len(d['machines'])} machines, power-flow mismatch {d['check']['power_flow_mismatch']:.2e}, "
+            f"max |Pe - P_pf| {d['check']['max_pe_vs_pf']:.2e}"
+        )
     return 0
 
 

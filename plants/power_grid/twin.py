@@ -109,12 +109,21 @@ def load_case(stem: str) -> Case:
     arrays = {k: _ro([d[k] for d in ms]) for k in ("M", "D", "Pm", "E", "delta0")}
     G, B = _ro(data["G"]), _ro(data["B"])
     if G.shape != (m, m) or B.shape != (m, m):
-        raise PlantError(f"case file '{path}': G and B must be {m} x {m} (one row per machine), got {G.shape}, "
-                         f"{B.shape}")
+        raise PlantError(
+            f"case file '{path}': G and B must be {m} x {m} (one row per machine), got {G.shape}, {B.shape}"
+        )
     if not all(np.all(np.isfinite(a)) for a in (*arrays.values(), G, B)) or np.any(arrays["M"] <= 0):
         raise PlantError(f"case file '{path}': non-finite values or an inertia M <= 0")
-    return Case(name=stem, title=data["title"], source=dict(data["source"]), names=tuple(d["name"] for d in ms),
-                G=G, B=B, omega_s=2.0 * np.pi * float(data["frequency_hz"]), **arrays)
+    return Case(
+        name=stem,
+        title=data["title"],
+        source=dict(data["source"]),
+        names=tuple(d["name"] for d in ms),
+        G=G,
+        B=B,
+        omega_s=2.0 * np.pi * float(data["frequency_hz"]),
+        **arrays,
+    )
 
 
 class SwingEquations:
@@ -129,8 +138,10 @@ class SwingEquations:
 
     def __init__(self, case: Case, kernel: str = "auto"):
         if kernel not in KERNELS:
-            raise PlantError(f"swing equations of case '{case.name}': kernel = {kernel!r}; valid: "
-                             f"{', '.join(repr(k) for k in KERNELS)}")
+            raise PlantError(
+                f"swing equations of case '{case.name}': kernel = {kernel!r}; valid: "
+                f"{', '.join(repr(k) for k in KERNELS)}"
+            )
         self.case = case
         self.kernel = kernel
         m = case.m
@@ -148,6 +159,7 @@ class SwingEquations:
         if self.kernel == "numpy":
             return None
         from dcukf.plants.power_grid import compiled
+
         return compiled.load()
 
     def parameters(self, params: Mapping[str, float] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -161,7 +173,7 @@ class SwingEquations:
             if snap != key:
                 v = np.array([params.get(k, d) for k, d in zip(self.param_names, self._defaults)], dtype=np.float64)
                 self._cache = (snap, v)
-        return v[:m], v[m:2 * m], v[2 * m:]
+        return v[:m], v[m : 2 * m], v[2 * m :]
 
     def electrical_power(self, x: np.ndarray) -> np.ndarray:
         """P_e (..., m) [p.u.] of the machines at states x (..., n).
@@ -191,16 +203,31 @@ class SwingEquations:
 
         return c * (mv(G, c) - mv(B, s)) + s * (mv(G, s) + mv(B, c))
 
-    def __call__(self, x: np.ndarray, u: np.ndarray | None = None, w: np.ndarray | None = None,
-                 params: Mapping[str, float] | None = None) -> np.ndarray:
+    def __call__(
+        self,
+        x: np.ndarray,
+        u: np.ndarray | None = None,
+        w: np.ndarray | None = None,
+        params: Mapping[str, float] | None = None,
+    ) -> np.ndarray:
         """dx/dt (..., n) at x (..., n); ``u`` is unused (no known inputs), ``w`` (..., n) is added."""
         x = np.asarray(x, dtype=np.float64)
         M, D, Pm = self.parameters(params)
         k = self.compiled()
         if k is not None:
             X = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
-            dx = k.field(X, self._E, self._GT, self._BT, self.case.omega_s, M, D, Pm,
-                         np.empty((X.shape[0], self.case.m)), np.empty_like(X)).reshape(x.shape)
+            dx = k.field(
+                X,
+                self._E,
+                self._GT,
+                self._BT,
+                self.case.omega_s,
+                M,
+                D,
+                Pm,
+                np.empty((X.shape[0], self.case.m)),
+                np.empty_like(X),
+            ).reshape(x.shape)
             return dx if w is None else dx + w
         omega = x[..., 1::2]
         dx = np.empty_like(x)
@@ -218,9 +245,9 @@ class SwingEquations:
         delta = x[0::2]
         dd = delta[:, None] - delta[None, :]
         EE = case.E[:, None] * case.E[None, :]
-        K = EE * (case.G * np.sin(dd) - case.B * np.cos(dd))   # dPe_i/ddelta_j for j != i
+        K = EE * (case.G * np.sin(dd) - case.B * np.cos(dd))  # dPe_i/ddelta_j for j != i
         np.fill_diagonal(K, 0.0)
-        K -= np.diag(K.sum(axis=1))                            # dPe_i/ddelta_i = -sum_{j != i} dPe_i/ddelta_j
+        K -= np.diag(K.sum(axis=1))  # dPe_i/ddelta_i = -sum_{j != i} dPe_i/ddelta_j
         J = np.zeros((2 * m, 2 * m))
         idx = np.arange(m)
         J[2 * idx, 2 * idx + 1] = 1.0
@@ -232,6 +259,7 @@ class SwingEquations:
 def _channels(case: Case, swing: SwingEquations) -> tuple[Channel, ...]:
     """The PMU channels: angle differences and speeds linear in the state (their rows), the electrical powers
     one family (every machine's P_e from one evaluation of ``electrical_power``)."""
+
     def angle(i: int):
         return lambda x, params=None: np.asarray(x)[..., 2 * i] - np.asarray(x)[..., 0]
 
@@ -248,16 +276,33 @@ def _channels(case: Case, swing: SwingEquations) -> tuple[Channel, ...]:
         return tuple(float(v) for v in r)
 
     m = case.m
-    powers = ChannelFamily("electrical_power", lambda x, params=None: swing.electrical_power(x),
-                           tuple(f"h_pe{i + 1}" for i in range(m)))
-    out = [Channel(f"h_delta{i + 1}_1", angle(i), "rad",
-                   f"delta{i + 1} - delta1: rotor angle of machine {i + 1} ({case.names[i]}) relative to machine 1",
-                   row=unit_row((2 * i, 1.0), (0, -1.0)))
-           for i in range(1, m)]
-    out += [Channel(f"h_omega{i + 1}", speed(i), "rad/s", f"omega{i + 1}: speed deviation of machine {i + 1}",
-                    row=unit_row((2 * i + 1, 1.0))) for i in range(m)]
-    out += [Channel(f"h_pe{i + 1}", power(i), "", f"electrical power of machine {i + 1} [p.u.]", family=powers)
-            for i in range(m)]
+    powers = ChannelFamily(
+        "electrical_power", lambda x, params=None: swing.electrical_power(x), tuple(f"h_pe{i + 1}" for i in range(m))
+    )
+    out = [
+        Channel(
+            f"h_delta{i + 1}_1",
+            angle(i),
+            "rad",
+            f"delta{i + 1} - delta1: rotor angle of machine {i + 1} ({case.names[i]}) relative to machine 1",
+            row=unit_row((2 * i, 1.0), (0, -1.0)),
+        )
+        for i in range(1, m)
+    ]
+    out += [
+        Channel(
+            f"h_omega{i + 1}",
+            speed(i),
+            "rad/s",
+            f"omega{i + 1}: speed deviation of machine {i + 1}",
+            row=unit_row((2 * i + 1, 1.0)),
+        )
+        for i in range(m)
+    ]
+    out += [
+        Channel(f"h_pe{i + 1}", power(i), "", f"electrical power of machine {i + 1} [p.u.]", family=powers)
+        for i in range(m)
+    ]
     return tuple(out)
 
 
@@ -272,15 +317,16 @@ def case_header(spec: PlantSpec, case: Case) -> str:
     pnames = [p.name for p in spec.params]
     cnames = list(spec.channel_names)
     offsets = {}
-    for macro, first, names, layout in (("PG_P_M", "M1", [f"M{i + 1}" for i in range(m)], pnames),
-                                        ("PG_P_D", "D1", [f"D{i + 1}" for i in range(m)], pnames),
-                                        ("PG_P_PM", "Pm1", [f"Pm{i + 1}" for i in range(m)], pnames),
-                                        ("PG_Y_DELTA", "h_delta2_1", [f"h_delta{i + 1}_1" for i in range(1, m)],
-                                         cnames),
-                                        ("PG_Y_OMEGA", "h_omega1", [f"h_omega{i + 1}" for i in range(m)], cnames),
-                                        ("PG_Y_PE", "h_pe1", [f"h_pe{i + 1}" for i in range(m)], cnames)):
+    for macro, first, names, layout in (
+        ("PG_P_M", "M1", [f"M{i + 1}" for i in range(m)], pnames),
+        ("PG_P_D", "D1", [f"D{i + 1}" for i in range(m)], pnames),
+        ("PG_P_PM", "Pm1", [f"Pm{i + 1}" for i in range(m)], pnames),
+        ("PG_Y_DELTA", "h_delta2_1", [f"h_delta{i + 1}_1" for i in range(1, m)], cnames),
+        ("PG_Y_OMEGA", "h_omega1", [f"h_omega{i + 1}" for i in range(m)], cnames),
+        ("PG_Y_PE", "h_pe1", [f"h_pe{i + 1}" for i in range(m)], cnames),
+    ):
         k = layout.index(first) if names else 0
-        if layout[k:k + len(names)] != names:   # the C loops index these blocks by offset
+        if layout[k : k + len(names)] != names:  # the C loops index these blocks by offset
             raise PlantError(f"plant '{spec.name}': {first}.. are not contiguous in the spec")
         offsets[macro] = k
     width = max(len(f"M{m} must be > 0 s") + 1, 8)
@@ -289,16 +335,21 @@ def case_header(spec: PlantSpec, case: Case) -> str:
         f"/* Generated by plants/power_grid/twin.py from cases/{case.name}.json ({case.title}; "
         f"{case.source.get('package')} {case.source.get('version')}, {case.source.get('case_file')}). "
         "Do not edit. */",
-        "#ifndef POWER_GRID_CASE_H", "#define POWER_GRID_CASE_H", "",
+        "#ifndef POWER_GRID_CASE_H",
+        "#define POWER_GRID_CASE_H",
+        "",
         f"#define PG_M {m}  /* machines; NX = 2 PG_M */",
         f"#define PG_OMEGA_S {case.omega_s!r}  /* synchronous speed [rad/s] */",
-        *(f"#define {k} {v}" for k, v in offsets.items()), "",
+        *(f"#define {k} {v}" for k, v in offsets.items()),
+        "",
         "/* internal EMF magnitudes [p.u.] and the Kron-reduced admittance Y_red = G + jB [p.u.], row-major */",
         f"static const double PG_E[PG_M] = {_c_list(case.E)};",
         f"static const double PG_G[PG_M * PG_M] = {_c_list(case.G)};",
         f"static const double PG_B[PG_M * PG_M] = {_c_list(case.B)};",
         f"static const char PG_M_MESSAGE[PG_M][{width}] = {{{messages}}};",
-        "", "#endif", "",
+        "",
+        "#endif",
+        "",
     ]
     return "\n".join(lines)
 
@@ -310,21 +361,36 @@ def make_spec(name: str) -> PlantSpec:
     m = case.m
     states = []
     for i in range(m):
-        states.append(Variable(f"delta{i + 1}", float(case.delta0[i]), "rad",
-                               f"rotor angle of machine {i + 1} ({case.names[i]}) in the synchronous frame"))
+        states.append(
+            Variable(
+                f"delta{i + 1}",
+                float(case.delta0[i]),
+                "rad",
+                f"rotor angle of machine {i + 1} ({case.names[i]}) in the synchronous frame",
+            )
+        )
         states.append(Variable(f"omega{i + 1}", 0.0, "rad/s", f"speed deviation of machine {i + 1}"))
-    params = [Variable(f"M{i + 1}", float(case.M[i]), "s", f"inertia M = 2H of machine {i + 1} (system base)",
-                       positive=True) for i in range(m)]
-    params += [Variable(f"D{i + 1}", float(case.D[i]), "", f"damping of machine {i + 1} [p.u. power / p.u. speed]")
-               for i in range(m)]
-    params += [Variable(f"Pm{i + 1}", float(case.Pm[i]), "", f"mechanical power of machine {i + 1} [p.u.]")
-               for i in range(m)]
+    params = [
+        Variable(f"M{i + 1}", float(case.M[i]), "s", f"inertia M = 2H of machine {i + 1} (system base)", positive=True)
+        for i in range(m)
+    ]
+    params += [
+        Variable(f"D{i + 1}", float(case.D[i]), "", f"damping of machine {i + 1} [p.u. power / p.u. speed]")
+        for i in range(m)
+    ]
+    params += [
+        Variable(f"Pm{i + 1}", float(case.Pm[i]), "", f"mechanical power of machine {i + 1} [p.u.]") for i in range(m)
+    ]
     holder: list[PlantSpec] = []
     spec = PlantSpec(
         name=name,
         description=f"{case.title}: classical swing-equation model, {m} machines (our reconstruction from the "
-                    f"ANDES {case.source.get('version')} case {case.source.get('case_file')})",
-        states=tuple(states), inputs=(), params=tuple(params), channels=_channels(case, swing), f=swing,
+        f"ANDES {case.source.get('version')} case {case.source.get('case_file')})",
+        states=tuple(states),
+        inputs=(),
+        params=tuple(params),
+        channels=_channels(case, swing),
+        f=swing,
         source_dir=Path(__file__).resolve().parent,
         generated_sources=lambda: {GENERATED_HEADER: case_header(holder[0], case)},
     )

@@ -39,18 +39,21 @@ def matrices(params: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.
     A[5] = np.array([0.0, 0.0, k2, d2, -k2, -d2]) / J3
     Bu = np.zeros((6, 3))
     Bu[1, 0], Bu[3, 1], Bu[5, 2] = 1.0 / J1, 1.0 / J2, 1.0 / J3
-    C = np.array([
-        [1.0, 0, -1.0, 0, 0, 0],   # th1 - th2
-        [0, 0, 0, 1.0, 0, 0],      # omega2
-        [0, 0, 1.0, 0, -1.0, 0],   # th2 - th3
-        [1.0, 0, 0, 0, -1.0, 0],   # th1 - th3
-        [0, 0, 0, 0, 0, 1.0],      # omega3
-    ])
+    C = np.array(
+        [
+            [1.0, 0, -1.0, 0, 0, 0],  # th1 - th2
+            [0, 0, 0, 1.0, 0, 0],  # omega2
+            [0, 0, 1.0, 0, -1.0, 0],  # th2 - th3
+            [1.0, 0, 0, 0, -1.0, 0],  # th1 - th3
+            [0, 0, 0, 0, 0, 1.0],  # omega3
+        ]
+    )
     return A, Bu, C
 
 
-def f(x: np.ndarray, u: np.ndarray | None = None, w: np.ndarray | None = None,
-      params: Mapping[str, float] | None = None) -> np.ndarray:
+def f(
+    x: np.ndarray, u: np.ndarray | None = None, w: np.ndarray | None = None, params: Mapping[str, float] | None = None
+) -> np.ndarray:
     """Vector field dx/dt, x (..., 6), u (..., 3) torques [N m] or None, w (..., 6) or None -> (..., 6)."""
     A, Bu, _ = matrices(params)
     dx = np.asarray(x, dtype=np.float64) @ A.T
@@ -65,13 +68,20 @@ def linear_system(params: Mapping[str, float] | None = None) -> control.StateSpa
     """python-control ``StateSpace`` with inputs [u1..u3, w1..w6] and outputs ``CHANNELS``."""
     A, Bu, C = matrices(params)
     B = np.hstack([Bu, np.eye(6)])
-    return control.ss(A, B, C, np.zeros((C.shape[0], B.shape[1])),
-                      inputs=["u1", "u2", "u3"] + [f"w{i}" for i in range(1, 7)],
-                      outputs=list(CHANNELS), states=[v.name for v in SPEC.states])
+    return control.ss(
+        A,
+        B,
+        C,
+        np.zeros((C.shape[0], B.shape[1])),
+        inputs=["u1", "u2", "u3"] + [f"w{i}" for i in range(1, 7)],
+        outputs=list(CHANNELS),
+        states=[v.name for v in SPEC.states],
+    )
 
 
-def discretize(dt: float, sigma_w: Sequence[float] | float = 0.02,
-               params: Mapping[str, float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def discretize(
+    dt: float, sigma_w: Sequence[float] | float = 0.02, params: Mapping[str, float] | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact ZOH discretization at period ``dt`` [s].
 
     Returns (A_d = e^{A dt}, Gamma = int_0^dt e^{A tau} dtau, Q_d = Gamma diag(sigma_w^2) Gamma^T) for noise
@@ -90,6 +100,7 @@ def discretize(dt: float, sigma_w: Sequence[float] | float = 0.02,
 def _row(i: int):
     def h(x: np.ndarray, params: Mapping[str, float] | None = None) -> np.ndarray:
         return np.asarray(x) @ matrices(params)[2][i]
+
     return h
 
 
@@ -97,16 +108,25 @@ SPEC = PlantSpec(
     name="three_inertia",
     description="Three-inertia network with individually undetectable nodes, reconstructed",
     states=(
-        Variable("th1", 0.0, "rad", "angle of inertia 1"), Variable("omega1", 0.0, "rad/s", "speed of inertia 1"),
-        Variable("th2", 0.0, "rad", "angle of inertia 2"), Variable("omega2", 0.0, "rad/s", "speed of inertia 2"),
-        Variable("th3", 0.0, "rad", "angle of inertia 3"), Variable("omega3", 0.0, "rad/s", "speed of inertia 3"),
+        Variable("th1", 0.0, "rad", "angle of inertia 1"),
+        Variable("omega1", 0.0, "rad/s", "speed of inertia 1"),
+        Variable("th2", 0.0, "rad", "angle of inertia 2"),
+        Variable("omega2", 0.0, "rad/s", "speed of inertia 2"),
+        Variable("th3", 0.0, "rad", "angle of inertia 3"),
+        Variable("omega3", 0.0, "rad/s", "speed of inertia 3"),
     ),
-    inputs=(Variable("u1", 0.0, "N.m", "torque on inertia 1"), Variable("u2", 0.0, "N.m", "torque on inertia 2"),
-            Variable("u3", 0.0, "N.m", "torque on inertia 3")),
+    inputs=(
+        Variable("u1", 0.0, "N.m", "torque on inertia 1"),
+        Variable("u2", 0.0, "N.m", "torque on inertia 2"),
+        Variable("u3", 0.0, "N.m", "torque on inertia 3"),
+    ),
     params=(
-        Variable("J1", 1.0, "kg.m2", "inertia 1", positive=True), Variable("J2", 2.0, "kg.m2", "inertia 2", positive=True),
-        Variable("J3", 1.0, "kg.m2", "inertia 3", positive=True), Variable("k1", 1.0, "N.m/rad", "shaft stiffness 1-2"),
-        Variable("k2", 1.0, "N.m/rad", "shaft stiffness 2-3"), Variable("d1", 0.05, "N.m.s/rad", "shaft damping 1-2"),
+        Variable("J1", 1.0, "kg.m2", "inertia 1", positive=True),
+        Variable("J2", 2.0, "kg.m2", "inertia 2", positive=True),
+        Variable("J3", 1.0, "kg.m2", "inertia 3", positive=True),
+        Variable("k1", 1.0, "N.m/rad", "shaft stiffness 1-2"),
+        Variable("k2", 1.0, "N.m/rad", "shaft stiffness 2-3"),
+        Variable("d1", 0.05, "N.m.s/rad", "shaft damping 1-2"),
         Variable("d2", 0.05, "N.m.s/rad", "shaft damping 2-3"),
     ),
     channels=(

@@ -16,8 +16,9 @@ from dcukf.plants.spec import Channel, PlantSpec, Variable
 PARAMS = {"a": 1.0, "b": 0.2}
 
 
-def f(x: np.ndarray, u: np.ndarray | None = None, w: np.ndarray | None = None,
-      params: Mapping[str, float] = PARAMS) -> np.ndarray:
+def f(
+    x: np.ndarray, u: np.ndarray | None = None, w: np.ndarray | None = None, params: Mapping[str, float] = PARAMS
+) -> np.ndarray:
     """Vector field dx/dt, x (..., 2) -> (..., 2) [1/s]; ``u`` is unused (the plant has no input)."""
     x = np.asarray(x, dtype=np.float64)
     a = params.get("a", PARAMS["a"])

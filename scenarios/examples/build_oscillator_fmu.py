@@ -18,8 +18,10 @@ import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SOURCES = {2: ("pythonfmu", "oscillator_slave.py", "Oscillator", "oscillator.fmu"),
-           3: ("pythonfmu3", "oscillator3_slave.py", "Oscillator3", "oscillator3.fmu")}
+SOURCES = {
+    2: ("pythonfmu", "oscillator_slave.py", "Oscillator", "oscillator.fmu"),
+    3: ("pythonfmu3", "oscillator3_slave.py", "Oscillator3", "oscillator3.fmu"),
+}
 #: the other example plants (FMI 2.0, pythonfmu): --model name -> (generator, script, model class, FMU file)
 MODELS = {"vanderpol": ("pythonfmu", "vanderpol_slave.py", "VanDerPol", "vanderpol.fmu")}
 
@@ -31,12 +33,12 @@ def build(fmi: int = 2, out: Path = HERE, model: str = "oscillator") -> Path:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="dcukf-example-") as tmp:
-        r = subprocess.run([sys.executable, "-m", tool, "build", "-f", str(HERE / script), "-d", tmp],
-                           capture_output=True, text=True)
-        built = Path(tmp) / f"{model}.fmu"      # both generators name the file after the model class
+        r = subprocess.run(
+            [sys.executable, "-m", tool, "build", "-f", str(HERE / script), "-d", tmp], capture_output=True, text=True
+        )
+        built = Path(tmp) / f"{model}.fmu"  # both generators name the file after the model class
         if r.returncode != 0 or not built.is_file():
-            raise RuntimeError(f"{tool} build of {script} failed (is {tool} installed?):\n"
-                               f"{r.stderr or r.stdout}")
+            raise RuntimeError(f"{tool} build of {script} failed (is {tool} installed?):\n{r.stderr or r.stdout}")
         dest = out / name
         shutil.move(str(built), dest)
     return dest

@@ -27,12 +27,12 @@ def steady_mse(path: Path, reading: str, runs: int, estimator: str) -> np.ndarra
     text = base.text.replace('comminution = "per_substep"', f'comminution = "{reading}"')
     sc = parse_scenario(text, path)
     if sc.model.comminution != reading:
-        raise SystemExit(f"{path}: [model] must say comminution = \"per_substep\" on one line")
+        raise SystemExit(f'{path}: [model] must say comminution = "per_substep" on one line')
     recs = sorted(run_campaign(sc, overrides={"runs": runs, "log": "none"}, workers=1).records, key=lambda r: r.run)
     if any(bool(r.data[estimator]["flagged"]) for r in recs):
         print(f"warning: {reading}: a run reported a covariance failure", file=sys.stderr)
-    rm = np.stack([r.data[estimator]["rmse"] for r in recs])[:, sc.metrics.steady_after + 1:]
-    return np.mean(rm ** 2, axis=1)
+    rm = np.stack([r.data[estimator]["rmse"] for r in recs])[:, sc.metrics.steady_after + 1 :]
+    return np.mean(rm**2, axis=1)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,14 +45,17 @@ def main(argv: list[str] | None = None) -> int:
     mse = {r: steady_mse(path, r, args.runs, args.estimator) for r in READINGS}
     a, b = mse["per_substep"], mse["per_period"]
     boot = uncertainty.bootstrap_indices(args.runs, 4000, np.random.SeedSequence(22))
-    iv = uncertainty.bootstrap_interval(lambda i: np.sqrt(a[i].mean(axis=-1)) - np.sqrt(b[i].mean(axis=-1)),
-                                        args.runs, boot)
+    iv = uncertainty.bootstrap_interval(
+        lambda i: np.sqrt(a[i].mean(axis=-1)) - np.sqrt(b[i].mean(axis=-1)), args.runs, boot
+    )
     d = np.sqrt(a) - np.sqrt(b)
     for r in READINGS:
         print(f"{r}: pooled RMSE {np.sqrt(mse[r].mean()):.4g}, per-run RMSE sd {np.sqrt(mse[r]).std(ddof=1):.3g}")
-    print(f"per_substep - per_period: {iv.estimate:.3g} [{iv.lower:.3g}, {iv.upper:.3g}] (95 % {iv.method}, "
-          f"{args.runs} paired runs); per-run difference sd {d.std(ddof=1):.3g}, per_substep lower in "
-          f"{int((d < 0).sum())}/{args.runs}")
+    print(
+        f"per_substep - per_period: {iv.estimate:.3g} [{iv.lower:.3g}, {iv.upper:.3g}] (95 % {iv.method}, "
+        f"{args.runs} paired runs); per-run difference sd {d.std(ddof=1):.3g}, per_substep lower in "
+        f"{int((d < 0).sum())}/{args.runs}"
+    )
     return 0
 
 

@@ -13,8 +13,7 @@ Co-Simulation steps with its own RK4 (10 steps per doStep), the inputs held over
 
 import math
 
-from pythonfmu3 import (CoSimulation, Fmi3Causality, Fmi3Initial, Fmi3SlaveBase, Fmi3Variability, Float64,
-                        ModelExchange)
+from pythonfmu3 import CoSimulation, Fmi3Causality, Fmi3Initial, Fmi3SlaveBase, Fmi3Variability, Float64, ModelExchange
 
 _RK4_STEPS = 10
 
@@ -28,30 +27,64 @@ class Oscillator3(Fmi3SlaveBase, ModelExchange, CoSimulation):
         self.omega, self.zeta, self.d = 2.0, 0.1, 1.0
         self.p, self.v = 1.0, 0.0
         self.force, self.w = 0.0, 0.0
-        self.register_variable(Float64("time", causality=Fmi3Causality.independent,
-                                       variability=Fmi3Variability.continuous))            # vr 0
-        self.register_variable(Float64("p", causality=Fmi3Causality.output, start=1.0,
-                                       variability=Fmi3Variability.continuous, initial=Fmi3Initial.exact))  # 1
-        self.register_variable(Float64("v", causality=Fmi3Causality.output, start=0.0,
-                                       variability=Fmi3Variability.continuous, initial=Fmi3Initial.exact))  # 2
-        self.register_variable(Float64("der_p", causality=Fmi3Causality.local,
-                                       variability=Fmi3Variability.continuous, derivative=1,
-                                       getter=lambda: self.v))
-        self.register_variable(Float64("der_v", causality=Fmi3Causality.local,
-                                       variability=Fmi3Variability.continuous, derivative=2,
-                                       getter=lambda: self._accel(self.p, self.v)))
-        self.register_variable(Float64("dist", causality=Fmi3Causality.output,
-                                       variability=Fmi3Variability.continuous,
-                                       getter=lambda: math.hypot(self.p, self.d)))
+        self.register_variable(
+            Float64("time", causality=Fmi3Causality.independent, variability=Fmi3Variability.continuous)
+        )  # vr 0
+        self.register_variable(
+            Float64(
+                "p",
+                causality=Fmi3Causality.output,
+                start=1.0,
+                variability=Fmi3Variability.continuous,
+                initial=Fmi3Initial.exact,
+            )
+        )  # 1
+        self.register_variable(
+            Float64(
+                "v",
+                causality=Fmi3Causality.output,
+                start=0.0,
+                variability=Fmi3Variability.continuous,
+                initial=Fmi3Initial.exact,
+            )
+        )  # 2
+        self.register_variable(
+            Float64(
+                "der_p",
+                causality=Fmi3Causality.local,
+                variability=Fmi3Variability.continuous,
+                derivative=1,
+                getter=lambda: self.v,
+            )
+        )
+        self.register_variable(
+            Float64(
+                "der_v",
+                causality=Fmi3Causality.local,
+                variability=Fmi3Variability.continuous,
+                derivative=2,
+                getter=lambda: self._accel(self.p, self.v),
+            )
+        )
+        self.register_variable(
+            Float64(
+                "dist",
+                causality=Fmi3Causality.output,
+                variability=Fmi3Variability.continuous,
+                getter=lambda: math.hypot(self.p, self.d),
+            )
+        )
         for name in ("force", "w"):
-            self.register_variable(Float64(name, causality=Fmi3Causality.input, start=0.0,
-                                           variability=Fmi3Variability.continuous))
+            self.register_variable(
+                Float64(name, causality=Fmi3Causality.input, start=0.0, variability=Fmi3Variability.continuous)
+            )
         for name, value in (("omega", 2.0), ("zeta", 0.1), ("d", 1.0)):
-            self.register_variable(Float64(name, causality=Fmi3Causality.parameter, start=value,
-                                           variability=Fmi3Variability.tunable))
+            self.register_variable(
+                Float64(name, causality=Fmi3Causality.parameter, start=value, variability=Fmi3Variability.tunable)
+            )
 
     def _accel(self, p, v):
-        return -self.omega ** 2 * p - 2.0 * self.zeta * self.omega * v + self.force + self.w
+        return -(self.omega**2) * p - 2.0 * self.zeta * self.omega * v + self.force + self.w
 
     def get_continuous_state_derivatives(self):
         return [self.v, self._accel(self.p, self.v)]

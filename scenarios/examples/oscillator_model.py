@@ -13,7 +13,7 @@ def f(x, u, w, params):
     through Q) -> (..., 2)."""
     p, v = x[..., 0], x[..., 1]
     omega, zeta = params["omega"], params["zeta"]
-    a = -omega ** 2 * p - 2.0 * zeta * omega * v
+    a = -(omega**2) * p - 2.0 * zeta * omega * v
     if u is not None:
         a = a + u[..., 0]
     if w is not None:

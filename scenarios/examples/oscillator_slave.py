@@ -29,19 +29,17 @@ class Oscillator(Fmi2Slave):
         self.force, self.w = 0.0, 0.0
         for name in ("p", "v"):
             self.register_variable(Real(name, causality=Fmi2Causality.output))
-        self.register_variable(Real("dist", causality=Fmi2Causality.output,
-                                    getter=lambda: math.hypot(self.p, self.d)))
+        self.register_variable(Real("dist", causality=Fmi2Causality.output, getter=lambda: math.hypot(self.p, self.d)))
         for name in ("force", "w"):
             self.register_variable(Real(name, causality=Fmi2Causality.input))
         for name in ("omega", "zeta", "d", "p0", "v0"):
-            self.register_variable(Real(name, causality=Fmi2Causality.parameter,
-                                        variability=Fmi2Variability.tunable))
+            self.register_variable(Real(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable))
 
     def exit_initialization_mode(self):
         self.p, self.v = self.p0, self.v0
 
     def _accel(self, p, v):
-        return -self.omega ** 2 * p - 2.0 * self.zeta * self.omega * v + self.force + self.w
+        return -(self.omega**2) * p - 2.0 * self.zeta * self.omega * v + self.force + self.w
 
     def do_step(self, current_time, step_size):
         h = step_size / _RK4_STEPS

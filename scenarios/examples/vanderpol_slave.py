@@ -23,8 +23,7 @@ class VanDerPol(Fmi2Slave):
             self.register_variable(Real(name, causality=Fmi2Causality.output))
         self.register_variable(Real("w", causality=Fmi2Causality.input))
         for name in ("mu", "x0_start", "x1_start"):
-            self.register_variable(Real(name, causality=Fmi2Causality.parameter,
-                                        variability=Fmi2Variability.tunable))
+            self.register_variable(Real(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable))
 
     def exit_initialization_mode(self):
         self.x0, self.x1 = self.x0_start, self.x1_start

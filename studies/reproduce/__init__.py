@@ -40,9 +40,30 @@ from dcukf.studies.reproduce.reduce import Campaign, Reduction
 from dcukf.studies.reproduce.study import B1_SCENARIOS, B2_SCENARIO, CAMPAIGNS, SPECS, Plan, plans
 from dcukf.studies.stats import EstimatorStats
 
-__all__ = ["reproduce", "Plan", "FULL", "QUICK", "PAPER", "CLAIMS", "CRITERIA", "B1_ROWS", "B1_SCENARIOS",
-           "B2_SCENARIO", "CAMPAIGNS", "SPECS", "Claim", "ClaimSpec", "Claims", "Campaign", "EstimatorStats", "Reduction",
-           "CRITERION_KINDS", "check_claims", "load_claims", "load_paper"]
+__all__ = [
+    "reproduce",
+    "Plan",
+    "FULL",
+    "QUICK",
+    "PAPER",
+    "CLAIMS",
+    "CRITERIA",
+    "B1_ROWS",
+    "B1_SCENARIOS",
+    "B2_SCENARIO",
+    "CAMPAIGNS",
+    "SPECS",
+    "Claim",
+    "ClaimSpec",
+    "Claims",
+    "Campaign",
+    "EstimatorStats",
+    "Reduction",
+    "CRITERION_KINDS",
+    "check_claims",
+    "load_claims",
+    "load_paper",
+]
 
 #: the paper's published numbers (the packaged paper.toml)
 PAPER = load_paper()

@@ -36,15 +36,15 @@ class ClaimSpec:
     """One claim of ``claims.toml`` with its templates filled and its numbers resolved and validated."""
 
     id: str
-    study: str                        # "B1" / "B2", from the campaign
+    study: str  # "B1" / "B2", from the campaign
     text: str
     paper: str
     criterion: str
     source: str
     kind: str
-    campaign: str                     # a key of study.CAMPAIGNS
+    campaign: str  # a key of study.CAMPAIGNS
     quantity: str | None
-    operands: dict[str, str | tuple[str, ...]]   # field -> estimator name(s)
+    operands: dict[str, str | tuple[str, ...]]  # field -> estimator name(s)
     params: dict[str, Any]
     optional: bool = False
     labels: dict[str, str] = field(default_factory=dict)
@@ -58,7 +58,7 @@ class Claims:
     specs: tuple[ClaimSpec, ...]
 
     def criteria(self) -> dict[str, str]:
-        """"ordering" and claim id -> criterion text (results.json ``criteria``)."""
+        """ "ordering" and claim id -> criterion text (results.json ``criteria``)."""
         return {"ordering": self.ordering, **{s.id: s.criterion for s in self.specs}}
 
 
@@ -96,8 +96,15 @@ def _names(v: object, many: bool, where: str) -> str | tuple[str, ...]:
     return v
 
 
-def _resolve_number(v: object, key: str, cid: str, raw: Mapping[str, Mapping[str, Any]],
-                    paper: Mapping[str, Any], where: str, seen: tuple[str, ...] = ()) -> object:
+def _resolve_number(
+    v: object,
+    key: str,
+    cid: str,
+    raw: Mapping[str, Mapping[str, Any]],
+    paper: Mapping[str, Any],
+    where: str,
+    seen: tuple[str, ...] = (),
+) -> object:
     """A check's number as written, or the number a ``{ paper = ... }`` / ``{ same_as = ... }`` table names."""
     if not isinstance(v, Mapping):
         return v
@@ -113,12 +120,18 @@ def _resolve_number(v: object, key: str, cid: str, raw: Mapping[str, Mapping[str
         if key not in check:
             raise CosimError(f"{where}: same_as '{other}': that claim's check has no '{key}'")
         return _resolve_number(check[key], key, other, raw, paper, f"claim '{other}': check.{key}", (*seen, cid))
-    raise CosimError(f"{where}: a number, {{ paper = \"<key path in paper.toml>\" }} or "
-                     f"{{ same_as = \"<claim id>\" }}, got {dict(v)!r}")
+    raise CosimError(
+        f'{where}: a number, {{ paper = "<key path in paper.toml>" }} or {{ same_as = "<claim id>" }}, got {dict(v)!r}'
+    )
 
 
-def _spec(c: Mapping[str, Any], raw: Mapping[str, Mapping[str, Any]], paper: Mapping[str, Any], name: str,
-          plan: Mapping[str, Any]) -> ClaimSpec:
+def _spec(
+    c: Mapping[str, Any],
+    raw: Mapping[str, Mapping[str, Any]],
+    paper: Mapping[str, Any],
+    name: str,
+    plan: Mapping[str, Any],
+) -> ClaimSpec:
     cid = c["id"]
     here = f"{name}: claim '{cid}'"
     for k in c:
@@ -137,8 +150,13 @@ def _spec(c: Mapping[str, Any], raw: Mapping[str, Mapping[str, Any]], paper: Map
     campaign = chk.get("campaign")
     if campaign not in CAMPAIGNS:
         raise CosimError(f"{here}: check.campaign: {unknown(campaign, CAMPAIGNS, 'campaign')}")
-    fields = ("kind", "campaign", *(("quantity",) if crit.quantities else ()), *(f for f, _ in crit.operands),
-              *(p.name for p in crit.params))
+    fields = (
+        "kind",
+        "campaign",
+        *(("quantity",) if crit.quantities else ()),
+        *(f for f, _ in crit.operands),
+        *(p.name for p in crit.params),
+    )
     for k in chk:
         if k not in fields:
             raise CosimError(f"{here}: check.{k}: {unknown(k, fields, f'key of a {crit.kind!r} check')}")
@@ -146,16 +164,24 @@ def _spec(c: Mapping[str, Any], raw: Mapping[str, Mapping[str, Any]], paper: Map
     if crit.quantities:
         quantity = chk.get("quantity")
         if quantity not in crit.quantities:
-            raise CosimError(f"{here}: check.quantity: "
-                             + (unknown(quantity, crit.quantities, f'quantity of a {crit.kind!r} check')
-                                if quantity is not None else f"missing; valid: {', '.join(crit.quantities)}"))
+            raise CosimError(
+                f"{here}: check.quantity: "
+                + (
+                    unknown(quantity, crit.quantities, f"quantity of a {crit.kind!r} check")
+                    if quantity is not None
+                    else f"missing; valid: {', '.join(crit.quantities)}"
+                )
+            )
     operands = {}
     for f, many in crit.operands:
         if f not in chk:
             raise CosimError(f"{here}: check.{f}: missing ({'estimators' if many else 'an estimator'} of the campaign)")
         operands[f] = _names(chk[f], many, f"{here}: check.{f}")
-    given = {p.name: _resolve_number(chk[p.name], p.name, cid, raw, paper, f"{here}: check.{p.name}")
-             for p in crit.params if p.name in chk}
+    given = {
+        p.name: _resolve_number(chk[p.name], p.name, cid, raw, paper, f"{here}: check.{p.name}")
+        for p in crit.params
+        if p.name in chk
+    }
     try:
         params = check_params(crit.params, given, f"'{crit.kind}' number")
     except ParamError as e:
@@ -171,19 +197,33 @@ def _spec(c: Mapping[str, Any], raw: Mapping[str, Mapping[str, Any]], paper: Map
         raise CosimError(f"{here}: 'source' must be a string, got {source!r}")
     ns = {**operands, **params, "paper": paper, "plan": plan}
     text, paper_text, criterion = (fill(c[k], ns, f"{here}: {k}") for k in ("text", "paper", "criterion"))
-    return ClaimSpec(id=cid, study=campaign.split(".")[0].upper(), text=text, paper=paper_text, criterion=criterion,
-                     source=source, kind=crit.kind, campaign=campaign, quantity=quantity, operands=operands,
-                     params=params, optional=optional, labels=dict(labels))
+    return ClaimSpec(
+        id=cid,
+        study=campaign.split(".")[0].upper(),
+        text=text,
+        paper=paper_text,
+        criterion=criterion,
+        source=source,
+        kind=crit.kind,
+        campaign=campaign,
+        quantity=quantity,
+        operands=operands,
+        params=params,
+        optional=optional,
+        labels=dict(labels),
+    )
 
 
-def load_claims(paper: Mapping[str, Any], path: str | Path | None = None,
-                plan: Mapping[str, Any] | None = None) -> Claims:
+def load_claims(
+    paper: Mapping[str, Any], path: str | Path | None = None, plan: Mapping[str, Any] | None = None
+) -> Claims:
     """Read and check ``claims.toml`` (the packaged file when ``path`` is None) against ``paper`` (the content
     of ``paper.toml``, which its references name). ``plan``: the numbers of the plan that runs, as templates
     read them (``{plan.b2_long_s:g}``; ``Plan.template_numbers``; default: the paper's protocol). CosimError
     naming the file, the claim and the key."""
     if plan is None:
         from dcukf.studies.reproduce.study import plans
+
         plan = plans(paper)[0].template_numbers()
     f = read_toml(path, "claims.toml")
     data, name = f.data, f.name
@@ -228,8 +268,9 @@ def _operand(camp: Campaign, est: str, quantity: str | None) -> Operand | None:
     return Operand(name=est, value=value, diverged=s.diverged, runs=s.runs, nodes=tuple(s.nodes), **extra)
 
 
-def check_claims(claims: Claims | Sequence[ClaimSpec], campaigns: Mapping[str, Campaign],
-                 runs: Mapping[str, int] | None = None) -> list[Claim]:
+def check_claims(
+    claims: Claims | Sequence[ClaimSpec], campaigns: Mapping[str, Campaign], runs: Mapping[str, int] | None = None
+) -> list[Claim]:
     """Decide every claim on the reduced campaigns (campaign key -> ``Campaign``), in file order. An optional
     claim whose estimator is not in its campaign, or whose quantity was not computed for it, is left out; for
     any other claim that is a CosimError. A claim on Monte Carlo numbers (a quantity not in
@@ -241,14 +282,16 @@ def check_claims(claims: Claims | Sequence[ClaimSpec], campaigns: Mapping[str, C
         if spec.campaign not in campaigns:
             if spec.optional:
                 continue
-            raise CosimError(f"reproduce: claim '{spec.id}' needs campaign '{spec.campaign}', which was not reduced; "
-                             f"it is not optional in claims.toml")
+            raise CosimError(
+                f"reproduce: claim '{spec.id}' needs campaign '{spec.campaign}', which was not reduced; "
+                f"it is not optional in claims.toml"
+            )
         camp = campaigns[spec.campaign]
         ops: dict[str, Any] = {}
         missing: list[str] = []
         for f, names in spec.operands.items():
             got = []
-            for est in (names if isinstance(names, tuple) else (names,)):
+            for est in names if isinstance(names, tuple) else (names,):
                 op = _operand(camp, est, spec.quantity) if est in camp.stats else None
                 if op is None:
                     missing.append(est)
@@ -257,10 +300,13 @@ def check_claims(claims: Claims | Sequence[ClaimSpec], campaigns: Mapping[str, C
         if missing:
             if spec.optional:
                 continue
-            what = [f"'{e}' ({'not in the campaign' if e not in camp.stats else f'no {spec.quantity}'})"
-                    for e in missing]
-            raise CosimError(f"reproduce: claim '{spec.id}' needs {', '.join(what)} of campaign '{spec.campaign}' "
-                             f"(scenario {CAMPAIGNS[spec.campaign]}); it is not optional in claims.toml")
+            what = [
+                f"'{e}' ({'not in the campaign' if e not in camp.stats else f'no {spec.quantity}'})" for e in missing
+            ]
+            raise CosimError(
+                f"reproduce: claim '{spec.id}' needs {', '.join(what)} of campaign '{spec.campaign}' "
+                f"(scenario {CAMPAIGNS[spec.campaign]}); it is not optional in claims.toml"
+            )
         res = KINDS.get(spec.kind).check(ops, spec.params, camp.prior)
         ours = describe(spec.kind, ops, spec.params, camp.prior, res, spec.labels)
         verdict = res.verdict

@@ -26,12 +26,12 @@ def _div(o: Operand) -> str:
 
 
 def _iv(lo: float, hi: float) -> str:
-    """" [lo, hi]" of a 95 % interval, or nothing when it does not exist."""
+    """ " [lo, hi]" of a 95 % interval, or nothing when it does not exist."""
     return f" [{lo:.3g}, {hi:.3g}]" if finite(lo) and finite(hi) else ""
 
 
 def _ratio(d: Mapping[str, Any]) -> str:
-    """"ratio r [lo, hi]" of a paired comparison (an all-divergent side: "+inf side")."""
+    """ "ratio r [lo, hi]" of a paired comparison (an all-divergent side: "+inf side")."""
     r = d.get("ratio", float("nan"))
     if r == 0.0 or (isinstance(r, float) and math.isinf(r)):
         return "ratio decided by an all-divergent side"
@@ -43,6 +43,7 @@ def _value(o: Operand) -> str:
     text = _g(o.value)
     if o.stat is not None and o.boot is not None and finite(o.value):
         from dcukf.cosim.campaign import uncertainty
+
         iv = uncertainty.bootstrap_interval(o.stat, o.boot.shape[1], o.boot)
         text += _iv(iv.lower, iv.upper)
     return text
@@ -52,6 +53,7 @@ def _kind(name: str) -> Callable[[Describe], Describe]:
     def deco(fn: Describe) -> Describe:
         DESCRIBE[name] = fn
         return fn
+
     return deco
 
 
@@ -76,8 +78,10 @@ def _versus(ops, params, prior, out, label):
 @_kind("ratio_at_most")
 def _ratio_at_most(ops, params, prior, out, label):
     d = out.derived
-    return (f"{_value(ops['a'])} vs {_value(ops['b'])} (factor {_g(d['factor'])}"
-            f"{_iv(d.get('lower', float('nan')), d.get('upper', float('nan')))})")
+    return (
+        f"{_value(ops['a'])} vs {_value(ops['b'])} (factor {_g(d['factor'])}"
+        f"{_iv(d.get('lower', float('nan')), d.get('upper', float('nan')))})"
+    )
 
 
 @_kind("factor_below")
@@ -97,6 +101,7 @@ def _factor_below(ops, params, prior, out, label):
 
 def _div_ci(o: Operand) -> str:
     from dcukf.cosim.campaign import uncertainty
+
     lo, hi = uncertainty.binomial_interval(o.diverged, o.runs)
     return f"{_div(o)} (divergent share 95 % interval [{lo:.2g}, {hi:.2g}])"
 
@@ -105,7 +110,7 @@ def _div_ci(o: Operand) -> str:
 @_kind("all_diverged")
 def _divergent(ops, params, prior, out, label):
     est = ops["estimators"]
-    if len(est) == 1:      # the claim names it
+    if len(est) == 1:  # the claim names it
         return _div_ci(est[0])
     return ", ".join(f"{label(o.name)} {_div_ci(o)}" for o in est)
 
@@ -118,23 +123,28 @@ def _retains_fraction(ops, params, prior, out, label):
 
 @_kind("contracts_orders")
 def _contracts_orders(ops, params, prior, out, label):
-    parts = [f"{_g(o.value)} ({label(o.name)}, {_g(k)} orders)"
-             for o, k in zip(ops["estimators"], out.derived["orders"])]
+    parts = [
+        f"{_g(o.value)} ({label(o.name)}, {_g(k)} orders)" for o, k in zip(ops["estimators"], out.derived["orders"])
+    ]
     return f"from {prior:.3g} to " + " and ".join(parts)
 
 
 @_kind("misses_contraction")
 def _misses_contraction(ops, params, prior, out, label):
     a, o = ops["a"], out.derived["orders"]
-    return (f"{label(a.name)}: {a.diverged}/{a.runs} divergent"
-            + (f", final median projected eigenvalue {a.value:.3g} ({o:.3g} orders below the prior)"
-               if math.isfinite(o) else ", no converged run"))
+    return f"{label(a.name)}: {a.diverged}/{a.runs} divergent" + (
+        f", final median projected eigenvalue {a.value:.3g} ({o:.3g} orders below the prior)"
+        if math.isfinite(o)
+        else ", no converged run"
+    )
 
 
 @_kind("floor_above")
 def _floor_above(ops, params, prior, out, label):
-    return "; ".join(f"{label(o.name)}: " + ", ".join(f"node {v} {x:.3g}" for v, x in zip(o.nodes, o.value))
-                     for o in ops["estimators"])
+    return "; ".join(
+        f"{label(o.name)}: " + ", ".join(f"node {v} {x:.3g}" for v, x in zip(o.nodes, o.value))
+        for o in ops["estimators"]
+    )
 
 
 @_kind("argmin_node")
@@ -143,8 +153,9 @@ def _argmin_node(ops, params, prior, out, label):
     return f"node {node} ({out.derived['min']:.3g})" if node is not None else "no finite floor"
 
 
-def describe(kind: str, ops: Mapping[str, Any], params: Mapping[str, Any], prior: float, out: Outcome,
-             labels: Mapping[str, str]) -> str:
+def describe(
+    kind: str, ops: Mapping[str, Any], params: Mapping[str, Any], prior: float, out: Outcome, labels: Mapping[str, str]
+) -> str:
     """The "ours" text of a claim of ``kind`` (``labels``: estimator -> the name to print)."""
     return DESCRIBE[kind](ops, params, prior, out, lambda n: labels.get(n, n))
 
@@ -156,14 +167,20 @@ def _nees_side(ops, params, prior, out, label):
     if iv is None or not finite(iv.estimate):
         return f"{label(a.name)}: no mean NEES (no converged run) [{a.diverged}/{a.runs} divergent]"
     ticks = "" if a.share is None else f", {a.share[2]:.0%} of the ticks above the per-tick band"
-    return (f"{label(a.name)}: mean NEES {iv.estimate:.3g}{_iv(iv.lower, iv.upper)}, chi-square 95 % band of the "
-            f"mean [{band[0]:.4g}, {band[1]:.4g}]{ticks} ({out.derived['place'] or 'no band'})")
+    return (
+        f"{label(a.name)}: mean NEES {iv.estimate:.3g}{_iv(iv.lower, iv.upper)}, chi-square 95 % band of the "
+        f"mean [{band[0]:.4g}, {band[1]:.4g}]{ticks} ({out.derived['place'] or 'no band'})"
+    )
 
 
 @_kind("radius_not_below")
 def _radius(ops, params, prior, out, label):
-    return ", ".join(f"{label(o.name)} {o.value:.6f}" if finite(o.value) else f"{label(o.name)} none"
-                     for o in ops["estimators"]) + " per tick"
+    return (
+        ", ".join(
+            f"{label(o.name)} {o.value:.6f}" if finite(o.value) else f"{label(o.name)} none" for o in ops["estimators"]
+        )
+        + " per tick"
+    )
 
 
 @_kind("band_within")
@@ -171,8 +188,9 @@ def _band_within(ops, params, prior, out, label):
     cells = out.derived.get("cells", [])
     if not cells:
         return "no cell"
-    return "per cell, in the order of the S14 table: " + "; ".join(f"{label(name)} {_g(e)}{_iv(lo, hi)}"
-                                                                  for name, e, lo, hi in cells)
+    return "per cell, in the order of the S14 table: " + "; ".join(
+        f"{label(name)} {_g(e)}{_iv(lo, hi)}" for name, e, lo, hi in cells
+    )
 
 
 @_kind("runs_within")
@@ -181,11 +199,13 @@ def _runs_within(ops, params, prior, out, label):
     if not cells:
         return "no cell"
     return "per cell, in the order of the S14 table, min-max over its runs: " + "; ".join(
-        f"{label(name)} {_g(mn)}-{_g(mx)}" for name, mn, mx in cells)
+        f"{label(name)} {_g(mn)}-{_g(mx)}" for name, mn, mx in cells
+    )
 
 
 def _injections(ops, params, prior, out, label):
     from dcukf.cosim.campaign import uncertainty
+
     parts = []
     for o in ops["estimators"]:
         lo, hi = uncertainty.binomial_interval(o.diverged, o.runs)

@@ -31,9 +31,24 @@ from dcukf.declare import Param, Registry
 from dcukf.studies.reproduce.reduce import order_key
 from dcukf.studies.stats import NEES_MAJORITY, finite
 
-__all__ = ["Operand", "Outcome", "Criterion", "KINDS", "SCALAR_QUANTITIES", "NODE_QUANTITIES", "orders_below",
-           "ratio_interval", "HOLDS", "FAILS", "TIE", "UNDECIDABLE", "TOO_FEW", "VERDICTS", "MIN_RUNS",
-           "RUN_FREE_QUANTITIES"]
+__all__ = [
+    "Operand",
+    "Outcome",
+    "Criterion",
+    "KINDS",
+    "SCALAR_QUANTITIES",
+    "NODE_QUANTITIES",
+    "orders_below",
+    "ratio_interval",
+    "HOLDS",
+    "FAILS",
+    "TIE",
+    "UNDECIDABLE",
+    "TOO_FEW",
+    "VERDICTS",
+    "MIN_RUNS",
+    "RUN_FREE_QUANTITIES",
+]
 
 HOLDS, FAILS, TIE, UNDECIDABLE = "holds", "does not hold", "tie", "not decidable"
 #: the verdict of a claim on Monte Carlo numbers from fewer than ``MIN_RUNS`` runs (its numbers are printed)
@@ -45,12 +60,16 @@ VERDICTS = (HOLDS, FAILS, TIE, UNDECIDABLE, TOO_FEW)
 MIN_RUNS = 10
 #: quantities that do not vary from run to run here (communication, covariance-only and noise-free figures):
 #: decided whatever the number of runs
-RUN_FREE_QUANTITIES = ("scalars_per_node_per_tick", "final_projected_eigenvalue", "gramian_floor",
-                       "gramian_floor_median", "error_map_radius")
+RUN_FREE_QUANTITIES = (
+    "scalars_per_node_per_tick",
+    "final_projected_eigenvalue",
+    "gramian_floor",
+    "gramian_floor_median",
+    "error_map_radius",
+)
 
 #: per-estimator numbers a scalar criterion may compare (attributes of ``studies.stats.EstimatorStats``)
-SCALAR_QUANTITIES = ("steady_state_rmse", "median_run_rmse", "scalars_per_node_per_tick",
-                     "final_projected_eigenvalue")
+SCALAR_QUANTITIES = ("steady_state_rmse", "median_run_rmse", "scalars_per_node_per_tick", "final_projected_eigenvalue")
 #: per-node numbers (L,) of an estimator
 NODE_QUANTITIES = ("gramian_floor", "gramian_floor_median")
 #: the consistency quantity: mean NEES against its chi-square band
@@ -103,6 +122,7 @@ def ratio_interval(a: Operand, b: Operand) -> uncertainty.Interval | None:
     def stat(idx: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore", divide="ignore"):
             return sa(idx) / sb(idx)
+
     return uncertainty.bootstrap_interval(stat, a.boot.shape[1], a.boot)
 
 
@@ -127,7 +147,7 @@ def _combine(verdicts: list[str]) -> str:
 
 
 def _pair(a: Operand, b: Operand, bound: float = 1.0) -> tuple[str, dict[str, Any]]:
-    """"x(a) / x(b) <= bound": an all-divergent side decides at once (+inf); otherwise the ratio's paired
+    """ "x(a) / x(b) <= bound": an all-divergent side decides at once (+inf); otherwise the ratio's paired
     interval (TIE when it contains ``bound``). Returns the verdict and {ratio, lower, upper}."""
     xa, xb = order_key(a.value), order_key(b.value)
     if math.isinf(xa) and math.isinf(xb):
@@ -142,7 +162,7 @@ def _pair(a: Operand, b: Operand, bound: float = 1.0) -> tuple[str, dict[str, An
 
 
 NAN_ = float("nan")
-Ops = Mapping[str, Any]          # field -> Operand, or tuple of Operand for a list field
+Ops = Mapping[str, Any]  # field -> Operand, or tuple of Operand for a list field
 Check = Callable[[Ops, Mapping[str, Any], float], Outcome]
 
 
@@ -162,11 +182,13 @@ class Criterion:
 KINDS: Registry[Criterion] = Registry("claim criterion kind")
 
 
-def _register(kind: str, doc: str, operands: tuple[tuple[str, bool], ...], params: tuple[Param, ...],
-              quantities: tuple[str, ...]) -> Callable[[Check], Check]:
+def _register(
+    kind: str, doc: str, operands: tuple[tuple[str, bool], ...], params: tuple[Param, ...], quantities: tuple[str, ...]
+) -> Callable[[Check], Check]:
     def deco(fn: Check) -> Check:
         KINDS.add(kind, Criterion(kind, doc, operands, params, quantities, fn))
         return fn
+
     return deco
 
 
@@ -176,8 +198,13 @@ def orders_below(prior: float, value: float) -> float:
 
 
 # ------------------------------------------------------------------------------------------ comparisons
-@_register("smallest", "x(a) <= x(e) for every e of among (paired ratio intervals)", (("a", False), ("among", True)),
-           (), SCALAR_QUANTITIES)
+@_register(
+    "smallest",
+    "x(a) <= x(e) for every e of among (paired ratio intervals)",
+    (("a", False), ("among", True)),
+    (),
+    SCALAR_QUANTITIES,
+)
 def smallest(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     a, among = ops["a"], ops["among"]
     best = min(among, key=lambda o: order_key(o.value)).name
@@ -187,55 +214,80 @@ def smallest(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     return Outcome(_combine([v for v, _ in pairs.values()]), {"best": best, "pairs": pairs})
 
 
-@_register("ratio_within", "lo <= x(a) / x(b) <= hi (quantities without run-to-run variation)",
-           (("a", False), ("b", False)),
-           (Param("lo", "number", doc="lower end of the band"), Param("hi", "number", doc="upper end of the band")),
-           SCALAR_QUANTITIES)
+@_register(
+    "ratio_within",
+    "lo <= x(a) / x(b) <= hi (quantities without run-to-run variation)",
+    (("a", False), ("b", False)),
+    (Param("lo", "number", doc="lower end of the band"), Param("hi", "number", doc="upper end of the band")),
+    SCALAR_QUANTITIES,
+)
 def ratio_within(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     a, b = ops["a"].value, ops["b"].value
     ratio = a / b if b > 0 else float("nan")
     return Outcome(_v(None if not math.isfinite(ratio) else params["lo"] <= ratio <= params["hi"]), {"ratio": ratio})
 
 
-@_register("less_than", "x(a) < x(b): the paired interval of x(a)/x(b) lies below 1", (("a", False), ("b", False)),
-           (), SCALAR_QUANTITIES)
+@_register(
+    "less_than",
+    "x(a) < x(b): the paired interval of x(a)/x(b) lies below 1",
+    (("a", False), ("b", False)),
+    (),
+    SCALAR_QUANTITIES,
+)
 def less_than(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     v, d = _pair(ops["a"], ops["b"])
     return Outcome(v, d)
 
 
-@_register("at_most", "x(a) <= x(b): the paired interval of x(a)/x(b) lies below 1", (("a", False), ("b", False)),
-           (), SCALAR_QUANTITIES)
+@_register(
+    "at_most",
+    "x(a) <= x(b): the paired interval of x(a)/x(b) lies below 1",
+    (("a", False), ("b", False)),
+    (),
+    SCALAR_QUANTITIES,
+)
 def at_most(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     v, d = _pair(ops["a"], ops["b"])
     return Outcome(v, d)
 
 
-@_register("ratio_at_most", "x(a) / x(b) <= threshold, both finite (paired interval)", (("a", False), ("b", False)),
-           (Param("threshold", "number", doc="largest ratio that holds"),), SCALAR_QUANTITIES)
+@_register(
+    "ratio_at_most",
+    "x(a) / x(b) <= threshold, both finite (paired interval)",
+    (("a", False), ("b", False)),
+    (Param("threshold", "number", doc="largest ratio that holds"),),
+    SCALAR_QUANTITIES,
+)
 def ratio_at_most(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     a, b = ops["a"], ops["b"]
     if not (finite(a.value) and finite(b.value) and b.value > 0):
         return Outcome(UNDECIDABLE, {"factor": NAN_, "lower": NAN_, "upper": NAN_})
     fac = a.value / b.value
     iv = ratio_interval(a, b)
-    return Outcome(_against(iv, fac, params["threshold"], below=True),
-                   {"factor": fac, "lower": iv.lower if iv else NAN_, "upper": iv.upper if iv else NAN_})
+    return Outcome(
+        _against(iv, fac, params["threshold"], below=True),
+        {"factor": fac, "lower": iv.lower if iv else NAN_, "upper": iv.upper if iv else NAN_},
+    )
 
 
-@_register("factor_below", "factor x x(b) <= x(w) for every b of better, w of worse (paired intervals)",
-           (("better", True), ("worse", True)),
-           (Param("factor", "number", lo=0.0, doc="how many times more accurate"),), SCALAR_QUANTITIES)
+@_register(
+    "factor_below",
+    "factor x x(b) <= x(w) for every b of better, w of worse (paired intervals)",
+    (("better", True), ("worse", True)),
+    (Param("factor", "number", lo=0.0, doc="how many times more accurate"),),
+    SCALAR_QUANTITIES,
+)
 def factor_below(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     worst_better = max(order_key(o.value) for o in ops["better"])
     best_worse = min(order_key(o.value) for o in ops["worse"])
     if not math.isfinite(worst_better):
         return Outcome(UNDECIDABLE, {"worst_better": worst_better, "best_worse": best_worse, "pairs": {}})
     f = params["factor"]
-    pairs = {(b.name, w.name): _pair(b, w, 1.0 / f if f > 0 else math.inf)
-             for b in ops["better"] for w in ops["worse"]}
-    return Outcome(_combine([v for v, _ in pairs.values()]),
-                   {"worst_better": worst_better, "best_worse": best_worse, "pairs": pairs})
+    pairs = {(b.name, w.name): _pair(b, w, 1.0 / f if f > 0 else math.inf) for b in ops["better"] for w in ops["worse"]}
+    return Outcome(
+        _combine([v for v, _ in pairs.values()]),
+        {"worst_better": worst_better, "best_worse": best_worse, "pairs": pairs},
+    )
 
 
 # ---------------------------------------------------------------------------------------- divergence
@@ -253,23 +305,38 @@ def all_diverged(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
 _EIG = ("final_projected_eigenvalue",)
 
 
-@_register("retains_fraction", "x(a) >= fraction x prior", (("a", False),),
-           (Param("fraction", "number", lo=0.0, doc="fraction of the prior value still held"),), _EIG)
+@_register(
+    "retains_fraction",
+    "x(a) >= fraction x prior",
+    (("a", False),),
+    (Param("fraction", "number", lo=0.0, doc="fraction of the prior value still held"),),
+    _EIG,
+)
 def retains_fraction(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     k = ops["a"].value
     return Outcome(_v(None if not finite(k) else k >= params["fraction"] * prior))
 
 
-@_register("contracts_orders", "log10(prior / x(e)) >= orders for each estimator", (("estimators", True),),
-           (Param("orders", "number", doc="orders of magnitude of contraction"),), _EIG)
+@_register(
+    "contracts_orders",
+    "log10(prior / x(e)) >= orders for each estimator",
+    (("estimators", True),),
+    (Param("orders", "number", doc="orders of magnitude of contraction"),),
+    _EIG,
+)
 def contracts_orders(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     ords = [orders_below(prior, o.value) for o in ops["estimators"]]
     ok = None if not all(math.isfinite(o) for o in ords) else all(o >= params["orders"] for o in ords)
     return Outcome(_v(ok), {"orders": ords})
 
 
-@_register("misses_contraction", "every run of a diverged, or log10(prior / x(a)) < orders", (("a", False),),
-           (Param("orders", "number", doc="orders of magnitude of the contraction it must miss"),), _EIG)
+@_register(
+    "misses_contraction",
+    "every run of a diverged, or log10(prior / x(a)) < orders",
+    (("a", False),),
+    (Param("orders", "number", doc="orders of magnitude of the contraction it must miss"),),
+    _EIG,
+)
 def misses_contraction(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     a = ops["a"]
     o = orders_below(prior, a.value)
@@ -279,16 +346,26 @@ def misses_contraction(ops: Ops, params: Mapping[str, Any], prior: float) -> Out
 
 
 # ------------------------------------------------------------------------------------------ per node
-@_register("floor_above", "every node's value > floor, for each estimator", (("estimators", True),),
-           (Param("floor", "number", doc="the value a node's floor must exceed"),), NODE_QUANTITIES)
+@_register(
+    "floor_above",
+    "every node's value > floor, for each estimator",
+    (("estimators", True),),
+    (Param("floor", "number", doc="the value a node's floor must exceed"),),
+    NODE_QUANTITIES,
+)
 def floor_above(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     vals = [np.asarray(o.value, dtype=np.float64) for o in ops["estimators"]]
     ok = None if not all(np.isfinite(v).all() for v in vals) else all(bool((v > params["floor"]).all()) for v in vals)
     return Outcome(_v(ok))
 
 
-@_register("argmin_node", "the node with the smallest value of a is `node`", (("a", False),),
-           (Param("node", "integer", doc="the node expected to hold the smallest value"),), NODE_QUANTITIES)
+@_register(
+    "argmin_node",
+    "the node with the smallest value of a is `node`",
+    (("a", False),),
+    (Param("node", "integer", doc="the node expected to hold the smallest value"),),
+    NODE_QUANTITIES,
+)
 def argmin_node(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     a = ops["a"]
     v = np.asarray(a.value, dtype=np.float64)
@@ -302,19 +379,36 @@ def argmin_node(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
 SIDES = ("above", "below", "not_above", "not_below", "within")
 
 
-@_register("nees_side", "the mean NEES of a (95 % interval) lies on `side` of the chi-square band of the mean, "
-           "or most window ticks lie on that side of the per-tick band",
-           (("a", False),), (Param("side", "string", doc="above (overconfident), below (conservative), not_above, "
-                                                          "not_below or within the band", choices=SIDES),),
-           NEES_QUANTITIES)
+@_register(
+    "nees_side",
+    "the mean NEES of a (95 % interval) lies on `side` of the chi-square band of the mean, "
+    "or most window ticks lie on that side of the per-tick band",
+    (("a", False),),
+    (
+        Param(
+            "side",
+            "string",
+            doc="above (overconfident), below (conservative), not_above, not_below or within the band",
+            choices=SIDES,
+        ),
+    ),
+    NEES_QUANTITIES,
+)
 def nees_side(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     a = ops["a"]
     iv, band = a.interval, a.band
     if iv is None or band is None or not (finite(iv.lower) and finite(iv.upper) and finite(band[0])):
         return Outcome(UNDECIDABLE, {"place": None})
     lo, hi = band
-    place = ("above" if iv.lower > hi else "below" if iv.upper < lo else
-             "within" if (iv.lower >= lo and iv.upper <= hi) else "straddles")
+    place = (
+        "above"
+        if iv.lower > hi
+        else "below"
+        if iv.upper < lo
+        else "within"
+        if (iv.lower >= lo and iv.upper <= hi)
+        else "straddles"
+    )
     share = a.share
     if share is not None and all(finite(x) for x in share):
         # most ticks on one side of the per-tick band decide, whatever a heavy tail does to the interval
@@ -334,9 +428,13 @@ def nees_side(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
 
 
 # -------------------------------------------------------------------------------------------- error map
-@_register("radius_not_below", "the error-map radius on the quotient of each estimator is >= bound",
-           (("estimators", True),), (Param("bound", "number", doc="the radius bound (1: not asymptotically "
-                                                                 "stable)"),), RADIUS_QUANTITIES)
+@_register(
+    "radius_not_below",
+    "the error-map radius on the quotient of each estimator is >= bound",
+    (("estimators", True),),
+    (Param("bound", "number", doc="the radius bound (1: not asymptotically stable)"),),
+    RADIUS_QUANTITIES,
+)
 def radius_not_below(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     vals = [o.value for o in ops["estimators"]]
     if not all(finite(v) for v in vals):
@@ -376,10 +474,13 @@ def _per_cell(ops: Ops, width: int, decide) -> tuple[list[str], list[tuple]]:
     return verdicts, cells
 
 
-@_register("band_within", "every cell's 95 % interval lies inside [lo, hi] (S14 cells of each estimator)",
-           (("estimators", True),),
-           (Param("lo", "number", doc="lower edge of the band"), Param("hi", "number", doc="upper edge of the band")),
-           S14_QUANTITIES)
+@_register(
+    "band_within",
+    "every cell's 95 % interval lies inside [lo, hi] (S14 cells of each estimator)",
+    (("estimators", True),),
+    (Param("lo", "number", doc="lower edge of the band"), Param("hi", "number", doc="upper edge of the band")),
+    S14_QUANTITIES,
+)
 def band_within(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     lo, hi = float(params["lo"]), float(params["hi"])
     verdicts, cells = _per_cell(ops, 3, lambda row: _cell_verdict(row[1], row[2], lo, hi))
@@ -390,14 +491,20 @@ def band_within(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
 S14_RUN_QUANTITIES = ("ob_lam_runs",)
 
 
-@_register("runs_within", "every run of every cell lies inside [lo, hi] (S14 cells of each estimator; the "
-           "paper speaks per run)", (("estimators", True),),
-           (Param("lo", "number", doc="lower edge of the band"), Param("hi", "number", doc="upper edge of the band")),
-           S14_RUN_QUANTITIES)
+@_register(
+    "runs_within",
+    "every run of every cell lies inside [lo, hi] (S14 cells of each estimator; the paper speaks per run)",
+    (("estimators", True),),
+    (Param("lo", "number", doc="lower edge of the band"), Param("hi", "number", doc="upper edge of the band")),
+    S14_RUN_QUANTITIES,
+)
 def runs_within(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     lo, hi = float(params["lo"]), float(params["hi"])
-    verdicts, cells = _per_cell(ops, 2, lambda row: UNDECIDABLE if not (finite(row[0]) and finite(row[1]))
-                                else _v(lo <= row[0] and row[1] <= hi))
+    verdicts, cells = _per_cell(
+        ops,
+        2,
+        lambda row: UNDECIDABLE if not (finite(row[0]) and finite(row[1])) else _v(lo <= row[0] and row[1] <= hi),
+    )
     if FAILS in verdicts:
         verdict = FAILS
     elif UNDECIDABLE in verdicts:
@@ -412,7 +519,12 @@ def none_injected(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     return Outcome(_v(all(o.diverged == 0 for o in ops["estimators"])))
 
 
-@_register("injected_at_least", "each estimator has at least `count` injection runs (S14)", (("estimators", True),),
-           (Param("count", "integer", lo=1, doc="injection runs at least"),), ())
+@_register(
+    "injected_at_least",
+    "each estimator has at least `count` injection runs (S14)",
+    (("estimators", True),),
+    (Param("count", "integer", lo=1, doc="injection runs at least"),),
+    (),
+)
 def injected_at_least(ops: Ops, params: Mapping[str, Any], prior: float) -> Outcome:
     return Outcome(_v(all(o.diverged >= int(params["count"]) for o in ops["estimators"])))

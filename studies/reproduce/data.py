@@ -93,5 +93,5 @@ def fill(template: str, namespace: Mapping[str, Any], where: str) -> str:
         raise CosimError(f"{where}: expected a string, got {type(template).__name__} {template!r}")
     try:
         return _Formatter(where).vformat(template, (), namespace)
-    except (ValueError, IndexError) as e:   # unbalanced braces, positional fields
+    except (ValueError, IndexError) as e:  # unbalanced braces, positional fields
         raise CosimError(f"{where}: not a valid template ({e}): {template!r}") from None

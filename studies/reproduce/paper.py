@@ -68,8 +68,10 @@ def _check(data: Mapping[str, Any], name: str) -> None:
         for rate in ("single_rate", "multirate"):
             r = row.get(rate)
             if not isinstance(r, Mapping) or "divergent" not in r or set(r) - _RATE_KEYS:
-                raise CosimError(f"{name}: '{where}.{rate}' must be a table with 'divergent' (runs) and, when the "
-                                 f"paper gives one, 'rmse'; got {r!r}")
+                raise CosimError(
+                    f"{name}: '{where}.{rate}' must be a table with 'divergent' (runs) and, when the "
+                    f"paper gives one, 'rmse'; got {r!r}"
+                )
             _check_type(name, f"{where}.{rate}.divergent", r["divergent"], int)
             if "rmse" in r:
                 _check_type(name, f"{where}.{rate}.rmse", r["rmse"], (int, float))

@@ -30,20 +30,32 @@ def check_estimators(claims: Claims, table2: list[str]) -> None:
     """Before anything runs: every estimator a non-optional claim names is in its campaign (the rows of Table 2
     for B1, every estimator of the scenario for B2); CosimError naming the claim, estimator and scenario."""
     from dcukf.cosim.run.resolve import load_scenario
-    have = {key: (table2 if key.startswith("b1.") else [e.name for e in load_scenario(name).estimators])
-            for key, name in CAMPAIGNS.items()}
+
+    have = {
+        key: (table2 if key.startswith("b1.") else [e.name for e in load_scenario(name).estimators])
+        for key, name in CAMPAIGNS.items()
+    }
     for spec in claims.specs:
         if spec.optional:
             continue
         for names in spec.operands.values():
-            for est in (names if isinstance(names, tuple) else (names,)):
+            for est in names if isinstance(names, tuple) else (names,):
                 if est not in have[spec.campaign]:
-                    raise CosimError(f"claims.toml: claim '{spec.id}': campaign '{spec.campaign}' (scenario "
-                                     f"{CAMPAIGNS[spec.campaign]}): {unknown(est, have[spec.campaign], 'estimator')}")
+                    raise CosimError(
+                        f"claims.toml: claim '{spec.id}': campaign '{spec.campaign}' (scenario "
+                        f"{CAMPAIGNS[spec.campaign]}): {unknown(est, have[spec.campaign], 'estimator')}"
+                    )
 
 
-def reproduce(out: Path, quick: bool = False, workers: int | None = None, log: str = "full",
-              echo: Callable[[str], None] | None = None, runs: int | None = None, resume: bool = False) -> Path:
+def reproduce(
+    out: Path,
+    quick: bool = False,
+    workers: int | None = None,
+    log: str = "full",
+    echo: Callable[[str], None] | None = None,
+    runs: int | None = None,
+    resume: bool = False,
+) -> Path:
     """Run the paper's two studies on our reconstructed benchmarks and write ``report.md``, ``results.json``
     and the PNG plots into ``out``; returns the path of ``report.md``.
 
@@ -63,7 +75,7 @@ def reproduce(out: Path, quick: bool = False, workers: int | None = None, log: s
     paper = load_paper()
     full, quick_plan = plans(paper, runs)
     plan = quick_plan if quick else full
-    claims = load_claims(paper, plan=plan.template_numbers())   # the criterion texts of the plan that runs
+    claims = load_claims(paper, plan=plan.template_numbers())  # the criterion texts of the plan that runs
     rows = table2_rows(paper)
     check_estimators(claims, [n for n, _ in rows])
     window = paper["b2"]["gramian_floor"]["window"]
@@ -86,11 +98,13 @@ def reproduce(out: Path, quick: bool = False, workers: int | None = None, log: s
         if s.key in results:
             sc = results[s.key].scenario
             after, T = sc.metrics.steady_after, sc.grid.ticks
-            red.campaigns[s.key] = Campaign({}, float("nan"),
-                                            Window(after + 1, T - 1, "paper", f"t > {after} (ticks {after + 1}..{T - 1})"))
+            red.campaigns[s.key] = Campaign(
+                {}, float("nan"), Window(after + 1, T - 1, "paper", f"t > {after} (ticks {after + 1}..{T - 1})")
+            )
     red.campaigns[S14_KEY] = Campaign(dict(s14.modes), float("nan"))
-    checked = check_claims(claims, red.campaigns,
-                           {k: (plan.s14_runs if k == S14_KEY else plan.runs(k)) for k in red.campaigns})
+    checked = check_claims(
+        claims, red.campaigns, {k: (plan.s14_runs if k == S14_KEY else plan.runs(k)) for k in red.campaigns}
+    )
 
     names = ["b1_rmse.png", "b2_three_inertia.png"]
     plots.plot_b1(out / "b1_rmse.png", red.b1, rows)
@@ -103,9 +117,16 @@ def reproduce(out: Path, quick: bool = False, workers: int | None = None, log: s
 
     notes = study_notes(red, results) + s14_notes(s14, paper)
     wall = time.perf_counter() - t0
-    ctx = {**run_context(plan, results, workers, log, wall, run_wall), "notes": notes,
-           "settings": settings_rows(results, plan, red), "radii": radii, "radius_wall_s": radius_wall,
-           "radius_cap": cap, "s14": s14, "s14_json": s14_json(s14)}
+    ctx = {
+        **run_context(plan, results, workers, log, wall, run_wall),
+        "notes": notes,
+        "settings": settings_rows(results, plan, red),
+        "radii": radii,
+        "radius_wall_s": radius_wall,
+        "radius_cap": cap,
+        "s14": s14,
+        "s14_json": s14_json(s14),
+    }
     write_results(out / "results.json", results_document(ctx, plan, results, red, paper, claims.criteria(), checked))
     report = out / "report.md"
     report.write_text(render_report(ctx, red, checked, paper, claims.ordering, names))
@@ -119,6 +140,7 @@ def error_maps(result, echo: Callable[[str], None], cap: int | None = None) -> l
     []."""
     from dcukf.cosim.run.assembly import assemble
     from dcukf.studies.detectability import error_map_radii
+
     sc = result.scenario
     if sc.model.kind != "linear":
         return []

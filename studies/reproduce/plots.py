@@ -16,8 +16,18 @@ __all__ = ["plot_b1", "plot_b2", "plot_gramian", "plot_b2_settings"]
 
 def _colour(names: list[str]) -> dict[str, str]:
     """One colour per estimator name, the same in every panel."""
-    cycle = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray",
-             "tab:olive", "tab:cyan"]
+    cycle = [
+        "tab:blue",
+        "tab:orange",
+        "tab:green",
+        "tab:red",
+        "tab:purple",
+        "tab:brown",
+        "tab:pink",
+        "tab:gray",
+        "tab:olive",
+        "tab:cyan",
+    ]
     return {n: cycle[i % len(cycle)] for i, n in enumerate(names)}
 
 
@@ -26,6 +36,7 @@ def plot_b1(path: Path, b1: Mapping[str, Mapping[str, EstimatorStats]], rows: Se
     converged runs per step (top) and the realized max_l λmax(P_l), median over the runs with a finite
     covariance (bottom; the consistency claims B1-8/9 read it with the NEES)."""
     from matplotlib.figure import Figure
+
     fig = Figure(figsize=(11, 7.4), constrained_layout=True)
     axes = fig.subplots(2, 2, sharex=True)
     titles = {"single_rate": "(a) single-rate", "multirate": "(b) multi-rate 3:2"}
@@ -56,6 +67,7 @@ def plot_b1(path: Path, b1: Mapping[str, Mapping[str, EstimatorStats]], rows: Se
 def plot_b2(path: Path, b2: Mapping[str, EstimatorStats], delta: float, prior: float) -> None:
     """B2: (a) quotient RMSE over converged runs, (b) median max_l λmax(Π P_l Π) over time (delta: s per tick)."""
     from matplotlib.figure import Figure
+
     fig = Figure(figsize=(11, 4.2), constrained_layout=True)
     ax1, ax2 = fig.subplots(1, 2)
     col = _colour(list(b2))
@@ -82,6 +94,7 @@ def plot_b2(path: Path, b2: Mapping[str, EstimatorStats], delta: float, prior: f
 def plot_gramian(path: Path, b2: Mapping[str, EstimatorStats], window: int) -> bool:
     """B2 Gramian floor per node and estimator (window N); False (no file) when no estimator has a finite one."""
     from matplotlib.figure import Figure
+
     have = [(n, s) for n, s in b2.items() if s.gramian_floor is not None and np.isfinite(s.gramian_floor).any()]
     if not have:
         return False
@@ -105,6 +118,7 @@ def plot_b2_settings(path: Path, red: Reduction, delta: float) -> bool:
     """B2's supplementary campaigns: quotient RMSE over converged runs per tick, (a) P0 = 0.01 I, (b) the long
     horizon with its steady-state window shaded; False (no file) when neither campaign ran."""
     from matplotlib.figure import Figure
+
     keys = [k for k in ("b2.p0_small", "b2.long") if k in red.campaigns]
     if not keys:
         return False

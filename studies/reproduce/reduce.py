@@ -90,14 +90,22 @@ def prior_projected_eigenvalue(result: CampaignResult) -> float:
 
 def _gramian_skipped(result: CampaignResult, stats: Mapping[str, EstimatorStats]) -> dict[str, str]:
     reduced = {e.name for e in result.scenario.estimators if e.kind == "subspace"}
-    return {n: ("diagnostics in the reduced observable coordinates, not full-state F, J" if n in reduced
-                else "a single fusion centre, not per node of the graph" if s.nodes == [0]
-                else "no F/J diagnostics")
-            for n, s in stats.items() if s.gramian_floor is None}
+    return {
+        n: (
+            "diagnostics in the reduced observable coordinates, not full-state F, J"
+            if n in reduced
+            else "a single fusion centre, not per node of the graph"
+            if s.nodes == [0]
+            else "no F/J diagnostics"
+        )
+        for n, s in stats.items()
+        if s.gramian_floor is None
+    }
 
 
-def reduce_study(results: Mapping[str, CampaignResult], table2: Iterable[str], b2_required: Iterable[str],
-                 plan: Plan) -> Reduction:
+def reduce_study(
+    results: Mapping[str, CampaignResult], table2: Iterable[str], b2_required: Iterable[str], plan: Plan
+) -> Reduction:
     """Reduce the campaigns of ``study.run_study`` (campaign key -> result). B1 keeps the estimators ``table2``
     (the rows of Table 2, which each B1 scenario must have); B2 campaigns every estimator they ran; campaign
     ``b2`` must include ``b2_required`` (the estimators the paper gives B2 numbers for)."""
@@ -118,13 +126,15 @@ def reduce_study(results: Mapping[str, CampaignResult], table2: Iterable[str], b
             if s.key == "b2":
                 for n in b2_required:
                     if n not in have:
-                        raise CosimError(f"reproduce: scenario '{B2_SCENARIO}' lacks the estimator '{n}' the "
-                                         f"paper compares")
+                        raise CosimError(
+                            f"reproduce: scenario '{B2_SCENARIO}' lacks the estimator '{n}' the paper compares"
+                        )
         w = window_for(s.key, plan, res)
         R = len(res.records)
         boot = campaign_resamples(max(R, 1), res.scenario.seed, i)
-        camps[s.key] = Campaign({n: estimator_stats(res, n, w, boot) for n in names},
-                                prior_projected_eigenvalue(res), w, boot)
+        camps[s.key] = Campaign(
+            {n: estimator_stats(res, n, w, boot) for n in names}, prior_projected_eigenvalue(res), w, boot
+        )
     return Reduction(camps, _gramian_skipped(results["b2"], camps["b2"].stats))
 
 

@@ -23,9 +23,12 @@ def comminution_reading(model, estimator_kinds=()) -> str:
     text = _reading(model)
     if "subspace" in estimator_kinds and model.substeps > 1:
         per = getattr(model, "comminution", "per_substep") == "per_substep"
-        text += ("; subspace: the same in its reduced coordinates (fresh reduced sigma points every sub-step, "
-                 "U^T Q_s U added)" if per else
-                 "; subspace: reduced points carried through the period, U^T Q U once")
+        text += (
+            "; subspace: the same in its reduced coordinates (fresh reduced sigma points every sub-step, "
+            "U^T Q_s U added)"
+            if per
+            else "; subspace: reduced points carried through the period, U^T Q U once"
+        )
     return text
 
 
@@ -34,29 +37,39 @@ def _reading(model) -> str:
     reading = getattr(model, "comminution", "per_substep")
     step = "the exact ZOH transition" if model.kind == "linear" else "RK4"
     if m == 1:
-        return (f"m = 1: one {step} step of Δ per prediction (both readings are the same computation)"
-                if model.kind != "linear" else "m = 1: the exact ZOH transition over one base period")
+        return (
+            f"m = 1: one {step} step of Δ per prediction (both readings are the same computation)"
+            if model.kind != "linear"
+            else "m = 1: the exact ZOH transition over one base period"
+        )
     if reading == "per_period":
         if model.kind == "linear":
             return f"m = {m}, per_period: the exact ZOH transition over Δ (m not used), Q once"
-        return (f"m = {m}, per_period: sigma points drawn once per base period and integrated by {m} RK4 "
-                f"sub-steps of Δ/m, recombined once, Q once")
+        return (
+            f"m = {m}, per_period: sigma points drawn once per base period and integrated by {m} RK4 "
+            f"sub-steps of Δ/m, recombined once, Q once"
+        )
     split = "Q_s solving Σ A_s^i Q_s A_s^iᵀ = Q" if model.kind == "linear" else "Q_s = Q/m"
-    return (f"m = {m}, per_substep: fresh sigma points every sub-step, one {step} sub-step of Δ/m, recombined, "
-            f"{split} added (Appendix A)")
+    return (
+        f"m = {m}, per_substep: fresh sigma points every sub-step, one {step} sub-step of Δ/m, recombined, "
+        f"{split} added (Appendix A)"
+    )
 
 
 def sigma_rule_text(rules: Mapping[str, str], n: int) -> str:
     """The sigma rule(s) of a campaign's estimators, with alpha, beta, kappa at state dimension n."""
     from dcukf.blocks.sigma import get_rule
+
     parts = []
     for name in sorted(set(rules.values())):
         rule = get_rule(name)
         lay = rule.layout(n)
         if name == "scaled":
             kappa = rule.kappa if rule.kappa is not None else 3 - n
-            parts.append(f"scaled symmetric, {lay.N} points, α = {rule.alpha:g}, β = {rule.beta:g}, "
-                         f"κ = {kappa:g} (n + κ = {n + kappa:g})")
+            parts.append(
+                f"scaled symmetric, {lay.N} points, α = {rule.alpha:g}, β = {rule.beta:g}, "
+                f"κ = {kappa:g} (n + κ = {n + kappa:g})"
+            )
         else:
             parts.append(f"{name} ({lay.N} points)")
     users = {}
@@ -87,23 +100,36 @@ def settings_rows(results: Mapping[str, CampaignResult], plan: Plan, red: Reduct
         camp = red.campaigns[spec.key]
         rules = {e.name: str(e.options.get("rule", "scaled")) for e in sc.estimators}
         Q = np.asarray(sc.model.Q)
-        out.append({
-            "campaign": spec.key, "label": spec.label, "scenario": spec.scenario,
-            "estimators": [e.name for e in sc.estimators],
-            "model": sc.model.kind, "substeps": int(sc.model.substeps),
-            "comminution": comminution_reading(sc.model, {e.kind for e in sc.estimators}),
-            "sigma_rule": sigma_rule_text(rules, sc.n), "P0": p0_text(sc),
-            "Q": f"λ in [{np.linalg.eigvalsh(Q)[0]:.3g}, {np.linalg.eigvalsh(Q)[-1]:.3g}], {sc.model.Q_source}",
-            "base_period_s": float(sc.delta), "horizon_s": float(sc.grid.ticks - 1) * float(sc.delta),
-            "ticks": sc.grid.ticks, "window": camp.window.text if camp.window else "",
-            "divergence": ("S14: an injection run is an observable-subspace error ||U_l^T (x̂_l - x)|| above the "
-                           "threshold after step " f"{sc.metrics.steady_after}" if spec.study == "S14" else
-                           "error above the threshold after step "
-                           f"{sc.metrics.steady_after} (whole run), non-finite, or a covariance failure"
-                           if camp.window is None or camp.window.rule == "paper" else
-                           "network RMSE above the threshold or non-finite inside the window, or a covariance "
-                           "failure"),
-            "threshold": float(sc.metrics.diverge_threshold),
-            "runs": sc.runs, "seed": sc.seed, "logged": spec.logged,
-        })
+        out.append(
+            {
+                "campaign": spec.key,
+                "label": spec.label,
+                "scenario": spec.scenario,
+                "estimators": [e.name for e in sc.estimators],
+                "model": sc.model.kind,
+                "substeps": int(sc.model.substeps),
+                "comminution": comminution_reading(sc.model, {e.kind for e in sc.estimators}),
+                "sigma_rule": sigma_rule_text(rules, sc.n),
+                "P0": p0_text(sc),
+                "Q": f"λ in [{np.linalg.eigvalsh(Q)[0]:.3g}, {np.linalg.eigvalsh(Q)[-1]:.3g}], {sc.model.Q_source}",
+                "base_period_s": float(sc.delta),
+                "horizon_s": float(sc.grid.ticks - 1) * float(sc.delta),
+                "ticks": sc.grid.ticks,
+                "window": camp.window.text if camp.window else "",
+                "divergence": (
+                    "S14: an injection run is an observable-subspace error ||U_l^T (x̂_l - x)|| above the "
+                    "threshold after step "
+                    f"{sc.metrics.steady_after}"
+                    if spec.study == "S14"
+                    else "error above the threshold after step "
+                    f"{sc.metrics.steady_after} (whole run), non-finite, or a covariance failure"
+                    if camp.window is None or camp.window.rule == "paper"
+                    else "network RMSE above the threshold or non-finite inside the window, or a covariance failure"
+                ),
+                "threshold": float(sc.metrics.diverge_threshold),
+                "runs": sc.runs,
+                "seed": sc.seed,
+                "logged": spec.logged,
+            }
+        )
     return out

@@ -39,19 +39,42 @@ from dcukf.cosim.campaign.engines import CampaignResult, run_campaign
 from dcukf.cosim.campaign.progress import OverallProgress
 from dcukf.cosim.errors import CosimError
 
-__all__ = ["Plan", "plans", "CampaignSpec", "CAMPAIGNS", "SPECS", "S14_SPECS", "B1_SCENARIOS", "B2_SCENARIO",
-           "B2_KEYS", "LONG_ESTIMATORS", "P0_SMALL_ESTIMATORS", "P0_SMALL", "run_study", "scenario_for", "variant_text",
-           "B1_SUBSTEPS", "B1C_KEYS", "model_variant_text"]
+__all__ = [
+    "Plan",
+    "plans",
+    "CampaignSpec",
+    "CAMPAIGNS",
+    "SPECS",
+    "S14_SPECS",
+    "B1_SCENARIOS",
+    "B2_SCENARIO",
+    "B2_KEYS",
+    "LONG_ESTIMATORS",
+    "P0_SMALL_ESTIMATORS",
+    "P0_SMALL",
+    "run_study",
+    "scenario_for",
+    "variant_text",
+    "B1_SUBSTEPS",
+    "B1C_KEYS",
+    "model_variant_text",
+]
 
-B1_STEP_S = 0.1   # the base period of the wac scenarios: the paper's 100 steps are 10 s
+B1_STEP_S = 0.1  # the base period of the wac scenarios: the paper's 100 steps are 10 s
 #: P0 = P0_SMALL * I in campaign b2.p0_small (issue 13: "with P0 = 0.01 I no run diverges")
 P0_SMALL = 0.01
 #: the estimators of the 300 s campaign: the three that exceed the threshold at 60 s with P0 = I, isolated
 #: filtering (what they must beat) and the recommended information mean as the reference
 LONG_ESTIMATORS = ("isolated", "state_diffusion", "state_diffusion_ci", "subspace", "info_diffusion_im")
 #: the estimators of the P0 = 0.01 I campaign: those with a paper number or a 60 s divergence
-P0_SMALL_ESTIMATORS = ("isolated", "state_diffusion", "state_diffusion_ci", "subspace", "info_diffusion_dm",
-                       "info_diffusion_im")
+P0_SMALL_ESTIMATORS = (
+    "isolated",
+    "state_diffusion",
+    "state_diffusion_ci",
+    "subspace",
+    "info_diffusion_dm",
+    "info_diffusion_im",
+)
 #: sub-steps per base period of the comminution campaigns b1c.* (issue 13: "the pendulum study at m = 4")
 B1_SUBSTEPS = 4
 
@@ -74,35 +97,63 @@ class CampaignSpec:
     logged: bool = True
     substeps: int | None = None
     comminution: str | None = None
-    placement: str | None = None     # S14: the placement of placements.toml
+    placement: str | None = None  # S14: the placement of placements.toml
 
 
 SPECS: tuple[CampaignSpec, ...] = (
     CampaignSpec("b1.single_rate", "wac_single_rate", "B1", "B1 single-rate"),
     CampaignSpec("b1.multirate", "wac_multirate", "B1", "B1 multi-rate 3:2"),
     CampaignSpec("b2", "three_inertia_multirate", "B2", "B2, P0 = I (the paper's setting)", gramian=True),
-    CampaignSpec("b2.p0_small", "three_inertia_multirate", "B2", f"B2, P0 = {P0_SMALL:g} I", p0=P0_SMALL,
-                 estimators=P0_SMALL_ESTIMATORS, logged=False),
-    CampaignSpec("b2.long", "three_inertia_multirate", "B2", "B2, P0 = I, long horizon",
-                 estimators=LONG_ESTIMATORS, logged=False),
-    *(CampaignSpec(f"b1c.{regime}.{reading}", scenario, "B1", f"B1 {title}, m = {B1_SUBSTEPS}, {reading}",
-                   substeps=B1_SUBSTEPS, comminution=reading, logged=False)
-      for regime, scenario, title in (("single_rate", "wac_single_rate", "single-rate"),
-                                      ("multirate", "wac_multirate", "multi-rate 3:2"))
-      for reading in ("per_substep", "per_period")),
+    CampaignSpec(
+        "b2.p0_small",
+        "three_inertia_multirate",
+        "B2",
+        f"B2, P0 = {P0_SMALL:g} I",
+        p0=P0_SMALL,
+        estimators=P0_SMALL_ESTIMATORS,
+        logged=False,
+    ),
+    CampaignSpec(
+        "b2.long", "three_inertia_multirate", "B2", "B2, P0 = I, long horizon", estimators=LONG_ESTIMATORS, logged=False
+    ),
+    *(
+        CampaignSpec(
+            f"b1c.{regime}.{reading}",
+            scenario,
+            "B1",
+            f"B1 {title}, m = {B1_SUBSTEPS}, {reading}",
+            substeps=B1_SUBSTEPS,
+            comminution=reading,
+            logged=False,
+        )
+        for regime, scenario, title in (
+            ("single_rate", "wac_single_rate", "single-rate"),
+            ("multirate", "wac_multirate", "multi-rate 3:2"),
+        )
+        for reading in ("per_substep", "per_period")
+    ),
 )
 #: the 14-bus subspace study: one campaign per placement (placements.toml order), no MCAP log (records only)
 S14_SPECS: tuple[CampaignSpec, ...] = tuple(
-    CampaignSpec(f"s14.{name}", "power_grid_14_subspace", "S14", f"S14 14-bus subspace, placement {name}",
-                 logged=False, placement=name) for name in ("mixed", "speed", "no_speed", "pmu_all"))
+    CampaignSpec(
+        f"s14.{name}",
+        "power_grid_14_subspace",
+        "S14",
+        f"S14 14-bus subspace, placement {name}",
+        logged=False,
+        placement=name,
+    )
+    for name in ("mixed", "speed", "no_speed", "pmu_all")
+)
 #: the claims' name of the S14 campaigns pooled over the placements
 S14_KEY = "s14"
 _BY_KEY = {s.key: s for s in (*SPECS, *S14_SPECS)}
 #: campaign key (as claims.toml names it) -> built-in scenario
 CAMPAIGNS: dict[str, str] = {**{s.key: s.scenario for s in SPECS}, S14_KEY: S14_SPECS[0].scenario}
 #: (B1 regime, scenario) in report order
-B1_SCENARIOS: tuple[tuple[str, str], ...] = tuple((s.key.split(".", 1)[1], s.scenario) for s in SPECS
-                                                  if s.key.startswith("b1."))
+B1_SCENARIOS: tuple[tuple[str, str], ...] = tuple(
+    (s.key.split(".", 1)[1], s.scenario) for s in SPECS if s.key.startswith("b1.")
+)
 B2_SCENARIO: str = CAMPAIGNS["b2"]
 B2_KEYS: tuple[str, ...] = tuple(s.key for s in SPECS if s.study == "B2")
 #: the comminution campaigns: (regime, reading) -> campaign key
@@ -121,22 +172,31 @@ class Plan:
 
     label: str
     b1_runs: int
-    b1_duration_s: float   # 10 s = 100 steps of 0.1 s
+    b1_duration_s: float  # 10 s = 100 steps of 0.1 s
     b2_runs: int
     b2_duration_s: float
     b2_long_s: float = 300.0
     b2_long_window_s: float = 60.0
-    b2_p0_small_s: float | None = None   # horizon of b2.p0_small (None: b2_duration_s)
-    error_map_cap_s: float = 300.0       # the error maps are taken where they settle, at most at this time
+    b2_p0_small_s: float | None = None  # horizon of b2.p0_small (None: b2_duration_s)
+    error_map_cap_s: float = 300.0  # the error maps are taken where they settle, at most at this time
     s14_runs: int = 20
     s14_duration_s: float = 10.0
 
     def template_numbers(self) -> dict[str, Any]:
         """The plan's numbers as claims.toml templates read them (``{plan.b2_long_s:g}``)."""
-        return {"label": self.label, "b1_runs": self.b1_runs, "b1_s": self.b1_duration_s, "b2_runs": self.b2_runs,
-                "b2_s": self.b2_duration_s, "b2_long_s": self.b2_long_s, "b2_long_window_s": self.b2_long_window_s,
-                "b2_p0_small_s": self.b2_p0_small_s if self.b2_p0_small_s is not None else self.b2_duration_s,
-                "s14_runs": self.s14_runs, "s14_s": self.s14_duration_s, "error_map_cap_s": self.error_map_cap_s}
+        return {
+            "label": self.label,
+            "b1_runs": self.b1_runs,
+            "b1_s": self.b1_duration_s,
+            "b2_runs": self.b2_runs,
+            "b2_s": self.b2_duration_s,
+            "b2_long_s": self.b2_long_s,
+            "b2_long_window_s": self.b2_long_window_s,
+            "b2_p0_small_s": self.b2_p0_small_s if self.b2_p0_small_s is not None else self.b2_duration_s,
+            "s14_runs": self.s14_runs,
+            "s14_s": self.s14_duration_s,
+            "error_map_cap_s": self.error_map_cap_s,
+        }
 
     def runs(self, key: str) -> int:
         """Runs of campaign ``key``."""
@@ -165,11 +225,27 @@ def plans(paper: Mapping[str, Any], runs: int | None = None) -> tuple[Plan, Plan
     p1, p2 = paper["b1"]["protocol"], paper["b2"]["protocol"]
     if runs is not None and (isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 2):
         raise CosimError(f"reproduce: runs must be an integer >= 2 (a bootstrap interval needs two runs), got {runs!r}")
-    full = Plan("full", b1_runs=runs or p1["runs"], b1_duration_s=p1["steps"] * B1_STEP_S,
-                b2_runs=runs or p2["runs"], b2_duration_s=float(p2["duration_s"]), s14_runs=runs or 20)
-    quick = Plan("quick", b1_runs=runs or 3, b1_duration_s=10.0, b2_runs=runs or 3, b2_duration_s=10.0,
-                 b2_long_s=15.0, b2_long_window_s=5.0, b2_p0_small_s=5.0, error_map_cap_s=10.0,
-                 s14_runs=runs or 3, s14_duration_s=4.0)
+    full = Plan(
+        "full",
+        b1_runs=runs or p1["runs"],
+        b1_duration_s=p1["steps"] * B1_STEP_S,
+        b2_runs=runs or p2["runs"],
+        b2_duration_s=float(p2["duration_s"]),
+        s14_runs=runs or 20,
+    )
+    quick = Plan(
+        "quick",
+        b1_runs=runs or 3,
+        b1_duration_s=10.0,
+        b2_runs=runs or 3,
+        b2_duration_s=10.0,
+        b2_long_s=15.0,
+        b2_long_window_s=5.0,
+        b2_p0_small_s=5.0,
+        error_map_cap_s=10.0,
+        s14_runs=runs or 3,
+        s14_duration_s=4.0,
+    )
     return full, quick
 
 
@@ -189,11 +265,12 @@ def variant_text(text: str, p0: float, where: str) -> str:
         if table == "estimate" and re.match(r"\s*cov\s*=", ln):
             hits.append(i)
         if table == "estimate.nodes" and "cov" in ln:
-            raise CosimError(f"reproduce: scenario {where}: [estimate.nodes] gives per-node covariances; the P0 "
-                             f"variant sets one P0 = s I for every node")
+            raise CosimError(
+                f"reproduce: scenario {where}: [estimate.nodes] gives per-node covariances; the P0 "
+                f"variant sets one P0 = s I for every node"
+            )
     if len(hits) != 1:
-        raise CosimError(f"reproduce: scenario {where}: expected one 'cov = ...' line in [estimate], found "
-                         f"{len(hits)}")
+        raise CosimError(f"reproduce: scenario {where}: expected one 'cov = ...' line in [estimate], found {len(hits)}")
     i = hits[0]
     lines[i] = f"cov = {p0!r}             # P0 = {p0:g} I: set by dcukf reproduce (campaign b2.p0_small)\n"
     return "".join(lines)
@@ -218,8 +295,10 @@ def model_variant_text(text: str, substeps: int, comminution: str, where: str) -
                 found[key.group(1)] = i
     if start is None:
         raise CosimError(f"reproduce: scenario {where}: no [model] table to set substeps and comminution in")
-    new = {"substeps": f"substeps = {int(substeps)}             # set by dcukf reproduce (campaigns b1c.*)\n",
-           "comminution": f'comminution = "{comminution}"  # set by dcukf reproduce (campaigns b1c.*)\n'}
+    new = {
+        "substeps": f"substeps = {int(substeps)}             # set by dcukf reproduce (campaigns b1c.*)\n",
+        "comminution": f'comminution = "{comminution}"  # set by dcukf reproduce (campaigns b1c.*)\n',
+    }
     after = found.get("kind", start)
     extra = []
     for k, line in new.items():
@@ -227,7 +306,7 @@ def model_variant_text(text: str, substeps: int, comminution: str, where: str) -
             lines[found[k]] = line
         else:
             extra.append(line)
-    lines[after + 1:after + 1] = extra
+    lines[after + 1 : after + 1] = extra
     return "".join(lines)
 
 
@@ -236,16 +315,21 @@ def scenario_for(spec: CampaignSpec):
     the built-in text with ``[estimate] cov`` replaced (checked: every node's P0 is then ``p0`` I), for a
     comminution variant with ``[model] substeps`` and ``comminution`` set (checked)."""
     from dcukf.cosim.run.resolve import load_scenario, parse_scenario
+
     sc = load_scenario(spec.scenario)
     if spec.substeps is not None:
-        var = parse_scenario(model_variant_text(sc.text, spec.substeps, spec.comminution or "per_substep",
-                                                spec.scenario))
+        var = parse_scenario(
+            model_variant_text(sc.text, spec.substeps, spec.comminution or "per_substep", spec.scenario)
+        )
         if (var.model.substeps, var.model.comminution) != (spec.substeps, spec.comminution or "per_substep"):
-            raise CosimError(f"reproduce: the model variant of {spec.scenario} did not set substeps = "
-                             f"{spec.substeps}, comminution = {spec.comminution}")
+            raise CosimError(
+                f"reproduce: the model variant of {spec.scenario} did not set substeps = "
+                f"{spec.substeps}, comminution = {spec.comminution}"
+            )
         return var
     if spec.placement is not None:
         from dcukf.studies.reproduce.subspace14 import placement_text
+
         return parse_scenario(placement_text(sc.text, spec.placement))
     if spec.p0 is None:
         return sc
@@ -253,8 +337,9 @@ def scenario_for(spec: CampaignSpec):
     want = spec.p0 * np.eye(var.n)
     for node, g in var.estimates.items():
         if not np.allclose(g.cov, want, rtol=0, atol=1e-15):
-            raise CosimError(f"reproduce: the P0 variant of {spec.scenario} gives node {node} a P0 other than "
-                             f"{spec.p0:g} I")
+            raise CosimError(
+                f"reproduce: the P0 variant of {spec.scenario} gives node {node} a P0 other than {spec.p0:g} I"
+            )
     return var
 
 
@@ -276,9 +361,17 @@ def campaign_overrides(spec: CampaignSpec, plan: Plan) -> dict:
     return over
 
 
-def _campaign(spec: CampaignSpec, plan: Plan, folder: Path, workers: int | None, log: str,
-              gramian_window: int | None, echo: Callable[[str], None], resume: bool,
-              overall: OverallProgress) -> CampaignResult:
+def _campaign(
+    spec: CampaignSpec,
+    plan: Plan,
+    folder: Path,
+    workers: int | None,
+    log: str,
+    gramian_window: int | None,
+    echo: Callable[[str], None],
+    resume: bool,
+    overall: OverallProgress,
+) -> CampaignResult:
     if not resume:
         _clear_stale(folder)
     overrides = campaign_overrides(spec, plan)
@@ -288,18 +381,35 @@ def _campaign(spec: CampaignSpec, plan: Plan, folder: Path, workers: int | None,
     label = f"{spec.key} ({spec.scenario}, {plan.runs(spec.key)} runs x {plan.duration_s(spec.key):g} s)"
     overall.start(label)
     with overall.inner(spec.key, sc.runs, sc.grid.ticks) as bar:
-        res = run_campaign(base, overrides=overrides, out=folder, workers=workers, log_level=level, resume=resume,
-                           gramian_window=gramian_window if spec.gramian else None, progress=bar.ticks,
-                           on_runs=bar.finished)
+        res = run_campaign(
+            base,
+            overrides=overrides,
+            out=folder,
+            workers=workers,
+            log_level=level,
+            resume=resume,
+            gramian_window=gramian_window if spec.gramian else None,
+            progress=bar.ticks,
+            on_runs=bar.finished,
+        )
     overall.done()
-    echo(f"reproduce: {label}: {len(res.records)} runs in {res.wall:.1f} s"
-         + (f", {len(res.failed)} failed" if res.failed else ""))
+    echo(
+        f"reproduce: {label}: {len(res.records)} runs in {res.wall:.1f} s"
+        + (f", {len(res.failed)} failed" if res.failed else "")
+    )
     return res
 
 
-def run_study(plan: Plan, folder: Path, workers: int | None, log: str, gramian_window: int,
-              echo: Callable[[str], None], resume: bool = False,
-              keys: tuple[str, ...] | None = None) -> dict[str, CampaignResult]:
+def run_study(
+    plan: Plan,
+    folder: Path,
+    workers: int | None,
+    log: str,
+    gramian_window: int,
+    echo: Callable[[str], None],
+    resume: bool = False,
+    keys: tuple[str, ...] | None = None,
+) -> dict[str, CampaignResult]:
     """Run every campaign of the study (``keys``: a subset) into ``folder/<key>/``; campaign key -> result
     (``SPECS`` order).
 
@@ -312,8 +422,9 @@ def run_study(plan: Plan, folder: Path, workers: int | None, log: str, gramian_w
     chosen = [spec for spec in (*SPECS, *S14_SPECS) if keys is None or spec.key in keys]
     with OverallProgress("reproduce", len(chosen)) as overall:
         for spec in chosen:
-            results[spec.key] = _campaign(spec, plan, folder / spec.key, workers, log, gramian_window, echo, resume,
-                                          overall)
+            results[spec.key] = _campaign(
+                spec, plan, folder / spec.key, workers, log, gramian_window, echo, resume, overall
+            )
     return results
 
 

@@ -36,8 +36,19 @@ from dcukf.cosim.errors import CosimError
 from dcukf.errors import unknown
 from dcukf.studies.reproduce.data import read_toml
 
-__all__ = ["MODES", "S14_SCENARIO", "placements", "placement_text", "Cell", "ModeStats", "S14", "reduce_s14",
-           "corollary_reading", "render_s14", "s14_notes"]
+__all__ = [
+    "MODES",
+    "S14_SCENARIO",
+    "placements",
+    "placement_text",
+    "Cell",
+    "ModeStats",
+    "S14",
+    "reduce_s14",
+    "corollary_reading",
+    "render_s14",
+    "s14_notes",
+]
 
 S14_SCENARIO = "power_grid_14_subspace"
 #: diffusion mode -> the scenario's estimator
@@ -58,10 +69,15 @@ def placements(path=None) -> dict[str, dict[str, str]]:
         raise CosimError(f"{f.name}: needs a [placements.<name>] table per placement")
     out = {}
     for name, p in table.items():
-        if (not isinstance(p, Mapping) or not {"label", "sensors"} <= set(p) <= {"label", "sensors", "plant_noise"}
-                or not all(isinstance(v, str) for v in p.values())):
-            raise CosimError(f"{f.name}: placements.{name} must hold the strings 'label' and 'sensors' (and "
-                             f"optionally 'plant_noise'), got keys {sorted(p) if isinstance(p, Mapping) else p!r}")
+        if (
+            not isinstance(p, Mapping)
+            or not {"label", "sensors"} <= set(p) <= {"label", "sensors", "plant_noise"}
+            or not all(isinstance(v, str) for v in p.values())
+        ):
+            raise CosimError(
+                f"{f.name}: placements.{name} must hold the strings 'label' and 'sensors' (and "
+                f"optionally 'plant_noise'), got keys {sorted(p) if isinstance(p, Mapping) else p!r}"
+            )
         out[name] = {"label": p["label"], "sensors": p["sensors"].lstrip("\n")}
         if "plant_noise" in p:
             out[name]["plant_noise"] = p["plant_noise"].strip("\n") + "\n"
@@ -76,17 +92,20 @@ def placement_text(base: str, name: str, table: Mapping[str, Mapping[str, str]] 
         raise CosimError(f"reproduce: {unknown(name, list(table), 'placement')}")
     opens = list(_OPEN.finditer(base))
     if len(opens) != 1 or base.count(_CLOSE) != 1 or base.index(_CLOSE) < opens[0].end():
-        raise CosimError(f"reproduce: scenario {S14_SCENARIO}: expected one '# <placement ...>' ... "
-                         f"'{_CLOSE.strip()}' block")
+        raise CosimError(
+            f"reproduce: scenario {S14_SCENARIO}: expected one '# <placement ...>' ... '{_CLOSE.strip()}' block"
+        )
     a, b = opens[0].start(), base.index(_CLOSE) + len(_CLOSE)
     text = base[:a] + f"# <placement {name}>\n" + table[name]["sensors"] + _CLOSE + base[b:]
     extra = table[name].get("plant_noise")
     if extra:
         head = list(_NOISE.finditer(text))
         if len(head) != 1:
-            raise CosimError(f"reproduce: scenario {S14_SCENARIO}: placement {name} adds plant noise but the "
-                             f"scenario has {len(head)} '[plant.noise]' tables (expected one)")
-        text = text[:head[0].end()] + f"# placement {name}:\n" + extra + text[head[0].end():]
+            raise CosimError(
+                f"reproduce: scenario {S14_SCENARIO}: placement {name} adds plant noise but the "
+                f"scenario has {len(head)} '[plant.noise]' tables (expected one)"
+            )
+        text = text[: head[0].end()] + f"# placement {name}:\n" + extra + text[head[0].end() :]
     return text
 
 
@@ -143,11 +162,11 @@ class Cell:
     rmse_ci: uncertainty.Interval
     lam_ci: uncertainty.Interval
     injection_ci: tuple[float, float]
-    compatible: tuple[int, int] = (0, 0)                 # (span-compatible, listened-to) pairs of the cell's nodes
-    kappa: np.ndarray | None = None                      # (R,) κ₂ = p̄₂ / p̲₂, worst node
-    rho: np.ndarray | None = None                        # (R,) contraction estimate ρ̂, worst node
-    kappa_rho: np.ndarray | None = None                  # (R,) max over the cell's nodes of κ₂ ρ̂
-    runaway: np.ndarray | None = None                    # (R,) bool: a runaway run (RUNAWAY), out of the band
+    compatible: tuple[int, int] = (0, 0)  # (span-compatible, listened-to) pairs of the cell's nodes
+    kappa: np.ndarray | None = None  # (R,) κ₂ = p̄₂ / p̲₂, worst node
+    rho: np.ndarray | None = None  # (R,) contraction estimate ρ̂, worst node
+    kappa_rho: np.ndarray | None = None  # (R,) max over the cell's nodes of κ₂ ρ̂
+    runaway: np.ndarray | None = None  # (R,) bool: a runaway run (RUNAWAY), out of the band
 
     @property
     def hypotheses(self) -> np.ndarray:
@@ -180,7 +199,7 @@ class ModeStats:
     ob_rmse: np.ndarray
     ob_lam: np.ndarray
     cells: list[str] = field(default_factory=list)
-    ob_lam_runs: np.ndarray | None = None      # (C, 2) min and max over each cell's runs of max_t λmax(P^ob)
+    ob_lam_runs: np.ndarray | None = None  # (C, 2) min and max over each cell's runs of max_t λmax(P^ob)
     nodes: list[int] = field(default_factory=list)
     kind: str = "subspace"
 
@@ -217,10 +236,11 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
     table = placements()
     cells: list[Cell] = []
     ranks: dict[str, dict[int, int]] = {}
-    pooled: dict[str, dict[str, Any]] = {m: {"runs": 0, "inj": 0, "rmse": [], "lam": [], "cells": [], "lam_runs": []}
-                                         for m in MODES}
+    pooled: dict[str, dict[str, Any]] = {
+        m: {"runs": 0, "inj": 0, "rmse": [], "lam": [], "cells": [], "lam_runs": []} for m in MODES
+    }
     thr, window, runs, dur = float("nan"), "", {}, {}
-    top: dict[int, float] = {}                  # rank -> upper edge of the local band (mode none) of a placement
+    top: dict[int, float] = {}  # rank -> upper edge of the local band (mode none) of a placement
     for ki, key in enumerate(keys):
         if key not in results:
             continue
@@ -234,18 +254,21 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
         R = len(recs)
         if R == 0:
             raise CosimError(f"reproduce: campaign '{key}' finished no run (failed: {dict(res.failed)})")
-        boot = uncertainty.bootstrap_indices(max(R, 1), resamples,
-                                         np.random.SeedSequence(sc.seed, spawn_key=(boot_key, _BOOT_INDEX + ki)))
+        boot = uncertainty.bootstrap_indices(
+            max(R, 1), resamples, np.random.SeedSequence(sc.seed, spawn_key=(boot_key, _BOOT_INDEX + ki))
+        )
         for mode, est in MODES.items():
             if est not in recs[0].data:
                 raise CosimError(f"reproduce: scenario {S14_SCENARIO} lacks the estimator '{est}' (mode {mode})")
-            d = {k: np.stack([r.data[est][k] for r in recs]) for k in ("ob_rank", "ob_rmse", "ob_peak", "ob_lam",
-                                                                         "ob_lam_min", "ob_rho")}
+            d = {
+                k: np.stack([r.data[est][k] for r in recs])
+                for k in ("ob_rank", "ob_rmse", "ob_peak", "ob_lam", "ob_lam_min", "ob_rho")
+            }
             flagged = np.array([bool(r.data[est]["flagged"]) for r in recs])
             nodes = list(recs[0].nodes[est])
             pairs = listened_pairs(sc, observable_bases(sc, est))
             with np.errstate(divide="ignore", invalid="ignore"):
-                kap = d["ob_lam"] / d["ob_lam_min"]                 # (R, L) κ₂ = p̄₂ / p̲₂ per node
+                kap = d["ob_lam"] / d["ob_lam_min"]  # (R, L) κ₂ = p̄₂ / p̲₂ per node
             kr_all = kap * d["ob_rho"]
             rk = d["ob_rank"][0]
             if mode == "none":
@@ -267,25 +290,45 @@ def reduce_s14(results: Mapping[str, CampaignResult], keys: Sequence[str], resam
                     runaway = (rmse > RUNAWAY * top[r]) & ~injected if mode != "none" else np.zeros(R, bool)
                 ok = np.isfinite(mse) & ~flagged & ~injected & ~runaway
                 lam_ok = np.isfinite(lam) & ~flagged
-                cell = Cell(place, int(r), mode, [v for v, s in zip(nodes, sel) if s], rmse, lam, injected, flagged,
-                            _ci(uncertainty.pooled_rmse(np.where(ok, mse, 0.0), ok), R, boot, ok),
-                            _ci(uncertainty.pooled_mean(np.where(lam_ok, lam, 0.0), lam_ok), R, boot, lam_ok),
-                            uncertainty.binomial_interval(int(injected.sum()), R),
-                            (sum(pairs[v][0] for v, s_ in zip(nodes, sel) if s_),
-                             sum(pairs[v][1] for v, s_ in zip(nodes, sel) if s_)),
-                            np.max(kap[:, sel], axis=1), np.max(d["ob_rho"][:, sel], axis=1),
-                            np.max(kr_all[:, sel], axis=1), runaway)
+                cell = Cell(
+                    place,
+                    int(r),
+                    mode,
+                    [v for v, s in zip(nodes, sel) if s],
+                    rmse,
+                    lam,
+                    injected,
+                    flagged,
+                    _ci(uncertainty.pooled_rmse(np.where(ok, mse, 0.0), ok), R, boot, ok),
+                    _ci(uncertainty.pooled_mean(np.where(lam_ok, lam, 0.0), lam_ok), R, boot, lam_ok),
+                    uncertainty.binomial_interval(int(injected.sum()), R),
+                    (
+                        sum(pairs[v][0] for v, s_ in zip(nodes, sel) if s_),
+                        sum(pairs[v][1] for v, s_ in zip(nodes, sel) if s_),
+                    ),
+                    np.max(kap[:, sel], axis=1),
+                    np.max(d["ob_rho"][:, sel], axis=1),
+                    np.max(kr_all[:, sel], axis=1),
+                    runaway,
+                )
                 cells.append(cell)
                 pooled[mode]["cells"].append(f"{place} r={r}")
                 pooled[mode]["rmse"].append((cell.rmse_ci.estimate, cell.rmse_ci.lower, cell.rmse_ci.upper))
                 pooled[mode]["lam"].append((cell.lam_ci.estimate, cell.lam_ci.lower, cell.lam_ci.upper))
-                lam_runs = lam[lam_ok]     # every run without a covariance failure, injection runs included
-                pooled[mode]["lam_runs"].append((lam_runs.min(), lam_runs.max()) if lam_runs.size
-                                                else (np.nan, np.nan))
-    modes = {est: ModeStats(est, p["runs"], p["inj"], np.array(p["rmse"], dtype=np.float64).reshape(-1, 3),
-                            np.array(p["lam"], dtype=np.float64).reshape(-1, 3), p["cells"],
-                            np.array(p["lam_runs"], dtype=np.float64).reshape(-1, 2))
-             for (mode, est), p in zip(MODES.items(), pooled.values())}
+                lam_runs = lam[lam_ok]  # every run without a covariance failure, injection runs included
+                pooled[mode]["lam_runs"].append((lam_runs.min(), lam_runs.max()) if lam_runs.size else (np.nan, np.nan))
+    modes = {
+        est: ModeStats(
+            est,
+            p["runs"],
+            p["inj"],
+            np.array(p["rmse"], dtype=np.float64).reshape(-1, 3),
+            np.array(p["lam"], dtype=np.float64).reshape(-1, 3),
+            p["cells"],
+            np.array(p["lam_runs"], dtype=np.float64).reshape(-1, 2),
+        )
+        for (mode, est), p in zip(MODES.items(), pooled.values())
+    }
     cells.sort(key=lambda c: (list(runs).index(c.placement), -c.rank, list(MODES).index(c.mode)))
     return S14(cells, ranks, modes, thr, window, {p: table[p]["label"] for p in runs}, runs, dur)
 
@@ -301,8 +344,10 @@ def corollary_reading(cell: Cell, local: Cell | None) -> str:
     inj = int(cell.injected.sum())
     away = int(cell.runaway.sum()) if cell.runaway is not None else 0
     if away:
-        return _reading(cell, local, inj) + (f"; {away}/{cell.runs} runaway runs (RMSE > {RUNAWAY:g} x the local "
-                                             f"band; out of the band: they amplify rounding)")
+        return _reading(cell, local, inj) + (
+            f"; {away}/{cell.runs} runaway runs (RMSE > {RUNAWAY:g} x the local "
+            f"band; out of the band: they amplify rounding)"
+        )
     return _reading(cell, local, inj)
 
 
@@ -310,16 +355,19 @@ def _reading(cell: Cell, local: Cell | None, inj: int) -> str:
     if cell.compatible[0] != cell.compatible[1]:
         return f"(b) spans incompatible: (iii), bound may fail; injection runs {inj}/{cell.runs}"
     if not cell.hypotheses.all():
-        return (f"(c) spans compatible, κ₂ρ̂ >= 1 in {cell.runs - int(cell.hypotheses.sum())}/{cell.runs} runs: "
-                f"(ii) silent")
+        return (
+            f"(c) spans compatible, κ₂ρ̂ >= 1 in {cell.runs - int(cell.hypotheses.sum())}/{cell.runs} runs: (ii) silent"
+        )
     if local is None or not local.usable.any():
         return "(a) both hypotheses hold; no local band to compare"
     top = float(np.max(local.rmse[local.usable]))
     mine = cell.rmse[np.isfinite(cell.rmse)]
     worst = float(mine.max()) if mine.size else float("nan")
     ok = inj == 0 and mine.size == cell.runs and worst <= top and not (cell.runaway is not None and cell.runaway.any())
-    return (f"(a) both hypotheses hold: bound {'holds' if ok else 'FAILS'} (max RMSE {worst:.3g} vs local band "
-            f"upper edge {top:.3g}; injection runs {inj}/{cell.runs})")
+    return (
+        f"(a) both hypotheses hold: bound {'holds' if ok else 'FAILS'} (max RMSE {worst:.3g} vs local band "
+        f"upper edge {top:.3g}; injection runs {inj}/{cell.runs})"
+    )
 
 
 # ---------------------------------------------------------------------------------------------- report
@@ -343,59 +391,76 @@ def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> lis
     w = L.append
     w("## S14: the 14-bus check of Algorithm 2 (Corollary alg2err; reconstructed)")
     w("")
-    w("> **Our reconstruction.** The paper checks Algorithm 2 \"on a 14-bus test network\" without giving the "
-      "network, its sensors or its settings. We run the subspace filter on the IEEE 14-bus swing-equation plant of "
-      "`power_grid_14` (itself reconstructed from ANDES data, docs/benchmarks.md) with the sensor placements of "
-      "`studies/reproduce/placements.toml`, which are ours. Mode `none` disables Step 5 (`diffuse = "
-      "\"none\"`), `full` is Algorithm 2 as stated, `common` diffuses only the coordinates observable at both ends "
-      "of a link (the paper's future work; our definition, docs/benchmarks.md).")
+    w(
+        '> **Our reconstruction.** The paper checks Algorithm 2 "on a 14-bus test network" without giving the '
+        "network, its sensors or its settings. We run the subspace filter on the IEEE 14-bus swing-equation plant of "
+        "`power_grid_14` (itself reconstructed from ANDES data, docs/benchmarks.md) with the sensor placements of "
+        "`studies/reproduce/placements.toml`, which are ours. Mode `none` disables Step 5 (`diffuse = "
+        '"none"`), `full` is Algorithm 2 as stated, `common` diffuses only the coordinates observable at both ends '
+        "of a link (the paper's future work; our definition, docs/benchmarks.md)."
+    )
     w("")
-    w(f"Observable-subspace error z = U_l^T (x̂_l - x) (rad and rad/s mixed, as the paper's z̃^ob), steady window "
-      f"{s14.window}; per run its RMSE over the window, pooled over the nodes of that rank; λmax(P^ob) is each "
-      f"run's maximum over ticks and those nodes. Injection run: ||z|| > {s14.threshold:g} at a node of that rank "
-      f"after the steady start. Runaway run (diffusing modes): RMSE above {RUNAWAY:g} x the upper edge of the band "
-      f"of the same placement and rank without diffusion, no injection; such runs amplify rounding (a last-bits "
-      f"change moved them before) and are counted apart, not as a cell of the band. Band: min-max over the runs "
-      f"without a covariance failure, injection or runaway; intervals "
-      f"95 % BCa over runs (pooled RMSE, mean λ), exact binomial for the injection share.")
+    w(
+        f"Observable-subspace error z = U_l^T (x̂_l - x) (rad and rad/s mixed, as the paper's z̃^ob), steady window "
+        f"{s14.window}; per run its RMSE over the window, pooled over the nodes of that rank; λmax(P^ob) is each "
+        f"run's maximum over ticks and those nodes. Injection run: ||z|| > {s14.threshold:g} at a node of that rank "
+        f"after the steady start. Runaway run (diffusing modes): RMSE above {RUNAWAY:g} x the upper edge of the band "
+        f"of the same placement and rank without diffusion, no injection; such runs amplify rounding (a last-bits "
+        f"change moved them before) and are counted apart, not as a cell of the band. Band: min-max over the runs "
+        f"without a covariance failure, injection or runaway; intervals "
+        f"95 % BCa over runs (pooled RMSE, mean λ), exact binomial for the injection share."
+    )
     w("")
     w("| placement | runs x s | local ranks (node: r) |")
     w("|---|---|---|")
     for place, rk in s14.ranks.items():
-        w(f"| {place}: {s14.labels[place]} | {s14.runs[place]} x {s14.duration_s[place]:g} | "
-          + ", ".join(f"{v}: {r}" for v, r in rk.items()) + " |")
+        w(
+            f"| {place}: {s14.labels[place]} | {s14.runs[place]} x {s14.duration_s[place]:g} | "
+            + ", ".join(f"{v}: {r}" for v, r in rk.items())
+            + " |"
+        )
     w("")
-    w("| placement | rank | nodes | mode | error band (rad) | RMSE [95 %] | λmax(P^ob) range | mean λmax(P^ob) "
-      "[95 %] | injection runs [95 %] | covariance failures | runaway runs (out of the band) |")
+    w(
+        "| placement | rank | nodes | mode | error band (rad) | RMSE [95 %] | λmax(P^ob) range | mean λmax(P^ob) "
+        "[95 %] | injection runs [95 %] | covariance failures | runaway runs (out of the band) |"
+    )
     w("|---|---|---|---|---|---|---|---|---|---|---|")
     for c in s14.cells:
         inj = int(c.injected.sum())
         lam_ok = np.isfinite(c.lam) & ~c.flagged
-        w(f"| {c.placement} | {c.rank} | {', '.join(map(str, c.nodes))} | {c.mode} | {_band(c.rmse, c.usable)} | "
-          f"{_iv(c.rmse_ci)} | {_band(c.lam, lam_ok)} | {_iv(c.lam_ci)} | {inj}/{c.runs} "
-          f"[{c.injection_ci[0]:.2g}, {c.injection_ci[1]:.2g}] | {int(c.flagged.sum())} | "
-          f"{int(c.runaway.sum()) if c.runaway is not None else 0} |")
+        w(
+            f"| {c.placement} | {c.rank} | {', '.join(map(str, c.nodes))} | {c.mode} | {_band(c.rmse, c.usable)} | "
+            f"{_iv(c.rmse_ci)} | {_band(c.lam, lam_ok)} | {_iv(c.lam_ci)} | {inj}/{c.runs} "
+            f"[{c.injection_ci[0]:.2g}, {c.injection_ci[1]:.2g}] | {int(c.flagged.sum())} | "
+            f"{int(c.runaway.sum()) if c.runaway is not None else 0} |"
+        )
     w("")
-    w("The hypotheses of Corollary alg2err (ii), per cell and run: span-compatibility of the pairs the cell's "
-      "nodes listen to (span U_l ⊆ span U_j, principal-angle sine <= 1e-4), κ₂ = p̄₂/p̲₂ from each run's reduced "
-      "covariances (p̲₂ = 1/max_t λmax(P^ob), p̄₂ = 1/min_t λmin(P^ob); worst node of the cell), ρ̂ the effective "
-      "per-tick contraction of the noise-free reduced error over the steady window in the metric of P^ob (the "
-      "error map ∏ P_n (P⁻_n)⁻¹ UᵀFU with P⁻_n rebuilt from the logged P^ob and the linearized reduced model: an "
-      "estimate of ρ_loc⁽²⁾, not the paper's sufficient-condition constant, and above 1 where the logged "
-      "covariances do not follow the linearized recursion), and the runs in which both hypotheses hold. Ranges "
-      "are min-max over runs.")
+    w(
+        "The hypotheses of Corollary alg2err (ii), per cell and run: span-compatibility of the pairs the cell's "
+        "nodes listen to (span U_l ⊆ span U_j, principal-angle sine <= 1e-4), κ₂ = p̄₂/p̲₂ from each run's reduced "
+        "covariances (p̲₂ = 1/max_t λmax(P^ob), p̄₂ = 1/min_t λmin(P^ob); worst node of the cell), ρ̂ the effective "
+        "per-tick contraction of the noise-free reduced error over the steady window in the metric of P^ob (the "
+        "error map ∏ P_n (P⁻_n)⁻¹ UᵀFU with P⁻_n rebuilt from the logged P^ob and the linearized reduced model: an "
+        "estimate of ρ_loc⁽²⁾, not the paper's sufficient-condition constant, and above 1 where the logged "
+        "covariances do not follow the linearized recursion), and the runs in which both hypotheses hold. Ranges "
+        "are min-max over runs."
+    )
     w("")
-    w("| placement | rank | mode | span-compatible pairs | κ₂ range | 1 - ρ̂ range | κ₂ρ̂ range | runs with (ii)'s "
-      "hypotheses | injection runs | corollary reading |")
+    w(
+        "| placement | rank | mode | span-compatible pairs | κ₂ range | 1 - ρ̂ range | κ₂ρ̂ range | runs with (ii)'s "
+        "hypotheses | injection runs | corollary reading |"
+    )
     w("|---|---|---|---|---|---|---|---|---|---|")
     local = {(c.placement, c.rank): c for c in s14.cells if c.mode == "none"}
     for c in s14.cells:
         if c.kappa is None:
             continue
         ok = np.isfinite(c.kappa_rho)
-        w(f"| {c.placement} | {c.rank} | {c.mode} | {c.compatible[0]}/{c.compatible[1]} | {_band(c.kappa, ok)} | "
-          f"{_band(1.0 - c.rho, ok)} | {_band(c.kappa_rho, ok)} | {int(c.hypotheses.sum())}/{c.runs} | "
-          f"{int(c.injected.sum())}/{c.runs} | {corollary_reading(c, local.get((c.placement, c.rank)))} |")
+        w(
+            f"| {c.placement} | {c.rank} | {c.mode} | {c.compatible[0]}/{c.compatible[1]} | {_band(c.kappa, ok)} | "
+            f"{_band(1.0 - c.rho, ok)} | {_band(c.kappa_rho, ok)} | {int(c.hypotheses.sum())}/{c.runs} | "
+            f"{int(c.injected.sum())}/{c.runs} | {corollary_reading(c, local.get((c.placement, c.rank)))} |"
+        )
     w("")
     w("| mode | paper | ours (all placements and ranks) |")
     w("|---|---|---|")
@@ -406,9 +471,11 @@ def render_s14(s14: S14, paper: Mapping[str, Any], claims: Sequence[Any]) -> lis
         cells = [c for c in s14.cells if c.mode == mode]
         ok_r = np.concatenate([c.rmse[c.usable] for c in cells]) if cells else np.zeros(0)
         lam = np.concatenate([c.lam[np.isfinite(c.lam) & ~c.flagged] for c in cells]) if cells else np.zeros(0)
-        ours = (f"error band {ok_r.min():.3g}-{ok_r.max():.3g} rad, " if ok_r.size else "no usable run, ") + \
-               (f"λmax(P^ob) {lam.min():.3g}-{lam.max():.3g}, " if lam.size else "") + \
-               f"injection runs {m.diverged}/{m.runs}"
+        ours = (
+            (f"error band {ok_r.min():.3g}-{ok_r.max():.3g} rad, " if ok_r.size else "no usable run, ")
+            + (f"λmax(P^ob) {lam.min():.3g}-{lam.max():.3g}, " if lam.size else "")
+            + f"injection runs {m.diverged}/{m.runs}"
+        )
         w(f"| {mode} | {p['paper'][mode]} | {ours} |")
     w("")
     mine = [c for c in claims if getattr(c, "study", "") == "S14"]
@@ -429,10 +496,12 @@ def s14_notes(s14: S14, paper: Mapping[str, Any]) -> list[str]:
             continue
         r = np.concatenate([c.rmse[c.usable] for c in cells])
         lam = np.concatenate([c.lam[np.isfinite(c.lam) & ~c.flagged] for c in cells])
-        out.append(f"14-bus subspace check, mode {mode} (ours, reconstructed placements): error band "
-                   + (f"{r.min():.3g}-{r.max():.3g} rad" if r.size else "none")
-                   + (f", λmax(P^ob) {lam.min():.3g}-{lam.max():.3g}" if lam.size else "")
-                   + f", {m.diverged}/{m.runs} injection runs; paper: {p['paper'][mode]}.")
+        out.append(
+            f"14-bus subspace check, mode {mode} (ours, reconstructed placements): error band "
+            + (f"{r.min():.3g}-{r.max():.3g} rad" if r.size else "none")
+            + (f", λmax(P^ob) {lam.min():.3g}-{lam.max():.3g}" if lam.size else "")
+            + f", {m.diverged}/{m.runs} injection runs; paper: {p['paper'][mode]}."
+        )
     return out
 
 
@@ -442,16 +511,34 @@ def s14_json(s14: S14) -> dict[str, Any]:
     local = {(c.placement, c.rank): c for c in s14.cells if c.mode == "none"}
     return {
         "reconstruction": "placements and prior are ours (the paper gives none): studies/reproduce/"
-                          "placements.toml, scenario power_grid_14_subspace",
-        "window": s14.window, "injection_threshold": s14.threshold, "ranks": s14.ranks,
-        "runs": s14.runs, "duration_s": s14.duration_s,
-        "cells": [{"placement": c.placement, "rank": c.rank, "mode": c.mode, "nodes": c.nodes,
-                   "rmse_per_run": c.rmse, "lambda_max_per_run": c.lam, "injected_per_run": c.injected,
-                   "flagged_per_run": c.flagged, "rmse_ci": c.rmse_ci._asdict(), "lambda_ci": c.lam_ci._asdict(),
-                   "injection_ci": list(c.injection_ci), "span_compatible_pairs": list(c.compatible),
-                   "kappa2_per_run": c.kappa, "rho_hat_per_run": c.rho, "kappa2_rho_per_run": c.kappa_rho,
-                   "corollary_ii_hypotheses_per_run": c.hypotheses, "runaway_per_run": c.runaway,
-                   "corollary_reading": corollary_reading(c, local.get((c.placement, c.rank)))}
-                  for c in s14.cells],
+        "placements.toml, scenario power_grid_14_subspace",
+        "window": s14.window,
+        "injection_threshold": s14.threshold,
+        "ranks": s14.ranks,
+        "runs": s14.runs,
+        "duration_s": s14.duration_s,
+        "cells": [
+            {
+                "placement": c.placement,
+                "rank": c.rank,
+                "mode": c.mode,
+                "nodes": c.nodes,
+                "rmse_per_run": c.rmse,
+                "lambda_max_per_run": c.lam,
+                "injected_per_run": c.injected,
+                "flagged_per_run": c.flagged,
+                "rmse_ci": c.rmse_ci._asdict(),
+                "lambda_ci": c.lam_ci._asdict(),
+                "injection_ci": list(c.injection_ci),
+                "span_compatible_pairs": list(c.compatible),
+                "kappa2_per_run": c.kappa,
+                "rho_hat_per_run": c.rho,
+                "kappa2_rho_per_run": c.kappa_rho,
+                "corollary_ii_hypotheses_per_run": c.hypotheses,
+                "runaway_per_run": c.runaway,
+                "corollary_reading": corollary_reading(c, local.get((c.placement, c.rank))),
+            }
+            for c in s14.cells
+        ],
         "modes": {m.name: {"runs": m.runs, "injection_runs": m.diverged} for m in s14.modes.values()},
     }

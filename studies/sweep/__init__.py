@@ -20,5 +20,14 @@ from dcukf.studies.sweep.keys import set_key
 from dcukf.studies.sweep.pipeline import study
 from dcukf.studies.sweep.points import build_points, refusals
 
-__all__ = ["study", "StudyDef", "read_study", "parse_study", "builtin_studies", "set_key", "set_keys",
-           "build_points", "refusals"]
+__all__ = [
+    "study",
+    "StudyDef",
+    "read_study",
+    "parse_study",
+    "builtin_studies",
+    "set_key",
+    "set_keys",
+    "build_points",
+    "refusals",
+]

@@ -31,8 +31,20 @@ from dcukf.errors import unknown
 
 __all__ = ["StudyDef", "parse_study", "read_study", "builtin_studies", "parse_cli_value", "STUDY_KEYS", "QUICK_KEYS"]
 
-STUDY_KEYS = ("description", "label", "sweep", "values", "scenarios", "estimators", "runs", "duration", "seed",
-              "graceful_factor", "set", "quick")
+STUDY_KEYS = (
+    "description",
+    "label",
+    "sweep",
+    "values",
+    "scenarios",
+    "estimators",
+    "runs",
+    "duration",
+    "seed",
+    "graceful_factor",
+    "set",
+    "quick",
+)
 QUICK_KEYS = ("runs", "duration")
 #: the built-in studies: package data ``dcukf.scenarios`` folder ``studies/``
 STUDIES_FOLDER = "studies"
@@ -68,11 +80,17 @@ class StudyDef:
 
     def quick(self) -> "StudyDef":
         """The reduced variant: ``[quick]`` runs and duration (3 runs over 5 s where the study gives none)."""
-        return replace(self, runs=self.quick_runs or 3,
-                       duration=self.quick_duration if self.quick_duration is not None else 5.0)
+        return replace(
+            self, runs=self.quick_runs or 3, duration=self.quick_duration if self.quick_duration is not None else 5.0
+        )
 
-    def with_changes(self, *, runs: int | None = None, values: tuple[Any, ...] | None = None,
-                     scenarios: tuple[str, ...] | None = None) -> "StudyDef":
+    def with_changes(
+        self,
+        *,
+        runs: int | None = None,
+        values: tuple[Any, ...] | None = None,
+        scenarios: tuple[str, ...] | None = None,
+    ) -> "StudyDef":
         """The study with ``runs`` (>= 2), ``values`` (>= 1) or ``scenarios`` replaced (None: kept; a scenario path
         given here is relative to the working directory, not to the study file)."""
         out = self
@@ -125,8 +143,9 @@ def _values(vals: list, key: str) -> tuple[Any, ...]:
         raise ScenarioError("give at least one value to sweep", key=key)
     for i, v in enumerate(vals):
         if isinstance(v, (dict, list)):
-            raise ScenarioError(f"a swept value must be a number, string or boolean, got {type_name(v)} {v!r}",
-                                key=f"{key}[{i}]")
+            raise ScenarioError(
+                f"a swept value must be a number, string or boolean, got {type_name(v)} {v!r}", key=f"{key}[{i}]"
+            )
     if len({repr(v) for v in vals}) != len(vals):
         raise ScenarioError(f"values repeated in {vals}", key=key)
     return tuple(vals)
@@ -157,11 +176,13 @@ def parse_study(text: str, file: str | Path, name: str | None = None) -> StudyDe
             raise ScenarioError("give at least one scenario (built-in name or path)", key="scenarios")
         est = None
         if top.has("estimators"):
-            est = tuple(as_str(s, f"estimators[{i}]") for i, s in enumerate(as_list(top.get("estimators"),
-                                                                                     "estimators")))
+            est = tuple(
+                as_str(s, f"estimators[{i}]") for i, s in enumerate(as_list(top.get("estimators"), "estimators"))
+            )
             if not est:
-                raise ScenarioError("give at least one estimator name, or leave the key out (every estimator)",
-                                    key="estimators")
+                raise ScenarioError(
+                    "give at least one estimator name, or leave the key out (every estimator)", key="estimators"
+                )
         fixed = []
         if top.has("set"):
             s = top.get("set")
@@ -169,22 +190,32 @@ def parse_study(text: str, file: str | Path, name: str | None = None) -> StudyDe
                 raise ScenarioError(f"expected a table of dotted keys, got {type_name(s)}", key="set")
             for k, v in _flatten(s):
                 if k == key:
-                    raise ScenarioError(f"'{k}' is the swept key; it cannot also be set for every point",
-                                        key=f"set.{k}")
+                    raise ScenarioError(
+                        f"'{k}' is the swept key; it cannot also be set for every point", key=f"set.{k}"
+                    )
                 fixed.append((_dotted(k, f"set.{k}"), v))
         quick = top.sub("quick", QUICK_KEYS)
         factor = as_float(top.get("graceful_factor", 2.0), "graceful_factor")
         if not (math.isfinite(factor) and factor >= 1.0):
             raise ScenarioError(f"must be a finite factor >= 1, got {factor!r}", key="graceful_factor")
         return StudyDef(
-            name=name or file.stem, file=str(file), description=as_str(top.get("description", ""), "description"),
-            key=key, values=values, scenarios=tuple(scen), runs=_runs(top.get("runs"), "runs"), fixed=tuple(fixed),
+            name=name or file.stem,
+            file=str(file),
+            description=as_str(top.get("description", ""), "description"),
+            key=key,
+            values=values,
+            scenarios=tuple(scen),
+            runs=_runs(top.get("runs"), "runs"),
+            fixed=tuple(fixed),
             duration=_duration(top.get("duration"), "duration") if top.has("duration") else None,
-            seed=as_int(top.get("seed"), "seed", lo=0) if top.has("seed") else None, estimators=est,
-            label=as_str(top.get("label", key), "label"), graceful_factor=factor,
+            seed=as_int(top.get("seed"), "seed", lo=0) if top.has("seed") else None,
+            estimators=est,
+            label=as_str(top.get("label", key), "label"),
+            graceful_factor=factor,
             quick_runs=_runs(quick.get("runs"), "quick.runs") if quick.has("runs") else None,
             quick_duration=_duration(quick.get("duration"), "quick.duration") if quick.has("duration") else None,
-            base_dir=str(file.parent))
+            base_dir=str(file.parent),
+        )
     except ScenarioError as exc:
         raise exc.at(file=file) from None
 
@@ -208,7 +239,7 @@ def builtin_studies() -> dict[str, Any]:
     root = importlib.resources.files("dcukf.scenarios").joinpath(STUDIES_FOLDER)
     if not root.is_dir():
         return {}
-    return {r.name[:-len(".toml")]: r for r in root.iterdir() if r.name.endswith(".toml") and r.is_file()}
+    return {r.name[: -len(".toml")]: r for r in root.iterdir() if r.name.endswith(".toml") and r.is_file()}
 
 
 def read_study(name_or_path: str | Path) -> StudyDef:
@@ -223,8 +254,10 @@ def read_study(name_or_path: str | Path) -> StudyDef:
             raise ScenarioError(f"cannot read the study file ({exc})", file=p) from None
     studies = builtin_studies()
     if str(name_or_path) not in studies:
-        raise ScenarioError(unknown(name_or_path, sorted(studies), "built-in study") + " (or give a path to a "
-                            ".toml study file)", key="study")
+        raise ScenarioError(
+            unknown(name_or_path, sorted(studies), "built-in study") + " (or give a path to a .toml study file)",
+            key="study",
+        )
     res = studies[str(name_or_path)]
     label = res if isinstance(res, Path) else Path(f"studies/{name_or_path}.toml")
     return parse_study(res.read_text(encoding="utf-8"), label, name=str(name_or_path))

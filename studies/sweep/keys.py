@@ -30,7 +30,7 @@ __all__ = ["parse_path", "set_key", "get_key", "apply", "ESTIMATOR_OWN_KEYS", "S
 ESTIMATOR_OWN_KEYS = ("name", "kind", "options")
 _STEP = re.compile(r"^(?P<name>[A-Za-z0-9_\-]+)(?:\[(?P<index>\*|\d+)\])?$")
 
-Step = tuple[str, Any]   # (name, None | "*" | int index)
+Step = tuple[str, Any]  # (name, None | "*" | int index)
 
 
 def parse_path(path: str) -> list[Step]:
@@ -44,8 +44,11 @@ def parse_path(path: str) -> list[Step]:
             continue
         m = _STEP.match(part)
         if not m:
-            raise ScenarioError(f"'{part}' is not a key step (letters, digits, '_', '-', optionally [i] or [*]; "
-                                f"'*' after an array of tables)", key=path)
+            raise ScenarioError(
+                f"'{part}' is not a key step (letters, digits, '_', '-', optionally [i] or [*]; "
+                f"'*' after an array of tables)",
+                key=path,
+            )
         idx = m.group("index")
         steps.append((m.group("name"), None if idx is None else ("*" if idx == "*" else int(idx))))
     return steps
@@ -90,8 +93,7 @@ def set_key(doc: TOMLDocument, path: str, value: Any) -> int:
     return _set(doc, parse_path(path), 0, value, path, "", top=True, estimator=False)
 
 
-def _set(t: Any, steps: list[Step], i: int, value: Any, path: str, done: str, *, top: bool,
-         estimator: bool) -> int:
+def _set(t: Any, steps: list[Step], i: int, value: Any, path: str, done: str, *, top: bool, estimator: bool) -> int:
     """Set steps[i:] below table ``t`` (``done``: the path walked so far, for messages; ``estimator``: ``t`` is
     an estimator table, whose foreign keys are options)."""
     name, index = steps[i]
@@ -103,20 +105,25 @@ def _set(t: Any, steps: list[Step], i: int, value: Any, path: str, done: str, *,
         if last:
             raise ScenarioError("the last step must name a key, not select tables", key=path)
         sel = _tables_of(t, name, index, path, done)
-        return sum(_set(s, steps, i + 1, value, path, f"{done}{name}[{index}].", top=False,
-                        estimator=name == "estimators") for s in sel)
+        return sum(
+            _set(s, steps, i + 1, value, path, f"{done}{name}[{index}].", top=False, estimator=name == "estimators")
+            for s in sel
+        )
     if last:
         if name in t and (_is_table(t[name]) or isinstance(t[name], AoT)):
             raise ScenarioError(f"'{done}{name}' is a table; set its keys one by one", key=path)
         t[name] = _item(value)
         return 1
-    if name == "estimators" and isinstance(t.get(name), (AoT, list)):   # estimators.<name>.KEY
+    if name == "estimators" and isinstance(t.get(name), (AoT, list)):  # estimators.<name>.KEY
         est, est_index = steps[i + 1]
         if est_index is not None or i + 1 == len(steps) - 1:
-            raise ScenarioError("after 'estimators.<name>' name a key of that estimator, e.g. "
-                                "'estimators.ekf.options.rule'", key=path)
-        return sum(_set(s, steps, i + 2, value, path, f"{done}{name}.{est}.", top=False, estimator=True)
-                   for s in _by_name(t[name], est, path))
+            raise ScenarioError(
+                "after 'estimators.<name>' name a key of that estimator, e.g. 'estimators.ekf.options.rule'", key=path
+            )
+        return sum(
+            _set(s, steps, i + 2, value, path, f"{done}{name}.{est}.", top=False, estimator=True)
+            for s in _by_name(t[name], est, path)
+        )
     child = _child_table(t, name, path, done, inline=not top)
     return _set(child, steps, i + 1, value, path, f"{done}{name}.", top=False, estimator=False)
 
@@ -165,7 +172,7 @@ def _get(t: Any, steps: list[Step], i: int, estimator: bool) -> Iterable[Any]:
         t = t.get("options", {})
     if index is not None:
         arr = t.get(name, [])
-        for s in (arr if index == "*" else arr[index:index + 1]):
+        for s in arr if index == "*" else arr[index : index + 1]:
             yield from _get(s, steps, i + 1, name == "estimators")
         return
     if name not in t:

@@ -28,24 +28,57 @@ def results_document(sd: StudyDef, ctx: dict[str, Any], scenarios: list[dict[str
     """``results.json``: the study's settings and, per scenario and swept value, every estimator's figures and
     the verdicts (strict JSON: a number that does not exist is null)."""
     from dcukf.cosim.campaign.summary import strict_json
-    doc = {"study": sd.name, "file": sd.file, "sweep": sd.key, "values": list(sd.values),
-           "set": {k: v for k, v in sd.fixed}, "graceful_factor": sd.graceful_factor,
-           "verdict_rule": rule_text(sd.graceful_factor, sd.numeric), "run": ctx,
-           "scenarios": [{"settings": s["settings"],
-                          "points": [{"value": p.value, "wall_s": p.wall_s,
-                                      "failed": {str(k): v for k, v in p.failed.items()},
-                                      "estimators": {n: f.as_dict() for n, f in p.figures.items()}}
-                                     for p in s["points"]],
-                          "verdicts": {n: {"label": v.label, "ratio": v.ratio, "harshest": v.harshest,
-                                           "diverged": v.diverged, "why": v.why} for n, v in s["verdicts"].items()}}
-                         for s in scenarios]}
+
+    doc = {
+        "study": sd.name,
+        "file": sd.file,
+        "sweep": sd.key,
+        "values": list(sd.values),
+        "set": {k: v for k, v in sd.fixed},
+        "graceful_factor": sd.graceful_factor,
+        "verdict_rule": rule_text(sd.graceful_factor, sd.numeric),
+        "run": ctx,
+        "scenarios": [
+            {
+                "settings": s["settings"],
+                "points": [
+                    {
+                        "value": p.value,
+                        "wall_s": p.wall_s,
+                        "failed": {str(k): v for k, v in p.failed.items()},
+                        "estimators": {n: f.as_dict() for n, f in p.figures.items()},
+                    }
+                    for p in s["points"]
+                ],
+                "verdicts": {
+                    n: {
+                        "label": v.label,
+                        "ratio": v.ratio,
+                        "harshest": v.harshest,
+                        "diverged": v.diverged,
+                        "why": v.why,
+                    }
+                    for n, v in s["verdicts"].items()
+                },
+            }
+            for s in scenarios
+        ],
+    }
     return strict_json(doc)
 
 
-def study(name: str | Path, scenarios: Sequence[str] | None = None, *, runs: int | None = None,
-          values: Sequence[Any] | None = None, quick: bool = False, out: str | Path | None = None,
-          workers: int | None = None, resume: bool = False,
-          echo: Callable[[str], None] | None = None) -> Path:
+def study(
+    name: str | Path,
+    scenarios: Sequence[str] | None = None,
+    *,
+    runs: int | None = None,
+    values: Sequence[Any] | None = None,
+    quick: bool = False,
+    out: str | Path | None = None,
+    workers: int | None = None,
+    resume: bool = False,
+    echo: Callable[[str], None] | None = None,
+) -> Path:
     """Run the study ``name`` (a built-in study of ``scenarios/studies/`` or a path to a study TOML file) and
     write ``report.md``, ``results.json`` and one PNG per scenario into ``out`` (default ``studies/<name>``);
     returns the path of ``report.md``.
@@ -64,14 +97,17 @@ def study(name: str | Path, scenarios: Sequence[str] | None = None, *, runs: int
     plan = "full"
     if quick:
         sd, plan = sd.quick(), "quick"
-    sd = sd.with_changes(runs=runs, values=tuple(values) if values is not None else None,
-                         scenarios=tuple(scenarios) if scenarios else None)
+    sd = sd.with_changes(
+        runs=runs,
+        values=tuple(values) if values is not None else None,
+        scenarios=tuple(scenarios) if scenarios else None,
+    )
     out = Path(out) if out is not None else Path("studies") / sd.name
     t0 = time.perf_counter()
     all_points = build_points(sd, out, echo)
     done = []
     overall = OverallProgress(f"study {sd.name}", sum(1 for sp in all_points for p in sp.points if p.file is not None))
-    with overall:   # closed also when a point fails or Ctrl-C stops the study
+    with overall:  # closed also when a point fails or Ctrl-C stops the study
         for i, sp in enumerate(all_points):
             points = run_scenario(sp, i, workers, resume, echo, overall)
             verdicts = {n: verdict(points, n, sd.graceful_factor, sd.numeric) for n in sp.estimators}
@@ -81,9 +117,15 @@ def study(name: str | Path, scenarios: Sequence[str] | None = None, *, runs: int
     from dcukf import __version__
     from dcukf.plants.build import checkout_root
     from dcukf.studies.provenance import git_commit
-    ctx = {"plan": plan, "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"),
-           "wall_s": time.perf_counter() - t0, "version": __version__, "git": git_commit(checkout_root()),
-           "workers": workers if workers is not None else f"{os.cpu_count()} (default: one per core)"}
+
+    ctx = {
+        "plan": plan,
+        "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"),
+        "wall_s": time.perf_counter() - t0,
+        "version": __version__,
+        "git": git_commit(checkout_root()),
+        "workers": workers if workers is not None else f"{os.cpu_count()} (default: one per core)",
+    }
     (out / "results.json").write_text(json.dumps(results_document(sd, ctx, done), indent=2, allow_nan=False))
     report = out / "report.md"
     report.write_text(render_report(sd, ctx, done), encoding="utf-8")

@@ -76,13 +76,14 @@ def refusals(text: str, file: Path, rest: str, value: Any, names: tuple[str, ...
     the rules of its fusion type: ``rules_for`` of the weights branch's ``blocks.fusion``) can replace this body.
     Any error not under an estimator's table is raised."""
     from dcukf.cosim.run.resolve import parse_scenario
+
     refused: dict[str, str] = {}
     while True:
         keys = [(f"estimators[{i}].{rest}", value) for i, n in enumerate(names) if n not in refused]
         if not keys:
             return refused
         try:
-            with warnings.catch_warnings():   # the point's own parse shows them
+            with warnings.catch_warnings():  # the point's own parse shows them
                 warnings.simplefilter("ignore", ScenarioWarning)
                 parse_scenario(apply(text, keys), file)
             return refused
@@ -101,8 +102,9 @@ def _drop_estimators(text: str, keep: tuple[str, ...] | None, where: str) -> str
     have = [str(t.get("name", t.get("kind"))) for t in doc.get("estimators", [])]
     missing = [k for k in keep if k not in have]
     if missing:
-        raise ScenarioError(f"no estimator {missing} in scenario {where}; its estimators: {', '.join(have)}",
-                            key="estimators")
+        raise ScenarioError(
+            f"no estimator {missing} in scenario {where}; its estimators: {', '.join(have)}", key="estimators"
+        )
     arr = doc["estimators"]
     for i in reversed(range(len(arr))):
         if have[i] not in keep:
@@ -112,12 +114,15 @@ def _drop_estimators(text: str, keep: tuple[str, ...] | None, where: str) -> str
 
 def _names(text: str) -> tuple[str, ...]:
     import tomllib
+
     return tuple(str(t.get("name", t.get("kind"))) for t in tomllib.loads(text).get("estimators", []))
 
 
 def _header(study: StudyDef, scenario: str, keys: list[tuple[str, Any]], na: dict[str, str]) -> str:
-    lines = [f"# Variant of scenario {scenario} written by `dcukf study {study.name}` ({study.file}).",
-             "# Keys set (the comments beside them may describe the original values):"]
+    lines = [
+        f"# Variant of scenario {scenario} written by `dcukf study {study.name}` ({study.file}).",
+        "# Keys set (the comments beside them may describe the original values):",
+    ]
     lines += [f"#   {k} = {tomlkit.item(v).as_string()}" for k, v in keys]
     if na:
         lines.append(f"# Left out (they do not take {study.key} at this value): {', '.join(na)}")
@@ -128,11 +133,13 @@ def _header(study: StudyDef, scenario: str, keys: list[tuple[str, Any]], na: dic
 def _parse(text: str, file: Path, study: StudyDef, what: str):
     """Resolve the variant (as ``dcukf run`` would); its error names the variant file, the key, and the point."""
     from dcukf.cosim.run.resolve import parse_scenario
+
     try:
         return parse_scenario(text, file)
     except ScenarioError as exc:
-        raise ScenarioError(f"{exc.detail} (study '{study.name}': {what})", file=exc.file or file,
-                            key=exc.key) from None
+        raise ScenarioError(
+            f"{exc.detail} (study '{study.name}': {what})", file=exc.file or file, key=exc.key
+        ) from None
 
 
 def build_points(study: StudyDef, out: Path, echo: Callable[[str], None] = lambda s: None) -> list[ScenarioPoints]:
@@ -153,11 +160,12 @@ def build_points(study: StudyDef, out: Path, echo: Callable[[str], None] = lambd
         try:
             text = apply(_drop_estimators(base.text, study.estimators, name), fixed)
         except ScenarioError as exc:
-            raise ScenarioError(f"{exc.detail} (study '{study.name}', scenario {name})", file=study.file,
-                                key=exc.key) from None
+            raise ScenarioError(
+                f"{exc.detail} (study '{study.name}', scenario {name})", file=study.file, key=exc.key
+            ) from None
         names = _names(text)
         folder = out / name
-        if per_estimator is not None:   # a refusal must come from the swept key, not from the [set] keys
+        if per_estimator is not None:  # a refusal must come from the swept key, not from the [set] keys
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ScenarioWarning)
                 _parse(text, folder / VARIANT_FILE, study, f"scenario {name} with the [set] keys")
@@ -179,21 +187,29 @@ def build_points(study: StudyDef, out: Path, echo: Callable[[str], None] = lambd
             try:
                 variant = apply(variant, keys)
             except ScenarioError as exc:
-                raise ScenarioError(f"{exc.detail} (study '{study.name}': {what})", file=study.file,
-                                    key=exc.key) from None
+                raise ScenarioError(
+                    f"{exc.detail} (study '{study.name}': {what})", file=study.file, key=exc.key
+                ) from None
             for k, v in keys[:1]:
                 got = get_key(variant, k)
                 if got != [v]:
-                    raise ScenarioError(f"the variant holds {got!r} at this key, not {v!r} (tomlkit wrote it "
-                                        f"differently)", file=file, key=k)
+                    raise ScenarioError(
+                        f"the variant holds {got!r} at this key, not {v!r} (tomlkit wrote it differently)",
+                        file=file,
+                        key=k,
+                    )
             _parse(variant, file, study, what)
             pdir.mkdir(parents=True, exist_ok=True)
             file.write_text(_header(study, name, fixed + keys, na) + variant, encoding="utf-8")
             points.append(Point(value, i, pdir, file, runs, na))
         if per_estimator is not None and all(p.file is None for p in points):
             first = next(iter(points[0].na.items()))
-            raise ScenarioError(f"no estimator of scenario {name} takes any of the values {list(study.values)} "
-                                f"(e.g. {first[0]}: {first[1]})", file=study.file, key="sweep")
+            raise ScenarioError(
+                f"no estimator of scenario {name} takes any of the values {list(study.values)} "
+                f"(e.g. {first[0]}: {first[1]})",
+                file=study.file,
+                key="sweep",
+            )
         result.append(ScenarioPoints(name, source, names, tuple(points)))
         echo(f"study {study.name}: {name}: {len(points)} points written to {folder}")
     return result

@@ -73,19 +73,31 @@ class PointResult:
     failed: dict[int, str]
 
 
-def run_point(point: Point, workers: int | None, resume: bool, label: str,
-              overall: OverallProgress | None = None) -> CampaignResult:
+def run_point(
+    point: Point, workers: int | None, resume: bool, label: str, overall: OverallProgress | None = None
+) -> CampaignResult:
     """Run the campaign of ``point``'s variant file into its folder (``resume``: keep the runs an earlier study
     left there for the same variant and run only the missing ones; otherwise they are deleted first). No MCAP
     log is written (the per-run records are kept; rerun the variant with ``dcukf run`` for logs)."""
     sc = quiet_load(point.file)
     if overall is not None:
         overall.start(label)
-    inner = (overall.inner(label, sc.runs, sc.grid.ticks) if overall is not None
-             else RunProgress(label, sc.runs, sc.grid.ticks, leave=False))
+    inner = (
+        overall.inner(label, sc.runs, sc.grid.ticks)
+        if overall is not None
+        else RunProgress(label, sc.runs, sc.grid.ticks, leave=False)
+    )
     with inner as bar:
-        res = run_campaign(sc, out=point.folder, workers=workers, log_level="none", resume=resume,
-                           force=not resume, progress=bar.ticks, on_runs=bar.finished)
+        res = run_campaign(
+            sc,
+            out=point.folder,
+            workers=workers,
+            log_level="none",
+            resume=resume,
+            force=not resume,
+            progress=bar.ticks,
+            on_runs=bar.finished,
+        )
     if overall is not None:
         overall.done()
     return res
@@ -97,6 +109,7 @@ def quiet_load(path) -> Any:
 
     from dcukf.cosim.errors import ScenarioWarning
     from dcukf.cosim.run.resolve import load_scenario
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ScenarioWarning)
         return load_scenario(path)
@@ -120,13 +133,24 @@ def reduce_point(result: CampaignResult, point: Point, names: tuple[str, ...], b
         st = estimator_stats(result, n, None, boot)
         lo, hi = st.divergence_ci
         figs[n] = Figures(
-            n, runs=st.runs, diverged=st.diverged, div_lo=_f(lo) * st.runs, div_hi=_f(hi) * st.runs,
-            rmse=_f(st.steady_state_rmse), rmse_lo=_f(st.rmse_ci.lower), rmse_hi=_f(st.rmse_ci.upper),
+            n,
+            runs=st.runs,
+            diverged=st.diverged,
+            div_lo=_f(lo) * st.runs,
+            div_hi=_f(hi) * st.runs,
+            rmse=_f(st.steady_state_rmse),
+            rmse_lo=_f(st.rmse_ci.lower),
+            rmse_hi=_f(st.rmse_ci.upper),
             rmse_method=st.rmse_ci.method if math.isfinite(st.rmse_ci.lower) else "",
-            nees=_f(st.nees_ci.estimate), nees_lo=_f(st.nees_ci.lower), nees_hi=_f(st.nees_ci.upper),
-            nees_dof=int(st.nees_dof), band_lo=_f(st.nees_band[0]), band_hi=_f(st.nees_band[1]),
+            nees=_f(st.nees_ci.estimate),
+            nees_lo=_f(st.nees_ci.lower),
+            nees_hi=_f(st.nees_ci.upper),
+            nees_dof=int(st.nees_dof),
+            band_lo=_f(st.nees_band[0]),
+            band_hi=_f(st.nees_band[1]),
             in_band=_f(st.nees_share[1]),
-            rmse_start=_f(st.rmse_over_time[0]) if len(st.rmse_over_time) else NAN)
+            rmse_start=_f(st.rmse_over_time[0]) if len(st.rmse_over_time) else NAN,
+        )
     wall = result.wall if result is not None else 0.0
     failed = dict(result.failed) if result is not None else {}
     return PointResult(point.value, point.index, figs, wall, failed)
@@ -141,16 +165,29 @@ def scenario_settings(sp: ScenarioPoints) -> dict[str, Any]:
     """What the report's settings table prints of one scenario, read from its first runnable variant."""
     first = next(p for p in sp.points if p.file is not None)
     sc = quiet_load(first.file)
-    return {"scenario": sp.name, "source": sp.source, "runs": sc.runs, "seed": sc.seed,
-            "base_period_s": float(sc.delta), "ticks": sc.grid.ticks,
-            "horizon_s": float(sc.grid.ticks - 1) * float(sc.delta),
-            "steady_after": sc.metrics.steady_after, "diverge_threshold": float(sc.metrics.diverge_threshold),
-            "estimators": list(sp.estimators),
-            "kinds": {e.name: e.kind for e in sc.estimators}}
+    return {
+        "scenario": sp.name,
+        "source": sp.source,
+        "runs": sc.runs,
+        "seed": sc.seed,
+        "base_period_s": float(sc.delta),
+        "ticks": sc.grid.ticks,
+        "horizon_s": float(sc.grid.ticks - 1) * float(sc.delta),
+        "steady_after": sc.metrics.steady_after,
+        "diverge_threshold": float(sc.metrics.diverge_threshold),
+        "estimators": list(sp.estimators),
+        "kinds": {e.name: e.kind for e in sc.estimators},
+    }
 
 
-def run_scenario(sp: ScenarioPoints, index: int, workers: int | None, resume: bool,
-                 echo: Callable[[str], None], overall: OverallProgress | None = None) -> list[PointResult]:
+def run_scenario(
+    sp: ScenarioPoints,
+    index: int,
+    workers: int | None,
+    resume: bool,
+    echo: Callable[[str], None],
+    overall: OverallProgress | None = None,
+) -> list[PointResult]:
     """Run and reduce every point of one scenario, in value order (``overall``: the study's progress over its
     points)."""
     settings = scenario_settings(sp)
@@ -164,6 +201,8 @@ def run_scenario(sp: ScenarioPoints, index: int, workers: int | None, resume: bo
         res = run_point(p, workers, resume, f"{sp.name} = {p.value!r}", overall)
         b = boot if len(res.records) == settings["runs"] else None
         out.append(reduce_point(res, p, sp.estimators, b))
-        echo(f"study: {sp.name} value {p.value!r}: {len(res.records)} runs in {res.wall:.1f} s"
-             + (f", {len(res.failed)} failed" if res.failed else ""))
+        echo(
+            f"study: {sp.name} value {p.value!r}: {len(res.records)} runs in {res.wall:.1f} s"
+            + (f", {len(res.failed)} failed" if res.failed else "")
+        )
     return out

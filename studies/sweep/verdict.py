@@ -24,8 +24,16 @@ from dataclasses import dataclass
 
 from dcukf.studies.sweep.runner import PointResult
 
-__all__ = ["Verdict", "verdict", "nominal_problem", "rule_text", "GRACEFUL", "NOT_GRACEFUL", "NOT_JUDGED",
-           "CONVERGED_FRACTION"]
+__all__ = [
+    "Verdict",
+    "verdict",
+    "nominal_problem",
+    "rule_text",
+    "GRACEFUL",
+    "NOT_GRACEFUL",
+    "NOT_JUDGED",
+    "CONVERGED_FRACTION",
+]
 
 GRACEFUL, NOT_GRACEFUL, NOT_JUDGED = "degrades gracefully", "does not degrade gracefully", "not judged"
 #: converged at the nominal point: steady-state RMSE at most this share of the RMSE at tick 0
@@ -47,27 +55,32 @@ class Verdict:
 
 def rule_text(factor: float, numeric: bool) -> str:
     """The rule as the report prints it."""
-    harsh = ("the last swept value (the harshest)" if numeric else
-             "the swept value with the largest RMSE")
-    return (f"nominal = the first swept value; harshest = {harsh}. An estimator **degrades gracefully** when its "
-            f"steady-state quotient RMSE at the harshest value is at most {factor:g} x its nominal RMSE and none "
-            f"of its runs diverged at any swept value it took part in; otherwise it **does not degrade "
-            f"gracefully**. It is **not judged** when it is n/a at the nominal or harshest value, when some of "
-            f"its runs already diverge at the nominal value (there is no nominal to degrade from), when it does not "
-            f"work at the nominal value (not converged: steady-state RMSE above {CONVERGED_FRACTION:g} x its RMSE at "
-            f"tick 0; or overconfident: mean NEES above the 95 % chi-square band, its interval's lower end above "
-            f"the band's upper edge), or when it has no nominal or harshest RMSE.")
+    harsh = "the last swept value (the harshest)" if numeric else "the swept value with the largest RMSE"
+    return (
+        f"nominal = the first swept value; harshest = {harsh}. An estimator **degrades gracefully** when its "
+        f"steady-state quotient RMSE at the harshest value is at most {factor:g} x its nominal RMSE and none "
+        f"of its runs diverged at any swept value it took part in; otherwise it **does not degrade "
+        f"gracefully**. It is **not judged** when it is n/a at the nominal or harshest value, when some of "
+        f"its runs already diverge at the nominal value (there is no nominal to degrade from), when it does not "
+        f"work at the nominal value (not converged: steady-state RMSE above {CONVERGED_FRACTION:g} x its RMSE at "
+        f"tick 0; or overconfident: mean NEES above the 95 % chi-square band, its interval's lower end above "
+        f"the band's upper edge), or when it has no nominal or harshest RMSE."
+    )
 
 
 def nominal_problem(f) -> str | None:
     """Why the estimator with figures ``f`` does not work at the nominal point (module docstring), or None."""
     if math.isfinite(f.rmse) and math.isfinite(f.rmse_start) and f.rmse > CONVERGED_FRACTION * f.rmse_start:
-        return (f"not converged (steady-state RMSE {f.rmse:.3g} against {f.rmse_start:.3g} at tick 0, above "
-                f"{CONVERGED_FRACTION:g} x)")
+        return (
+            f"not converged (steady-state RMSE {f.rmse:.3g} against {f.rmse_start:.3g} at tick 0, above "
+            f"{CONVERGED_FRACTION:g} x)"
+        )
     low = f.nees_lo if math.isfinite(f.nees_lo) else f.nees
     if math.isfinite(low) and math.isfinite(f.band_hi) and low > f.band_hi:
-        return (f"overconfident (mean NEES {f.nees:.3g} above the 95 % band [{f.band_lo:.3g}, {f.band_hi:.3g}] of "
-                f"{f.nees_dof} degrees of freedom)")
+        return (
+            f"overconfident (mean NEES {f.nees:.3g} above the 95 % band [{f.band_lo:.3g}, {f.band_hi:.3g}] of "
+            f"{f.nees_dof} degrees of freedom)"
+        )
     return None
 
 
@@ -90,9 +103,13 @@ def verdict(points: Sequence[PointResult], name: str, factor: float, numeric: bo
         return Verdict(NOT_JUDGED, math.nan, value, diverged, f"n/a at the harshest value {value!r}")
     ratio = harsh.rmse / nominal.rmse if nominal.rmse > 0 else math.nan
     if nominal.diverged:
-        return Verdict(NOT_JUDGED, ratio, value, diverged,
-                       f"{nominal.diverged} of {nominal.runs} runs diverge already at the nominal value "
-                       f"{points[0].value!r}")
+        return Verdict(
+            NOT_JUDGED,
+            ratio,
+            value,
+            diverged,
+            f"{nominal.diverged} of {nominal.runs} runs diverge already at the nominal value {points[0].value!r}",
+        )
     unfit = nominal_problem(nominal)
     if unfit is not None:
         return Verdict(NOT_JUDGED, ratio, value, diverged, f"{unfit} at the nominal value {points[0].value!r}")

@@ -27,10 +27,14 @@ class History:
     scalars: dict[int, np.ndarray] = field(default_factory=dict)
 
 
-def run(blocks: Sequence[NodeBlock], ticks: int, samples: Callable[[int], Mapping[str, np.ndarray]],
-        u: Callable[[int], np.ndarray | None] | None = None,
-        lost: Callable[[int, int, int, int], np.ndarray] | None = None,
-        after_tick: Callable[[int], None] | None = None) -> History:
+def run(
+    blocks: Sequence[NodeBlock],
+    ticks: int,
+    samples: Callable[[int], Mapping[str, np.ndarray]],
+    u: Callable[[int], np.ndarray | None] | None = None,
+    lost: Callable[[int, int, int, int], np.ndarray] | None = None,
+    after_tick: Callable[[int], None] | None = None,
+) -> History:
     """Drive ``blocks`` for ticks 0..ticks-1. samples(tick) -> {sensor: (B, p)}; u(tick) -> (B, n_u) or None;
     lost(tick, round, sender, receiver) -> (B,) bool of lost messages (ideal links when None)."""
     by_id = {b.node: b for b in blocks}
@@ -85,8 +89,13 @@ def run(blocks: Sequence[NodeBlock], ticks: int, samples: Callable[[int], Mappin
     return h
 
 
-def simulate(step: Callable[[np.ndarray, np.ndarray], np.ndarray], x0: np.ndarray, ticks: int, Q: np.ndarray,
-             rng: np.random.Generator) -> np.ndarray:
+def simulate(
+    step: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    x0: np.ndarray,
+    ticks: int,
+    Q: np.ndarray,
+    rng: np.random.Generator,
+) -> np.ndarray:
     """Truth x_0..x_{T-1} (T, B, n): x_{k+1} = step(x_k) + w_k, w_k ~ N(0, Q) (Q may be singular)."""
     B, n = x0.shape
     ev, V = np.linalg.eigh(Q)
@@ -97,8 +106,9 @@ def simulate(step: Callable[[np.ndarray, np.ndarray], np.ndarray], x0: np.ndarra
     return np.stack(xs)
 
 
-def measurements(truth: np.ndarray, sensors: Mapping[str, object], periods: Mapping[str, int],
-                 rng: np.random.Generator) -> Callable[[int], dict[str, np.ndarray]]:
+def measurements(
+    truth: np.ndarray, sensors: Mapping[str, object], periods: Mapping[str, int], rng: np.random.Generator
+) -> Callable[[int], dict[str, np.ndarray]]:
     """samples(tick) for SensorModels with periods k_s (sample when tick % k_s == 0), noise N(0, R_s)."""
     T, B, _ = truth.shape
     data = {}
@@ -112,8 +122,12 @@ def measurements(truth: np.ndarray, sensors: Mapping[str, object], periods: Mapp
     return samples
 
 
-def run_group(group, ticks: int, samples: Callable[[int], Mapping[str, np.ndarray]],
-              lost: Callable[[int, int, int, int], np.ndarray]):
+def run_group(
+    group,
+    ticks: int,
+    samples: Callable[[int], Mapping[str, np.ndarray]],
+    lost: Callable[[int, int, int, int], np.ndarray],
+):
     """Drive a node group for ticks 0..ticks-1: predict, update, its exchange rounds with the loss pattern
     ``lost(tick, round, sender, receiver) -> (B,) bool``. Returns x (T, B, L, n), P (T, B, L, n, n), diverged
     (T, B, L), diagnostics (T lists of L dicts), scalars (T, L)."""

@@ -27,10 +27,11 @@ def configs(sensors: dict[int, tuple[str, ...]], edges=EDGES) -> list[NodeConfig
 def wac(dt: float = 0.1, m: int = 2, sigma_w=(0.01, 0.1)):
     """The WAC-style benchmark: twin model, sensors h1..h4 at nodes 1..4, straddling priors."""
     from dcukf.plants.wac.twin import SPEC
-    Q = dt ** 2 * np.diag(np.asarray(sigma_w) ** 2)
+
+    Q = dt**2 * np.diag(np.asarray(sigma_w) ** 2)
     model = TwinModel.from_plant(SPEC, dt, Q, m=m)
     sig = {"h1": 0.1, "h2": 0.2, "h3": 0.3, "h4": 0.4}
-    sensors = {k: SensorModel.from_plant(SPEC, k, s ** 2) for k, s in sig.items()}
+    sensors = {k: SensorModel.from_plant(SPEC, k, s**2) for k, s in sig.items()}
     nodes = configs({1: ("h1",), 2: ("h2",), 3: ("h3",), 4: ("h4",)})
     priors = {1: [1.0, 1.0], 2: [-1.0, 1.0], 3: [1.0, -1.0], 4: [-1.0, -1.0], 0: [1.0, 0.0]}
     return model, sensors, nodes, priors
@@ -39,10 +40,11 @@ def wac(dt: float = 0.1, m: int = 2, sigma_w=(0.01, 0.1)):
 def three_inertia(dt: float = 0.05, std: float = 0.02):
     """The three-inertia network: exact linear model, sensors of benchmarks.md."""
     from dcukf.plants.three_inertia.twin import CHANNELS, matrices
+
     A, Bu, C = matrices()
     model = LinearModel.from_continuous(A, dt, sigma_w=std, B=Bu)
     rows = {"s1": [0], "s2": [1], "s3": [2], "s4": [3, 4]}
-    sensors = {k: SensorModel.linear(k, C[r], std ** 2 * np.eye(len(r))) for k, r in rows.items()}
+    sensors = {k: SensorModel.linear(k, C[r], std**2 * np.eye(len(r))) for k, r in rows.items()}
     nodes = configs({1: ("s1",), 2: ("s2",), 3: ("s3",), 4: ("s4",)})
     return model, sensors, nodes, CHANNELS
 
@@ -81,7 +83,7 @@ def kalman(model, sensors, names, x0, P0, ticks, samples, u=None):
                 i = 0
                 for nm in got:
                     p = sensors[nm].p
-                    R[i:i + p, i:i + p] = sensors[nm].R
+                    R[i : i + p, i : i + p] = sensors[nm].R
                     i += p
                 y = np.concatenate([s[nm][b] for nm in got])
                 S = C @ P @ C.T + R

@@ -19,8 +19,15 @@ ORDER = (1, 2, 3, 4)
 def test_metropolis_is_the_benchmark_matrix():
     C = bw.as_matrix(bw.metropolis(neighbourhoods()), ORDER)
     F = Fraction
-    table = np.array([[F(5, 12), F(1, 3), F(1, 4), 0], [F(1, 3), F(5, 12), F(1, 4), 0],
-                      [F(1, 4), F(1, 4), F(1, 4), F(1, 4)], [0, 0, F(1, 4), F(3, 4)]], dtype=float)
+    table = np.array(
+        [
+            [F(5, 12), F(1, 3), F(1, 4), 0],
+            [F(1, 3), F(5, 12), F(1, 4), 0],
+            [F(1, 4), F(1, 4), F(1, 4), F(1, 4)],
+            [0, 0, F(1, 4), F(3, 4)],
+        ],
+        dtype=float,
+    )
     np.testing.assert_allclose(C, table, rtol=1e-15)
     np.testing.assert_allclose(C.sum(axis=0), 1.0)
 

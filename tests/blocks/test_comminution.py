@@ -147,10 +147,11 @@ def test_both_readings_converge_together_on_the_pendulum():
         for c in COMMINUTIONS:
             ref = pred[64, c].P
             err = [np.abs(pred[m, c].P - ref).max() / np.abs(ref).max() for m in ms[:-1]]
-            assert all(b < a for a, b in zip(err, err[1:])), (c, err)        # monotone convergence in m
+            assert all(b < a for a, b in zip(err, err[1:])), (c, err)  # monotone convergence in m
             assert err[-1] < (1e-12 if c == "per_period" else 1e-4), (c, err)
-        gaps[P0] = np.abs(pred[64, "per_substep"].P - pred[64, "per_period"].P).max() / np.abs(
-            pred[64, "per_period"].P).max()
+        gaps[P0] = (
+            np.abs(pred[64, "per_substep"].P - pred[64, "per_period"].P).max() / np.abs(pred[64, "per_period"].P).max()
+        )
         np.testing.assert_allclose(pred[64, "per_substep"].x, pred[64, "per_period"].x, rtol=0, atol=1e-5 * P0)
     assert gaps[0.1] < 1e-3 and gaps[0.01] < 0.2 * gaps[0.1], gaps
 
@@ -159,7 +160,7 @@ def test_pendulum_noise_split_is_first_order():
     """On a nonlinear model Q_s = Q / m: the noise reaching the end of the period differs from Q by O(Δ |df/dx|),
     the order of the derived Q = Δ^2 diag(σ^2) itself; per sub-step Sigma^f stays positive semidefinite and
     P^- - F P F^T - Sigma^f (the noise carried through the chain) is within 10 % of Q."""
-    Q = 0.01 * np.diag([0.01 ** 2, 0.1 ** 2])
+    Q = 0.01 * np.diag([0.01**2, 0.1**2])
     P0 = 1e-4
     pr = _pendulum(P0, Q, 8, "per_substep")
     model = TwinModel.from_plant(WAC, 0.1, Q, m=8)
@@ -167,7 +168,7 @@ def test_pendulum_noise_split_is_first_order():
     P = P0 * np.array([[[1.0, 0.3], [0.3, 0.8]], [[0.5, -0.1], [-0.1, 1.0]]])
     Q_eff = pr.P - pr.F @ P @ np.swapaxes(pr.F, 1, 2) - pr.Sigma_f
     assert np.abs(Q_eff - Q).max() < 0.1 * np.abs(Q).max()
-    assert np.abs(Q_eff - Q).max() > 1e-4 * np.abs(Q).max()   # not exact: the split is an approximation here
+    assert np.abs(Q_eff - Q).max() > 1e-4 * np.abs(Q).max()  # not exact: the split is an approximation here
     assert np.linalg.eigvalsh(pr.Sigma_f).min() > -1e-15
 
 
@@ -177,7 +178,7 @@ def test_failing_intermediate_covariance_diverges_that_run():
     rng = np.random.default_rng(5)
     model = _random_linear(rng, n=3, m=2, n_u=1)
     bad = np.diag([-0.3, 0.0, 0.0])
-    model.__dict__["_Q_substep"] = (model.Q, model.m, bad)        # the cached split, poisoned
+    model.__dict__["_Q_substep"] = (model.Q, model.m, bad)  # the cached split, poisoned
     x = rng.standard_normal((3, 3))
     P = np.stack([np.eye(3), 1e-3 * np.eye(3), np.eye(3)])
     pr = cukf.predict_model(model, None, get_rule("scaled"), x, _factor(P), False)
@@ -189,7 +190,7 @@ def test_failing_intermediate_covariance_diverges_that_run():
     blk.predict(1, np.zeros((3, 1)))
     est = blk.estimate()
     np.testing.assert_array_equal(est.diverged, [False, True, False])
-    np.testing.assert_array_equal(est.P[1], P[1])                    # frozen at its last accepted estimate
+    np.testing.assert_array_equal(est.P[1], P[1])  # frozen at its last accepted estimate
     assert [(f.tick, f.run, f.matrix) for f in blk.failures] == [(1, 1, "P_pred")]
 
 
@@ -215,7 +216,7 @@ def test_model_options_are_checked():
         TwinModel.from_plant(WAC, 0.1, np.eye(2), m=2, comminution="sometimes")
     with pytest.raises(BlockError, match="continuous matrix A"):
         LinearModel(np.eye(2), np.eye(2), 0.1, m=2)
-    LinearModel(np.eye(2), np.eye(2), 0.1, m=2, comminution="per_period")   # m not used: fine
+    LinearModel(np.eye(2), np.eye(2), 0.1, m=2, comminution="per_period")  # m not used: fine
 
 
 def _reduced_kalman(model, C, R, U, W, x0, P0, T, samples, name, U_in, sub_blocks):
@@ -237,7 +238,7 @@ def _reduced_kalman(model, C, R, U, W, x0, P0, T, samples, name, U_in, sub_block
                 Pk = P_ob
                 for F_uo, F_uu, Q_uu in steps:
                     P_uu = F_uo @ Pk @ F_uo.T + F_uu @ P_uu @ F_uu.T + Q_uu
-                    if sub_blocks is not None:   # the reduced covariance at the next sub-step's start
+                    if sub_blocks is not None:  # the reduced covariance at the next sub-step's start
                         A_s_oo = U.T @ model.A_s @ U
                         Pk = A_s_oo @ Pk @ A_s_oo.T + U.T @ model.Q_substep @ U
                 P_ob = A_oo @ P_ob @ A_oo.T + Q_ob
@@ -261,6 +262,7 @@ def test_subspace_with_substeps_equals_reduced_kalman_filter(comminution):
     unobservable ones, P_ob the exact reduced Riccati recursion, P_uu the readings' fixed-block recursion."""
     from blocks_test_networks import three_inertia
     from dcukf.plants.three_inertia.twin import matrices
+
     rng = np.random.default_rng(6)
     A_c, Bu, _ = matrices()
     base, sensors, _, _ = three_inertia()
@@ -284,7 +286,7 @@ def test_subspace_with_substeps_equals_reduced_kalman_filter(comminution):
     xk, Pk = _reduced_kalman(model, C, sensors["s1"].R, U, W, x0[1], P0[1], T, samples, "s1", U_in, sub)
     np.testing.assert_allclose(h.x[1], xk, rtol=0, atol=1e-10 * max(1.0, np.abs(xk).max()))
     np.testing.assert_allclose(h.P[1], Pk, rtol=0, atol=1e-10)
-    assert np.abs(h.x[1][-1] - h.x[1][0]).max() > 1e-2     # the filter moved
+    assert np.abs(h.x[1][-1] - h.x[1][0]).max() > 1e-2  # the filter moved
 
 
 @pytest.mark.parametrize("comminution", COMMINUTIONS)
@@ -311,6 +313,7 @@ def test_subspace_with_full_rank_is_the_full_state_reading(comminution):
 
     # nonlinear: the WAC twin at m = 2, where the readings differ, against the isolated node in the same reading
     from blocks_test_networks import wac
+
     tw, tsens, _, _ = wac(m=2)
     tw.comminution = comminution
     nodes = configs({1: ("h2", "h3")}, edges=())
@@ -327,6 +330,7 @@ def test_subspace_readings_differ_on_a_nonlinear_model():
     """Control: the two readings are not the same computation at m = 2 on the WAC twin, in ``subspace`` as in
     the full-state filter (the per_substep reading is not ignored)."""
     from blocks_test_networks import wac
+
     out = {}
     for c in COMMINUTIONS:
         tw, tsens, _, _ = wac(m=2)

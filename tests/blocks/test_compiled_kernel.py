@@ -23,17 +23,27 @@ from dcukf.blocks.ports import NodeConfig
 from dcukf.blocks.sensors import SensorModel
 
 RTOL = 1e-10
-KINDS = [("isolated", {}), ("state_diffusion", {}), ("info_diffusion", {"mean": "information"}),
-         ("info_diffusion", {"mean": "diffusion"}), ("info_diffusion", {"diagnostics": False}),
-         ("state_diffusion", {"rule": "equal"}), ("info_diffusion", {"rule": "equal"}),
-         ("isolated", {"diagnostics": False}), ("wac_ukf", {"rounds": 3}), ("wac_ukf", {"rounds": 1, "rule": "equal"}),
-         ("centralized", {}), ("centralized", {"diagnostics": False})]
+KINDS = [
+    ("isolated", {}),
+    ("state_diffusion", {}),
+    ("info_diffusion", {"mean": "information"}),
+    ("info_diffusion", {"mean": "diffusion"}),
+    ("info_diffusion", {"diagnostics": False}),
+    ("state_diffusion", {"rule": "equal"}),
+    ("info_diffusion", {"rule": "equal"}),
+    ("isolated", {"diagnostics": False}),
+    ("wac_ukf", {"rounds": 3}),
+    ("wac_ukf", {"rounds": 1, "rule": "equal"}),
+    ("centralized", {}),
+    ("centralized", {"diagnostics": False}),
+]
 IDS = [k + "-" + ",".join(f"{a}={b}" for a, b in o.items()) for k, o in KINDS]
 
 
 def lost_quarter(seed: int, B: int = 3):
     def lost(tick, round, sender, receiver):
         return np.random.default_rng([seed, tick, round, sender, receiver]).random(B) < 0.25
+
     return lost
 
 
@@ -77,9 +87,9 @@ def assert_same_runs(ref_out, comp_out, what: str) -> None:
         for l, (da, db) in enumerate(zip(a, b)):
             assert sorted(da) == sorted(db), f"{what}: diagnostics keys at tick {t}, node {l}"
             for key in db:
-                assert np.nanmax(np.abs(np.asarray(da[key]) - np.asarray(db[key])), initial=0.0) <= \
-                    DIAG_RTOL.get(key, RTOL) * diag_scale(key, db[key], x0[t], P0[t]), \
-                    f"{what}: {key} at tick {t}, node {l}"
+                assert np.nanmax(np.abs(np.asarray(da[key]) - np.asarray(db[key])), initial=0.0) <= DIAG_RTOL.get(
+                    key, RTOL
+                ) * diag_scale(key, db[key], x0[t], P0[t]), f"{what}: {key} at tick {t}, node {l}"
 
 
 #: the normalized innovation squared is e^T S^-1 e with e = y - C x: it cancels y against C x (|e| ~ 50 times
@@ -108,11 +118,16 @@ def test_compiled_equals_numpy_over_a_whole_run(kind, opts):
     out_ref, out_comp = run_group(ref, T, samples, lost), run_group(comp, T, samples, lost)
     assert_same_runs(out_ref, out_comp, f"{kind} {opts}")
     x = out_ref[0]
-    assert np.isfinite(x).all() and not np.allclose(x[-1], x[0])   # the runs move: the comparison can fail
+    assert np.isfinite(x).all() and not np.allclose(x[-1], x[0])  # the runs move: the comparison can fail
 
 
-WAC_KINDS = [("isolated", {}), ("state_diffusion", {}), ("info_diffusion", {"mean": "information"}),
-             ("wac_ukf", {"rounds": 2}), ("centralized", {})]
+WAC_KINDS = [
+    ("isolated", {}),
+    ("state_diffusion", {}),
+    ("info_diffusion", {"mean": "information"}),
+    ("wac_ukf", {"rounds": 2}),
+    ("centralized", {}),
+]
 
 
 @pytest.mark.parametrize("kind,opts", WAC_KINDS, ids=[k for k, _ in WAC_KINDS])
@@ -138,7 +153,7 @@ def test_compiled_with_known_inputs_time_varying_weights_and_run_chunks():
     """u through B_d, this tick's weights (set_current_weights) and a batch split into parts give the numpy
     numbers too."""
     model, sensors, nodes, (x0, P0), samples, T = three_inertia_case(B=3, T=30)
-    common = dict(nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, chunk=8)   # 4 nodes: parts of 2 runs
+    common = dict(nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, chunk=8)  # 4 nodes: parts of 2 runs
     ref = build_group("info_diffusion", options={"kernel": "numpy"}, **common)
     comp = build_group("info_diffusion", options={"kernel": "compiled"}, **common)
     assert type(comp).__name__ == "RunChunks" and comp.kernel == "compiled"
@@ -198,15 +213,16 @@ def test_failures_are_detected_and_reported_as_in_numpy(kind):
         if t == 8:
             s["s1"][0] = np.inf
         return s
+
     ref, comp = both(kind, {}, model, sensors, nodes, x0, P0)
     o_ref, o_comp = run_group(ref, T, bad, no_loss), run_group(comp, T, bad, no_loss)
     f_ref = [(f.node, f.tick, f.run, f.matrix, f.detail) for f in ref.failures]
     f_comp = [(f.node, f.tick, f.run, f.matrix, f.detail) for f in comp.failures]
     assert sorted(f_comp) == sorted(f_ref)
-    a, b = (0, 0) if kind == "centralized" else (2, 1)     # centralized: one node 0 holding every sensor
+    a, b = (0, 0) if kind == "centralized" else (2, 1)  # centralized: one node 0 holding every sensor
     assert {(a, 6, 1, "y[s2]", "non-finite measurement"), (b, 8, 0, "y[s1]", "non-finite measurement")} <= set(f_ref)
     x_ref, x_comp = o_ref[0], o_comp[0]
-    assert np.isfinite(x_comp).all()            # never a silent NaN: the failed runs keep their last estimate
+    assert np.isfinite(x_comp).all()  # never a silent NaN: the failed runs keep their last estimate
     np.testing.assert_array_equal(o_comp[2], o_ref[2])
     close(x_comp, x_ref, "x")
     close(o_comp[1], o_ref[1], "P")
@@ -218,8 +234,9 @@ def test_a_fused_information_matrix_that_is_not_positive_definite_is_a_failure()
     model, sensors, nodes, (x0, P0), samples, T = three_inertia_case(B=2, T=4)
     fails = []
     for kern in ("numpy", "compiled"):
-        g = build_group("info_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                        options={"kernel": kern})
+        g = build_group(
+            "info_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"kernel": kern}
+        )
         ids, valid = g.neighbour_table()
         K, L = ids.shape[1], len(nodes)
         W = np.where(valid.T[:, None, :], 0.5, 0.0) * np.ones((K, 2, L))
@@ -269,22 +286,29 @@ def test_the_default_is_compiled_where_supported_and_numpy_otherwise(monkeypatch
         assert g.kernel == "compiled" and isinstance(g, CompiledStages), kind
     g = build_group("hinf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"theta": 30.0})
     assert g.kernel == "numpy" and "no compiled kernel" in g.kernel_note
-    g = build_group("state_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                    options={"fusion_weights": "ci"})
+    g = build_group(
+        "state_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"fusion_weights": "ci"}
+    )
     assert g.kernel == "numpy" and "fusion_weights = 'ci'" in g.kernel_note
     wm, ws, wn, pri = wac(m=1)
     wx0 = {l: np.tile(pri[l], (1, 1)) for l in pri}
     wP0 = {l: np.eye(2)[None] for l in pri}
-    g = build_group("info_diffusion", nodes=wn, model=wm, sensors=ws, x0=wx0, P0=wP0)   # twin, nonlinear sensors
+    g = build_group("info_diffusion", nodes=wn, model=wm, sensors=ws, x0=wx0, P0=wP0)  # twin, nonlinear sensors
     assert g.kernel == "compiled" and "update runs the numpy group's code: sensor 'h1' is not linear" in g.kernel_note
     assert "(TwinModel) propagates the sigma points in Python" in g.kernel_note
     g = build_group("info_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0)
     assert g.kernel_note == ""
-    n = MAX_N + 2                                  # a large linear model: LAPACK's and BLAS's job
+    n = MAX_N + 2  # a large linear model: LAPACK's and BLAS's job
     big = LinearModel(0.9 * np.eye(n), 0.01 * np.eye(n), 0.1)
     bs = {"y": SensorModel.linear("y", np.eye(n)[:1], [[0.1]])}
-    g = build_group("isolated", nodes=[NodeConfig(1, (1,), {}, ("y",))], model=big, sensors=bs,
-                    x0={1: np.zeros((1, n))}, P0={1: np.eye(n)[None]})
+    g = build_group(
+        "isolated",
+        nodes=[NodeConfig(1, (1,), {}, ("y",))],
+        model=big,
+        sensors=bs,
+        x0={1: np.zeros((1, n))},
+        P0={1: np.eye(n)[None]},
+    )
     assert g.kernel == "numpy" and f"n = {n} > {MAX_N}" in g.kernel_note
 
 
@@ -302,15 +326,17 @@ def test_the_environment_variable_picks_the_kernel_and_the_option_wins(monkeypat
 def test_asking_for_compiled_where_it_is_not_available_is_an_error_naming_why(monkeypatch):
     monkeypatch.delenv("DCUKF_KERNEL", raising=False)
     wm, ws, wn, pri = wac(m=2)
-    wm.comminution = "per_substep"                 # two sub-steps, fresh points each: not compiled
+    wm.comminution = "per_substep"  # two sub-steps, fresh points each: not compiled
     wx0 = {l: np.tile(pri[l], (1, 1)) for l in pri}
     wP0 = {l: np.eye(2)[None] for l in pri}
-    with pytest.raises(BlockError, match=r"estimator 'isolated': kernel = 'compiled' is not available here: "
-                                         r"process model with m = 2 sub-steps in the 'per_substep' reading"):
+    with pytest.raises(
+        BlockError,
+        match=r"estimator 'isolated': kernel = 'compiled' is not available here: "
+        r"process model with m = 2 sub-steps in the 'per_substep' reading",
+    ):
         build_group("isolated", nodes=wn, model=wm, sensors=ws, x0=wx0, P0=wP0, options={"kernel": "compiled"})
     model, sensors, nodes, (x0, P0), _, _ = three_inertia_case(B=1, T=1)
     with pytest.raises(BlockError, match="estimator 'subspace': kernel = 'compiled' .* has no compiled kernel"):
-        build_group("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                    options={"kernel": "compiled"})
+        build_group("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"kernel": "compiled"})
     with pytest.raises(BlockError, match="option 'kernel'"):
         build_group("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"kernel": "fast"})

@@ -22,8 +22,7 @@ def test_cukf_equals_kalman_filter_three_inertia(rule):
     U = rng.standard_normal((T, B, 3)) * 0.3
     truth = simulate(lambda x: model.propagate(x), rng.standard_normal((B, 6)), T, model.Q, rng)
     samples = measurements(truth, sensors, {"s1": 2, "s4": 3}, rng)
-    blk = build_estimator("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                          options={"rule": rule})
+    blk = build_estimator("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"rule": rule})
     h = run(blk, T, samples, u=lambda k: U[k])
     xk, Pk = kalman(model, sensors, ("s1", "s4"), x0[1], P0[1], T, samples, u=lambda k: U[k])
     np.testing.assert_allclose(h.x[1], xk, rtol=0, atol=1e-10)
@@ -39,14 +38,19 @@ def test_cukf_equals_kalman_filter_random_linear(rule):
     A = np.eye(n) + 0.1 * rng.standard_normal((n, n))
     G = rng.standard_normal((n, n))
     model = LinearModel(A, 0.01 * G @ G.T + 1e-3 * np.eye(n), 0.1)
-    sensors = {"a": SensorModel.linear("a", rng.standard_normal((1, n)), [[0.05]]),
-               "b": SensorModel.linear("b", rng.standard_normal((2, n)), np.diag([0.1, 0.2]))}
+    sensors = {
+        "a": SensorModel.linear("a", rng.standard_normal((1, n)), [[0.05]]),
+        "b": SensorModel.linear("b", rng.standard_normal((2, n)), np.diag([0.1, 0.2])),
+    }
     nodes = configs({1: ("a", "b")}, edges=())
     x0, P0 = priors(nodes, np.ones(n), 2.0 * np.eye(n), B)
     truth = simulate(lambda x: model.propagate(x), np.zeros((B, n)), T, model.Q, rng)
     samples = measurements(truth, sensors, {"a": 1, "b": 4}, rng)
-    h = run(build_estimator("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                            options={"rule": rule}), T, samples)
+    h = run(
+        build_estimator("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"rule": rule}),
+        T,
+        samples,
+    )
     xk, Pk = kalman(model, sensors, ("a", "b"), x0[1], P0[1], T, samples)
     np.testing.assert_allclose(h.x[1], xk, rtol=0, atol=1e-10)
     np.testing.assert_allclose(h.P[1], Pk, rtol=0, atol=1e-10)
@@ -87,8 +91,9 @@ def test_statistical_linearization_identities_nonlinear(rule):
     x0[1] = rng.standard_normal((B, 2))
     A = rng.standard_normal((B, 2, 2))
     P0[1] = 0.3 * A @ np.swapaxes(A, 1, 2) + 0.2 * np.eye(2)
-    blk = build_estimator("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                          options={"rule": rule})[0]
+    blk = build_estimator("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"rule": rule})[
+        0
+    ]
     P_prev = blk.P.copy()
     blk.predict(1, None)
     P_pred = blk.P.copy()
@@ -113,6 +118,7 @@ def test_an_nis_beyond_float64_is_inf_without_an_overflow_warning():
     import warnings
 
     from dcukf.blocks.cukf import _nis
+
     e = np.array([[3.0, -1.0], [1e200, 0.0], [np.nan, 1.0]])
     Sinv = np.broadcast_to(np.array([[2.0, 0.5], [0.5, 1.0]]), (3, 2, 2)).copy()
     with warnings.catch_warnings():

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from dcukf.blocks.errors import BlockError
-from dcukf.blocks.estimators import FilterNode, estimator_kind, estimator_kinds, register_estimator, unregister_estimator
+from dcukf.blocks.estimators import (
+    FilterNode,
+    estimator_kind,
+    estimator_kinds,
+    register_estimator,
+    unregister_estimator,
+)
 from dcukf.blocks.models import ModelInputs, build_process_model, process_model_kinds
 from dcukf.declare import REQUIRED, Param, ParamError, Registry, check_params
 
@@ -18,9 +24,14 @@ def test_number_ranges_types_and_infinity():
     p = Param("theta", "number", REQUIRED, "attenuation", lo=0, lo_open=True, allow_inf=True)
     assert p.validate(3) == 3.0 and isinstance(p.validate(3), float) and p.validate(np.float32(2.5)) == 2.5
     assert p.validate(math.inf) == math.inf
-    for bad, msg in [(0, "must be > 0, got 0; valid: a number > 0 (inf allowed)"), (-2.5, "must be > 0, got -2.5"),
-                     (math.nan, "got nan"), (True, "expected a number > 0 (inf allowed), got boolean True"),
-                     ("1", "got string '1'"), ([1.0], "got array [1.0]")]:
+    for bad, msg in [
+        (0, "must be > 0, got 0; valid: a number > 0 (inf allowed)"),
+        (-2.5, "must be > 0, got -2.5"),
+        (math.nan, "got nan"),
+        (True, "expected a number > 0 (inf allowed), got boolean True"),
+        ("1", "got string '1'"),
+        ([1.0], "got array [1.0]"),
+    ]:
         with pytest.raises(ParamError) as e:
             p.validate(bad)
         assert e.value.key == "theta" and msg in e.value.detail, e.value.detail
@@ -41,7 +52,9 @@ def test_integers_booleans_strings_vectors():
         b.validate(0)
     s = Param("mean", "string", "information", "", choices=("diffusion", "information"))
     assert s.validate("diffusion") == "diffusion" and s.default_text() == "'information'"
-    with pytest.raises(ParamError, match="'infromation' is not valid; did you mean 'information'\\? valid: diffusion, information"):
+    with pytest.raises(
+        ParamError, match="'infromation' is not valid; did you mean 'information'\\? valid: diffusion, information"
+    ):
         s.validate("infromation")
     v = Param("x", "vector", None, "", derived="the mean")
     assert v.validate(None) is None and v.default_text() == "the mean"
@@ -73,7 +86,7 @@ def test_check_params_fills_defaults_in_order_and_names_the_key():
 def test_registry():
     r: Registry[str] = Registry("thing")
     r.add("one", "1")
-    r.add("one", "1")                                     # the same entry again is fine
+    r.add("one", "1")  # the same entry again is fine
     with pytest.raises(ValueError, match="thing 'one' is registered already"):
         r.add("one", "other")
     r.add("one", "other", replace=True)
@@ -93,9 +106,14 @@ def test_estimator_registration_is_checked_and_reversible():
     @register_estimator("toy_copy", summary="a toy", fuses=False)
     class Toy(FilterNode):
         pass
+
     try:
         e = estimator_kind("toy_copy")
-        assert Toy.kind == "toy_copy" and e.summary == "a toy" and [p.name for p in e.params] == ["rule", "diagnostics", "kernel"]
+        assert (
+            Toy.kind == "toy_copy"
+            and e.summary == "a toy"
+            and [p.name for p in e.params] == ["rule", "diagnostics", "kernel"]
+        )
         assert estimator_kinds()[-1] == "toy_copy"
     finally:
         unregister_estimator("toy_copy")
@@ -107,11 +125,15 @@ def test_estimator_registration_is_checked_and_reversible():
 def test_process_model_registry_builds_the_kinds():
     assert process_model_kinds()[:4] == ("twin", "linear", "fmu", "python")
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])
-    lin = build_process_model("linear", ModelInputs(dt=0.1, Q=np.eye(2) * 1e-4, values={"A": A}, state_names=("a", "b")))
-    py = build_process_model("python", ModelInputs(dt=0.1, Q=np.eye(2) * 1e-4, state_names=("a", "b"),
-                                                   f=lambda x, u, w, p: x @ A.T, substeps=50))
+    lin = build_process_model(
+        "linear", ModelInputs(dt=0.1, Q=np.eye(2) * 1e-4, values={"A": A}, state_names=("a", "b"))
+    )
+    py = build_process_model(
+        "python",
+        ModelInputs(dt=0.1, Q=np.eye(2) * 1e-4, state_names=("a", "b"), f=lambda x, u, w, p: x @ A.T, substeps=50),
+    )
     x = np.array([[1.0, 0.5]])
-    np.testing.assert_allclose(py.propagate(x), lin.propagate(x), rtol=1e-9)    # RK4 vs exact ZOH
+    np.testing.assert_allclose(py.propagate(x), lin.propagate(x), rtol=1e-9)  # RK4 vs exact ZOH
     with pytest.raises(BlockError, match="process model 'linear' needs the matrix A"):
         build_process_model("linear", ModelInputs(dt=0.1, Q=np.eye(2)))
     with pytest.raises(BlockError, match="unknown process model kind 'twn'; did you mean 'twin'"):

@@ -25,7 +25,7 @@ class AbsolutePoints(LinearModel):
 def _whole_points(base, sensors):
     """The model and sensors of ``three_inertia()`` evaluated at whole points x + dX (no deviation forms)."""
     model = AbsolutePoints(base.A_d, base.Q, base.dt, B_d=base.B_d, A_c=base.A_c)
-    return model, {k: SensorModel(s.name, s.h, s.R) for k, s in sensors.items()}   # no C: h(x + dX)
+    return model, {k: SensorModel(s.name, s.h, s.R) for k, s in sensors.items()}  # no C: h(x + dX)
 
 
 def _three_inertia_run(kind: str, model, sensors, T: int, seed: int, data_scale: float = 1.0):
@@ -49,8 +49,8 @@ def _diverging_state_diffusion(model, sensors, T=80):
     for cfg in nodes:
         _, Pk = kalman(base, lin_sensors, cfg.sensors, x0[cfg.node], P0[cfg.node], T, samples)
         scale = np.abs(Pk).max(axis=(2, 3))
-        errs[cfg.node] = (np.abs(h.P[cfg.node] - Pk).max(axis=(2, 3)) / scale).max(axis=1)   # (T,)
-        xmax[cfg.node] = np.abs(h.x[cfg.node]).max(axis=(1, 2))                               # (T,)
+        errs[cfg.node] = (np.abs(h.P[cfg.node] - Pk).max(axis=(2, 3)) / scale).max(axis=1)  # (T,)
+        xmax[cfg.node] = np.abs(h.x[cfg.node]).max(axis=(1, 2))  # (T,)
     return h, errs, xmax
 
 
@@ -58,16 +58,16 @@ def test_covariance_is_exact_on_a_diverging_run():
     base, sensors, _, _ = three_inertia()
     h, errs, xmax = _diverging_state_diffusion(base, sensors)
     for l in errs:
-        assert xmax[l].max() > 1e18                                   # the estimates diverge ...
-        assert errs[l].max() < 1e-9, (l, errs[l].max())               # ... P stays exact Kalman algebra
+        assert xmax[l].max() > 1e18  # the estimates diverge ...
+        assert errs[l].max() < 1e-9, (l, errs[l].max())  # ... P stays exact Kalman algebra
         assert not h.diverged[l].any()
     # before: the same model and sensors evaluated at the points x + dX lose P to the cancellation
     h0, errs0, xmax0 = _diverging_state_diffusion(*_whole_points(base, sensors))
     for l in errs0:
         k = int(np.argmax(xmax0[l] >= 1e10))
-        assert 1e-7 < errs0[l][k] < 1e-3, (l, errs0[l][k])            # ~1e-6 at |x| = 1e10 (measured)
-    assert max(e.max() for e in errs0.values()) > 0.5                 # and order one by |x| ~ 1e15
-    assert any(d.any() for d in h0.diverged.values())                 # where P stops being positive definite
+        assert 1e-7 < errs0[l][k] < 1e-3, (l, errs0[l][k])  # ~1e-6 at |x| = 1e10 (measured)
+    assert max(e.max() for e in errs0.values()) > 0.5  # and order one by |x| ~ 1e15
+    assert any(d.any() for d in h0.diverged.values())  # where P stops being positive definite
 
 
 @pytest.mark.parametrize("comminution", ["per_substep", "per_period"])
@@ -76,8 +76,9 @@ def test_prediction_of_a_huge_mean_is_exact(comminution):
     and the mean A_d x + B_d u to rounding."""
     rng = np.random.default_rng(8)
     A = 0.4 * rng.standard_normal((4, 4))
-    model = LinearModel.from_continuous(A, 0.1, Q=1e-8 * np.eye(4), B=rng.standard_normal((4, 1)), m=4,
-                                        comminution=comminution)
+    model = LinearModel.from_continuous(
+        A, 0.1, Q=1e-8 * np.eye(4), B=rng.standard_normal((4, 1)), m=4, comminution=comminution
+    )
     x = 1e10 * rng.standard_normal((3, 4))
     P = 1e-6 * (np.eye(4) + 0.1 * np.ones((4, 4)))[None].repeat(3, axis=0)
     u = rng.standard_normal((3, 1, 1))

@@ -28,8 +28,15 @@ class Poisoned(LinearModel):
         return x0, Y
 
 
-@pytest.mark.parametrize("kind,value,matrix", [("isolated", 1e3, "P_pred"), ("info_diffusion", 1e3, "P_pred"),
-                                               ("wac_ukf", np.nan, "x_pred"), ("hinf", 1e3, "P_pred")])
+@pytest.mark.parametrize(
+    "kind,value,matrix",
+    [
+        ("isolated", 1e3, "P_pred"),
+        ("info_diffusion", 1e3, "P_pred"),
+        ("wac_ukf", np.nan, "x_pred"),
+        ("hinf", 1e3, "P_pred"),
+    ],
+)
 def test_broken_covariance_diverges_that_run_only(kind, value, matrix):
     base, sensors, nodes, _ = three_inertia()
     B, T, bad_tick = 4, 30, 12

@@ -99,22 +99,23 @@ def test_protocol_misuse_is_reported(net):
     with pytest.raises(BlockError, match="sample of sensor 'h1' at tick 0 has shape \\(3,\\)"):
         blk.update(0, {"h1": np.zeros(3)})
     from dcukf.blocks.ports import Delivery
+
     other = build_estimator("info_diffusion", **net)[3]  # node 4 is not a neighbour of node 1
     with pytest.raises(BlockError, match="message from node 4, which is not in its neighbourhood"):
         blk.receive(0, 0, [Delivery(other.outbox(0, 0), np.ones(2, bool))])
 
 
 def test_weights_option_forms(net):
-    C = np.array([[5 / 12, 1 / 3, 1 / 4, 0], [1 / 3, 5 / 12, 1 / 4, 0], [1 / 4, 1 / 4, 1 / 4, 1 / 4],
-                  [0, 0, 1 / 4, 3 / 4]])
+    C = np.array(
+        [[5 / 12, 1 / 3, 1 / 4, 0], [1 / 3, 5 / 12, 1 / 4, 0], [1 / 4, 1 / 4, 1 / 4, 1 / 4], [0, 0, 1 / 4, 3 / 4]]
+    )
     a = build_estimator("state_diffusion", options={"weights": C}, **net)
     b = build_estimator("state_diffusion", **net)  # Metropolis by default
     assert a[2].weights == pytest.approx(b[2].weights)
     u = build_estimator("state_diffusion", options={"weights": "uniform"}, **net)
     assert u[3].weights == pytest.approx({3: 0.5, 4: 0.5})
-    ids = [1, 2, 3, 4]   # a table l -> {j: c_jl}, keys as a TOML file gives them (strings)
-    table = {str(l): {str(j): C[ids.index(j), ids.index(l)] for j in ids if C[ids.index(j), ids.index(l)]}
-             for l in ids}
+    ids = [1, 2, 3, 4]  # a table l -> {j: c_jl}, keys as a TOML file gives them (strings)
+    table = {str(l): {str(j): C[ids.index(j), ids.index(l)] for j in ids if C[ids.index(j), ids.index(l)]} for l in ids}
     t = build_estimator("state_diffusion", options={"weights": table}, **net)
     assert [x.weights for x in t] == [x.weights for x in a]
     with pytest.raises(BlockError, match="a table of weights maps node ids"):

@@ -89,6 +89,7 @@ def test_estimator_on_the_fmu_model_equals_the_twin(fmus):
     from dcukf.blocks.estimators import build_estimator
     from blocks_test_driver import measurements, run, simulate
     from blocks_test_networks import wac
+
     model, sensors, nodes, pri = wac(m=2)
     fm = FMUModel(fmus["wac"], model.dt, model.Q, m=2)
     B, T = 2, 12
@@ -122,9 +123,11 @@ def test_fmu_model_leaves_nothing_behind_and_says_what_is_wrong(fmus, tmp_path, 
     with pytest.raises(BlockError, match="'u7' is not an input"):
         FMUModel(wac, 0.1, np.eye(2), inputs=("u7",))
     assert list(private_tmp.iterdir()) == []
-    cs_only = edited_description(wac, tmp_path / "cs_only.fmu",
-                                 lambda s: re.sub(r"<ModelExchange\b[^>]*/>|<ModelExchange\b.*?</ModelExchange>", "",
-                                                  s, flags=re.S))
+    cs_only = edited_description(
+        wac,
+        tmp_path / "cs_only.fmu",
+        lambda s: re.sub(r"<ModelExchange\b[^>]*/>|<ModelExchange\b.*?</ModelExchange>", "", s, flags=re.S),
+    )
     with pytest.raises(BlockError, match="not a Model Exchange FMU .*; it offers Co-Simulation"):
         FMUModel(cs_only, 0.1, np.eye(2))
     token = read_catalogue(wac).token
@@ -132,6 +135,9 @@ def test_fmu_model_leaves_nothing_behind_and_says_what_is_wrong(fmus, tmp_path, 
     with pytest.raises(BlockError) as info:
         FMUModel(wrong, 0.1, np.eye(2), instance_name="filter")
     text = str(info.value)
-    assert "\n" not in text and re.search(r"FMU 'wrong_token.fmu', instance 'filter': fmi.Instantiate\w* failed "
-                                          r"\(it returned NULL\): .*'\{0\}' does not match", text), text
+    assert "\n" not in text and re.search(
+        r"FMU 'wrong_token.fmu', instance 'filter': fmi.Instantiate\w* failed "
+        r"\(it returned NULL\): .*'\{0\}' does not match",
+        text,
+    ), text
     assert list(private_tmp.iterdir()) == []

@@ -10,8 +10,16 @@ import pytest
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.estimators import accepted_fusion_rules, build_estimator, build_group, estimator_kinds
 from dcukf.blocks.estimators.messages import Inbox
-from dcukf.blocks.fusion import (FUSION_RULES, NisWindow, ci_objective, fusion_rule, fusion_rule_names, make_rule,
-                                 optimize_ci, rules_for)
+from dcukf.blocks.fusion import (
+    FUSION_RULES,
+    NisWindow,
+    ci_objective,
+    fusion_rule,
+    fusion_rule_names,
+    make_rule,
+    optimize_ci,
+    rules_for,
+)
 from blocks_test_networks import wac
 
 
@@ -45,9 +53,12 @@ def random_inbox(seed, K=4, B=5, L=6, n=3):
     delivered = (rng.random((K, B, L)) < 0.6) & valid[:, None, :]
     delivered[0] = True
     P = _spd(rng, (K, B, L), n)
-    fields = {"trP": np.trace(P, axis1=-2, axis2=-1), "Omega": np.linalg.inv(P),
-              "nis": rng.lognormal(0.0, 1.0, (K, B, L))}
-    fields["nis"][1, 0] = np.inf     # a diverged sender
+    fields = {
+        "trP": np.trace(P, axis1=-2, axis2=-1),
+        "Omega": np.linalg.inv(P),
+        "nis": rng.lognormal(0.0, 1.0, (K, B, L)),
+    }
+    fields["nis"][1, 0] = np.inf  # a diverged sender
     return FakeInbox(c, delivered, fields), valid, P
 
 
@@ -83,7 +94,7 @@ def test_weights_are_column_stochastic_and_graph_compatible(name, seed):
     assert not (w[base == 0] != 0).any()
     if name == "fixed":
         np.testing.assert_array_equal(w, base)
-    else:   # every rule but 'fixed' really moves the weights on these inputs
+    else:  # every rule but 'fixed' really moves the weights on these inputs
         assert np.abs(w - base).max() > 1e-3
 
 
@@ -105,7 +116,7 @@ def test_optimized_ci_never_increases_the_fused_criterion(name, criterion, seed)
     f_inv = _fused(make_rule("inverse_trace", None, "information").weights(inbox).reshape(K, -1), Om, criterion)
     tol = 1e-10 * np.abs(f_fixed)
     assert (f_opt <= f_fixed + tol).all() and (f_opt <= f_inv + tol).all()
-    assert (f_opt < f_fixed - 1e-6 * np.abs(f_fixed)).mean() > 0.5   # and usually strictly better
+    assert (f_opt < f_fixed - 1e-6 * np.abs(f_fixed)).mean() > 0.5  # and usually strictly better
 
 
 @pytest.mark.parametrize("criterion", ["trace", "det"])
@@ -116,11 +127,12 @@ def test_optimized_ci_matches_a_fine_grid_for_two_neighbours(criterion):
     w = optimize_ci(Om, np.ones((M, 2), dtype=bool), [np.full((M, 2), 0.5)], criterion)
     f = ci_objective(w, Om, criterion)
     grid = np.linspace(0.0, 1.0, 4001)
-    fg = np.min([ci_objective(np.stack([np.full(M, a), np.full(M, 1 - a)], axis=1), Om, criterion) for a in grid],
-                axis=0)
+    fg = np.min(
+        [ci_objective(np.stack([np.full(M, a), np.full(M, 1 - a)], axis=1), Om, criterion) for a in grid], axis=0
+    )
     assert (f <= fg + 1e-9 * np.abs(fg)).all()
     interior = (w > 1e-6).all(axis=1)
-    assert 0.2 < interior.mean() < 1.0           # both interior optima and vertices occur
+    assert 0.2 < interior.mean() < 1.0  # both interior optima and vertices occur
     np.testing.assert_array_equal(w.sum(axis=1) - 1 < 1e-15, True)
 
 
@@ -144,7 +156,7 @@ def test_optimized_ci_respects_the_support_and_ignores_unusable_slots():
     Om = _spd(rng, (M, K), n)
     S = np.ones((M, K), dtype=bool)
     S[:, 2] = False
-    Om[:, 2] = np.nan                      # never read where it has no weight
+    Om[:, 2] = np.nan  # never read where it has no weight
     w = optimize_ci(Om, S, [S / 2.0], "trace")
     assert np.isfinite(w).all() and (w[:, 2] == 0).all()
     np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-15)
@@ -154,8 +166,8 @@ def test_optimized_ci_is_batch_independent():
     inbox, _, _ = random_inbox(3, K=4, B=6, L=2)
     w = make_rule("ci_trace", None, "state").weights(inbox)
     for b in (0, 4):
-        one = FakeInbox(inbox.c, inbox.delivered[:, b:b + 1], {k: v[:, b:b + 1] for k, v in inbox.fields.items()})
-        np.testing.assert_array_equal(make_rule("ci_trace", None, "state").weights(one), w[:, b:b + 1])
+        one = FakeInbox(inbox.c, inbox.delivered[:, b : b + 1], {k: v[:, b : b + 1] for k, v in inbox.fields.items()})
+        np.testing.assert_array_equal(make_rule("ci_trace", None, "state").weights(one), w[:, b : b + 1])
 
 
 def test_ci_keeps_its_formula():
@@ -183,7 +195,7 @@ def test_innovation_weights_follow_the_documented_formula():
 
 def test_nis_window_averages_the_last_updates_of_each_node():
     win = NisWindow(3, batch=2, L=2)
-    np.testing.assert_array_equal(win.mean(), 1.0)                 # no update yet: neutral
+    np.testing.assert_array_equal(win.mean(), 1.0)  # no update yet: neutral
     for v in (1.0, 2.0, 3.0, 4.0):
         win.observe(np.array([0]), np.full((2, 1), v))
     win.observe(None, np.array([[6.0, 2.0], [np.nan, 2.0]]))
@@ -204,10 +216,10 @@ def test_group_tracks_nis_and_sends_only_what_the_rule_needs():
     assert set(out.fields) == {"psi", "Omega", "nis"} and (out.fields["nis"] > 1).all()
     assert out.scalars.tolist() == [2 + 3 + 1] * 4
     out = build_group("info_diffusion", options={"fusion_weights": "ci_det"}, **net).outgoing(0, 0)
-    assert set(out.fields) == {"psi", "Omega"}                    # P^-1 is sent anyway
+    assert set(out.fields) == {"psi", "Omega"}  # P^-1 is sent anyway
     out = build_group("state_diffusion", options={"fusion_weights": "ci_det"}, **net).outgoing(0, 0)
     assert set(out.fields) == {"psi", "Omega"} and out.symmetric == {"Omega"} and out.scalars.tolist() == [5] * 4
-    for rule in ("ci_trace", "ci", "innovation"):    # P^-1 and tr P are computed by the receiver from P
+    for rule in ("ci_trace", "ci", "innovation"):  # P^-1 and tr P are computed by the receiver from P
         out = build_group("wac_ukf", options={"fusion_weights": rule}, **net).outgoing(0, 0)
         assert set(out.fields) == ({"x", "P", "nis"} if rule == "innovation" else {"x", "P"})
     out = build_group("info_diffusion", options={"fusion_weights": "inverse_trace"}, **net).outgoing(0, 0)
@@ -220,10 +232,12 @@ def test_receiver_derived_quantities_equal_the_sent_ones():
     B = 2
     x0 = {l: np.tile(pri[l], (B, 1)) for l in pri}
     P0 = {l: np.stack([np.eye(2) * (1 + l + b) for b in range(B)]) for l in pri}
-    g = build_group("wac_ukf", options={"fusion_weights": "ci"}, nodes=nodes, model=model, sensors=sensors,
-                    x0=x0, P0=P0)
+    g = build_group(
+        "wac_ukf", options={"fusion_weights": "ci"}, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0
+    )
     out = g.outgoing(0, 0)
     from dcukf.blocks.estimators.messages import GroupInbox
+
     K = g.K
     inbox = GroupInbox(g, out, np.ones((K, B, g.L), dtype=bool))
     w = g.fusion_weights_of(inbox)
@@ -235,23 +249,38 @@ def test_receiver_derived_quantities_equal_the_sent_ones():
 
 
 def test_bad_fusion_options_give_clear_errors(net):
-    with pytest.raises(BlockError, match=r"estimator 'info_diffusion', option 'fusion_weights': rule 'ci' applies to "
-                                         r"'state' fusion, but this estimator fuses information pairs \('information'\); "
-                                         r"valid here: fixed, inverse_trace, ci_trace, ci_det, innovation"):
+    with pytest.raises(
+        BlockError,
+        match=r"estimator 'info_diffusion', option 'fusion_weights': rule 'ci' applies to "
+        r"'state' fusion, but this estimator fuses information pairs \('information'\); "
+        r"valid here: fixed, inverse_trace, ci_trace, ci_det, innovation",
+    ):
         build_estimator("info_diffusion", options={"fusion_weights": "ci"}, **net)
-    with pytest.raises(BlockError, match=r"option 'fusion_weights': rule 'inverse_trace' applies to 'information' "
-                                         r"fusion, but this estimator fuses states"):
+    with pytest.raises(
+        BlockError,
+        match=r"option 'fusion_weights': rule 'inverse_trace' applies to 'information' "
+        r"fusion, but this estimator fuses states",
+    ):
         build_estimator("wac_ukf", options={"fusion_weights": "inverse_trace"}, **net)
     with pytest.raises(BlockError, match=r"option 'fusion_weights': 'ci_tr' is not valid .*did you mean 'ci_trace'"):
         build_estimator("hinf", options={"theta": 10.0, "fusion_weights": "ci_tr"}, **net)
-    with pytest.raises(BlockError, match=r"option 'fusion_params': 'window' must be >= 1, got 0; valid: an integer "
-                                         r"in \[1, 10000\]"):
+    with pytest.raises(
+        BlockError,
+        match=r"option 'fusion_params': 'window' must be >= 1, got 0; valid: an integer "
+        r"in \[1, 10000\]",
+    ):
         build_estimator("subspace", options={"fusion_weights": "innovation", "fusion_params": {"window": 0}}, **net)
-    with pytest.raises(BlockError, match=r"option 'fusion_params': unknown fusion rule 'innovation' parameter "
-                                         r"'windows'; did you mean 'window'\? valid: window, gain, floor"):
-        build_estimator("state_diffusion", options={"fusion_weights": "innovation", "fusion_params": {"windows": 3}},
-                        **net)
-    with pytest.raises(BlockError, match=r"option 'fusion_params': unknown fusion rule 'fixed' parameter 'window'; valid: \(none\)"):
+    with pytest.raises(
+        BlockError,
+        match=r"option 'fusion_params': unknown fusion rule 'innovation' parameter "
+        r"'windows'; did you mean 'window'\? valid: window, gain, floor",
+    ):
+        build_estimator(
+            "state_diffusion", options={"fusion_weights": "innovation", "fusion_params": {"windows": 3}}, **net
+        )
+    with pytest.raises(
+        BlockError, match=r"option 'fusion_params': unknown fusion rule 'fixed' parameter 'window'; valid: \(none\)"
+    ):
         build_estimator("state_diffusion", options={"fusion_params": {"window": 3}}, **net)
     with pytest.raises(BlockError, match=r"option 'fusion_params': expected a table"):
         build_estimator("state_diffusion", options={"fusion_weights": "ci_det", "fusion_params": 3}, **net)

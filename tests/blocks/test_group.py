@@ -11,15 +11,25 @@ from blocks_test_driver import measurements, run, run_group, simulate
 from blocks_test_networks import priors, three_inertia, wac
 from dcukf.blocks.estimators import BlocksGroup, NodeGroup, build_estimator, build_group
 
-KINDS = [("isolated", {}), ("state_diffusion", {}), ("state_diffusion", {"fusion_weights": "ci"}),
-         ("subspace", {}), ("info_diffusion", {"mean": "information"}), ("info_diffusion", {"mean": "diffusion"}),
-         ("hinf", {"theta": 30.0}), ("wac_ukf", {"rounds": 3}), ("centralized", {}),
-         ("info_diffusion", {"diagnostics": False}),
-         # fusion-weight rules (blocks.fusion): the optimized CI is solved per receiver and run
-         ("state_diffusion", {"fusion_weights": "ci_det"}), ("info_diffusion", {"fusion_weights": "ci_trace"}),
-         ("info_diffusion", {"fusion_weights": "inverse_trace"}), ("hinf", {"theta": 30.0, "fusion_weights": "ci_trace"}),
-         ("subspace", {"fusion_weights": "innovation"}),
-         ("wac_ukf", {"rounds": 2, "fusion_weights": "innovation", "fusion_params": {"window": 3}})]
+KINDS = [
+    ("isolated", {}),
+    ("state_diffusion", {}),
+    ("state_diffusion", {"fusion_weights": "ci"}),
+    ("subspace", {}),
+    ("info_diffusion", {"mean": "information"}),
+    ("info_diffusion", {"mean": "diffusion"}),
+    ("hinf", {"theta": 30.0}),
+    ("wac_ukf", {"rounds": 3}),
+    ("centralized", {}),
+    ("info_diffusion", {"diagnostics": False}),
+    # fusion-weight rules (blocks.fusion): the optimized CI is solved per receiver and run
+    ("state_diffusion", {"fusion_weights": "ci_det"}),
+    ("info_diffusion", {"fusion_weights": "ci_trace"}),
+    ("info_diffusion", {"fusion_weights": "inverse_trace"}),
+    ("hinf", {"theta": 30.0, "fusion_weights": "ci_trace"}),
+    ("subspace", {"fusion_weights": "innovation"}),
+    ("wac_ukf", {"rounds": 2, "fusion_weights": "innovation", "fusion_params": {"window": 3}}),
+]
 
 
 @pytest.fixture(autouse=True)
@@ -31,9 +41,11 @@ def numpy_kernel(monkeypatch):
 
 def lost_every(seed: int):
     """A loss pattern (tick, round, sender, receiver) -> (B,) bool, about one message in four lost."""
+
     def lost(tick, round, sender, receiver, B=3):
         g = np.random.default_rng([seed, tick, round, sender, receiver])
         return g.random(B) < 0.25
+
     return lost
 
 
@@ -56,7 +68,9 @@ NETS = list(networks())
 
 
 @pytest.mark.parametrize("net", NETS, ids=[n[0] for n in NETS])
-@pytest.mark.parametrize("kind,opts", KINDS, ids=[k + "-" + ",".join(f"{a}={b}" for a, b in o.items()) for k, o in KINDS])
+@pytest.mark.parametrize(
+    "kind,opts", KINDS, ids=[k + "-" + ",".join(f"{a}={b}" for a, b in o.items()) for k, o in KINDS]
+)
 def test_node_alone_equals_node_in_group(net, kind, opts):
     name, model, sensors, nodes, (x0, P0), samples, T = net
     if kind == "subspace" and name == "wac":
@@ -89,7 +103,7 @@ def test_group_update_skips_nodes_without_a_sample():
     model, sensors, nodes, _ = three_inertia()
     x0, P0 = priors(nodes, np.zeros(6), np.eye(6), 2)
     group = build_group("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0)
-    y = {"s1": np.full((2, 1), 0.3), "s4": np.full((2, 2), -0.1)}      # nodes 1 and 4 sample, 2 and 3 do not
+    y = {"s1": np.full((2, 1), 0.3), "s4": np.full((2, 2), -0.1)}  # nodes 1 and 4 sample, 2 and 3 do not
     group.update(0, y)
     x, P, _ = group.estimate()
     d = group.diagnostics()
@@ -131,8 +145,16 @@ def test_blocks_group_adapter_runs_node_by_node_kinds():
         unregister_estimator("shy_test")
 
 
-@pytest.mark.parametrize("kind,opts", [("info_diffusion", {}), ("hinf", {"theta": 30.0}), ("wac_ukf", {"rounds": 2}),
-                                       ("state_diffusion", {"fusion_weights": "ci"}), ("subspace", {})])
+@pytest.mark.parametrize(
+    "kind,opts",
+    [
+        ("info_diffusion", {}),
+        ("hinf", {"theta": 30.0}),
+        ("wac_ukf", {"rounds": 2}),
+        ("state_diffusion", {"fusion_weights": "ci"}),
+        ("subspace", {}),
+    ],
+)
 def test_python_work_per_tick_does_not_grow_with_the_network(kind, opts):
     """No Python loop over nodes in the tick path: a ring of 10 nodes and a ring of 400 nodes (same
     neighbourhood size, one linear sensor per node, half of them sampling every other tick) make exactly the
@@ -197,9 +219,18 @@ def mixed_network():
     return model, sensors, nodes
 
 
-@pytest.mark.parametrize("kind,opts", [("isolated", {}), ("info_diffusion", {}), ("hinf", {"theta": 30.0}),
-                                       ("state_diffusion", {"fusion_weights": "ci"}), ("wac_ukf", {"rounds": 2}),
-                                       ("subspace", {}), ("centralized", {})])
+@pytest.mark.parametrize(
+    "kind,opts",
+    [
+        ("isolated", {}),
+        ("info_diffusion", {}),
+        ("hinf", {"theta": 30.0}),
+        ("state_diffusion", {"fusion_weights": "ci"}),
+        ("wac_ukf", {"rounds": 2}),
+        ("subspace", {}),
+        ("centralized", {}),
+    ],
+)
 def test_partial_sampling_and_mixed_sensors_alone_equals_group(kind, opts):
     """A node whose sensors sample at different ticks (so its stacked update changes from tick to tick), a
     nonlinear sensor next to linear ones, a node without a sensor: still the same numbers alone and grouped."""
@@ -221,14 +252,15 @@ def test_partial_sampling_and_mixed_sensors_alone_equals_group(kind, opts):
         for t in range(T):
             for key, v in h.diag[b.node][t].items():
                 np.testing.assert_array_equal(diag[t][i][key], v, err_msg=f"{kind} node {b.node} tick {t} {key}")
-    if kind != "centralized":   # node 4 stacks s4 (p = 2) and s5 at ticks 0 and 6, s5 alone at 2, 4, s4 alone at 3
+    if kind != "centralized":  # node 4 stacks s4 (p = 2) and s5 at ticks 0 and 6, s5 alone at 2, 4, s4 alone at 3
         i4 = [b.node for b in blocks].index(4)
         got = [diag[t][i4]["innovation"].shape[-1] if "innovation" in diag[t][i4] else 0 for t in range(7)]
         assert got == [3, 0, 1, 2, 1, 0, 3], got
 
 
-@pytest.mark.parametrize("kind,opts", [("info_diffusion", {}), ("hinf", {"theta": 30.0}), ("wac_ukf", {"rounds": 2}),
-                                       ("isolated", {})])
+@pytest.mark.parametrize(
+    "kind,opts", [("info_diffusion", {}), ("hinf", {"theta": 30.0}), ("wac_ukf", {"rounds": 2}), ("isolated", {})]
+)
 def test_run_chunks_equal_one_group(kind, opts):
     """A batch split over its runs (RunChunks) gives the numbers of one group, failures at the right runs."""
     from dcukf.blocks.estimators import RunChunks

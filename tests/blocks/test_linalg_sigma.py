@@ -17,9 +17,9 @@ def _spd(rng, B, n):
 def test_cholesky_flags_exactly_the_broken_runs(n):
     rng = np.random.default_rng(n)
     P = _spd(rng, 8, n)
-    P[1] = -np.eye(n)                       # negative definite
-    P[3] = np.full((n, n), np.nan)          # NaN
-    P[5, 0, 0] = np.inf                     # infinite diagonal
+    P[1] = -np.eye(n)  # negative definite
+    P[3] = np.full((n, n), np.nan)  # NaN
+    P[5, 0, 0] = np.inf  # infinite diagonal
     if n > 1:
         P[6] = np.ones((n, n)) * 2.0 - 3.0 * np.eye(n)  # indefinite (eigenvalues 2n - 3 and -3)
     L, ok = cholesky(P)
@@ -57,8 +57,14 @@ def test_sym_is_exactly_symmetric():
     np.testing.assert_array_equal(S, np.swapaxes(S, 1, 2))
 
 
-@pytest.mark.parametrize("rule,N", [(ScaledSymmetric(), lambda n: 2 * n + 1), (EqualWeight(), lambda n: 2 * n),
-                                    (ScaledSymmetric(alpha=0.5, beta=2.0, kappa=0.0), lambda n: 2 * n + 1)])
+@pytest.mark.parametrize(
+    "rule,N",
+    [
+        (ScaledSymmetric(), lambda n: 2 * n + 1),
+        (EqualWeight(), lambda n: 2 * n),
+        (ScaledSymmetric(alpha=0.5, beta=2.0, kappa=0.0), lambda n: 2 * n + 1),
+    ],
+)
 @pytest.mark.parametrize("n", [1, 2, 6])
 def test_sigma_rules_reproduce_mean_and_covariance(rule, N, n):
     rng = np.random.default_rng(n)
@@ -90,6 +96,7 @@ def test_paper_rule_weights():
 
 def test_cholesky_of_inverse_is_the_cholesky_factor_of_the_inverse():
     from dcukf.blocks.linalg import cholesky_of_inverse
+
     rng = np.random.default_rng(3)
     for n in (1, 2, 6):
         Om = _spd(rng, 50, n)

@@ -21,8 +21,9 @@ def test_from_continuous_matches_exact_discretization():
 
 def test_from_statespace_picks_known_and_noise_inputs():
     sys = ti.linear_system()
-    m = LinearModel.from_statespace(sys, 0.05, known_inputs=["u1", "u2", "u3"],
-                                    noise_inputs=[f"w{i}" for i in range(1, 7)], sigma_w=0.02)
+    m = LinearModel.from_statespace(
+        sys, 0.05, known_inputs=["u1", "u2", "u3"], noise_inputs=[f"w{i}" for i in range(1, 7)], sigma_w=0.02
+    )
     Ad, Gamma, Q = ti.discretize(0.05, sigma_w=0.02)
     np.testing.assert_allclose(m.A_d, Ad, atol=1e-14)
     np.testing.assert_allclose(m.Q, Q, atol=1e-16)
@@ -30,6 +31,7 @@ def test_from_statespace_picks_known_and_noise_inputs():
     with pytest.raises(BlockError, match="'u9' is not an input"):
         LinearModel.from_statespace(sys, 0.05, known_inputs=["u9"], Q=Q)
     import control
+
     dsys = control.ss(Ad, np.eye(6), np.eye(6), 0, dt=0.05)
     md = LinearModel.from_statespace(dsys, 0.05, Q=Q, known_inputs=[])
     np.testing.assert_allclose(md.A_d, Ad)
@@ -51,7 +53,7 @@ def test_twin_rk4_converges_to_exact_flow():
         tw = TwinModel.from_plant(ti.SPEC, dt, Q, m=m)
         errs.append(np.abs(tw.propagate(X, u) - exact).max())
     assert errs[2] < 1e-9
-    assert errs[0] / errs[1] > 12 and errs[1] / errs[2] > 12   # fourth order: error ratio 2^4 = 16
+    assert errs[0] / errs[1] > 12 and errs[1] / errs[2] > 12  # fourth order: error ratio 2^4 = 16
     tw = TwinModel.from_plant(ti.SPEC, dt, Q, m=4)
     np.testing.assert_allclose(tw.linearize(np.zeros(6)), Ad, atol=1e-8)
     np.testing.assert_allclose(tw.linearize(rng.standard_normal((3, 6))), np.broadcast_to(Ad, (3, 6, 6)), atol=1e-8)
@@ -63,7 +65,10 @@ def test_twin_wac_matches_plant_vector_field_and_validates():
     x = np.array([[0.3, -0.2]])
     h = 0.1
     f = lambda x: wac_twin.f(x)
-    k1 = f(x); k2 = f(x + h / 2 * k1); k3 = f(x + h / 2 * k2); k4 = f(x + h * k3)
+    k1 = f(x)
+    k2 = f(x + h / 2 * k1)
+    k3 = f(x + h / 2 * k2)
+    k4 = f(x + h * k3)
     np.testing.assert_allclose(tw.propagate(x), x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), rtol=1e-15)
     with pytest.raises(BlockError, match="unknown parameters"):
         TwinModel.from_plant(wac_twin.SPEC, 0.1, Q, params={"g": 9.81})

@@ -11,8 +11,16 @@ import pytest
 
 from blocks_test_networks import priors, three_inertia
 from dcukf.blocks.errors import BlockError
-from dcukf.blocks.estimators import (BlocksGroup, FilterNode, RunChunks, build_group, estimator_kind, estimator_kinds,
-                                     register_estimator, unregister_estimator)
+from dcukf.blocks.estimators import (
+    BlocksGroup,
+    FilterNode,
+    RunChunks,
+    build_group,
+    estimator_kind,
+    estimator_kinds,
+    register_estimator,
+    unregister_estimator,
+)
 from dcukf.blocks.estimators.protocol import CAPABILITIES, NodeGroupProtocol
 from dcukf.blocks.estimators.state_diffusion import StateDiffusionGroup
 
@@ -29,13 +37,13 @@ def _build(kind: str, B: int = 2, **kw):
 def test_every_built_in_group_implements_the_protocol_and_its_declared_capabilities(kind):
     entry = estimator_kind(kind)
     assert entry.vectorized
-    for group in (_build(kind), _build(kind, B=4, chunk=1)):   # chunk=1: split into parts over the runs
+    for group in (_build(kind), _build(kind, B=4, chunk=1)):  # chunk=1: split into parts over the runs
         assert isinstance(group, NodeGroupProtocol)
         for flag, proto in CAPABILITIES.items():
             assert getattr(entry, flag), (kind, flag)
             assert isinstance(group, proto), (kind, flag)
     chunked = _build(kind, B=4, chunk=1)
-    assert isinstance(chunked, RunChunks) == (kind != "subspace")   # subspace is not chunkable
+    assert isinstance(chunked, RunChunks) == (kind != "subspace")  # subspace is not chunkable
 
 
 def test_a_kind_written_node_by_node_has_no_optional_capability():
@@ -78,12 +86,16 @@ def test_a_group_class_lacking_a_capabilitys_methods_must_declare_it_false():
 
         group_class = _Minimal
 
-    with pytest.raises(BlockError, match=r"estimator 'minimal_test': its group class _Minimal has no "
-                                         r"set_current_weights \(TimeVaryingWeights\); register it with "
-                                         r"supports_weights=False"):
+    with pytest.raises(
+        BlockError,
+        match=r"estimator 'minimal_test': its group class _Minimal has no "
+        r"set_current_weights \(TimeVaryingWeights\); register it with "
+        r"supports_weights=False",
+    ):
         register_estimator("minimal_test", fuses=False)(Minimal)
-    register_estimator("minimal_test", fuses=False, supports_weights=False, supports_restart=False,
-                       supports_delays=False)(Minimal)
+    register_estimator(
+        "minimal_test", fuses=False, supports_weights=False, supports_restart=False, supports_delays=False
+    )(Minimal)
     try:
         entry = estimator_kind("minimal_test")
         assert entry.vectorized and not (entry.supports_weights or entry.supports_restart or entry.supports_delays)
@@ -107,10 +119,15 @@ def test_the_master_refuses_a_time_varying_graph_by_the_flag_not_by_the_groups_m
     register_estimator("no_weights_test", supports_weights=False)(NoWeights)
     try:
         text = resources.files("dcukf.scenarios").joinpath("wac_single_rate.toml").read_text()
-        text = text.replace('links = { model = "ideal" }', 'links = { model = "ideal" }\n\n[network.topology]\n'
-                            'model = "bernoulli"\np = 0.6\n')
-        text = text[:text.index("[[estimators]]")] + '[[estimators]]\nname = "nw"\nkind = "no_weights_test"\n\n' + \
-            text[text.index("[metrics]"):]
+        text = text.replace(
+            'links = { model = "ideal" }',
+            'links = { model = "ideal" }\n\n[network.topology]\nmodel = "bernoulli"\np = 0.6\n',
+        )
+        text = (
+            text[: text.index("[[estimators]]")]
+            + '[[estimators]]\nname = "nw"\nkind = "no_weights_test"\n\n'
+            + text[text.index("[metrics]") :]
+        )
         sc = parse_scenario(text).with_overrides(runs=1, duration="2.5")
         setup = assemble(sc)
         try:

@@ -20,15 +20,22 @@ def _run(kind, opts, periods=None, T=7):
     samples = measurements(truth, sensors, periods or {}, rng)
     x0 = {l: np.tile(pri[l], (B, 1)) for l in pri}
     P0 = {l: np.tile(np.eye(2), (B, 1, 1)) for l in pri}
-    return run(build_estimator(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=opts),
-               T, samples)
+    return run(build_estimator(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=opts), T, samples)
 
 
-@pytest.mark.parametrize("kind,opts,count", [
-    ("isolated", {}, 0), ("state_diffusion", {}, 2), ("subspace", {}, 2),
-    ("state_diffusion", {"fusion_weights": "ci"}, 3), ("info_diffusion", {"mean": "diffusion"}, 5),
-    ("info_diffusion", {"mean": "information"}, 5), ("wac_ukf", {"rounds": 5}, 25), ("wac_ukf", {"rounds": 2}, 10),
-])
+@pytest.mark.parametrize(
+    "kind,opts,count",
+    [
+        ("isolated", {}, 0),
+        ("state_diffusion", {}, 2),
+        ("subspace", {}, 2),
+        ("state_diffusion", {"fusion_weights": "ci"}, 3),
+        ("info_diffusion", {"mean": "diffusion"}, 5),
+        ("info_diffusion", {"mean": "information"}, 5),
+        ("wac_ukf", {"rounds": 5}, 25),
+        ("wac_ukf", {"rounds": 2}, 10),
+    ],
+)
 def test_scalars_per_node_per_tick(kind, opts, count):
     h = _run(kind, opts, periods={"h1": 2, "h3": 2, "h2": 3, "h4": 3})
     for l, s in h.scalars.items():

@@ -22,22 +22,28 @@ def _wac_single(B=3, T=40):
     return model, sensors, nodes, x0, P0, samples, T
 
 
-@pytest.mark.parametrize("kind,opts,tol", [
-    ("state_diffusion", {}, 0.0), ("state_diffusion", {"fusion_weights": "ci"}, 0.0),
-    ("info_diffusion", {"mean": "diffusion"}, 1e-9), ("info_diffusion", {"mean": "information"}, 1e-9),
-    ("wac_ukf", {}, 0.0), ("subspace", {}, 1e-12),
-    ("state_diffusion", {"rule": "equal"}, 0.0),
-])
+@pytest.mark.parametrize(
+    "kind,opts,tol",
+    [
+        ("state_diffusion", {}, 0.0),
+        ("state_diffusion", {"fusion_weights": "ci"}, 0.0),
+        ("info_diffusion", {"mean": "diffusion"}, 1e-9),
+        ("info_diffusion", {"mean": "information"}, 1e-9),
+        ("wac_ukf", {}, 0.0),
+        ("subspace", {}, 1e-12),
+        ("state_diffusion", {"rule": "equal"}, 0.0),
+    ],
+)
 def test_single_node_reduces_to_isolated(kind, opts, tol):
     model, sensors, nodes, x0, P0, samples, T = _wac_single()
     rule = {"rule": opts["rule"]} if "rule" in opts else {}
-    ref = run(build_estimator("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=rule),
-              T, samples)
+    ref = run(
+        build_estimator("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=rule), T, samples
+    )
     if kind == "centralized":
         x0 = {0: x0[1], 1: x0[1]}
         P0 = {0: P0[1], 1: P0[1]}
-    h = run(build_estimator(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=opts),
-            T, samples)
+    h = run(build_estimator(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=opts), T, samples)
     got = next(iter(h.x))
     np.testing.assert_allclose(h.x[got], ref.x[1], rtol=tol, atol=tol)
     np.testing.assert_allclose(h.P[got], ref.P[1], rtol=tol, atol=tol)
@@ -53,8 +59,11 @@ def test_hinf_theta_infinite_single_node_linear_is_kalman():
     samples = measurements(truth, sensors, {"s1": 2, "s4": 3}, rng)
     x0, P0 = priors(nodes, np.zeros(6), np.eye(6), B)
     ref = run(build_estimator("isolated", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0), T, samples)
-    h = run(build_estimator("hinf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                            options={"theta": math.inf}), T, samples)
+    h = run(
+        build_estimator("hinf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"theta": math.inf}),
+        T,
+        samples,
+    )
     np.testing.assert_allclose(h.x[1], ref.x[1], atol=1e-9)
     np.testing.assert_allclose(h.P[1], ref.P[1], atol=1e-9)
 
@@ -68,6 +77,7 @@ def test_hinf_theta_to_infinity_is_the_information_update_nonlinear():
     iso.update(0, s0)
     H = iso.diagnostics()["H"]  # (B, p, n)
     from dcukf.blocks.sensors import stack
+
     sm = stack([sensors["h2"], sensors["h3"]])
     Ri = np.linalg.inv(sm.R)
     Ht = np.swapaxes(H, 1, 2)
@@ -76,8 +86,9 @@ def test_hinf_theta_to_infinity_is_the_information_update_nonlinear():
     x_ref = x0[1] + np.linalg.solve(Om, (Ht @ Ri @ (y - sm.h(x0[1]))[..., None]))[..., 0]
 
     def tick0(theta):
-        blk = build_estimator("hinf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                              options={"theta": theta})[0]
+        blk = build_estimator(
+            "hinf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"theta": theta}
+        )[0]
         h = run([blk], 1, samples)
         return h.x[1][0], h.P[1][0]
 
@@ -90,11 +101,17 @@ def test_hinf_theta_to_infinity_is_the_information_update_nonlinear():
     for th in (10.0, 100.0, 1000.0):
         x_th, P_th = tick0(th)
         errs.append(np.abs(np.linalg.inv(P_th) - Om).max())
-        np.testing.assert_allclose(np.linalg.inv(P_th), Om - th ** -2 * np.eye(2), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(np.linalg.inv(P_th), Om - th**-2 * np.eye(2), rtol=1e-9, atol=1e-9)
     assert errs[0] > errs[1] > errs[2]
     # over a whole run, theta = 1e6 is indistinguishable from theta = inf at the 1e-8 level
-    h1 = run(build_estimator("hinf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                             options={"theta": 1e6}), T, samples)
-    h2 = run(build_estimator("hinf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                             options={"theta": math.inf}), T, samples)
+    h1 = run(
+        build_estimator("hinf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"theta": 1e6}),
+        T,
+        samples,
+    )
+    h2 = run(
+        build_estimator("hinf", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"theta": math.inf}),
+        T,
+        samples,
+    )
     np.testing.assert_allclose(h1.x[1], h2.x[1], atol=1e-8)

@@ -18,7 +18,7 @@ A = np.array([[1.0, 0.1], [-0.05, 0.98]])
 Q = np.array([[2e-3, 1e-4], [1e-4, 5e-3]])
 C = {"a": np.array([[1.0, 0.0]]), "b": np.array([[0.3, 1.0]])}
 R = {"a": np.array([[0.04]]), "b": np.array([[0.09]])}
-DELAY = {(2, 1): 1, (1, 2): 2}     # (sender, receiver) -> ticks
+DELAY = {(2, 1): 1, (1, 2): 2}  # (sender, receiver) -> ticks
 B, T = 3, 12
 
 
@@ -200,11 +200,13 @@ def test_bad_stale_options_are_clear_errors():
 def test_run_chunks_give_the_same_numbers_with_delays():
     """A group split over its runs (RunChunks) handles stale messages run by run like the whole group."""
     from dcukf.blocks.estimators.chunks import RunChunks
+
     model, sensors, nodes, x0, P0, ys = network()
     opts = {"mean": "information", "stale": "propagate", "horizon": 3}
     whole = build_group("info_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=opts)
-    parts = build_group("info_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=opts,
-                        chunk=2)
+    parts = build_group(
+        "info_diffusion", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=opts, chunk=2
+    )
     assert isinstance(parts, RunChunks) and parts.horizon == 3 and parts.stale == "propagate"
     parts.limit_history(2)
     xa, Pa = drive(whole, ys)

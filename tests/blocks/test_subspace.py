@@ -22,7 +22,7 @@ def test_theta_block_triangularizes_A_d():
         np.testing.assert_allclose(T @ T.T, np.eye(6), atol=1e-12)
         Z = T @ model.A_d @ T.T
         r = b.r
-        assert np.abs(Z[:r, r:]).max() < 1e-12 * np.abs(Z).max()   # [[A_oo, 0], [A_uo, A_uu]]
+        assert np.abs(Z[:r, r:]).max() < 1e-12 * np.abs(Z).max()  # [[A_oo, 0], [A_uo, A_uu]]
         # the node's sensors see nothing of the unobservable coordinates
         C = np.vstack([sensors[s].jacobian(np.zeros(6)) for s in b.sensors])
         assert np.abs(C @ b.decomposition.W).max() < 1e-12
@@ -37,7 +37,7 @@ def test_a_wrong_rank_is_not_triangular():
     dec = decompose(model.A_d, C, dt=model.dt, tol=0.2)
     assert dec.rank < 4
     Z = dec.Theta @ model.A_d @ dec.Theta.T
-    assert np.abs(Z[:dec.rank, dec.rank:]).max() > 1e-3
+    assert np.abs(Z[: dec.rank, dec.rank :]).max() > 1e-3
 
 
 def test_reduced_covariances_bounded_over_60_s():
@@ -47,18 +47,20 @@ def test_reduced_covariances_bounded_over_60_s():
     truth = simulate(lambda x: model.propagate(x), rng.standard_normal((B, 6)), T, model.Q, rng)
     samples = measurements(truth, sensors, PERIODS, rng)
     x0, P0 = priors(nodes, np.zeros(6), np.eye(6), B)
-    blocks = build_estimator("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                             options={"diagnostics": False})
+    blocks = build_estimator(
+        "subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"diagnostics": False}
+    )
     lam = {b.node: [] for b in blocks}
-    h = run(blocks, T, samples, after_tick=lambda n: [lam[b.node].append(np.linalg.eigvalsh(b.P_ob)[:, -1])
-                                                       for b in blocks])
+    h = run(
+        blocks, T, samples, after_tick=lambda n: [lam[b.node].append(np.linalg.eigvalsh(b.P_ob)[:, -1]) for b in blocks]
+    )
     for b in blocks:
         l = np.array(lam[b.node])  # (T, B)
         assert np.all(np.isfinite(l))
-        assert l.max() <= 1.5, (b.node, l.max())                # bounded (prior P0 = I)
+        assert l.max() <= 1.5, (b.node, l.max())  # bounded (prior P0 = I)
         late, mid = l[-200:].max(), l[400:600].max()
-        assert late <= 1.05 * mid                              # settled, not growing
-        assert late < 1e-2                                     # and contracted well below the prior
+        assert late <= 1.05 * mid  # settled, not growing
+        assert late < 1e-2  # and contracted well below the prior
         assert not h.diverged[b.node].any()
     # the full-state covariance is not bounded in the unobservable directions: the rigid-body mode grows
     v = np.array([1.0, 0, 1.0, 0, 1.0, 0]) / np.sqrt(3)

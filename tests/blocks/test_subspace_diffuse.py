@@ -32,8 +32,9 @@ def net():
 
 def group_of(net, **opts):
     model, sensors, nodes, x0, P0, _ = net
-    return build_group("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                       options={"diagnostics": False, **opts})
+    return build_group(
+        "subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"diagnostics": False, **opts}
+    )
 
 
 def test_full_is_the_default_bit_for_bit(net):
@@ -57,9 +58,15 @@ def test_none_equals_each_node_filtering_alone(net):
     assert (scalars == 0).all()
     for i, c in enumerate(nodes):
         alone = type(c)(node=c.node, neighbours=(c.node,), weights={c.node: 1.0}, sensors=c.sensors)
-        one = build_group("subspace", nodes=[alone], model=model, sensors=sensors,
-                          x0={c.node: x0[c.node], 0: x0[0]}, P0={c.node: P0[c.node], 0: P0[0]},
-                          options={"diagnostics": False})
+        one = build_group(
+            "subspace",
+            nodes=[alone],
+            model=model,
+            sensors=sensors,
+            x0={c.node: x0[c.node], 0: x0[0]},
+            P0={c.node: P0[c.node], 0: P0[0]},
+            options={"diagnostics": False},
+        )
         xa, Pa, _, _, _ = run_group(one, T, samples, lost_every(4))
         np.testing.assert_array_equal(x[:, :, i], xa[:, :, 0], err_msg=f"node {c.node}")
         np.testing.assert_array_equal(P[:, :, i], Pa[:, :, 0], err_msg=f"node {c.node}")
@@ -70,8 +77,15 @@ def test_none_equals_each_node_filtering_alone(net):
 
 def test_none_node_blocks_send_nothing(net):
     model, sensors, nodes, x0, P0, samples = net
-    blocks = build_estimator("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                             options={"diffuse": False, "diagnostics": False})
+    blocks = build_estimator(
+        "subspace",
+        nodes=nodes,
+        model=model,
+        sensors=sensors,
+        x0=x0,
+        P0=P0,
+        options={"diffuse": False, "diagnostics": False},
+    )
     h = run(blocks, T, samples)
     assert all((h.scalars[b.node] == 0).all() for b in blocks)
     x = run_group(group_of(net, diffuse="none"), T, samples, lost_every(4))[0]
@@ -82,11 +96,11 @@ def test_none_node_blocks_send_nothing(net):
 def test_common_projector_is_the_intersection():
     rng = np.random.default_rng(2)
     Q, _ = np.linalg.qr(rng.standard_normal((6, 6)))
-    Ua, Ub = Q[:, [0, 1, 2, 3]], Q[:, [2, 3, 4]]          # common: span of columns 2, 3
+    Ua, Ub = Q[:, [0, 1, 2, 3]], Q[:, [2, 3, 4]]  # common: span of columns 2, 3
     P = common_projector(Ua, Ub)
     np.testing.assert_allclose(P, Q[:, 2:4] @ Q[:, 2:4].T, atol=1e-12)
     np.testing.assert_allclose(common_projector(Ub, Ua), P, atol=1e-12)
-    assert np.abs(common_projector(Q[:, :2], Q[:, 2:5])).max() == 0.0   # no common direction
+    assert np.abs(common_projector(Q[:, :2], Q[:, 2:5])).max() == 0.0  # no common direction
     np.testing.assert_allclose(common_projector(Ua, Ua), Ua @ Ua.T, atol=1e-12)
     # a rotated basis of the same subspace gives the same projector
     R, _ = np.linalg.qr(rng.standard_normal((4, 4)))
@@ -123,8 +137,14 @@ def test_common_changes_only_commonly_observable_coordinates(net):
     f.update(0, samples(0))
     b0 = f.estimate()[0].copy()
     f.exchange(0, 0, np.ones((K, B, L), dtype=bool))
-    assert max(np.abs((f.estimate()[0][:, l] - b0[:, l]) @ f.decompositions[l].W).max()
-               for l in range(L) if f.decompositions[l].W.shape[1]) > 1e-3
+    assert (
+        max(
+            np.abs((f.estimate()[0][:, l] - b0[:, l]) @ f.decompositions[l].W).max()
+            for l in range(L)
+            if f.decompositions[l].W.shape[1]
+        )
+        > 1e-3
+    )
 
 
 def test_common_ignores_the_neighbours_unobservable_blocks(net):
@@ -137,7 +157,7 @@ def test_common_ignores_the_neighbours_unobservable_blocks(net):
             x = g._x.copy()
             for l in range(g.L):
                 W = g.decompositions[l].W
-                x[:, l] += shift * W.sum(axis=1)        # move only each node's own unobservable coordinates
+                x[:, l] += shift * W.sum(axis=1)  # move only each node's own unobservable coordinates
             g._x = x
         own_uo = [g._x[:, l] @ g.decompositions[l].W for l in range(g.L)]
         ids, _ = g.neighbour_table()
@@ -161,16 +181,16 @@ def test_common_runs_and_differs_from_full(net):
 def test_common_needs_the_whole_network(net):
     model, sensors, nodes, x0, P0, _ = net
     with pytest.raises(BlockError, match="diffuse.*common.*build_group"):
-        build_estimator("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                        options={"diffuse": "common"})
+        build_estimator(
+            "subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"diffuse": "common"}
+        )
 
 
 @pytest.mark.parametrize("bad", ["partial", "Full", 1, None])
 def test_bad_values_are_clear_errors(net, bad):
     model, sensors, nodes, x0, P0, _ = net
     with pytest.raises((ParamError, BlockError), match="diffuse"):
-        build_group("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0,
-                    options={"diffuse": bad})
+        build_group("subspace", nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options={"diffuse": bad})
     with pytest.raises(BlockError, match="'full', 'none', 'common'"):
         diffuse_mode(bad)
 
@@ -178,6 +198,7 @@ def test_bad_values_are_clear_errors(net, bad):
 def test_scenario_validator_names_the_key():
     from dcukf.cosim.errors import ScenarioError
     from dcukf.cosim.run.resolve import load_scenario, parse_scenario
+
     text = load_scenario("power_grid_14").text
     old = 'name = "subspace"\nkind = "subspace"\n'
     assert old in text

@@ -30,7 +30,7 @@ def archive(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def points():
-    return np.random.default_rng(23).normal(size=(4, 13, 6))   # (nodes, sigma points, n)
+    return np.random.default_rng(23).normal(size=(4, 13, 6))  # (nodes, sigma points, n)
 
 
 def test_composed_model_equals_the_monolithic_twin(archive, points, tmp_path):
@@ -58,7 +58,7 @@ def test_known_inputs_and_another_state_order(archive, points):
     sm = SystemModel(archive, 0.05, Q, states=order, inputs=["inertia2.u"], params={"inertia2.J": 4.0})
     try:
         u = np.full(points.shape[:-1] + (1,), 0.7)
-        dx = sm.derivatives(points[..., ::-1], u)[..., ::-1]   # back to the monolithic order
+        dx = sm.derivatives(points[..., ::-1], u)[..., ::-1]  # back to the monolithic order
         want = twin.f(points, np.concatenate([0 * u, u, 0 * u], axis=-1), params={"J2": 4.0})
         np.testing.assert_allclose(dx, want, rtol=0, atol=1e-10)
     finally:

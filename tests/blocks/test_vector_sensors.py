@@ -17,9 +17,17 @@ from dcukf.blocks.ports import NodeConfig
 from dcukf.blocks.sensors import SensorModel, SharedOutputs
 from dcukf.plants.power_grid.twin import load_case, spec as grid_spec
 
-KINDS = [("isolated", {}), ("state_diffusion", {}), ("state_diffusion", {"fusion_weights": "ci"}),
-         ("subspace", {}), ("info_diffusion", {"mean": "information"}), ("info_diffusion", {"mean": "diffusion"}),
-         ("hinf", {"theta": 10.0}), ("wac_ukf", {"rounds": 2}), ("centralized", {})]
+KINDS = [
+    ("isolated", {}),
+    ("state_diffusion", {}),
+    ("state_diffusion", {"fusion_weights": "ci"}),
+    ("subspace", {}),
+    ("info_diffusion", {"mean": "information"}),
+    ("info_diffusion", {"mean": "diffusion"}),
+    ("hinf", {"theta": 10.0}),
+    ("wac_ukf", {"rounds": 2}),
+    ("centralized", {}),
+]
 
 
 def pmu_outputs(v: int, m: int = 5) -> list[tuple[str, ...]]:
@@ -46,7 +54,7 @@ def grid_network(N: int, plain: bool = False, dt: float = 0.02):
     either side). ``plain``: every sensor a plain function (the old per-node evaluation)."""
     spec = grid_spec("power_grid_14")
     n = spec.n
-    Q = dt ** 2 * np.diag(np.tile([0.0, 0.5 ** 2], n // 2)) + 1e-10 * np.eye(n)
+    Q = dt**2 * np.diag(np.tile([0.0, 0.5**2], n // 2)) + 1e-10 * np.eye(n)
     model = TwinModel.from_plant(spec, dt, Q, m=2, comminution="per_period")
     sensors, nodes = {}, []
     for v in range(1, N + 1):
@@ -54,7 +62,7 @@ def grid_network(N: int, plain: bool = False, dt: float = 0.02):
         for k, outs in enumerate(pmu_outputs(v)):
             name = f"pmu{v}_{k}"
             std = np.array([0.02 if o.startswith("h_omega") else 0.01 for o in outs])
-            sm = SensorModel.from_plant(spec, outs, np.diag(std ** 2), name=name)
+            sm = SensorModel.from_plant(spec, outs, np.diag(std**2), name=name)
             sensors[name] = SensorModel(name, sm.h, sm.R, jac=sm.jac) if plain else sm
             names.append(name)
         nb = {v, (v % N) + 1, ((v + 1) % N) + 1, ((v - 2) % N) + 1, ((v - 3) % N) + 1}
@@ -73,7 +81,7 @@ def _run(kind, opts, N, plain, ticks=8, B=2):
     rng = np.random.default_rng(5)
     x_true0 = case.x0 + 0.05 * rng.standard_normal((B, model.n))
     truth = simulate(lambda x: model.propagate(x), x_true0, ticks, model.Q, rng)
-    periods = {s: 1 + (i % 2) for i, s in enumerate(sensors)}     # half of the sensors every other tick
+    periods = {s: 1 + (i % 2) for i, s in enumerate(sensors)}  # half of the sensors every other tick
     samples = measurements(truth, sensors, periods, rng)
     x0, P0 = _priors(nodes, np.tile(case.x0, (B, 1)), np.tile(0.01 * np.eye(model.n), (B, 1, 1)))
     group = build_group(kind, nodes=nodes, model=model, sensors=sensors, x0=x0, P0=P0, options=opts)
@@ -115,7 +123,7 @@ def test_pmu_channels_declare_rows_and_one_power_family():
     assert power.is_shared and power.columns == (1, 4) and power.rows is None
     assert mixed.columns == (-1, 1)
     np.testing.assert_array_equal(mixed.rows, [np.eye(10)[2] - np.eye(10)[0], np.zeros(10)])
-    assert other.shared.key == power.shared.key      # one family: every node measuring a power
+    assert other.shared.key == power.shared.key  # one family: every node measuring a power
     X = load_case("ieee14").x0 + 0.3 * np.random.default_rng(0).standard_normal((3, 7, 10))
     for sm in (speed, angle, power, mixed, other):
         ref = spec.h(tuple(c.name for c in spec.channels if c.name in _names(sm)), X)  # channel by channel
@@ -129,6 +137,7 @@ def test_stack_keeps_the_declarations():
     family stay one shared sensor (columns and rows concatenated), equal to the stacked h; sensors of two
     different shared functions are a plain h."""
     from dcukf.blocks.sensors import stack
+
     spec = grid_spec("power_grid_14")
     speed = SensorModel.from_plant(spec, "h_omega3", 1.0)
     angle = SensorModel.from_plant(spec, "h_delta4_1", 2.0)
@@ -147,8 +156,13 @@ def test_stack_keeps_the_declarations():
     only_power = stack([power, SensorModel.from_plant(spec, "h_pe1", 1.0)])
     assert only_power.is_shared and only_power.rows is None and only_power.columns == (1, 4, 0)
     np.testing.assert_array_equal(_declared_h(only_power, X), only_power.h(X))
-    foreign = SensorModel("foreign", lambda x: x[..., :1] ** 2, 1.0,
-                          shared=SharedOutputs("another function", lambda x: x[..., :1] ** 2, 1), columns=(0,))
+    foreign = SensorModel(
+        "foreign",
+        lambda x: x[..., :1] ** 2,
+        1.0,
+        shared=SharedOutputs("another function", lambda x: x[..., :1] ** 2, 1),
+        columns=(0,),
+    )
     plain = stack([power, foreign])
     assert not plain.is_shared and not plain.is_linear
     np.testing.assert_array_equal(plain.h(X), np.concatenate([power.h(X), X[..., :1] ** 2], -1))
@@ -187,6 +201,7 @@ def test_a_large_pmu_network_is_a_few_signature_groups():
 def _count_power_calls(monkeypatch) -> list:
     """From now on, the shape of every call of the swing equations' electrical power."""
     from dcukf.plants.power_grid import twin
+
     calls = []
     real = twin.SwingEquations.electrical_power
 
@@ -208,12 +223,12 @@ def _pmu_group(kind: str, N: int, **options):
 def test_one_call_of_the_shared_function_per_signature_group(monkeypatch):
     """The electrical powers of every node measuring one are computed in one call per tick."""
     g, sensors = _pmu_group("isolated", 300)
-    frame = {s: np.zeros((1, sm.p)) for s, sm in sensors.items() if sm.is_shared}   # every power sensor
+    frame = {s: np.zeros((1, sm.p)) for s, sm in sensors.items() if sm.is_shared}  # every power sensor
     calls = _count_power_calls(monkeypatch)
     g.update(0, frame)
     groups = g.sensing.signature_groups(np.array([sensors[s].is_shared for s in g.layout.names]))
     assert len(calls) == len(groups) <= 4
-    assert sum(c[1] for c in calls) == sum(len(gr.idx) for gr in groups)   # each call serves all its nodes
+    assert sum(c[1] for c in calls) == sum(len(gr.idx) for gr in groups)  # each call serves all its nodes
 
 
 def test_hinf_evaluates_its_neighbours_power_sensors_in_one_call_per_output_dimension(monkeypatch):
@@ -245,6 +260,7 @@ def test_a_plain_third_party_sensor_still_works_beside_declared_ones():
     y = np.array([[0.7]])
     g.update(0, {"third": y})
     from dcukf.blocks.linalg import Factor, cholesky
+
     P = 0.01 * np.eye(10)[None]
     ref = cukf.update(slow, np.array([[[0.01]]]), g.rule, case.x0[None], Factor(P, cholesky(P)[0]), y)
     x, Pn, _ = g.estimate()

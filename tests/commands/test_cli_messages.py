@@ -30,8 +30,12 @@ def error_line(capsys) -> str:
 
 
 def test_a_warning_is_printed_once(tmp_path, capsys):
-    assert main(["run", "wac_single_rate", "--runs", "1", "--duration", "1", "--log", "none",
-                 "--out", str(tmp_path / "o")]) == 0
+    assert (
+        main(
+            ["run", "wac_single_rate", "--runs", "1", "--duration", "1", "--log", "none", "--out", str(tmp_path / "o")]
+        )
+        == 0
+    )
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("dcukf: warning:")]
     assert len(lines) == 1 and "steady-state window" in lines[0], lines
 
@@ -76,16 +80,21 @@ def test_metrics_invisible_spanning_the_state_is_refused_by_check_and_run(tmp_pa
 
 def test_exporting_a_log_with_nothing_readable_is_an_error(tmp_path, capsys):
     from mcap.reader import make_reader
+
     out = tmp_path / "o"
-    assert main(["run", "wac_single_rate", "--runs", "1", "--duration", "1", "--estimators", "isolated",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            ["run", "wac_single_rate", "--runs", "1", "--duration", "1", "--estimators", "isolated", "--out", str(out)]
+        )
+        == 0
+    )
     log = out / "logs" / "run0000.mcap"
     with open(log, "rb") as f:
         chunks = make_reader(f).get_summary().chunk_indexes
     assert len(chunks) == 1
     data = bytearray(log.read_bytes())
     c = chunks[0]
-    data[c.chunk_start_offset + 9:c.chunk_start_offset + c.chunk_length] = bytes(c.chunk_length - 9)
+    data[c.chunk_start_offset + 9 : c.chunk_start_offset + c.chunk_length] = bytes(c.chunk_length - 9)
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
     capsys.readouterr()

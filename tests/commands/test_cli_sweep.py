@@ -35,7 +35,7 @@ def dcukf(argv: list[str]) -> tuple[int, str, float]:
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
         try:
             code = main(argv)
-        except SystemExit as exc:        # argparse's usage errors
+        except SystemExit as exc:  # argparse's usage errors
             code = exc.code if isinstance(exc.code, int) else 2
     return code, err.getvalue(), time.monotonic() - t0
 
@@ -66,10 +66,37 @@ def leaf_paths(table, prefix=()) -> list[tuple]:
 PATHS = leaf_paths(BASE)
 #: wrong, degenerate, out-of-range and huge values of every TOML type
 VALUES = st.one_of(
-    st.sampled_from([0, -1, 1, 2, 10 ** 9, 10 ** 15, -10 ** 12, 0.0, -0.5, 1e300, -1e300, 1e-300,
-                     float("inf"), float("nan"), True, "", "x", "../../etc/passwd", "/etc/passwd", [], [[]], [0],
-                     [1, 2, 3], {}, {"model": "delay", "ticks": 10 ** 9}, {"model": "random_delay", "max": 10 ** 8}]),
-    st.integers(min_value=-10 ** 12, max_value=10 ** 12),
+    st.sampled_from(
+        [
+            0,
+            -1,
+            1,
+            2,
+            10**9,
+            10**15,
+            -(10**12),
+            0.0,
+            -0.5,
+            1e300,
+            -1e300,
+            1e-300,
+            float("inf"),
+            float("nan"),
+            True,
+            "",
+            "x",
+            "../../etc/passwd",
+            "/etc/passwd",
+            [],
+            [[]],
+            [0],
+            [1, 2, 3],
+            {},
+            {"model": "delay", "ticks": 10**9},
+            {"model": "random_delay", "max": 10**8},
+        ]
+    ),
+    st.integers(min_value=-(10**12), max_value=10**12),
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=12),
     st.lists(st.integers(min_value=-3, max_value=10), max_size=4),
@@ -92,13 +119,13 @@ def test_dcukf_check_on_a_scenario_with_one_bad_value_is_one_line_or_runs(tmp_pa
     scenario = folder / "S.toml"
     try:
         scenario.write_text(mutated(path, value))
-    except (ValueError, TypeError):      # a value TOML cannot hold at that place
+    except (ValueError, TypeError):  # a value TOML cannot hold at that place
         return
     code, err, took = dcukf(["check", str(scenario)])
     one_line_or_success(code, err)
     assert took < CHECK_S, f"dcukf check took {took:.0f} s on {path} = {value!r}"
     if code == 2:
-        assert "S.toml" in err, err      # the file is named
+        assert "S.toml" in err, err  # the file is named
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -110,14 +137,33 @@ def test_dcukf_run_on_a_scenario_with_one_bad_value_is_one_line_or_runs(tmp_path
         scenario.write_text(mutated(path, value))
     except (ValueError, TypeError):
         return
-    code, err, _ = dcukf(["run", str(scenario), "--runs", "1", "--duration", "0.3", "--workers", "1",
-                          "--log", "none", "--out", str(folder / "o")])
+    code, err, _ = dcukf(
+        [
+            "run",
+            str(scenario),
+            "--runs",
+            "1",
+            "--duration",
+            "0.3",
+            "--workers",
+            "1",
+            "--log",
+            "none",
+            "--out",
+            str(folder / "o"),
+        ]
+    )
     one_line_or_success(code, err)
 
 
-TEXTS = {   # whole files that are not scenarios
-    "empty": "", "binary": "\x00\x01\x02", "bom": "\ufeff" + BASE_TEXT, "not toml": "[[[", "a list": "a = [1,",
-    "no plant": 'name = "x"\n', "unknown key": BASE_TEXT + "\nbogus = 1\n",
+TEXTS = {  # whole files that are not scenarios
+    "empty": "",
+    "binary": "\x00\x01\x02",
+    "bom": "\ufeff" + BASE_TEXT,
+    "not toml": "[[[",
+    "a list": "a = [1,",
+    "no plant": 'name = "x"\n',
+    "unknown key": BASE_TEXT + "\nbogus = 1\n",
 }
 
 

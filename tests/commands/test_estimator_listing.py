@@ -22,7 +22,8 @@ def test_docs_hold_exactly_the_generated_tables():
         start = text.index(begin) + len(begin) + 1
         stop = text.index(END, start)
         assert text[start:stop] == body + "\n", (
-            f"docs/scenarios.md section '{name}' is stale: paste the output of `dcukf estimators --markdown`")
+            f"docs/scenarios.md section '{name}' is stale: paste the output of `dcukf estimators --markdown`"
+        )
 
 
 def test_tables_list_every_kind_option_and_link_key():
@@ -34,9 +35,11 @@ def test_tables_list_every_kind_option_and_link_key():
     assert "| `hinf` | `theta` | number | required | a number > 0 (inf allowed) |" in est
     assert "| `wac_ukf` | `rounds` | integer | 5 | an integer in [1, 1000] |" in est
     assert "| all | `rule` | string | 'scaled' |" in est
-    for e in ESTIMATORS:   # the node group's capability flags of the registry entry
-        flags = ", ".join(f"{k} = {'yes' if getattr(e, k) else 'no'}"
-                          for k in ("supports_weights", "supports_restart", "supports_delays"))
+    for e in ESTIMATORS:  # the node group's capability flags of the registry entry
+        flags = ", ".join(
+            f"{k} = {'yes' if getattr(e, k) else 'no'}"
+            for k in ("supports_weights", "supports_restart", "supports_delays")
+        )
         assert f"node group: {flags}" in est.split(f"| `{e.kind}` |", 1)[1].split("\n", 1)[0]
     for cls in LINK_MODELS:
         assert f"| `{cls.kind}` |" in links

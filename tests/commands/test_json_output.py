@@ -16,6 +16,7 @@ from dcukf.commands.golden import golden_dir
 def _strict(text: str):
     def refuse(name: str):
         raise AssertionError(f"non-strict JSON constant {name} in the output")
+
     return json.loads(text, parse_constant=refuse)
 
 
@@ -32,8 +33,22 @@ def campaign(tmp_path_factory) -> Path:
 
 
 def test_run_json_is_the_summary_document(campaign, capsys):
-    doc = _json_of(capsys, ["run", "wac_single_rate", "--runs", "2", "--duration", "1", "--workers", "1", "--json",
-                            "--out", str(campaign)])
+    doc = _json_of(
+        capsys,
+        [
+            "run",
+            "wac_single_rate",
+            "--runs",
+            "2",
+            "--duration",
+            "1",
+            "--workers",
+            "1",
+            "--json",
+            "--out",
+            str(campaign),
+        ],
+    )
     assert doc == _strict((campaign / "summary.json").read_text())
     assert doc["scenario"] == "wac_single_rate" and doc["finished_runs"] == 2
     # the steady-state window is empty in a 1 s run: the RMSE is null, not NaN
@@ -65,15 +80,17 @@ def test_check_scenarios_and_estimators_json(capsys):
     registries = _json_of(capsys, ["estimators", "--json"])
     kinds = {e["kind"] for e in registries["estimators"]}
     assert {"isolated", "hinf", "centralized"} <= kinds and registries["link_models"]
-    assert all({"name", "type", "default", "valid", "doc"} <= set(o) for e in registries["estimators"]
-               for o in e["options"])
+    assert all(
+        {"name", "type", "default", "valid", "doc"} <= set(o) for e in registries["estimators"] for o in e["options"]
+    )
     one = _json_of(capsys, ["estimators", "hinf", "--json"])
     assert [e["kind"] for e in one["estimators"]] == ["hinf"] and "link_models" not in one
 
 
 def test_golden_check_json(tmp_path, capsys):
-    doc = _json_of(capsys, ["golden", "check", "wac_single_rate", "--dir", str(golden_dir()), "--json",
-                            "--out", str(tmp_path)])
+    doc = _json_of(
+        capsys, ["golden", "check", "wac_single_rate", "--dir", str(golden_dir()), "--json", "--out", str(tmp_path)]
+    )
     assert doc["ok"] is True and doc["exit_code"] == 0
     wac = doc["scenarios"]["wac_single_rate"]
     assert wac["ok"] is True and wac["first_difference"] is None and wac["runs"]["0"]["ok"] is True

@@ -19,8 +19,9 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "scenarios" / "examples"
 
 
 def _run_example_build(folder: Path, *args: str) -> None:
-    r = subprocess.run([sys.executable, str(folder / "build_oscillator_fmu.py"), *args], capture_output=True,
-                       text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, str(folder / "build_oscillator_fmu.py"), *args], capture_output=True, text=True, timeout=120
+    )
     if r.returncode != 0:
         pytest.fail(f"build_oscillator_fmu.py {' '.join(args)} failed: {r.stderr or r.stdout}")
 

@@ -45,6 +45,7 @@ def _decoded(path):
     class Json:
         def decoder_for(self, encoding, schema):
             return json.loads if encoding == "json" else None
+
     out: dict[str, list] = {}
     with open(path, "rb") as f:
         for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory(), Json()]).iter_decoded_messages():
@@ -56,12 +57,12 @@ def _decoded(path):
 def test_every_layout_path_resolves_to_a_number_in_a_real_log(name, real_logs):
     path = real_logs[name]
     layout = json.loads(layout_json(path))
-    assert layout == foxglove_layout(source_from_scenario(load_scenario(name)))   # same from the scenario
+    assert layout == foxglove_layout(source_from_scenario(load_scenario(name)))  # same from the scenario
     messages = _decoded(path)
     paths = message_paths(layout)
     sc = load_scenario(name)
     fields = field_names(sc.plant.state)
-    assert {f"/truth.x.{f}" for f in fields} <= set(paths)        # every state, by its name
+    assert {f"/truth.x.{f}" for f in fields} <= set(paths)  # every state, by its name
     for e in sc.estimators:
         assert f"/estimators/{e.name}/diagnostics.nodes[0].nis" in paths
         assert f"/estimators/{e.name}/network.total_scalars" in paths
@@ -74,7 +75,7 @@ def test_every_layout_path_resolves_to_a_number_in_a_real_log(name, real_logs):
     # the panels: one tab per estimator, every panel of a tab is configured
     config = layout["configById"]
     tabs = config[layout["layout"]]["tabs"]
-    plant_tab = ["plant"] if sc.plant.ssp is not None else []   # an SSP system's connections
+    plant_tab = ["plant"] if sc.plant.ssp is not None else []  # an SSP system's connections
     assert [t["title"] for t in tabs] == [e.name for e in sc.estimators] + plant_tab
     if plant_tab:
         assert "/plant/connections" in messages
@@ -90,13 +91,12 @@ def test_a_layout_path_value_is_the_logged_value(real_logs):
     """One path per kind, checked against logs.read of the same log."""
     path = real_logs["three_inertia_multirate"]
     data, messages = read(path), _decoded(path)
-    cases = [("/truth.x.omega2", data.topics["/truth"]["x"][:, 3]),
-             ("/estimators/hinf/estimate.nodes[2].upper.th3",
-              data.topics["/estimators/hinf/estimate"]["upper"][:, 2, 4]),
-             ("/estimators/subspace/diagnostics.nodes[1].nis",
-              data.topics["/estimators/subspace/diagnostics"]["nis"][:, 1]),
-             ("/estimators/isolated/network.nodes[3].scalars",
-              data.topics["/estimators/isolated/network"]["scalars"][:, 3])]
+    cases = [
+        ("/truth.x.omega2", data.topics["/truth"]["x"][:, 3]),
+        ("/estimators/hinf/estimate.nodes[2].upper.th3", data.topics["/estimators/hinf/estimate"]["upper"][:, 2, 4]),
+        ("/estimators/subspace/diagnostics.nodes[1].nis", data.topics["/estimators/subspace/diagnostics"]["nis"][:, 1]),
+        ("/estimators/isolated/network.nodes[3].scalars", data.topics["/estimators/isolated/network"]["scalars"][:, 3]),
+    ]
     for p, expected in cases:
         topic, steps = split_path(p)
         got = np.array([evaluate(m, steps) for m in messages[topic]], dtype=float)

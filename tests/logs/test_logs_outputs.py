@@ -26,8 +26,9 @@ INVISIBLE_TOML = SCENARIO_TOML + b"[metrics]\ninvisible = [[1.0, 0.0, 1.0, 0.0, 
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "dcukf.commands.cli", *args], cwd=cwd,
-                          capture_output=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "dcukf.commands.cli", *args], cwd=cwd, capture_output=True, timeout=120
+    )
 
 
 # ------------------------------------------------------------------------------------------ export to '-'
@@ -125,7 +126,7 @@ def test_plot_format_follows_the_suffix_and_keeps_it_per_estimator(run_log, tmp_
     files = plot_run(path, tmp_path / f"p{suffix}")
     assert files == [tmp_path / f"p.isolated{suffix}", tmp_path / f"p.info_diffusion{suffix}"]
     for f in files:
-        assert f.read_bytes()[:len(magic)] == magic, f
+        assert f.read_bytes()[: len(magic)] == magic, f
     if suffix == ".svg":
         assert b"<svg" in files[0].read_bytes()[:2000]
 
@@ -141,8 +142,9 @@ def test_plot_refuses_an_unknown_format_before_reading_the_log(tmp_path, name) -
 def _error_lines(fig, n: int) -> np.ndarray:
     """The plotted error lines (T, nodes, n): the first line of each state panel."""
     axes = np.array(fig.axes).reshape(n + 1, -1)
-    return np.stack([[axes[i, k].lines[0].get_ydata() for i in range(n)] for k in range(axes.shape[1])],
-                    axis=0).transpose(2, 0, 1)
+    return np.stack(
+        [[axes[i, k].lines[0].get_ydata() for i in range(n)] for k in range(axes.shape[1])], axis=0
+    ).transpose(2, 0, 1)
 
 
 def _errors(data, name: str) -> np.ndarray:
@@ -175,7 +177,7 @@ def test_the_bands_are_from_the_projected_covariance(tmp_path) -> None:
     Pi = projector(V[:, None])
     P = data.topics["/estimators/isolated/estimate"]["P"]
     s3 = 3 * np.sqrt(np.diagonal(Pi @ P @ Pi, axis1=-2, axis2=-1))  # (T, nodes, n)
-    band = fig.axes[0].collections[0].get_paths()[0].vertices[:, 1]   # node 1, first state
+    band = fig.axes[0].collections[0].get_paths()[0].vertices[:, 1]  # node 1, first state
     assert np.isclose(band.max(), s3[:, 0, 0].max(), rtol=1e-12)
     assert not np.isclose(band.max(), 3 * np.sqrt(P[:, 0, 0, 0]).max(), rtol=1e-3)
 
@@ -197,6 +199,7 @@ def test_without_a_declaration_the_errors_are_raw_and_a_bad_one_is_named(tmp_pat
 
 def test_projector_matches_the_campaign_metrics() -> None:
     from dcukf import quotient
+
     W = np.array([[1.0, 0, 1, 0, 1, 0], [0, 1, 0, 2, 0, 0]]).T
     for basis in (V[:, None], W):
         np.testing.assert_allclose(projector(basis), quotient.projector(basis), rtol=0, atol=1e-14)
@@ -204,18 +207,23 @@ def test_projector_matches_the_campaign_metrics() -> None:
 
 def test_plot_of_a_real_campaign_shows_what_the_summary_rmse_measures(tmp_path) -> None:
     from dcukf.cosim.campaign.engines import run_campaign
-    res = run_campaign("three_inertia_multirate", overrides={"runs": 1, "duration": "2",
-                                                             "estimators": ["centralized", "info_diffusion_im"]},
-                       out=tmp_path, workers=1, log_level="full")
+
+    res = run_campaign(
+        "three_inertia_multirate",
+        overrides={"runs": 1, "duration": "2", "estimators": ["centralized", "info_diffusion_im"]},
+        out=tmp_path,
+        workers=1,
+        log_level="full",
+    )
     data = read(tmp_path / "logs" / "run0000.mcap")
     after = res.scenario.metrics.steady_after
     for name in ("centralized", "info_diffusion_im"):
-        lines = _error_lines(estimator_figure(data, name), N_STATE)          # (T, L, n)
-        rmse = np.sqrt(np.mean(np.sum(lines[after + 1:] ** 2, axis=-1)))
+        lines = _error_lines(estimator_figure(data, name), N_STATE)  # (T, L, n)
+        rmse = np.sqrt(np.mean(np.sum(lines[after + 1 :] ** 2, axis=-1)))
         expected = res.summary()[name]["steady_state_rmse"]
         assert np.isclose(rmse, expected, rtol=1e-9), name
         raw = _errors(data, name)
-        assert not np.isclose(np.sqrt(np.mean(np.sum(raw[after + 1:] ** 2, axis=-1))), expected, rtol=1e-3)
+        assert not np.isclose(np.sqrt(np.mean(np.sum(raw[after + 1 :] ** 2, axis=-1))), expected, rtol=1e-3)
 
 
 # -------------------------------------------------------------------------------------------------- titles
@@ -223,8 +231,9 @@ def _inside(fig) -> list[str]:
     """Texts of the title, panel titles, axis labels and panel notes that reach outside the figure."""
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
-    texts = [t for t in fig.texts] + [t for ax in fig.axes
-                                      for t in (ax.title, ax.xaxis.label, ax.yaxis.label, *ax.texts)]
+    texts = [t for t in fig.texts] + [
+        t for ax in fig.axes for t in (ax.title, ax.xaxis.label, ax.yaxis.label, *ax.texts)
+    ]
     W, H = fig.bbox.width, fig.bbox.height
     out = []
     for t in texts:
@@ -238,8 +247,13 @@ def _inside(fig) -> list[str]:
 @pytest.mark.parametrize("estimators", [("centralized",), ("isolated",)])
 def test_titles_fit_the_figure_for_one_node_and_for_several(tmp_path, estimators) -> None:
     path = tmp_path / "t.mcap"
-    write_run(path, ticks=30, estimators=estimators, scenario_toml=INVISIBLE_TOML,
-              diverge=(estimators[0], 0 if estimators == ("centralized",) else 2, 20))
+    write_run(
+        path,
+        ticks=30,
+        estimators=estimators,
+        scenario_toml=INVISIBLE_TOML,
+        diverge=(estimators[0], 0 if estimators == ("centralized",) else 2, 20),
+    )
     data = read(path)
     fig = estimator_figure(data, estimators[0])
     assert _inside(fig) == []

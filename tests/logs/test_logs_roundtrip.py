@@ -22,6 +22,7 @@ from logs_synthetic import LINKS, NODES, N_STATE, PLANT_CONNECTIONS, PLANT_UNITS
 
 def _descriptor_pool(data: bytes):
     from google.protobuf import descriptor_pb2, descriptor_pool
+
     pool = descriptor_pool.DescriptorPool()
     for f in descriptor_pb2.FileDescriptorSet.FromString(data).file:
         pool.Add(f)
@@ -103,6 +104,7 @@ def test_no_message_schema_has_an_array_of_arrays(run_log) -> None:
     # the check can fail: format 1's per-node vectors and a list-of-lists message are caught
     assert _arrays_of_arrays_json({"type": "array", "items": {"type": "array", "items": {"type": "number"}}})
     from google.protobuf import descriptor_pb2, descriptor_pool
+
     fd = descriptor_pb2.FileDescriptorProto(name="t.proto", package="t", syntax="proto3")
     row = fd.message_type.add(name="Row")
     row.field.add(name="v", number=1, type=1, label=3)
@@ -209,7 +211,7 @@ def test_read_returns_stacked_arrays_equal_to_what_was_written(run_log) -> None:
     np.testing.assert_array_equal(net["links"][0], LINKS)
     assert (net["total_scalars"] == 27 * 4).all()
     assert data.topics["/events"]["text"][0] == "halfway"
-    plant = data.topics["/plant/connections"]     # an SSP plant's connections, (ticks, K), names and units
+    plant = data.topics["/plant/connections"]  # an SSP plant's connections, (ticks, K), names and units
     np.testing.assert_array_equal(plant["value"], np.stack([m["value"] for m in written["/plant/connections"]]))
     np.testing.assert_array_equal(plant["value"][:, 0], truth["x"][:, 0] - truth["x"][:, 2])
     assert list(plant["connections"][3]) == list(PLANT_CONNECTIONS) and list(plant["units"][0]) == list(PLANT_UNITS)
@@ -245,8 +247,13 @@ def test_format_1_logs_read_as_the_same_arrays_as_format_2() -> None:
     assert {"sigma", "error", "lower", "upper", "nees"} <= set(est) - set(old.topics["/estimators/isolated/estimate"])
     report = logs.diff(FORMAT2, FORMAT1, rtol=0, atol=0)
     assert report.ok, report.format()
-    assert sorted(report.topics["/estimators/isolated/estimate"].skipped) == ["error", "lower", "nees", "sigma",
-                                                                              "upper"]
+    assert sorted(report.topics["/estimators/isolated/estimate"].skipped) == [
+        "error",
+        "lower",
+        "nees",
+        "sigma",
+        "upper",
+    ]
     assert "not in the format-1 log" in report.format()
     # the other way round too, and two format-2 logs never skip a field
     assert logs.diff(FORMAT1, FORMAT2, rtol=0, atol=0).ok
@@ -278,8 +285,11 @@ def test_nonfinite_values_are_kept_exactly(tmp_path) -> None:
     assert est["diverged"].tolist() == [[False, True]]
     with open(path, "rb") as f:  # no state names given: the State fields are x0, x1, x2
         schema = next(iter(make_reader(f).get_summary().schemas.values()))
-    assert [f.name for f in _descriptor_pool(schema.data).FindMessageTypeByName("dcukf.State").fields] == \
-        ["x0", "x1", "x2"]
+    assert [f.name for f in _descriptor_pool(schema.data).FindMessageTypeByName("dcukf.State").fields] == [
+        "x0",
+        "x1",
+        "x2",
+    ]
 
 
 def test_same_content_gives_identical_bytes(tmp_path) -> None:

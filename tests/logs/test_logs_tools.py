@@ -29,8 +29,9 @@ def test_summary_names_run_versions_hashes_span_and_every_channel(run_log) -> No
         assert str(len(msgs)) in line.split()
     sensor_line = next(l for l in text.splitlines() if l.strip().startswith("/sensors/2"))
     assert sensor_line.split()[1:] == ["dcukf.Sensor", "40", "33.3333"]
-    assert "synthetic.toml" not in scenario_text(path).splitlines()[1:] \
-        and scenario_text(path).endswith(SCENARIO_TOML.decode())
+    assert "synthetic.toml" not in scenario_text(path).splitlines()[1:] and scenario_text(path).endswith(
+        SCENARIO_TOML.decode()
+    )
     assert summary(path, scenario=True).endswith(SCENARIO_TOML.decode())
 
 
@@ -115,6 +116,7 @@ def _tweak(topic: str, tick: int, node: int, component: int, delta: float):
             nodes[k] = {**nodes[k], "x": x}
             msg = {**msg, "nodes": nodes}
         return msg
+
     return tweak
 
 
@@ -144,14 +146,19 @@ def test_diff_names_topic_field_node_tick_and_both_values_of_a_single_change(sho
     report = diff(changed, ref, rtol=1e-9, atol=1e-12)
     assert not report.ok
     first = report.first
-    assert (first.topic, first.field, first.node, first.component, first.tick) == \
-        ("/estimators/info_diffusion/estimate", "x", 3, (2,), 37)
+    assert (first.topic, first.field, first.node, first.component, first.tick) == (
+        "/estimators/info_diffusion/estimate",
+        "x",
+        3,
+        (2,),
+        37,
+    )
     assert first.a - first.b == pytest.approx(1e-6, rel=1e-6)
     topic = report.topics["/estimators/info_diffusion/estimate"]
     assert topic.differing == 1 and topic.largest.deviation == pytest.approx(1e-6, rel=1e-6)
     assert all(t.ok for name, t in report.topics.items() if name != "/estimators/info_diffusion/estimate")
     text = report.format()
-    assert "DIFFERENT: 1 of 13 topic(s) differ" in text   # /plant/connections is the 13th
+    assert "DIFFERENT: 1 of 13 topic(s) differ" in text  # /plant/connections is the 13th
     assert "first difference: /estimators/info_diffusion/estimate node3 x[2] at tick 37 (t=0.37 s)" in text
     assert f"A={first.a!r} B={first.b!r}" in text
 
@@ -200,6 +207,7 @@ def test_plot_marks_a_diverged_node(tmp_path) -> None:
 
 def test_plot_labels_carry_the_state_units(run_log) -> None:
     from dcukf.logs.plot import estimator_figure
+
     path, _ = run_log
     fig = estimator_figure(read(path), "isolated")
     labels = [ax.get_ylabel() for ax in fig.axes if ax.get_ylabel()]
@@ -211,9 +219,10 @@ def test_plot_judges_every_update_by_the_band_of_its_own_innovation_dimension(tm
     from scipy.stats import chi2
 
     from dcukf.logs.plot import estimator_figure
+
     path = tmp_path / "central.mcap"
     write_run(path, ticks=24, estimators=("centralized",))  # the centre stacks 1+1+1+2 outputs at tick 0,
-    data = read(path)                                          # 1+1 at ticks 2, 4 (mod 6), 1+2 at ticks 3, 9
+    data = read(path)  # 1+1 at ticks 2, 4 (mod 6), 1+2 at ticks 3, 9
     fig = estimator_figure(data, "centralized")
     nis_ax = fig.axes[-1]
     diag = data.topics["/estimators/centralized/diagnostics"]

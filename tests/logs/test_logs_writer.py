@@ -17,8 +17,7 @@ def _summary(path):
         return make_reader(f, validate_crcs=True).get_summary()
 
 
-@pytest.mark.parametrize("exc, status", [(RuntimeError("fmu exploded"), "error"),
-                                         (KeyboardInterrupt(), "interrupted")])
+@pytest.mark.parametrize("exc, status", [(RuntimeError("fmu exploded"), "error"), (KeyboardInterrupt(), "interrupted")])
 def test_file_written_in_a_body_that_raises_is_finalized_and_readable(tmp_path, exc, status) -> None:
     path = tmp_path / "interrupted.mcap"
     with pytest.raises(type(exc)):
@@ -55,19 +54,24 @@ def test_explicit_status_on_close(tmp_path) -> None:
     log.event(5, "node 2 diverged", kind="divergence", tick=0, node=2)
     log.close("diverged", "node 2 at tick 0")
     data = read(path)
-    assert data.status == {"status": "diverged", "detail": "node 2 at tick 0", "messages": "1",
-                           "last_log_time_ns": "5"}
+    assert data.status == {"status": "diverged", "detail": "node 2 at tick 0", "messages": "1", "last_log_time_ns": "5"}
     ev = data.topics["/events"]
     assert ev["kind"][0] == "divergence" and ev["node"][0] == 2 and ev["t"][0] == 5e-9
 
 
-@pytest.mark.parametrize("topic, msg, match", [
-    ("/truths", {"tick": 0}, "not a dcukf log topic"),
-    ("/truth", {"tick": 0, "t": 0.0, "x": [1.0]}, "lacks required field.*w"),
-    ("/truth", {"tick": 0, "t": 0.0, "x": [1.0], "w": [], "u": [], "X": 1}, "unknown field.*X"),
-    ("/sensors/1", {"tick": 0, "t": 0.0, "y": [1.0], "y_clean": [1.0], "sensors": ["a"], "z": object()},
-     "unknown field"),
-])
+@pytest.mark.parametrize(
+    "topic, msg, match",
+    [
+        ("/truths", {"tick": 0}, "not a dcukf log topic"),
+        ("/truth", {"tick": 0, "t": 0.0, "x": [1.0]}, "lacks required field.*w"),
+        ("/truth", {"tick": 0, "t": 0.0, "x": [1.0], "w": [], "u": [], "X": 1}, "unknown field.*X"),
+        (
+            "/sensors/1",
+            {"tick": 0, "t": 0.0, "y": [1.0], "y_clean": [1.0], "sensors": ["a"], "z": object()},
+            "unknown field",
+        ),
+    ],
+)
 def test_bad_messages_are_rejected_with_the_topic_named(tmp_path, topic, msg, match) -> None:
     with RunLog(tmp_path / "bad.mcap", metadata={"states": "a"}) as log:
         with pytest.raises(LogError, match=match):

@@ -34,30 +34,56 @@ def test_batch_encoder_equals_the_one_message_encoder_for_every_kind():
     _same("Truth", M.truth_batch(1, 0.1, x, w, u), lambda b: M.truth(1, 0.1, x[b], w[b], u[b]))
     _same("Truth", M.truth_batch(1, 0.1, x, w[:, :0], None), lambda b: M.truth(1, 0.1, x[b], np.zeros(0)))
     y = rng.standard_normal((B, 2))
-    _same("Sensor", M.sensor_batch(2, 0.2, y, y, ["s"], ["h1", "h2"]),
-          lambda b: M.sensor(2, 0.2, y[b], y[b], ["s"], ["h1", "h2"]))
+    _same(
+        "Sensor",
+        M.sensor_batch(2, 0.2, y, y, ["s"], ["h1", "h2"]),
+        lambda b: M.sensor(2, 0.2, y[b], y[b], ["s"], ["h1", "h2"]),
+    )
     xe = rng.standard_normal((B, 2, 3))
     A = rng.standard_normal((B, 2, 3, 3))
     Pm = A @ np.swapaxes(A, -1, -2) + np.eye(3)
-    Pm[1, 0, 0, 0] = np.nan                               # a run with a non-finite covariance
+    Pm[1, 0, 0, 0] = np.nan  # a run with a non-finite covariance
     div = rng.random((B, 2)) < 0.5
     truth = rng.standard_normal((B, 3))
     derived = M.estimate_fields(xe, Pm, truth[:, None, :])
-    _same("Estimate", M.estimate_batch(3, 0.3, [1, 2], xe, Pm, div, derived),
-          lambda b: M.estimate(3, 0.3, [1, 2], xe[b], Pm[b], div[b], truth=truth[b]))
+    _same(
+        "Estimate",
+        M.estimate_batch(3, 0.3, [1, 2], xe, Pm, div, derived),
+        lambda b: M.estimate(3, 0.3, [1, 2], xe[b], Pm[b], div[b], truth=truth[b]),
+    )
     dl = rng.integers(0, 3, (B, 3))
-    _same("Network", M.network_batch(4, 0.4, [1, 2], np.array([5, 6]), [(1, 2), (2, 1), (1, 1)], dl, 2 - dl),
-          lambda b: M.network(4, 0.4, [1, 2], [5, 6], [(1, 2), (2, 1), (1, 1)], dl[b], 2 - dl[b]))
-    _same("Network", M.network_batch(4, 0.4, [0], np.array([0]), [], np.zeros((B, 0)), np.zeros((B, 0))),
-          lambda b: M.network(4, 0.4, [0], [0], [], [], []))
-    d = [{"F": rng.standard_normal((B, 3, 3)), "foo": rng.standard_normal((B, 4)), "nis": rng.random(B),
-          "S": rng.standard_normal((B, 2)), "sensors": ["s1", "s2"]},           # S not a matrix: goes to extra
-         {},
-         {"M": rng.standard_normal((B, 3, 3)), "P_ob": rng.standard_normal((B, 2, 2)),
-          "innovation": rng.standard_normal((B, 1))}]
-    _same("Diagnostics", M.diagnostics_batch(5, 0.5, [1, 2, 3], d, B),
-          lambda b: M.diagnostics(5, 0.5, [1, 2, 3], [{k: (v if k == "sensors" else v[b]) for k, v in dd.items()}
-                                                       for dd in d]))
+    _same(
+        "Network",
+        M.network_batch(4, 0.4, [1, 2], np.array([5, 6]), [(1, 2), (2, 1), (1, 1)], dl, 2 - dl),
+        lambda b: M.network(4, 0.4, [1, 2], [5, 6], [(1, 2), (2, 1), (1, 1)], dl[b], 2 - dl[b]),
+    )
+    _same(
+        "Network",
+        M.network_batch(4, 0.4, [0], np.array([0]), [], np.zeros((B, 0)), np.zeros((B, 0))),
+        lambda b: M.network(4, 0.4, [0], [0], [], [], []),
+    )
+    d = [
+        {
+            "F": rng.standard_normal((B, 3, 3)),
+            "foo": rng.standard_normal((B, 4)),
+            "nis": rng.random(B),
+            "S": rng.standard_normal((B, 2)),
+            "sensors": ["s1", "s2"],
+        },  # S not a matrix: goes to extra
+        {},
+        {
+            "M": rng.standard_normal((B, 3, 3)),
+            "P_ob": rng.standard_normal((B, 2, 2)),
+            "innovation": rng.standard_normal((B, 1)),
+        },
+    ]
+    _same(
+        "Diagnostics",
+        M.diagnostics_batch(5, 0.5, [1, 2, 3], d, B),
+        lambda b: M.diagnostics(
+            5, 0.5, [1, 2, 3], [{k: (v if k == "sensors" else v[b]) for k, v in dd.items()} for dd in d]
+        ),
+    )
 
 
 def test_a_structure_key_that_does_not_match_is_an_error():
@@ -66,7 +92,7 @@ def test_a_structure_key_that_does_not_match_is_an_error():
     enc.encode(*M.truth_batch(0, 0.0, x, x, None), B)
     key, first, cols = M.truth_batch(0, 0.0, x, np.zeros((B, 2)), None)
     with pytest.raises(LogError, match="structure key does not match"):
-        enc.encode((3, 3, 0), first, cols, B)   # the key of the first structure, with other lengths
+        enc.encode((3, 3, 0), first, cols, B)  # the key of the first structure, with other lengths
 
 
 def test_decoder_separates_structures_of_equal_length_and_returns_the_values():
@@ -86,14 +112,17 @@ def test_decoder_separates_structures_of_equal_length_and_returns_the_values():
 
 def test_decoding_agrees_with_the_protobuf_runtime():
     from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
     pool = descriptor_pool.DescriptorPool()
     for f in descriptor_pb2.FileDescriptorSet.FromString(P.descriptor_set()).file:
         pool.Add(f)
     Estimate = message_factory.GetMessageClass(pool.FindMessageTypeByName("dcukf.Estimate"))
     x = rng.standard_normal((2, 3))
     Pm = np.stack([np.eye(3) * 2, np.eye(3)])
-    raw = [encode(T, T["Estimate"], M.estimate(k, k / 10, [4, 7], x + k, Pm, [False, k == 2], truth=x[0]))
-           for k in range(3)]
+    raw = [
+        encode(T, T["Estimate"], M.estimate(k, k / 10, [4, 7], x + k, Pm, [False, k == 2], truth=x[0]))
+        for k in range(3)
+    ]
     ours = decode_protobuf(raw, [0, 1, 2], "dcukf.Estimate", P.descriptor_set(), ESTIMATE, "test")
     for k, data in enumerate(raw):
         msg = Estimate.FromString(data)
@@ -108,8 +137,14 @@ def test_decoding_agrees_with_the_protobuf_runtime():
 
 
 def test_state_names_become_protobuf_identifiers():
-    assert field_names(["th1", "der(x)", "body.pos[1]", "2x", "x", "x"]) == ["th1", "der_x_", "body_pos_1_", "_2x",
-                                                                            "x", "x_2"]
+    assert field_names(["th1", "der(x)", "body.pos[1]", "2x", "x", "x"]) == [
+        "th1",
+        "der_x_",
+        "body_pos_1_",
+        "_2x",
+        "x",
+        "x_2",
+    ]
     assert [f.name for f in protocol(("der(x)", "v")).messages["State"].fields] == ["der_x_", "v"]
     with pytest.raises(LogError, match="at least one state"):
         protocol(())

@@ -66,8 +66,10 @@ def test_load_scenario_from_name_file_and_text_with_overrides(tmp_path):
         assert (s.hash, s.runs, s.seed, s.log, float(s.duration)) == (sc.hash, 3, 5, "none", 2.0)
         assert [e.name for e in s.estimators] == SHORT["estimators"]
     assert from_file.path == path and from_text.path is None
-    with pytest.raises(ScenarioError, match="valid: power_grid_14, power_grid_14_subspace, power_grid_39, power_grid_npcc, "
-                       "three_inertia_multirate"):
+    with pytest.raises(
+        ScenarioError,
+        match="valid: power_grid_14, power_grid_14_subspace, power_grid_39, power_grid_npcc, three_inertia_multirate",
+    ):
         dcukf.load_scenario("no_such_scenario")
     with pytest.raises(ScenarioError, match="runs"):
         dcukf.load_scenario("wac_multirate", runs=0)
@@ -110,18 +112,22 @@ def test_resume_with_a_scenario_object(tmp_path):
     assert [r.run for r in first.records] == [0, 1]
     ticks = []
     more = dcukf.run_campaign(sc, workers=1, out=tmp_path, log_level="none", resume=True, progress=ticks.append)
-    assert [r.run for r in more.records] == [0, 1, 2] and sum(ticks) == sc.grid.ticks   # only run 2 ran
-    with pytest.raises(CosimError, match="seed 1 there, 9 here"):                       # another seed: refused
+    assert [r.run for r in more.records] == [0, 1, 2] and sum(ticks) == sc.grid.ticks  # only run 2 ran
+    with pytest.raises(CosimError, match="seed 1 there, 9 here"):  # another seed: refused
         dcukf.run_campaign(sc.with_overrides(seed=9), workers=1, out=tmp_path, log_level="none", resume=True)
-    other = dcukf.run_campaign(sc.with_overrides(seed=9), workers=1, out=tmp_path, log_level="none", force=True,
-                               progress=ticks.append)
-    assert sum(ticks) == 4 * sc.grid.ticks and other.scenario.seed == 9                 # cleared: all ran
+    other = dcukf.run_campaign(
+        sc.with_overrides(seed=9), workers=1, out=tmp_path, log_level="none", force=True, progress=ticks.append
+    )
+    assert sum(ticks) == 4 * sc.grid.ticks and other.scenario.seed == 9  # cleared: all ran
 
 
 def test_text_scenario_run_from_another_folder_is_refused(tmp_path, monkeypatch):
     fmu = pytest.importorskip("dcukf.plants.build").build_fmu("wac", 2)
-    text = re.sub(r'builtin = "wac"\nfmi_version = 2\n', 'fmu = "plant.fmu"\nstate = ["x1", "x2"]\n',
-                  dcukf.load_scenario("wac_single_rate").text).replace('kind = "twin"', 'kind = "fmu"')
+    text = re.sub(
+        r'builtin = "wac"\nfmi_version = 2\n',
+        'fmu = "plant.fmu"\nstate = ["x1", "x2"]\n',
+        dcukf.load_scenario("wac_single_rate").text,
+    ).replace('kind = "twin"', 'kind = "fmu"')
     for name in ("a", "b"):
         (tmp_path / name).mkdir()
         shutil.copyfile(fmu, tmp_path / name / "plant.fmu")

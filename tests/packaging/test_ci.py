@@ -21,8 +21,13 @@ def test_ci_runs_the_readme_test_command():
     cmd = _command((ROOT / ".ci" / "run").read_text())
     assert f"```bash\n{cmd}\n```" in readme
     steps = cmd.split(" && ")
-    assert steps[2:] == [".venv/bin/ruff check .", ".venv/bin/ruff format --check .", ".ci/mypy",
-                         ".venv/bin/python -m pytest -q", ".venv/bin/python -m pytest -q -m slow"]
+    assert steps[2:] == [
+        ".venv/bin/ruff check .",
+        ".venv/bin/ruff format --check .",
+        ".ci/mypy",
+        ".venv/bin/python -m pytest -q",
+        ".venv/bin/python -m pytest -q -m slow",
+    ]
 
 
 def test_the_guardrail_tools_are_in_the_test_extra_and_configured():

@@ -17,14 +17,17 @@ def test_this_checkout_is_recognized():
     assert build.checkout_root() == ROOT
 
 
-@pytest.mark.parametrize("pyproject, expected", [
-    ('[project]\nname = "dcukf"\n[tool.setuptools]\npackage-dir = { "dcukf" = "." }\n', True),
-    ('[project]\nname = "other"\n[tool.setuptools]\npackage-dir = { "dcukf" = "." }\n', False),
-    ('[project]\nname = "dcukf"\n[tool.setuptools]\npackage-dir = { "dcukf" = "src" }\n', False),
-    ('[project]\nname = "dcukf"\n', False),
-    ('[project\nname = ', False),
-    (None, False),
-])
+@pytest.mark.parametrize(
+    "pyproject, expected",
+    [
+        ('[project]\nname = "dcukf"\n[tool.setuptools]\npackage-dir = { "dcukf" = "." }\n', True),
+        ('[project]\nname = "other"\n[tool.setuptools]\npackage-dir = { "dcukf" = "." }\n', False),
+        ('[project]\nname = "dcukf"\n[tool.setuptools]\npackage-dir = { "dcukf" = "src" }\n', False),
+        ('[project]\nname = "dcukf"\n', False),
+        ("[project\nname = ", False),
+        (None, False),
+    ],
+)
 def test_is_checkout(tmp_path, pyproject, expected):
     if pyproject is not None:
         (tmp_path / "pyproject.toml").write_text(pyproject)
@@ -34,10 +37,10 @@ def test_is_checkout(tmp_path, pyproject, expected):
 def test_default_cache_dir(tmp_path, monkeypatch):
     monkeypatch.delenv("DCUKF_FMU_CACHE", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    assert build.default_cache_dir() == ROOT / "fmus"                      # a checkout
-    monkeypatch.setattr(build, "checkout_root", lambda: None)              # an installed dcukf
+    assert build.default_cache_dir() == ROOT / "fmus"  # a checkout
+    monkeypatch.setattr(build, "checkout_root", lambda: None)  # an installed dcukf
     assert build.default_cache_dir() == tmp_path / "xdg" / "dcukf" == build.user_cache_dir()
-    monkeypatch.setenv("DCUKF_FMU_CACHE", str(tmp_path / "mine"))          # the override wins
+    monkeypatch.setenv("DCUKF_FMU_CACHE", str(tmp_path / "mine"))  # the override wins
     assert build.default_cache_dir() == tmp_path / "mine"
 
 
@@ -61,6 +64,6 @@ def test_built_fmu_has_the_umask_and_the_shared_user_cache_keeps_other_versions(
         os.umask(old)
     assert a.stat().st_mode & 0o777 == 0o640 and b.stat().st_mode & 0o777 == 0o644
     assert a.read_bytes() == b.read_bytes()
-    assert stale_user.exists()          # another dcukf version sharing the per-user cache may still use it
-    assert not stale_own.exists()       # a cache of its own: older builds of the plant are removed
+    assert stale_user.exists()  # another dcukf version sharing the per-user cache may still use it
+    assert not stale_own.exists()  # a cache of its own: older builds of the plant are removed
     assert not [p for p in (*user.iterdir(), *own.iterdir()) if p.name.startswith(".tmp-")]

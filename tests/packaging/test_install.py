@@ -37,8 +37,11 @@ SKIP_TOP = {"__pycache__", ""}
 def _source_files(root: Path) -> list[Path]:
     """The checkout's files as a fresh clone would have them: tracked plus untracked-but-not-ignored (so no
     local FMU builds, caches or virtual environments)."""
-    r = subprocess.run(["git", "-C", str(root), "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        ["git", "-C", str(root), "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        capture_output=True,
+        text=True,
+    )
     if r.returncode != 0:
         pytest.skip(f"not a git checkout, cannot list its files: {r.stderr.strip()}")
     return [root / f for f in r.stdout.split("\0") if f and (root / f).is_file()]
@@ -53,8 +56,12 @@ def _build_wheel(tmp: Path) -> Path:
         (src / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(f, src / rel)
     dist = tmp / "dist"
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(dist), str(src)],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(dist), str(src)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, f"pip wheel failed:\n{r.stdout}\n{r.stderr}"
     (wheel,) = dist.glob("dcukf-*.whl")
     return wheel
@@ -74,8 +81,9 @@ def _declared_closure(wheel: Path) -> list[md.Distribution]:
     with zipfile.ZipFile(wheel) as z:
         meta = next(n for n in z.namelist() if n.endswith(".dist-info/METADATA"))
         text = z.read(meta).decode()
-    reqs = [Requirement(line.split(":", 1)[1].strip()) for line in text.splitlines()
-            if line.startswith("Requires-Dist:")]
+    reqs = [
+        Requirement(line.split(":", 1)[1].strip()) for line in text.splitlines() if line.startswith("Requires-Dist:")
+    ]
     todo = [(r, set(r.extras)) for r in reqs if r.marker is None or r.marker.evaluate({"extra": ""})]
     seen: dict[str, md.Distribution] = {}
     while todo:
@@ -111,40 +119,71 @@ def installed(tmp_path_factory) -> dict:
     venv = tmp / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
     python = venv / "bin" / "python"
-    r = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
-                        "--no-index", str(wheel)], capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps", "--no-index", str(wheel)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, f"installing the wheel failed:\n{r.stdout}\n{r.stderr}"
-    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                               capture_output=True, text=True, check=True).stdout.strip())
+    site = Path(
+        subprocess.run(
+            [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
     _link_dependencies(_declared_closure(wheel), tmp / "deps")
     (site / "_declared_dependencies.pth").write_text(str(tmp / "deps") + "\n")
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "DCUKF_FMU_CACHE", "VIRTUAL_ENV")}
     env.update(XDG_CACHE_HOME=str(tmp / "user-cache"), PYTHONNOUSERSITE="1")
-    work = tmp / "runs" / "wac_multirate"          # a folder dcukf itself makes, holding logs/
+    work = tmp / "runs" / "wac_multirate"  # a folder dcukf itself makes, holding logs/
     (work / "logs").mkdir(parents=True)
     (work / "logs" / "__init__.py").write_text("raise ImportError('the user folder logs/ was imported')\n")
-    (work / "wac_single_rate").mkdir()              # a folder named like a built-in scenario
-    return {"tmp": tmp, "wheel": wheel, "python": python, "dcukf": venv / "bin" / "dcukf", "site": site,
-            "env": env, "work": work}
+    (work / "wac_single_rate").mkdir()  # a folder named like a built-in scenario
+    return {
+        "tmp": tmp,
+        "wheel": wheel,
+        "python": python,
+        "dcukf": venv / "bin" / "dcukf",
+        "site": site,
+        "env": env,
+        "work": work,
+    }
 
 
 def _run(inst: dict, *cmd: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([str(c) for c in cmd], cwd=inst["work"], env=inst["env"], capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [str(c) for c in cmd], cwd=inst["work"], env=inst["env"], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_wheel_holds_the_package_data_and_no_local_builds(installed):
     names = set(zipfile.ZipFile(installed["wheel"]).namelist())
     for name, _ in list_builtin():
         assert f"dcukf/scenarios/{name}.toml" in names
-    for c in ("dcukf/plants/glue/glue_core.c", "dcukf/plants/glue/glue.h", "dcukf/plants/wac/model.c",
-              "dcukf/plants/three_inertia/model.c", "dcukf/studies/reproduce/paper.toml",
-              "dcukf/studies/reproduce/claims.toml", "dcukf/studies/stats.py", "dcukf/studies/sweep/runner.py",
-              "dcukf/commands/cli.py", "dcukf/blocks/models/linear_kind.py", "dcukf/cosim/campaign/uncertainty.py",
-              "dcukf/plants/drive/three_inertia_drive.ssd", "dcukf/plants/drive/inertia/model.c",
-              "dcukf/plants/drive/shaft/model.c", "dcukf/plants/ssp.py", "dcukf/cosim/core/coupling.py",
-              "dcukf/plants/grid_governor/power_grid_14_governor.ssd", "dcukf/plants/grid_governor/grid/model.c",
-              "dcukf/plants/grid_governor/governor/model.c"):
+    for c in (
+        "dcukf/plants/glue/glue_core.c",
+        "dcukf/plants/glue/glue.h",
+        "dcukf/plants/wac/model.c",
+        "dcukf/plants/three_inertia/model.c",
+        "dcukf/studies/reproduce/paper.toml",
+        "dcukf/studies/reproduce/claims.toml",
+        "dcukf/studies/stats.py",
+        "dcukf/studies/sweep/runner.py",
+        "dcukf/commands/cli.py",
+        "dcukf/blocks/models/linear_kind.py",
+        "dcukf/cosim/campaign/uncertainty.py",
+        "dcukf/plants/drive/three_inertia_drive.ssd",
+        "dcukf/plants/drive/inertia/model.c",
+        "dcukf/plants/drive/shaft/model.c",
+        "dcukf/plants/ssp.py",
+        "dcukf/cosim/core/coupling.py",
+        "dcukf/plants/grid_governor/power_grid_14_governor.ssd",
+        "dcukf/plants/grid_governor/grid/model.c",
+        "dcukf/plants/grid_governor/governor/model.c",
+    ):
         assert c in names
     # the console script is the CLI layer on top (dcukf.commands), not a module inside cosim
     (eps,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
@@ -153,9 +192,13 @@ def test_wheel_holds_the_package_data_and_no_local_builds(installed):
 
 
 def test_installed_dcukf_is_the_wheel_outside_the_checkout(installed):
-    r = _run(installed, installed["python"], "-c",
-             "import dcukf, dcukf.plants.build as b; print(dcukf.__file__); print(b.checkout_root()); "
-             "print(b.default_cache_dir())")
+    r = _run(
+        installed,
+        installed["python"],
+        "-c",
+        "import dcukf, dcukf.plants.build as b; print(dcukf.__file__); print(b.checkout_root()); "
+        "print(b.default_cache_dir())",
+    )
     assert r.returncode == 0, r.stderr
     file, root, cache = r.stdout.splitlines()
     assert Path(file).is_relative_to(installed["site"]) and not Path(file).is_relative_to(ROOT)
@@ -164,11 +207,16 @@ def test_installed_dcukf_is_the_wheel_outside_the_checkout(installed):
 
 
 def test_reproduce_reads_its_data_files_installed(installed):
-    r = _run(installed, installed["python"], "-c",
-             "import dcukf.studies.reproduce as r; print(len(r.CLAIMS.specs), r.FULL.b1_runs, "
-             "r.PAPER['b2']['gramian_floor']['node'])")
+    r = _run(
+        installed,
+        installed["python"],
+        "-c",
+        "import dcukf.studies.reproduce as r; print(len(r.CLAIMS.specs), r.FULL.b1_runs, "
+        "r.PAPER['b2']['gramian_floor']['node'])",
+    )
     assert r.returncode == 0, r.stderr
-    import dcukf.studies.reproduce as here     # the checkout's data files
+    import dcukf.studies.reproduce as here  # the checkout's data files
+
     assert len(here.CLAIMS.specs) >= 15
     assert r.stdout.split() == [str(len(here.CLAIMS.specs)), "30", "4"], r.stdout
 
@@ -196,6 +244,7 @@ def test_run_builtin_scenario_gives_the_checkout_s_bytes(installed, tmp_path):
     assert fmus[0].stat().st_mode & 0o777 == 0o666 & ~umask
     # the same campaign from the checkout writes the same bytes: no path of the install or the run is logged
     from dcukf.cosim.campaign.engines import run_campaign
+
     ref = run_campaign("wac_single_rate", overrides={"runs": 2}, out=tmp_path / "ref", workers=1)
     assert logs[1].read_bytes() == ref.logs[1].read_bytes()
 
@@ -219,9 +268,10 @@ def test_golden_needs_a_checkout(installed):
 
 def test_readme_python_api_runs_installed(installed):
     from test_readme_api import readme_api_snippets
+
     script = installed["work"] / "notebook.py"
     script.write_text("\n\n".join(readme_api_snippets()))
-    r = _run(installed, installed["python"], script)   # sys.path[0] is the folder holding logs/
+    r = _run(installed, installed["python"], script)  # sys.path[0] is the folder holding logs/
     assert r.returncode == 0, r.stdout + r.stderr
     assert re.search(r"^state_diffusion \S+ \d/4 diverged", r.stdout, re.M), r.stdout
     assert (installed["work"] / "runs" / "notebook" / "logs" / "run0003.mcap").is_file()
@@ -231,6 +281,7 @@ def test_golden_traces_of_a_users_fmu_scenario(installed):
     """With only the wheel: golden traces of a scenario on the user's own FMU file, recorded and checked from the
     CLI and through dcukf.testing.assert_golden; a changed sensor std fails both with the first difference."""
     from dcukf.plants.build import build_fmu
+
     user = installed["work"] / "my_project"
     user.mkdir()
     shutil.copyfile(build_fmu("wac", fmi_version=2), user / "plant.fmu")
@@ -244,13 +295,17 @@ def test_golden_traces_of_a_users_fmu_scenario(installed):
     (user / "golden_test.py").write_text(script)
 
     def run(*cmd):
-        return subprocess.run([str(c) for c in cmd], cwd=user, env=installed["env"], capture_output=True,
-                              text=True, timeout=300)
+        return subprocess.run(
+            [str(c) for c in cmd], cwd=user, env=installed["env"], capture_output=True, text=True, timeout=300
+        )
 
     r = run(installed["dcukf"], "golden", "record", "my_plant.toml", "--dir", "golden", "--duration", "2")
     assert r.returncode == 0 and "my_plant: new: 2 run(s) of 2 s" in r.stdout, r.stdout + r.stderr
-    assert sorted(p.name for p in (user / "golden" / "my_plant").iterdir()) == \
-        ["manifest.json", "run0000.mcap", "run0001.mcap"]
+    assert sorted(p.name for p in (user / "golden" / "my_plant").iterdir()) == [
+        "manifest.json",
+        "run0000.mcap",
+        "run0001.mcap",
+    ]
     r = run(installed["dcukf"], "golden", "check", "my_plant.toml", "--dir", "golden")
     assert r.returncode == 0 and "my_plant: OK: 2 run(s)" in r.stdout, r.stdout + r.stderr
     r = run(installed["python"], "golden_test.py", "my_plant.toml")

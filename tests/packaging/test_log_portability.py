@@ -33,8 +33,7 @@ def test_same_scenario_and_fmu_in_two_folders_give_identical_logs(tmp_path, monk
         (tmp_path / name).parent.mkdir(exist_ok=True)
         scenario = _copy_of_scenario_and_fmu(tmp_path / name, fmu)
         monkeypatch.chdir(tmp_path / name)
-        res = run_campaign(scenario, overrides={"runs": 2, "duration": "2"}, out=tmp_path / name / "out",
-                           workers=1)
+        res = run_campaign(scenario, overrides={"runs": 2, "duration": "2"}, out=tmp_path / name / "out", workers=1)
         assert not res.failed and sorted(res.logs) == [0, 1]
         logs.append(res.logs)
     for k in (0, 1):
@@ -46,8 +45,9 @@ def test_same_scenario_and_fmu_in_two_folders_give_identical_logs(tmp_path, monk
 
 
 def test_builtin_plant_log_names_the_fmu_file_only(tmp_path):
-    res = run_campaign("wac_single_rate", overrides={"runs": 1, "duration": "1", "estimators": ["isolated"]},
-                       out=tmp_path, workers=1)
+    res = run_campaign(
+        "wac_single_rate", overrides={"runs": 1, "duration": "1", "estimators": ["isolated"]}, out=tmp_path, workers=1
+    )
     meta = read(res.logs[0]).metadata
     (key,) = [k for k in meta if k.startswith("fmu.")]
     assert re.fullmatch(r"fmu\.wac-fmi2-[0-9a-f]{16}\.fmu\.sha256", key) and re.fullmatch(r"[0-9a-f]{64}", meta[key])
@@ -64,7 +64,11 @@ def test_same_text_in_two_folders_uses_each_folder_s_fmu(tmp_path, monkeypatch):
     for name, fmu in fmus.items():
         scenario = _copy_of_scenario_and_fmu(tmp_path / name, fmu)
         monkeypatch.chdir(tmp_path / name)
-        res = run_campaign(scenario, overrides={"runs": 1, "duration": "1", "estimators": ["isolated"]},
-                           out=tmp_path / name / "out", workers=1)
+        res = run_campaign(
+            scenario,
+            overrides={"runs": 1, "duration": "1", "estimators": ["isolated"]},
+            out=tmp_path / name / "out",
+            workers=1,
+        )
         meta = read(res.logs[0]).metadata
         assert meta["fmu.plant.fmu.sha256"] == hashlib.sha256(fmu.read_bytes()).hexdigest(), name

@@ -16,7 +16,7 @@ def readme_api_snippets() -> list[str]:
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     start = text.index("\n## Python API\n")
     end = text.find("\n## ", start + 1)
-    section = text[start:end if end != -1 else None]
+    section = text[start : end if end != -1 else None]
     return re.findall(r"^```python\n(.*?)^```", section, re.S | re.M)
 
 
@@ -35,8 +35,9 @@ def test_readme_python_api_runs(tmp_path):
     script.write_text("\n\n".join(readme_api_snippets()))
     r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert sorted(p.name for p in (tmp_path / "runs" / "notebook" / "logs").glob("*.mcap")) == \
-        [f"run{k:04d}.mcap" for k in range(4)]
+    assert sorted(p.name for p in (tmp_path / "runs" / "notebook" / "logs").glob("*.mcap")) == [
+        f"run{k:04d}.mcap" for k in range(4)
+    ]
     assert (tmp_path / "my_scenario.toml").is_file()
     assert "(51,)" in r.stdout and "(31, 2)" in r.stdout and "(31, 4, 2) (31, 4, 2, 2)" in r.stdout
     assert re.search(r"^7 1 complete$", r.stdout, re.M), r.stdout

@@ -45,16 +45,19 @@ def edited(src: Path, dst: Path, xml=lambda s: s, keep=lambda name: True) -> Pat
 
 def without(element: str):
     """An ``xml`` edit for :func:`edited` that drops the interface element (self-closing or not)."""
+
     def edit(text: str) -> str:
         out = re.sub(rf"<{element}\b[^>]*/>", "", text)
         if out == text:
             out = re.sub(rf"<{element}\b.*?</{element}>", "", text, flags=re.S)
         assert out != text
         return out
+
     return edit
 
 
 # ---------------------------------------------------------------------------------------------- catalogue
+
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_catalogue_of_our_fmus(fmus, unzipped, version):
@@ -69,7 +72,13 @@ def test_catalogue_of_our_fmus(fmus, unzipped, version):
     assert cat.names("input") == ("u1", "u2", "u3", "w1", "w2", "w3", "w4", "w5", "w6")
     j1 = cat.variables["J1"]
     assert (j1.causality, j1.variability, j1.start, j1.unit, j1.real, j1.state) == (
-        "parameter", "tunable", "1.0", "kg.m2", True, False)
+        "parameter",
+        "tunable",
+        "1.0",
+        "kg.m2",
+        True,
+        False,
+    )
     assert cat.variables["omega2"].state and not cat.variables["der(omega2)"].state
     assert cat.default_experiment["stop"] > cat.default_experiment["start"] == 0.0
     # an extracted directory reads the same (its path aside)
@@ -86,7 +95,10 @@ def test_catalogue_of_a_third_party_description(tmp_path):
     assert cat.co_simulation.model_identifier == "counter" and cat.model_exchange is None
     assert cat.states == () and cat.derivatives == () and cat.platforms == ()
     assert [(v.name, v.type, v.start, v.real) for v in cat.variables.values()] == [
-        ("n", "Integer", "3", False), ("gain", "Real", "2.5", True), ("on", "Boolean", "true", False)]
+        ("n", "Integer", "3", False),
+        ("gain", "Real", "2.5", True),
+        ("on", "Boolean", "true", False),
+    ]
     assert cat.real_names() == ("gain",) and cat.names("parameter") == ("gain",)
     with open_fmu(path) as fmu, pytest.raises(PlantError, match=r"\['n \(Integer\)'\] are not Real/Float64"):
         fmu.refs(["n"])
@@ -95,15 +107,19 @@ def test_catalogue_of_a_third_party_description(tmp_path):
 def test_unsupported_fmi_version_is_refused(tmp_path):
     path = tmp_path / "old.fmu"
     with zipfile.ZipFile(path, "w") as zf:
-        zf.writestr("modelDescription.xml", '<?xml version="1.0"?><fmiModelDescription fmiVersion="1.0" '
-                    'modelName="old" modelIdentifier="old" guid="{1}" numberOfContinuousStates="0" '
-                    'numberOfEventIndicators="0"><ModelVariables/></fmiModelDescription>')
+        zf.writestr(
+            "modelDescription.xml",
+            '<?xml version="1.0"?><fmiModelDescription fmiVersion="1.0" '
+            'modelName="old" modelIdentifier="old" guid="{1}" numberOfContinuousStates="0" '
+            'numberOfEventIndicators="0"><ModelVariables/></fmiModelDescription>',
+        )
     assert read_catalogue(path).major == 1  # described, but not run
     with pytest.raises(PlantError, match="FMU 'old.fmu': FMI 1.0 is not supported; valid: 2.0, 3.0"):
         open_fmu(path)
 
 
 # ---------------------------------------------------------------------------------------------- instances
+
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_co_simulation_instance(fmus, version):
@@ -122,8 +138,11 @@ def test_co_simulation_instance(fmus, version):
             assert xa[1] - xb[1] == pytest.approx(0.5, rel=0.2)  # dx2 = ... + w2 over 0.5 s
             a.initialize(0.0, {"x1": 0.5})  # reset and initialized again: the same start as b
             np.testing.assert_array_equal(a.get_reals(states), [0.5, 0.0])
-            with pytest.raises(PlantError, match=r"instance 'one': fmi\dSetContinuousStates is not a "
-                                                 r"Co-Simulation call"):
+            with pytest.raises(
+                PlantError,
+                match=r"instance 'one': fmi\dSetContinuousStates is not a "
+                r"Co-Simulation call",
+            ):
                 a.derivatives(np.zeros(2))
         with pytest.raises(PlantError, match="instance 'one': the instance is closed"):
             a.do_step(0.5, 0.1)
@@ -144,23 +163,23 @@ def test_model_exchange_sweeps_set_inputs_only_where_they_change(fmus, version):
         U[2, 3:] = 7.0  # ... and a change inside a run
         dx = me.derivatives(X, U, inputs=u)
         np.testing.assert_allclose(dx, spec.f(X, U, None), rtol=1e-14, atol=1e-14)
-        np.testing.assert_allclose(me.outputs(X, channels, U, inputs=u), spec.h(spec.channel_names, X),
-                                   rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(
+            me.outputs(X, channels, U, inputs=u), spec.h(spec.channel_names, X), rtol=1e-14, atol=1e-14
+        )
         # U None keeps the inputs last set (U[-1, -1]); a (3,) U broadcasts to every point
         np.testing.assert_allclose(me.derivatives(X), spec.f(X, U[-1, -1], None), rtol=1e-14, atol=1e-14)
         b = rng.standard_normal(3)
-        np.testing.assert_allclose(me.derivatives(X[0], b, inputs=u), spec.f(X[0], b, None), rtol=1e-14,
-                                   atol=1e-14)
+        np.testing.assert_allclose(me.derivatives(X[0], b, inputs=u), spec.f(X[0], b, None), rtol=1e-14, atol=1e-14)
         # whatever else changes the inputs invalidates the skip of the first point of the next sweep
-        state = me.get_state()                                     # inputs b
+        state = me.get_state()  # inputs b
         me.set_reals(u, [1.0, 2.0, 3.0])
-        np.testing.assert_allclose(me.derivatives(X[0], b, inputs=u), spec.f(X[0], b, None), rtol=1e-14,
-                                   atol=1e-14)
+        np.testing.assert_allclose(me.derivatives(X[0], b, inputs=u), spec.f(X[0], b, None), rtol=1e-14, atol=1e-14)
         me.derivatives(X[0], np.zeros(3), inputs=u)
-        me.set_state(state)                                        # inputs b again
+        me.set_state(state)  # inputs b again
         me.free_state(state)
-        np.testing.assert_allclose(me.derivatives(X[0], np.zeros(3), inputs=u), spec.f(X[0], np.zeros(3), None),
-                                   rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(
+            me.derivatives(X[0], np.zeros(3), inputs=u), spec.f(X[0], np.zeros(3), None), rtol=1e-14, atol=1e-14
+        )
         with pytest.raises(PlantError, match=r"states have shape \(5, 4\); this FMU has n = 6"):
             me.derivatives(X[0, :, :4])
         with pytest.raises(PlantError, match=r"inputs have shape \(2,\), which does not broadcast to \(5, 3\)"):
@@ -171,15 +190,19 @@ def test_model_exchange_sweeps_set_inputs_only_where_they_change(fmus, version):
 
 # ---------------------------------------------------------------------------------------------- errors
 
+
 @pytest.mark.parametrize("interface", ["cs", "me"])
 @pytest.mark.parametrize("version", VERSIONS)
 def test_a_wrong_token_is_one_clear_line_and_leaves_nothing(fmus, version, interface, tmp_path, private_tmp):
     src = fmus[("wac", version)]
     token = read_catalogue(src).token
-    bad = edited(src, tmp_path / "wrong_token.fmu",
-                 xml=lambda s: s.replace(token, "{00000000-0000-0000-0000-000000000000}"))
-    call = {2: "fmi2Instantiate", 3: "fmi3InstantiateCoSimulation" if interface == "cs"
-            else "fmi3InstantiateModelExchange"}[version]
+    bad = edited(
+        src, tmp_path / "wrong_token.fmu", xml=lambda s: s.replace(token, "{00000000-0000-0000-0000-000000000000}")
+    )
+    call = {
+        2: "fmi2Instantiate",
+        3: "fmi3InstantiateCoSimulation" if interface == "cs" else "fmi3InstantiateModelExchange",
+    }[version]
     with open_fmu(bad) as fmu:
         assert leftovers(private_tmp) == [fmu.directory.name] and fmu.directory.name.startswith("dcukf-fmu-")
         with pytest.raises(FmiCallError) as info:
@@ -197,19 +220,27 @@ def test_a_wrong_token_is_one_clear_line_and_leaves_nothing(fmus, version, inter
 def test_missing_interface_binary_or_file_is_named(fmus, tmp_path):
     src = fmus[("wac", 2)]
     with open_fmu(edited(src, tmp_path / "cs_only.fmu", xml=without("ModelExchange"))) as fmu:
-        with pytest.raises(PlantError, match="FMU 'cs_only.fmu' has no Model Exchange interface; it offers "
-                                             "Co-Simulation$"):
+        with pytest.raises(
+            PlantError, match="FMU 'cs_only.fmu' has no Model Exchange interface; it offers Co-Simulation$"
+        ):
             fmu.instantiate("me")
         with pytest.raises(PlantError, match="interface 'co-simulation' is not known; valid: 'cs', 'me'"):
             fmu.instantiate("co-simulation")
     me_only = edited(fmus[("wac", 3)], tmp_path / "me_only.fmu", xml=without("CoSimulation"))
-    with open_fmu(me_only) as fmu, pytest.raises(PlantError, match="has no Co-Simulation interface; it offers "
-                                                                   "Model Exchange"):
+    with (
+        open_fmu(me_only) as fmu,
+        pytest.raises(PlantError, match="has no Co-Simulation interface; it offers Model Exchange"),
+    ):
         fmu.instantiate("cs")
     no_binary = edited(src, tmp_path / "sources_only.fmu", keep=lambda name: not name.startswith("binaries/"))
-    with open_fmu(no_binary) as fmu, pytest.raises(
-            PlantError, match=r"FMU 'sources_only.fmu' has no binary for this platform \(linux64\): "
-                              r"binaries/linux64/wac.so is missing; it has: c-code"):
+    with (
+        open_fmu(no_binary) as fmu,
+        pytest.raises(
+            PlantError,
+            match=r"FMU 'sources_only.fmu' has no binary for this platform \(linux64\): "
+            r"binaries/linux64/wac.so is missing; it has: c-code",
+        ),
+    ):
         fmu.instantiate("cs")
     with pytest.raises(PlantError, match="FMU file not found: .*nowhere.fmu"):
         open_fmu(tmp_path / "nowhere.fmu")
@@ -221,16 +252,17 @@ def test_a_failing_extraction_leaves_nothing(fmus, tmp_path, private_tmp):
     payload = b"a member that will not survive its CRC check " * 20
     with zipfile.ZipFile(fmus[("wac", 2)]) as zin, zipfile.ZipFile(path, "w") as zout:
         zout.writestr("modelDescription.xml", zin.read("modelDescription.xml"))
-        zout.writestr("resources/data.txt", payload)   # stored uncompressed
+        zout.writestr("resources/data.txt", payload)  # stored uncompressed
     raw = path.read_bytes()
     i = raw.index(payload)
-    path.write_bytes(raw[:i] + b"X" + raw[i + 1:])
+    path.write_bytes(raw[:i] + b"X" + raw[i + 1 :])
     with pytest.raises(PlantError, match="FMU 'damaged_member.fmu': cannot extract .*CRC"):
         open_fmu(path)
     assert leftovers(private_tmp) == []
 
 
 # ---------------------------------------------------------------------------------------------- cleanup
+
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_close_frees_every_instance_and_removes_the_folder(fmus, version, private_tmp):
@@ -271,14 +303,21 @@ def test_an_extracted_directory_is_used_in_place_and_kept(unzipped, private_tmp)
     assert read_catalogue(private_tmp.parent / "copy").model_name == "wac"
 
 
-@pytest.mark.parametrize("entry,why", [("binaries\\linux64\\m.so", "uses backslashes"),
-                                       ("/etc/m.so", "is an absolute path"), ("../m.so", "leaves the archive")])
+@pytest.mark.parametrize(
+    "entry,why",
+    [
+        ("binaries\\linux64\\m.so", "uses backslashes"),
+        ("/etc/m.so", "is an absolute path"),
+        ("../m.so", "leaves the archive"),
+    ],
+)
 def test_zip_entries_fmpy_refuses_are_reported_by_the_catalogue(tmp_path, entry, why):
     """Found before anything runs (`dcukf fmu info`, scenario loading): entries fmpy would refuse to extract."""
     import zipfile as zf
     from dcukf.plants.errors import PlantError
     from dcukf.plants.fmi import read_catalogue
     from dcukf.plants.fmu_info import describe
+
     bad = tmp_path / "bad.fmu"
     with zf.ZipFile(bad, "w") as z:
         z.writestr("modelDescription.xml", '<fmiModelDescription fmiVersion="2.0" modelName="m" guid="{x}"/>')

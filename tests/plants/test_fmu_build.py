@@ -79,6 +79,7 @@ def count_compiles(monkeypatch) -> list:
 
 # ---------------------------------------------------------------------------------------------- layout
 
+
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("name", PLANTS)
 def test_fmu_layout_and_sources(fmus, name, version):
@@ -88,8 +89,15 @@ def test_fmu_layout_and_sources(fmus, name, version):
         members = set(zf.namelist())
     assert "modelDescription.xml" in members
     assert f"binaries/{binary_folder(version)}/{name}.so" in members
-    for src in ("model.c", "glue.h", "glue_core.c", f"glue_fmi{version}.c", "plant_config.h",
-                f"fmi{version}Functions.h", f"fmi{version}FunctionTypes.h"):
+    for src in (
+        "model.c",
+        "glue.h",
+        "glue_core.c",
+        f"glue_fmi{version}.c",
+        "plant_config.h",
+        f"fmi{version}Functions.h",
+        f"fmi{version}FunctionTypes.h",
+    ):
         assert f"sources/{src}" in members, src
     assert f"sources/glue_fmi{5 - version}.c" not in members  # only the glue of its own FMI version
     cat = read_catalogue(path)
@@ -102,8 +110,9 @@ def test_fmu_layout_and_sources(fmus, name, version):
     else:  # the source files of <SourceFiles> in both interfaces (build data: not in the catalogue)
         configs = read_model_description(str(path)).buildConfigurations
     listed = configs[0].sourceFileSets[0].sourceFiles
-    assert sorted(listed) == sorted(m[len("sources/"):] for m in members if m.startswith("sources/")
-                                    and m.endswith(".c"))
+    assert sorted(listed) == sorted(
+        m[len("sources/") :] for m in members if m.startswith("sources/") and m.endswith(".c")
+    )
 
 
 @pytest.mark.parametrize("version", VERSIONS)
@@ -117,17 +126,23 @@ def test_every_fmi_function_is_exported_and_nothing_else(fmus, version, tmp_path
         missing = [f for f in functions if not hasattr(dll, f)]
         assert missing == []
         if shutil.which("nm") and sys.platform.startswith("linux"):
-            out = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True,
-                                 check=True).stdout
+            out = subprocess.run(
+                ["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True, check=True
+            ).stdout
             exported = {ln.split()[-1] for ln in out.splitlines() if ln.strip()}
             assert exported == set(functions)
             # no global state: the only writable data symbols are the C runtime's own
-            out = subprocess.run(["nm", "--defined-only", str(lib)], capture_output=True, text=True,
-                                 check=True).stdout
-            writable = {ln.split()[-1] for ln in out.splitlines() if len(ln.split()) == 3
-                        and ln.split()[1] in "bBdD"}
-            assert writable <= {"_DYNAMIC", "_GLOBAL_OFFSET_TABLE_", "__TMC_END__", "__dso_handle", "completed.0",
-                                "__do_global_dtors_aux_fini_array_entry", "__frame_dummy_init_array_entry"}, writable
+            out = subprocess.run(["nm", "--defined-only", str(lib)], capture_output=True, text=True, check=True).stdout
+            writable = {ln.split()[-1] for ln in out.splitlines() if len(ln.split()) == 3 and ln.split()[1] in "bBdD"}
+            assert writable <= {
+                "_DYNAMIC",
+                "_GLOBAL_OFFSET_TABLE_",
+                "__TMC_END__",
+                "__dso_handle",
+                "completed.0",
+                "__do_global_dtors_aux_fini_array_entry",
+                "__frame_dummy_init_array_entry",
+            }, writable
 
 
 @pytest.mark.parametrize("version", VERSIONS)
@@ -137,13 +152,24 @@ def test_source_fmu_rebuilds_from_its_own_sources(fmus, name, version, tmp_path)
     original = Path(fmpy.extract(str(fmus[(name, version)]), unzipdir=str(tmp_path / "original")))
     rebuilt = Path(fmpy.extract(str(fmus[(name, version)]), unzipdir=str(tmp_path / "rebuilt")))
     shutil.rmtree(rebuilt / "binaries")
-    configs = (read_build_description(str(rebuilt)) if version == 3
-               else read_model_description(str(rebuilt)).buildConfigurations)
+    configs = (
+        read_build_description(str(rebuilt))
+        if version == 3
+        else read_model_description(str(rebuilt)).buildConfigurations
+    )
     sources = rebuilt / "sources"
     out = rebuilt / "binaries" / binary_folder(version) / f"{name}.so"
     out.parent.mkdir(parents=True)
-    cmd = [build.find_compiler(), *build.CFLAGS, "-I", str(sources), "-o", str(out),
-           *(str(sources / f) for f in configs[0].sourceFileSets[0].sourceFiles), *build.LIBS]
+    cmd = [
+        build.find_compiler(),
+        *build.CFLAGS,
+        "-I",
+        str(sources),
+        "-o",
+        str(out),
+        *(str(sources / f) for f in configs[0].sourceFileSets[0].sourceFiles),
+        *build.LIBS,
+    ]
     subprocess.run(cmd, check=True, capture_output=True)
     np.testing.assert_array_equal(short_trajectory(rebuilt, name), short_trajectory(original, name))
 
@@ -153,6 +179,7 @@ def test_source_fmu_rebuilds_from_its_own_sources(fmus, name, version, tmp_path)
 def test_fmpy_rebuilds_the_source_fmu_with_cmake(fmus, name, version, tmp_path):
     """An independent tool (fmpy's CMake build) compiles the sources the FMU carries."""
     from fmpy.build import build_platform_binary
+
     original = Path(fmpy.extract(str(fmus[(name, version)]), unzipdir=str(tmp_path / "original")))
     rebuilt = Path(fmpy.extract(str(fmus[(name, version)]), unzipdir=str(tmp_path / "rebuilt")))
     shutil.rmtree(rebuilt / "binaries")
@@ -162,11 +189,13 @@ def test_fmpy_rebuilds_the_source_fmu_with_cmake(fmus, name, version, tmp_path):
     if shutil.which("nm"):  # internal symbols stay hidden even with CMake's default visibility
         out = subprocess.run(["nm", "-D", "--defined-only", str(lib)], capture_output=True, text=True).stdout
         assert not re.search(r"\b(glue_|model_)\w+", out)
-    np.testing.assert_allclose(short_trajectory(rebuilt, name), short_trajectory(original, name), rtol=1e-13,
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        short_trajectory(rebuilt, name), short_trajectory(original, name), rtol=1e-13, atol=1e-15
+    )
 
 
 # ---------------------------------------------------------------------------------------------- cache
+
 
 def test_cache_rebuilds_only_when_a_source_changes(wac_copy, tmp_path, count_compiles):
     cache = tmp_path / "cache"
@@ -190,8 +219,9 @@ def test_cache_rebuilds_only_when_a_source_changes(wac_copy, tmp_path, count_com
         fmu.initialize()
         assert fmu.derivatives(np.array([0.0, 1.0]))[1] == pytest.approx(-2.0 * 0.2, abs=1e-15)
 
-    respec = dataclasses.replace(wac_copy, params=(wac_copy.params[0], dataclasses.replace(wac_copy.params[1],
-                                                                                           default=0.3)))
+    respec = dataclasses.replace(
+        wac_copy, params=(wac_copy.params[0], dataclasses.replace(wac_copy.params[1], default=0.3))
+    )
     third = build_spec_fmu(respec, 2, cache_dir=cache)
     assert third != second and len(count_compiles) == 3  # a changed default value in the spec: rebuilt
     forced = build_spec_fmu(respec, 2, cache_dir=cache, force=True)
@@ -214,12 +244,21 @@ def test_glue_change_changes_the_hash(wac_copy, tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_concurrent_builds_are_safe(wac_copy, tmp_path):
     cache = tmp_path / "cache"
-    script = ("import dataclasses, sys; from pathlib import Path; from dcukf.plants.registry import get_plant; "
-              "from dcukf.plants.build import build_spec_fmu; "
-              "spec = dataclasses.replace(get_plant('wac'), source_dir=Path(sys.argv[1])); "
-              "print(build_spec_fmu(spec, 3, cache_dir=Path(sys.argv[2]), force=True))")
-    procs = [subprocess.Popen([sys.executable, "-c", script, str(wac_copy.source_dir), str(cache)],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    script = (
+        "import dataclasses, sys; from pathlib import Path; from dcukf.plants.registry import get_plant; "
+        "from dcukf.plants.build import build_spec_fmu; "
+        "spec = dataclasses.replace(get_plant('wac'), source_dir=Path(sys.argv[1])); "
+        "print(build_spec_fmu(spec, 3, cache_dir=Path(sys.argv[2]), force=True))"
+    )
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", script, str(wac_copy.source_dir), str(cache)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
     results = [p.communicate(timeout=120) for p in procs]
     assert all(p.returncode == 0 for p in procs), results
     paths = {out.strip() for out, _ in results}
@@ -244,6 +283,7 @@ def test_default_cache_dir_and_env_override(monkeypatch, tmp_path, wac_copy):
 
 
 # ---------------------------------------------------------------------------------------------- errors
+
 
 def test_missing_compiler_says_what_to_install(wac_copy, tmp_path, monkeypatch):
     empty = tmp_path / "empty_bin"
@@ -274,8 +314,9 @@ def test_bad_requests_are_refused(wac_copy, tmp_path):
     (Path(wac_copy.source_dir) / "model.c").unlink()
     with pytest.raises(PlantError, match=r"no C equations \(\*\.c\)"):
         build_spec_fmu(wac_copy, 2, cache_dir=tmp_path)
-    bad_name = dataclasses.replace(get_plant("wac"), states=(dataclasses.replace(get_plant("wac").states[0],
-                                                                                  name="x-1"),
-                                                             get_plant("wac").states[1]))
+    bad_name = dataclasses.replace(
+        get_plant("wac"),
+        states=(dataclasses.replace(get_plant("wac").states[0], name="x-1"), get_plant("wac").states[1]),
+    )
     with pytest.raises(PlantError, match="'x-1' is not a C identifier"):
         build_spec_fmu(bad_name, 2, cache_dir=tmp_path)

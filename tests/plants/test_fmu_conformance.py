@@ -24,12 +24,16 @@ from plants_fmi_helpers import PLANTS, THIRD_PARTY_MD, VERSIONS
 # the contract of docs/architecture.md, written out independently of the PlantSpecs
 CONTRACT = {
     "wac": {
-        "states": ["x1", "x2"], "params": ["a", "b"], "inputs": [], "noise": ["w1", "w2"],
+        "states": ["x1", "x2"],
+        "params": ["a", "b"],
+        "inputs": [],
+        "noise": ["w1", "w2"],
         "outputs": ["h1", "h2", "h3", "h4"],
     },
     "three_inertia": {
         "states": ["th1", "omega1", "th2", "omega2", "th3", "omega3"],
-        "params": ["J1", "J2", "J3", "k1", "k2", "d1", "d2"], "inputs": ["u1", "u2", "u3"],
+        "params": ["J1", "J2", "J3", "k1", "k2", "d1", "d2"],
+        "inputs": ["u1", "u2", "u3"],
         "noise": ["w1", "w2", "w3", "w4", "w5", "w6"],
         "outputs": ["h_th12", "h_omega2", "h_th23", "h_th13", "h_omega3"],
     },
@@ -53,8 +57,9 @@ def test_fmpy_validation_finds_no_problem(fmus, name, version):
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("name", PLANTS)
 def test_fmutool_check_passes(fmus, name, version):
-    proc = subprocess.run([fmutool(), "-input", str(fmus[(name, version)]), "-check"], capture_output=True,
-                          text=True, timeout=120)
+    proc = subprocess.run(
+        [fmutool(), "-input", str(fmus[(name, version)]), "-check"], capture_output=True, text=True, timeout=120
+    )
     log = proc.stdout + proc.stderr
     assert proc.returncode == 0, log
     assert f"This FMU seems to be compliant with FMI-{version}.0" in log, log
@@ -104,10 +109,12 @@ def test_variable_names_units_and_descriptions(fmus, name):
         assert by["max_step"].variability == "tunable" and float(by["max_step"].start) == 0.01
         assert all(by[p].variability == "tunable" for p in want["params"])
         assert all(by[s].initial == "exact" for s in want["states"])  # settable start values
-        assert all(v.real for v in by.values()) and {v.type for v in by.values()} == {"Real" if version == 2
-                                                                                       else "Float64"}
-        described[version] = [(v.name, v.value_reference, v.causality, v.variability, v.start, v.unit)
-                              for v in by.values()]
+        assert all(v.real for v in by.values()) and {v.type for v in by.values()} == {
+            "Real" if version == 2 else "Float64"
+        }
+        described[version] = [
+            (v.name, v.value_reference, v.causality, v.variability, v.start, v.unit) for v in by.values()
+        ]
     assert described[2] == described[3]  # identical names and value references in both FMI versions
 
 
@@ -118,17 +125,25 @@ def test_simulate_fmu_runs_both_interfaces(fmus, name, version, interface):
     spec = get_plant(name)
     x0 = np.linspace(0.2, 1.0, spec.n)
     start = dict(zip(spec.state_names, x0))
-    res = simulate_fmu(str(fmus[(name, version)]), fmi_type=interface, start_values=start, stop_time=5.0,
-                       output_interval=0.05, relative_tolerance=1e-10)
+    res = simulate_fmu(
+        str(fmus[(name, version)]),
+        fmi_type=interface,
+        start_values=start,
+        stop_time=5.0,
+        output_interval=0.05,
+        relative_tolerance=1e-10,
+    )
     assert res["time"][-1] == pytest.approx(5.0)
     ref = solve_ivp(lambda t, x: spec.f(x), (0.0, 5.0), x0, method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
     final = np.array([res[s][-1] for s in spec.state_names])
     np.testing.assert_allclose(final, ref, atol=1e-6)
-    np.testing.assert_allclose(np.array([res[c][-1] for c in spec.channel_names]),
-                               spec.h(spec.channel_names, final), atol=1e-12)
+    np.testing.assert_allclose(
+        np.array([res[c][-1] for c in spec.channel_names]), spec.h(spec.channel_names, final), atol=1e-12
+    )
 
 
 # ---------------------------------------------------------------------------------------------- fmu_info
+
 
 def variable_rows(text: str) -> dict[str, list[str]]:
     """Rows of the 'Variables' table of a description, by variable name (cells split on whitespace)."""
@@ -142,8 +157,7 @@ def test_describe_our_fmus(fmus, version):
     assert f"FMI version: {version}.0" in text
     assert "Co-Simulation (modelIdentifier three_inertia" in text and "Model Exchange (modelIdentifier" in text
     lines = variable_rows(text)
-    assert lines["J1"][:6] == ["J1", "Float64" if version == 3 else "Real", "parameter", "tunable", "1.0",
-                               "kg.m2"]
+    assert lines["J1"][:6] == ["J1", "Float64" if version == 3 else "Real", "parameter", "tunable", "1.0", "kg.m2"]
     assert lines["h_th13"][1:4] == (["Float64"] if version == 3 else ["Real"]) + ["output", "continuous"]
     assert lines["u2"][2:6] == ["input", "continuous", "0.0", "N.m"]
     assert "Parameters (8):" in text and "Variables (35):" in text

@@ -37,8 +37,9 @@ def twin_reference(name: str, x0: np.ndarray, u: np.ndarray, w: np.ndarray, para
     h = DELTA[name]
     for k in range(len(w)):
         uk = u[k] if u.shape[1] else None
-        sol = solve_ivp(lambda t, x: spec.f(x, uk, w[k], p), (k * h, (k + 1) * h), xs[-1], method="DOP853",
-                        rtol=1e-12, atol=1e-12)
+        sol = solve_ivp(
+            lambda t, x: spec.f(x, uk, w[k], p), (k * h, (k + 1) * h), xs[-1], method="DOP853", rtol=1e-12, atol=1e-12
+        )
         assert sol.success
         xs.append(sol.y[:, -1])
     return np.array(xs)
@@ -121,8 +122,12 @@ def test_me_derivatives_match_twin(unzipped, name, version):
             np.testing.assert_allclose(dx, expected, rtol=0, atol=1e-12 * max(1.0, np.abs(expected).max()))
             # the der(x) variables and the sensor outputs agree with the same state (the inputs keep their values)
             np.testing.assert_array_equal(fmu.outputs(x, der), dx)
-            np.testing.assert_allclose(fmu.outputs(x, channels), spec.h(spec.channel_names, x, params),
-                                       rtol=0, atol=1e-12 * max(1.0, np.abs(x).max() ** 2))
+            np.testing.assert_allclose(
+                fmu.outputs(x, channels),
+                spec.h(spec.channel_names, x, params),
+                rtol=0,
+                atol=1e-12 * max(1.0, np.abs(x).max() ** 2),
+            )
 
 
 @pytest.mark.parametrize("version", VERSIONS)
@@ -165,8 +170,11 @@ def test_state_save_restore_is_bit_identical(unzipped, version):
         with instance(unzipped[(name, version)], "cs", "bad") as bad:
             bad.initialize()
             call = "fmi2DeSerializeFMUstate" if version == 2 else "fmi3DeserializeFMUState"
-            with pytest.raises(FmiCallError, match=rf"instance 'bad': {call} returned status 3 \(error\): .*not made "
-                                                   rf"by this FMU"):
+            with pytest.raises(
+                FmiCallError,
+                match=rf"instance 'bad': {call} returned status 3 \(error\): .*not made "
+                rf"by this FMU",
+            ):
                 bad.deserialize_state(b"x" * len(blob))
             assert any("not made by this FMU" in m.text for m in bad.log)
 
@@ -210,8 +218,11 @@ def test_communication_point_checked_with_tolerance(unzipped, version):
         fmu.initialize()
         for k in range(30):  # the FMU accepts both: it compares with a tolerance
             fmu.do_step(k * h if k % 2 else float(accumulated[k]), h)
-        with pytest.raises(FmiCallError, match=rf"fmi{version}DoStep returned status 3 \(error\) from t = 3.000001 "
-                                               r"over 0.1 s: .*does not match the FMU time"):
+        with pytest.raises(
+            FmiCallError,
+            match=rf"fmi{version}DoStep returned status 3 \(error\) from t = 3.000001 "
+            r"over 0.1 s: .*does not match the FMU time",
+        ):
             fmu.do_step(30 * h + 1e-6, h)  # a skipped or shifted communication point is an error
         fmu.do_step(30 * h, h)  # still usable afterwards
 

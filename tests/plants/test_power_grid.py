@@ -62,10 +62,15 @@ def test_channel_declarations_agree_with_their_functions(name):
             assert c.family is None and len(c.row) == 2 * m
             np.testing.assert_array_equal(x @ np.array(c.row), ref)
 
+
 def test_case_data_come_from_andes_with_the_documented_damping():
     c14 = pg.load_case("ieee14")
-    assert c14.source == {"package": "andes", "version": "2.0.0", "case_file": "ieee14/ieee14.json",
-                          "generator": "plants/power_grid/make_cases.py"}
+    assert c14.source == {
+        "package": "andes",
+        "version": "2.0.0",
+        "case_file": "ieee14/ieee14.json",
+        "generator": "plants/power_grid/make_cases.py",
+    }
     np.testing.assert_array_equal(c14.M, [8.0, 13.0, 10.0, 10.0, 10.0])  # the case's GENROU inertias
     np.testing.assert_array_equal(c14.D, 0.5 * c14.M)  # the case gives D = 0: we add D = M / 2
     npcc = pg.load_case("npcc")
@@ -74,7 +79,7 @@ def test_case_data_come_from_andes_with_the_documented_damping():
     for stem in ("ieee14", "ieee39", "npcc"):
         c = pg.load_case(stem)
         assert c.omega_s == pytest.approx(2 * np.pi * 60.0)
-        np.testing.assert_allclose(c.G, c.G.T, atol=1e-12)   # no phase shifters: Y_red is symmetric
+        np.testing.assert_allclose(c.G, c.G.T, atol=1e-12)  # no phase shifters: Y_red is symmetric
         np.testing.assert_allclose(c.B, c.B.T, atol=1e-12)
 
 
@@ -90,6 +95,7 @@ def test_spec_layout(name):
 
 
 # ---------------------------------------------------------------------------------------------- equations
+
 
 @pytest.mark.parametrize("name", GRID_PLANTS)
 def test_case_state_is_an_equilibrium(name):
@@ -116,8 +122,7 @@ def test_matrix_form_equals_the_pairwise_sum(name):
         expected = (case.omega_s * (case.Pm - pe_pairwise(case, X[k])) - case.D * X[k, 1::2]) / case.M
         np.testing.assert_allclose(dx[1::2], expected, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(spec.h([f"h_pe{i + 1}" for i in range(case.m)], X[k]), pe[k], rtol=0, atol=1e-13)
-        np.testing.assert_array_equal(spec.h(["h_delta2_1", f"h_omega{case.m}"], X[k]),
-                                      [X[k, 2] - X[k, 0], X[k, -1]])
+        np.testing.assert_array_equal(spec.h(["h_delta2_1", f"h_omega{case.m}"], X[k]), [X[k, 2] - X[k, 0], X[k, -1]])
 
 
 @pytest.mark.parametrize("name", GRID_PLANTS)
@@ -152,18 +157,29 @@ def test_compiled_kernel_equals_the_numpy_reference(name):
         got, want = spec.f(*args), ref(*args)
         assert got.shape == want.shape
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
-    np.testing.assert_allclose(spec.f.electrical_power(X), ref.electrical_power(X), rtol=1e-12,
-                               atol=1e-12 * np.abs(ref.electrical_power(X)).max())
+    np.testing.assert_allclose(
+        spec.f.electrical_power(X),
+        ref.electrical_power(X),
+        rtol=1e-12,
+        atol=1e-12 * np.abs(ref.electrical_power(X)).max(),
+    )
     with pytest.raises(pg.PlantError, match="kernel = 'fast'.*valid: 'auto', 'numpy'"):
         pg.SwingEquations(spec.f.case, kernel="fast")
 
 
 def test_environment_selects_the_numpy_reference():
     """DCUKF_KERNEL=numpy: the twin runs its numpy code."""
-    code = ("import sys; from dcukf.plants.power_grid import twin, compiled; f = twin.spec('power_grid_14').f; "
-            "f(f.case.x0); print(f.compiled() is None, compiled.unavailable_reason())")
-    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "DCUKF_KERNEL": "numpy"},
-                         capture_output=True, text=True, check=True).stdout
+    code = (
+        "import sys; from dcukf.plants.power_grid import twin, compiled; f = twin.spec('power_grid_14').f; "
+        "f(f.case.x0); print(f.compiled() is None, compiled.unavailable_reason())"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env={**os.environ, "DCUKF_KERNEL": "numpy"},
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert out.strip() == "True DCUKF_KERNEL=numpy selects the numpy reference"
 
 
@@ -177,8 +193,8 @@ def test_jacobian_and_modes_at_the_equilibrium(name):
     np.testing.assert_allclose(J, numeric, rtol=0, atol=1e-7 * np.abs(J).max())
     ev = np.linalg.eigvals(J)
     zero = np.abs(ev) < 1e-8
-    assert zero.sum() == 1   # the common angle: the dynamics see only angle differences
-    assert np.all(ev[~zero].real < -0.1)   # every other mode is damped (D = M / 2: decay rates >= 0.25 / s)
+    assert zero.sum() == 1  # the common angle: the dynamics see only angle differences
+    assert np.all(ev[~zero].real < -0.1)  # every other mode is damped (D = M / 2: decay rates >= 0.25 / s)
 
 
 @pytest.mark.parametrize("name", GRID_PLANTS)
@@ -189,8 +205,7 @@ def test_common_angle_is_invisible(name):
     shifted = x.copy()
     shifted[0::2] += 0.7
     np.testing.assert_allclose(spec.f(shifted), spec.f(x), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(spec.h(spec.channel_names, shifted), spec.h(spec.channel_names, x), rtol=0,
-                               atol=1e-12)
+    np.testing.assert_allclose(spec.h(spec.channel_names, shifted), spec.h(spec.channel_names, x), rtol=0, atol=1e-12)
 
 
 def test_parameter_cache_follows_the_values():
@@ -203,6 +218,7 @@ def test_parameter_cache_follows_the_values():
 
 
 # ---------------------------------------------------------------------------------------------- FMUs
+
 
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("name", GRID_PLANTS)
@@ -221,7 +237,7 @@ def test_build_is_keyed_by_case():
     hashes = {name: source_hash(get_plant(name), 2) for name in GRID_PLANTS}
     assert len(set(hashes.values())) == 3
     spec = get_plant("power_grid_14")
-    case = dataclasses.replace(spec.f.case, E=spec.f.case.E * 1.01)   # other network data, same names
+    case = dataclasses.replace(spec.f.case, E=spec.f.case.E * 1.01)  # other network data, same names
     other = dataclasses.replace(spec, generated_sources=lambda: {pg.GENERATED_HEADER: pg.case_header(spec, case)})
     assert source_hash(other, 2) != hashes["power_grid_14"]
 
@@ -232,8 +248,14 @@ def twin_reference(name: str, x0: np.ndarray, w: np.ndarray) -> np.ndarray:
     p = spec.default_params()
     xs = [x0]
     for k in range(len(w)):
-        sol = solve_ivp(lambda t, x: spec.f(x, None, w[k], p), (k * DELTA, (k + 1) * DELTA), xs[-1],
-                        method="DOP853", rtol=1e-12, atol=1e-12)
+        sol = solve_ivp(
+            lambda t, x: spec.f(x, None, w[k], p),
+            (k * DELTA, (k + 1) * DELTA),
+            xs[-1],
+            method="DOP853",
+            rtol=1e-12,
+            atol=1e-12,
+        )
         xs.append(sol.y[:, -1])
     return np.array(xs)
 
@@ -274,25 +296,26 @@ def twin_rk4(name: str, x0: np.ndarray, w: np.ndarray, max_step: float = 0.01) -
 def test_cs_trajectory_matches_the_twin(unzipped, name):
     spec = get_plant(name)
     rng = np.random.default_rng(20240611)
-    steps = 250 if name == "power_grid_npcc" else 500   # 5 s / 10 s
+    steps = 250 if name == "power_grid_npcc" else 500  # 5 s / 10 s
     w = np.zeros((steps, spec.n))
-    w[:, 1::2] = rng.normal(scale=0.5, size=(steps, spec.n // 2))   # power fluctuations on the speeds
-    x0 = x_eq(name) + np.kron(rng.normal(scale=0.05, size=spec.n // 2), [1.0, 0.0])   # a disturbed start
+    w[:, 1::2] = rng.normal(scale=0.5, size=(steps, spec.n // 2))  # power fluctuations on the speeds
+    x0 = x_eq(name) + np.kron(rng.normal(scale=0.05, size=spec.n // 2), [1.0, 0.0])  # a disturbed start
     a = run_cs(unzipped[(name, 2)], name, x0, w)
     b = run_cs(unzipped[(name, 3)], name, x0, w)
-    np.testing.assert_array_equal(a, b)   # same equations, same flags: bit-identical
+    np.testing.assert_array_equal(a, b)  # same equations, same flags: bit-identical
     same_scheme = twin_rk4(name, x0, w)
-    assert np.ptp(same_scheme[:, 1::2], axis=0).min() > 1e-3   # every machine really swings
+    assert np.ptp(same_scheme[:, 1::2], axis=0).min() > 1e-3  # every machine really swings
     err_twin = np.max(np.abs(a - same_scheme))
-    assert err_twin < 1e-9   # the FMU and the numpy twin agree (measured: docs/benchmarks.md, B3)
+    assert err_twin < 1e-9  # the FMU and the numpy twin agree (measured: docs/benchmarks.md, B3)
     # against an independent accurate integration of the twin: the RK4 error of the FMU's internal step
     ref = twin_reference(name, x0, w)
     fine = run_cs(unzipped[(name, 2)], name, x0, w, start={"max_step": 5e-4})
     err_fine, err_default = np.max(np.abs(fine - ref)), np.max(np.abs(a - ref))
     assert err_fine < 1e-7
-    assert 0.3 < err_default / err_fine / 20.0 ** 4 < 3.0   # the RK4 error shrinks like (sub-step)^4
-    print(f"{name}: FMU - twin (same RK4) {err_twin:.2g}; vs DOP853: max_step 5e-4 {err_fine:.2g}, "
-          f"0.01 {err_default:.2g}")
+    assert 0.3 < err_default / err_fine / 20.0**4 < 3.0  # the RK4 error shrinks like (sub-step)^4
+    print(
+        f"{name}: FMU - twin (same RK4) {err_twin:.2g}; vs DOP853: max_step 5e-4 {err_fine:.2g}, 0.01 {err_default:.2g}"
+    )
 
 
 @pytest.mark.parametrize("version", VERSIONS)
@@ -303,8 +326,11 @@ def test_me_derivatives_and_channels_match_the_twin(unzipped, name, version):
     params = {p.name: p.default * rng.uniform(0.5, 1.5) for p in spec.params}
     with open_fmu(unzipped[(name, version)]) as file, file.instantiate("me") as fmu:
         fmu.initialize(0.0, params)
-        der, channels, noise = (file.refs([f"der({s})" for s in spec.state_names]), file.refs(spec.channel_names),
-                                file.refs(spec.noise_names))
+        der, channels, noise = (
+            file.refs([f"der({s})" for s in spec.state_names]),
+            file.refs(spec.channel_names),
+            file.refs(spec.noise_names),
+        )
         X = x_eq(name) + rng.normal(scale=1.0, size=(20, spec.n))
         W = rng.normal(scale=0.5, size=(20, spec.n))
         dx = fmu.derivatives(X, W, inputs=noise)

@@ -22,11 +22,22 @@ from dcukf.cosim.core.coupling import SystemPlant, plan_coupling  # noqa: E402
 from dcukf.plants.drive.system import build_system  # noqa: E402
 from dcukf.plants.ssp import read_system  # noqa: E402
 
-INERTIA = (("th", "output", "rad"), ("omega", "output", "rad/s"), ("tau_l", "input", "N.m"),
-           ("tau_r", "input", "N.m"), ("u", "input", "N.m"))
-SHAFT = (("th_a", "input", "rad"), ("omega_a", "input", "rad/s"), ("th_b", "input", "rad"),
-         ("omega_b", "input", "rad/s"), ("tau_a", "output", "N.m"), ("tau_b", "output", "N.m"),
-         ("twist", "output", "rad"))
+INERTIA = (
+    ("th", "output", "rad"),
+    ("omega", "output", "rad/s"),
+    ("tau_l", "input", "N.m"),
+    ("tau_r", "input", "N.m"),
+    ("u", "input", "N.m"),
+)
+SHAFT = (
+    ("th_a", "input", "rad"),
+    ("omega_a", "input", "rad/s"),
+    ("th_b", "input", "rad"),
+    ("omega_b", "input", "rad/s"),
+    ("tau_a", "output", "N.m"),
+    ("tau_b", "output", "N.m"),
+    ("twist", "output", "rad"),
+)
 
 
 def write_with_pyssp(folder, fmus) -> "Path":  # noqa: F821
@@ -45,18 +56,29 @@ def write_with_pyssp(folder, fmus) -> "Path":  # noqa: F821
         with ssp.system_structure as ssd:
             ssd.name, ssd.version = "drive_by_pyssp", "1.0"
             system = System(name="drive")
-            for name, fmu, conns in [*((f"inertia{i}", "inertia.fmu", INERTIA) for i in (1, 2, 3)),
-                                     *((f"shaft{j}", "shaft.fmu", SHAFT) for j in (1, 2))]:
+            for name, fmu, conns in [
+                *((f"inertia{i}", "inertia.fmu", INERTIA) for i in (1, 2, 3)),
+                *((f"shaft{j}", "shaft.fmu", SHAFT) for j in (1, 2)),
+            ]:
                 c = Component()
                 c.name, c.component_type, c.source = name, "application/x-fmu-sharedlibrary", f"resources/{fmu}"
                 c.connectors = [Connector(name=n, kind=k, type_=TypeReal(u)) for n, k, u in conns]
                 system.elements.append(c)
             for j in (1, 2):
                 a, b, s = f"inertia{j}", f"inertia{j + 1}", f"shaft{j}"
-                for args in ((a, "th", s, "th_a"), (a, "omega", s, "omega_a"), (b, "th", s, "th_b"),
-                             (b, "omega", s, "omega_b"), (s, "tau_a", a, "tau_r"), (s, "tau_b", b, "tau_l")):
-                    system.connections.append(Connection(start_element=args[0], start_connector=args[1],
-                                                         end_element=args[2], end_connector=args[3]))
+                for args in (
+                    (a, "th", s, "th_a"),
+                    (a, "omega", s, "omega_a"),
+                    (b, "th", s, "th_b"),
+                    (b, "omega", s, "omega_b"),
+                    (s, "tau_a", a, "tau_r"),
+                    (s, "tau_b", b, "tau_l"),
+                ):
+                    system.connections.append(
+                        Connection(
+                            start_element=args[0], start_connector=args[1], end_element=args[2], end_connector=args[3]
+                        )
+                    )
             system.parameter_bindings = [ParameterBinding(source="resources/drive.ssv")]
             ssd.system = system
             de = DefaultExperiment()
@@ -80,8 +102,9 @@ def test_archive_written_by_pyssp_standard_loads_and_runs(tmp_path):
     x0 = np.array([[0.3, 0.1, -0.2, 0.4, 0.5, -0.3]])
     truths = []
     for system in (other, ours):
-        with SystemPlant(system, plan_coupling(system, "jacobi"), 1, Fraction(1, 20), states=system.states,
-                         outputs=["shaft2.twist"]) as sp:
+        with SystemPlant(
+            system, plan_coupling(system, "jacobi"), 1, Fraction(1, 20), states=system.states, outputs=["shaft2.twist"]
+        ) as sp:
             sp.reset(x0)
             for k in range(1, 41):
                 sp.step(k, None)

@@ -53,7 +53,7 @@ def test_exact_zoh_discretization():
     np.testing.assert_allclose(Ad, scipy.linalg.expm(A * dt), rtol=1e-13, atol=1e-15)
     quad = scipy.integrate.quad_vec(lambda s: scipy.linalg.expm(A * s), 0.0, dt, epsabs=1e-15)[0]
     np.testing.assert_allclose(Gamma, quad, rtol=1e-10, atol=1e-14)
-    np.testing.assert_allclose(Q, Gamma @ np.diag(sigma ** 2) @ Gamma.T, rtol=1e-14, atol=1e-20)
+    np.testing.assert_allclose(Q, Gamma @ np.diag(sigma**2) @ Gamma.T, rtol=1e-14, atol=1e-20)
     assert np.array_equal(Q, Q.T) and np.linalg.eigvalsh(Q)[0] > 0  # full rank
     # noise held over the period: one exact step equals integrating dx/dt = A x + w
     x0, w = np.arange(6.0) / 10, np.full(6, 0.3)
@@ -62,7 +62,9 @@ def test_exact_zoh_discretization():
 
 
 def test_unknown_plant_names_the_valid_ones():
-    with pytest.raises(PlantError,
-                       match=r"unknown built-in plant 'wax'; did you mean 'wac'\? valid: power_grid_14, "
-                             r"power_grid_39, power_grid_npcc, three_inertia, wac"):
+    with pytest.raises(
+        PlantError,
+        match=r"unknown built-in plant 'wax'; did you mean 'wac'\? valid: power_grid_14, "
+        r"power_grid_39, power_grid_npcc, three_inertia, wac",
+    ):
         get_plant("wax")

@@ -21,7 +21,7 @@ def test_three_inertia_figures():
     assert all(rep.floor[n] > 1.0 for n in rep.nodes)
     assert all(abs(rep.floor_full[n]) < 1e-8 for n in rep.nodes)
     assert min(rep.floor, key=rep.floor.get) == 4
-    kind, text = rep.assumptions["hinf"]     # the kind's own assumptions (hinf: Assumption 2), asked of every kind
+    kind, text = rep.assumptions["hinf"]  # the kind's own assumptions (hinf: Assumption 2), asked of every kind
     assert kind == "hinf" and "cannot hold" in text
     assert set(rep.assumptions) == {"hinf"}  # the other kinds state none
     # the paper is cited by its numbering (Remark 2 = rem:hinfquot), never by a LaTeX label
@@ -52,6 +52,7 @@ def _quotient_kf_radius(setup) -> float:
     (U^T A U, H U, U^T Q U, R) (the paper's Corollary 2 (i)); its steady-state closed loop (I - K H_q) A_q."""
     import scipy.linalg
     from dcukf import quotient
+
     sc = setup.scenario
     Pi = quotient.projector(sc.metrics.invisible, n=sc.n)
     w, vecs = np.linalg.eigh(Pi)
@@ -68,10 +69,11 @@ def _quotient_kf_radius(setup) -> float:
 def test_error_map_radius_has_the_known_answer():
     from dcukf.studies.detectability import error_map_radii
     from dcukf.cosim.run.assembly import assemble
+
     setup = assemble(load_scenario("three_inertia_single_rate"))
     try:
         (r,) = error_map_radii(setup, at_tick=600, estimators=["centralized"])
-        assert r.steps == 1 and r.settled and r.invariant_dim == 1      # the common drift along v is unseen
+        assert r.steps == 1 and r.settled and r.invariant_dim == 1  # the common drift along v is unseen
         assert r.per_tick == pytest.approx(_quotient_kf_radius(setup), abs=1e-6)
     finally:
         setup.close()
@@ -82,6 +84,7 @@ def test_state_only_error_map_is_stable_on_the_quotient():
     isolated filters keep a neutral mode (the locally invisible common velocity)."""
     from dcukf.studies.detectability import error_map_radii
     from dcukf.cosim.run.assembly import assemble
+
     setup = assemble(load_scenario("three_inertia_multirate"))
     try:
         got = {r.name: r for r in error_map_radii(setup, at_tick=1200, estimators=["isolated", "state_diffusion"])}
@@ -114,14 +117,15 @@ def test_too_short_a_window_is_flagged_and_the_window_that_shows_it_suggested():
     assert f"suggested window: dcukf check --window {suggested}" in text
     again = check_scenario("three_inertia_multirate", window=suggested, error_map=False)
     assert again.numerically_zero() == []
-    for v in rep.nodes:   # the doubling's floor at that window is the windowed Gramian's
+    for v in rep.nodes:  # the doubling's floor at that window is the windowed Gramian's
         i = rep.longer.windows.index(suggested)
         assert rep.longer.floor[v][i] == pytest.approx(again.floor[v], rel=1e-9)
 
 
 def _edges(tmp_path, edges: str):
     text = load_scenario("three_inertia_multirate").text.replace(
-        "edges = [[1, 2], [1, 3], [2, 3], [3, 4]]", f"edges = {edges}")
+        "edges = [[1, 2], [1, 3], [2, 3], [3, 4]]", f"edges = {edges}"
+    )
     path = tmp_path / "variant.toml"
     path.write_text(text)
     return check_scenario(str(path), window=8, error_map=False)
@@ -144,11 +148,12 @@ def test_an_undetectable_neighbourhood_is_not_shown_by_any_window(tmp_path):
 def test_phase_gramians_equal_the_windowed_gramian():
     from dcukf.cosim.campaign import observability
     from dcukf.studies.detectability import phase_gramians
+
     rng = np.random.default_rng(4)
     n, L, c, N = 4, 2, 3, 11
     F = np.eye(n) + 0.05 * rng.standard_normal((n, n))
     H = rng.standard_normal((L, c, 1, n))
-    Jp = np.swapaxes(H, -1, -2) @ H                         # (L, c, n, n) one period, rank 1 each
+    Jp = np.swapaxes(H, -1, -2) @ H  # (L, c, n, n) one period, rank 1 each
     T = N + 2 * c
     Jt = np.stack([Jp[:, t % c] for t in range(T)], axis=1)
     G = observability.windowed_gramian(np.broadcast_to(F, (L, T, n, n)), Jt, N)

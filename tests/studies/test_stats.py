@@ -18,8 +18,11 @@ def _reading(nees: np.ndarray) -> tuple[str, tuple, tuple, uncertainty.Interval]
     iv = uncertainty.bootstrap_interval(uncertainty.pooled_mean(per_run, np.ones(R, bool)), R, boot)
     band = consistency.average_nees(nees, DOF)
     m = band.mean
-    share = (float(np.mean(m < band.lower)), float(np.mean((m >= band.lower) & (m <= band.upper))),
-             float(np.mean(m > band.upper)))
+    share = (
+        float(np.mean(m < band.lower)),
+        float(np.mean((m >= band.lower) & (m <= band.upper))),
+        float(np.mean(m > band.upper)),
+    )
     mean_band = consistency.mean_band(DOF, R * T * N)
     return nees_reading(iv, mean_band, share), (band.lower, band.upper), mean_band, iv, share
 
@@ -30,8 +33,8 @@ def test_heavy_tailed_overconfident_filter_reads_overconfident():
     mean against the per-tick band, read it "at the band edge")."""
     rng = np.random.default_rng(1)
     scale = np.full(R, 6.0)
-    scale[:2] = [900.0, 60.0]                        # two runs far off, the rest a few times the band
-    chi = rng.chisquare(DOF * N, size=(R, T)) / N    # network average of N nodes' chi2(dof) NEES
+    scale[:2] = [900.0, 60.0]  # two runs far off, the rest a few times the band
+    chi = rng.chisquare(DOF * N, size=(R, T)) / N  # network average of N nodes' chi2(dof) NEES
     nees = scale[:, None] * chi
     reading, tick_band, mean_band, iv, share = _reading(nees)
     assert 40 < iv.estimate < 100 and iv.upper > 3 * iv.estimate
@@ -42,8 +45,10 @@ def test_heavy_tailed_overconfident_filter_reads_overconfident():
     assert iv.lower <= tick_band[1] or iv.upper >= tick_band[0]
     assert mean_band[1] - mean_band[0] < 0.1 * (tick_band[1] - tick_band[0])
     # the same reading from the numbers of the issue directly
-    assert nees_reading(uncertainty.Interval(69.4, 2.31, 337.0, "BCa", 2000), mean_band, (0.0, 0.0, 1.0)) == \
-        "overconfident"
+    assert (
+        nees_reading(uncertainty.Interval(69.4, 2.31, 337.0, "BCa", 2000), mean_band, (0.0, 0.0, 1.0))
+        == "overconfident"
+    )
 
 
 def test_consistent_filter_reads_consistent_and_a_mild_bias_is_seen_by_the_mean_band():
@@ -65,8 +70,9 @@ def test_ticks_on_both_sides_and_no_run():
     iv = uncertainty.Interval(2.0, 1.9, 2.1, "BCa", 2000)
     assert nees_reading(iv, (1.99, 2.01), (0.45, 0.1, 0.45)).startswith("inconsistent")
     nan = float("nan")
-    assert nees_reading(uncertainty.Interval(nan, nan, nan, "BCa", 0), (1.0, 3.0), (nan, nan, nan)) == \
-        "no converged run"
+    assert (
+        nees_reading(uncertainty.Interval(nan, nan, nan, "BCa", 0), (1.0, 3.0), (nan, nan, nan)) == "no converged run"
+    )
 
 
 def test_mean_band_is_the_run_average_band_and_narrows_with_samples():

@@ -50,8 +50,9 @@ def test_resume_skips_finished_runs(tmp_path, serial):
     (out / "records" / "run0002.npz").unlink()
     stamps = {k: (out / "logs" / f"run{k:04d}.mcap").stat().st_mtime_ns for k in range(4)}
     done = []
-    again = run_campaign("wac_multirate", overrides=SHORT, workers=1, out=out, log_level="estimates",
-                         resume=True, progress=done.append)
+    again = run_campaign(
+        "wac_multirate", overrides=SHORT, workers=1, out=out, log_level="estimates", resume=True, progress=done.append
+    )
     _same(serial, again)
     assert sum(done) == again.scenario.grid.ticks  # one run's worth of ticks
     for k in (0, 1, 3):
@@ -69,8 +70,22 @@ def test_resume_skips_finished_runs(tmp_path, serial):
 
 def test_cli_run_writes_summary(tmp_path, capsys):
     out = tmp_path / "cli"
-    code = main(["run", "wac_single_rate", "--runs", "2", "--duration", "3", "--out", str(out),
-                 "--estimators", "isolated,info_diffusion_im", "--workers", "1"])
+    code = main(
+        [
+            "run",
+            "wac_single_rate",
+            "--runs",
+            "2",
+            "--duration",
+            "3",
+            "--out",
+            str(out),
+            "--estimators",
+            "isolated,info_diffusion_im",
+            "--workers",
+            "1",
+        ]
+    )
     assert code == 0
     table = capsys.readouterr().out
     assert "info_diffusion_im" in table and "scalars/node/tick" in table
@@ -93,8 +108,12 @@ def test_cli_bad_scenario_exits_with_message(tmp_path, capsys):
 def test_quotient_nees_of_centralized_kalman_filter_is_consistent():
     """three_inertia is linear: the centralized UKF is a Kalman filter, so its NEES on the 5 quotient
     coordinates averages to 5 (chi-square with 5 degrees of freedom)."""
-    res = run_campaign("three_inertia_single_rate", workers=1, log_level="none",
-                       overrides={"runs": 6, "duration": "3", "estimators": ["centralized"]})
+    res = run_campaign(
+        "three_inertia_single_rate",
+        workers=1,
+        log_level="none",
+        overrides={"runs": 6, "duration": "3", "estimators": ["centralized"]},
+    )
     nees = np.stack([r.data["centralized"]["nees"] for r in res.records])[:, 21:]
     assert np.isfinite(nees).all()
     assert 4.0 < nees.mean() < 6.0
@@ -106,11 +125,17 @@ def test_realized_gramian_floor_matches_nominal_on_linear_plant():
     reduced per-node coordinates, is left out instead of breaking the campaign."""
     from dcukf.studies.detectability import check_scenario
 
-    res = run_campaign("three_inertia_multirate", workers=1, log_level="none", gramian_window=8,
-                       overrides={"runs": 2, "duration": "2", "estimators": ["subspace", "info_diffusion_im"]})
+    res = run_campaign(
+        "three_inertia_multirate",
+        workers=1,
+        log_level="none",
+        gramian_window=8,
+        overrides={"runs": 2, "duration": "2", "estimators": ["subspace", "info_diffusion_im"]},
+    )
     assert not res.failed
     nominal = check_scenario("three_inertia_multirate", window=8).floor
     for rec in res.records:
         assert "subspace" not in rec.gramian_floor
-        np.testing.assert_allclose(rec.gramian_floor["info_diffusion_im"], [nominal[v] for v in (1, 2, 3, 4)],
-                                   rtol=1e-6)
+        np.testing.assert_allclose(
+            rec.gramian_floor["info_diffusion_im"], [nominal[v] for v in (1, 2, 3, 4)], rtol=1e-6
+        )

@@ -22,8 +22,14 @@ from pathlib import Path
 import pytest
 
 from dcukf.cosim.campaign import memory
-from dcukf.cosim.campaign.engines import (CampaignInterrupted, RunRecord, ScenarioSource, _setup_for,
-                                          run_batch_task, run_campaign)
+from dcukf.cosim.campaign.engines import (
+    CampaignInterrupted,
+    RunRecord,
+    ScenarioSource,
+    _setup_for,
+    run_batch_task,
+    run_campaign,
+)
 from dcukf.cosim.campaign.outcomes import Outcomes
 from dcukf.cosim.campaign.records import record_path
 from dcukf.cosim.campaign.processes import run_on_processes, sequence_batches
@@ -56,8 +62,9 @@ def _group(pgid: int) -> list[tuple[int, str, str]]:
 
 def _run_cli(args: list[str], cwd: Path) -> subprocess.Popen:
     """``dcukf ARGS`` in its own session (so its process group can be signalled and inspected)."""
-    return subprocess.Popen([*DCUKF, *args], cwd=cwd, start_new_session=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [*DCUKF, *args], cwd=cwd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 # ------------------------------------------------------------------------------------------------ memory
@@ -66,7 +73,7 @@ def test_batch_memory_estimate_bounds_what_a_batch_allocates():
     of running and reducing it (numpy arrays and Python objects), and not wildly above."""
     sc = load_scenario("three_inertia_multirate").with_overrides(runs=2, duration="5", log="none")
     source = ScenarioSource.of(sc)
-    _setup_for(source.load(), source.overrides)   # assembled once per process, before the batch
+    _setup_for(source.load(), source.overrides)  # assembled once per process, before the batch
     # the compiled kernels are loaded (imported, compiled or read from numba's cache) once per process too:
     # part of the process base, not of a batch
     run_batch_task(source, [0], None, "none", 8)
@@ -89,7 +96,7 @@ def test_plan_picks_a_batch_that_fits_or_refuses_with_what_to_change():
     sc = load_scenario("three_inertia_single_rate")
     one = memory.batch_memory(sc, 1).total
     per_run = memory.batch_memory(sc, 2).total - one
-    budget_bytes = 2 * (one + 9 * per_run) + per_run // 2        # two workers of 10-run batches
+    budget_bytes = 2 * (one + 9 * per_run) + per_run // 2  # two workers of 10-run batches
     avail = int(budget_bytes / memory.BUDGET_FRACTION)
     plan = memory.plan_memory(sc, 1000, workers=2, workers_given=True, batch=None, available=avail)
     assert plan.batch == 10 and plan.total <= plan.budget
@@ -121,8 +128,14 @@ def test_ten_million_runs_start_without_a_run_list(tmp_path):
     tracemalloc.start()
     try:
         with pytest.raises(KeyboardInterrupt) as info:
-            run_campaign("wac_single_rate", overrides={"runs": 10_000_000, "duration": "1", "estimators": ["isolated"]},
-                         out=tmp_path / "c", workers=1, log_level="none", progress=stop_at_once)
+            run_campaign(
+                "wac_single_rate",
+                overrides={"runs": 10_000_000, "duration": "1", "estimators": ["isolated"]},
+                out=tmp_path / "c",
+                workers=1,
+                log_level="none",
+                progress=stop_at_once,
+            )
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
@@ -138,14 +151,20 @@ def test_ctrl_c_while_a_record_is_saved_waits_until_it_is_saved_and_counted(tmp_
 
     def save_with_ctrl_c(self, path):
         real_save(self, path)
-        if self.run == 1:                           # written, not yet counted: the worst moment
-            signal.raise_signal(signal.SIGINT)      # what the terminal does
+        if self.run == 1:  # written, not yet counted: the worst moment
+            signal.raise_signal(signal.SIGINT)  # what the terminal does
 
     monkeypatch.setattr(RunRecord, "save", save_with_ctrl_c)
     out = tmp_path / "c"
     with pytest.raises(KeyboardInterrupt) as info:
-        run_campaign("wac_single_rate", overrides={"runs": 5, "duration": "1", "estimators": ["isolated"]},
-                     out=out, workers=1, batch=1, log_level="none")
+        run_campaign(
+            "wac_single_rate",
+            overrides={"runs": 5, "duration": "1", "estimators": ["isolated"]},
+            out=out,
+            workers=1,
+            batch=1,
+            log_level="none",
+        )
     assert isinstance(info.value, CampaignInterrupted)
     files = sorted(f.name for f in (out / "records").iterdir())
     assert files == [record_path(out, k).name for k in (0, 1)]
@@ -202,16 +221,17 @@ def _records_reachable(root: object, limit: int = 300_000) -> int:
 def test_records_stay_on_disk_and_the_summary_is_folded(tmp_path):
     over = {"runs": 5, "duration": "3", "estimators": ["isolated", "info_diffusion_im"]}
     res = run_campaign("wac_multirate", overrides=over, out=tmp_path / "c", workers=1, batch=2, log_level="none")
-    assert _records_reachable(res) == 0            # the result holds no record, only where they are
+    assert _records_reachable(res) == 0  # the result holds no record, only where they are
     assert len(res.records) == 5 and res.record(3).run == 3 and [r.run for r in res.records] == list(range(5))
     loaded = list(res.records)
-    for name, row in res.summary().items():        # the fold equals the summary over every record at once
+    for name, row in res.summary().items():  # the fold equals the summary over every record at once
         assert row == {"kind": row["kind"], **summarize(res.scenario, name, loaded)}
     # the same runs split into other batches give exactly the same summary (sums are exact)
     other = run_campaign("wac_multirate", overrides=over, workers=1, batch=3, log_level="none")
 
     def timeless(summary):
         return {n: {k: v for k, v in row.items() if k != "wall_s"} for n, row in summary.items()}
+
     assert timeless(other.summary()) == timeless(res.summary())
 
 
@@ -224,16 +244,16 @@ def _idle_task(runs, delay):
 def test_processes_pull_batches_one_per_free_worker():
     pulled, done = [], []
     outcomes = Outcomes(lambda recs: None)
-    outcomes.done = lambda runs, recs: done.append(runs[0])   # type: ignore[method-assign]
+    outcomes.done = lambda runs, recs: done.append(runs[0])  # type: ignore[method-assign]
 
     def batches():
         for k in range(6):
-            pulled.append(len(pulled) - len(done))   # batches in flight when the next one is taken
+            pulled.append(len(pulled) - len(done))  # batches in flight when the next one is taken
             yield [k]
 
     run_on_processes(_idle_task, batches(), lambda b: (b, 0.1), outcomes, 2)
     assert sorted(done) == list(range(6))
-    assert max(pulled) < 2        # fewer than the 2 workers in flight whenever the next batch is taken
+    assert max(pulled) < 2  # fewer than the 2 workers in flight whenever the next batch is taken
     assert [list(b) for b in sequence_batches(iter(range(5)), 2)] == [[0, 1], [2, 3], [4]]
 
 
@@ -246,7 +266,7 @@ def test_a_ctrl_c_another_thread_receives_waits_for_the_end_of_the_block():
 
     go, sent = threading.Event(), threading.Event()
 
-    def other_thread():                 # started before the block: SIGINT is not blocked here
+    def other_thread():  # started before the block: SIGINT is not blocked here
         go.wait(10)
         signal.pthread_kill(threading.get_ident(), signal.SIGINT)
         sent.set()
@@ -258,7 +278,7 @@ def test_a_ctrl_c_another_thread_receives_waits_for_the_end_of_the_block():
         with processes.sigint_blocked():
             go.set()
             assert sent.wait(10)
-            for _ in range(1000):       # bytecode boundaries where a raised handler would strike
+            for _ in range(1000):  # bytecode boundaries where a raised handler would strike
                 time.sleep(0)
             finished.append(True)
     t.join()
@@ -267,16 +287,18 @@ def test_a_ctrl_c_another_thread_receives_waits_for_the_end_of_the_block():
 
 def _temp_then_crash(runs, _):
     import tempfile
-    tempfile.mkdtemp(prefix="dcukf-fmu-")      # what opening an FMU does
-    os._exit(3)                                # dies without running any cleanup
+
+    tempfile.mkdtemp(prefix="dcukf-fmu-")  # what opening an FMU does
+    os._exit(3)  # dies without running any cleanup
 
 
 def test_a_crashed_worker_leaves_no_temporary_folder(tmp_path, monkeypatch):
     import tempfile
+
     private = tmp_path / "tmp"
     private.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(private))
-    monkeypatch.setenv("TMPDIR", str(private))           # the workers' default too
+    monkeypatch.setenv("TMPDIR", str(private))  # the workers' default too
     outcomes = Outcomes(lambda recs: None)
     run_on_processes(_temp_then_crash, iter([[0], [1]]), lambda b: (b, None), outcomes, 2)
     assert sorted(outcomes.failed) == [0, 1] and all("crashed" in r for r in outcomes.failed.values())
@@ -300,7 +322,7 @@ def test_ctrl_c_held_back_while_a_worker_starts_leaves_no_process(monkeypatch):
         with real():
             yield
         calls.append(1)
-        if len(calls) == 2:          # the second submit: its worker is starting
+        if len(calls) == 2:  # the second submit: its worker is starting
             raise KeyboardInterrupt
 
     real_signal, stopped = processes._signal, set()
@@ -325,8 +347,25 @@ def test_ctrl_c_held_back_while_a_worker_starts_leaves_no_process(monkeypatch):
 # ------------------------------------------------------------------------------------------------ resume / reuse
 def test_resume_refuses_other_settings_and_extends_runs(tmp_path, capsys):
     out = str(tmp_path / "R")
-    assert main(["run", "wac_single_rate", "--runs", "2", "--duration", "5", "--out", out, "--workers", "1",
-                 "--log", "none"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "wac_single_rate",
+                "--runs",
+                "2",
+                "--duration",
+                "5",
+                "--out",
+                out,
+                "--workers",
+                "1",
+                "--log",
+                "none",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     # another duration: refused, naming it (it used to end in a ValueError traceback)
     assert main(["run", "wac_single_rate", "--runs", "4", "--out", out, "--resume", "--log", "none"]) == 2
@@ -334,24 +373,59 @@ def test_resume_refuses_other_settings_and_extends_runs(tmp_path, capsys):
     assert "duration [s] 5 there, 10 here" in err and "Traceback" not in err
     # another estimator set and log level: refused, naming both (they used to be mixed into one summary)
     out2 = str(tmp_path / "R2")
-    assert main(["run", "wac_single_rate", "--runs", "2", "--out", out2, "--estimators", "centralized", "--log",
-                 "none", "--workers", "1"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "wac_single_rate",
+                "--runs",
+                "2",
+                "--out",
+                out2,
+                "--estimators",
+                "centralized",
+                "--log",
+                "none",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     assert main(["run", "wac_single_rate", "--runs", "4", "--out", out2, "--resume"]) == 2
     err = capsys.readouterr().err
     assert "estimators centralized there" in err and "log level none there, full here" in err
     # the same settings with more runs: only the new runs are simulated
     ticks = []
-    res = run_campaign("wac_single_rate", overrides={"runs": 4, "duration": "5", "log": "none"}, out=out,
-                       workers=1, resume=True, progress=ticks.append)
+    res = run_campaign(
+        "wac_single_rate",
+        overrides={"runs": 4, "duration": "5", "log": "none"},
+        out=out,
+        workers=1,
+        resume=True,
+        progress=ticks.append,
+    )
     assert sum(ticks) == 2 * res.scenario.grid.ticks and len(res.records) == 4
     assert {n: s["runs"] for n, s in res.summary().items()} == {e.name: 4 for e in res.scenario.estimators}
 
 
 def test_reusing_an_output_folder_needs_resume_or_force(tmp_path, capsys):
     out = tmp_path / "R"
-    base = ["run", "wac_single_rate", "--runs", "2", "--duration", "2", "--out", str(out), "--workers", "1",
-            "--estimators", "isolated"]
+    base = [
+        "run",
+        "wac_single_rate",
+        "--runs",
+        "2",
+        "--duration",
+        "2",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--estimators",
+        "isolated",
+    ]
     assert main(base) == 0
     capsys.readouterr()
     assert main([*base, "--seed", "5"]) == 2
@@ -362,7 +436,7 @@ def test_reusing_an_output_folder_needs_resume_or_force(tmp_path, capsys):
     assert sorted(p.name for p in (out / "records").iterdir()) == ["run0000.npz"]
     assert sorted(p.name for p in (out / "logs").iterdir()) == ["run0000.mcap"]
     assert RunRecord.load(out / "records" / "run0000.npz").key["seed"] == "5"
-    assert (out / "mine.txt").read_text() == "kept"                # only what a campaign writes is cleared
+    assert (out / "mine.txt").read_text() == "kept"  # only what a campaign writes is cleared
     with pytest.raises(SystemExit) as e:
         main([*base, "--resume", "--force"])
     assert e.value.code == 2
@@ -403,14 +477,31 @@ PROGRESS_LINE = re.compile(r".+: run \d+ finished \(\d+/\d+ runs, [\d.]+ s\)")
 @needs_proc
 def test_ctrl_c_stops_queued_batches_and_writes_a_partial_summary(tmp_path):
     out = tmp_path / "I"
-    p = _run_cli(["run", "wac_single_rate", "--runs", "40", "--duration", "5", "--batch", "1", "--workers", "2",
-                  "--log", "estimates", "--out", str(out)], tmp_path)
+    p = _run_cli(
+        [
+            "run",
+            "wac_single_rate",
+            "--runs",
+            "40",
+            "--duration",
+            "5",
+            "--batch",
+            "1",
+            "--workers",
+            "2",
+            "--log",
+            "estimates",
+            "--out",
+            str(out),
+        ],
+        tmp_path,
+    )
     deadline = time.monotonic() + 180
     while not list((out / "records").glob("run*.npz")) and time.monotonic() < deadline and p.poll() is None:
         time.sleep(0.2)
     assert p.poll() is None, p.communicate()
     t0 = time.monotonic()
-    os.killpg(p.pid, signal.SIGINT)                       # what the terminal does: the whole group
+    os.killpg(p.pid, signal.SIGINT)  # what the terminal does: the whole group
     _, err = p.communicate(timeout=60)
     took = time.monotonic() - t0
     assert p.returncode == 130
@@ -427,8 +518,23 @@ def test_ctrl_c_stops_queued_batches_and_writes_a_partial_summary(tmp_path):
 
 @needs_proc
 def test_ctrl_c_while_workers_start_prints_no_traceback(tmp_path):
-    p = _run_cli(["run", "wac_single_rate", "--runs", "8", "--batch", "1", "--workers", "2", "--log", "none",
-                  "--out", str(tmp_path / "I")], tmp_path)
+    p = _run_cli(
+        [
+            "run",
+            "wac_single_rate",
+            "--runs",
+            "8",
+            "--batch",
+            "1",
+            "--workers",
+            "2",
+            "--log",
+            "none",
+            "--out",
+            str(tmp_path / "I"),
+        ],
+        tmp_path,
+    )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and p.poll() is None:
         if any("multiprocessing.spawn" in cmd for _, _, cmd in _group(p.pid)):
@@ -444,11 +550,29 @@ def test_ctrl_c_while_workers_start_prints_no_traceback(tmp_path):
 def test_a_crashed_worker_is_reported_as_a_retry(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(CRASH_WORKER), os.environ.get("PYTHONPATH")])))
     monkeypatch.setenv("DCUKF_TEST_CRASH_RUN", "1")
-    monkeypatch.setenv("DCUKF_TEST_SLOW_RUN", "0")             # in flight (its first time) when run 1 crashes
+    monkeypatch.setenv("DCUKF_TEST_SLOW_RUN", "0")  # in flight (its first time) when run 1 crashes
     monkeypatch.setenv("DCUKF_TEST_MARKER_DIR", str(tmp_path))
     out = tmp_path / "c"
-    code = main(["run", "wac_single_rate", "--runs", "4", "--duration", "2", "--workers", "2", "--batch", "1",
-                 "--log", "none", "--estimators", "isolated,centralized", "--out", str(out)])
+    code = main(
+        [
+            "run",
+            "wac_single_rate",
+            "--runs",
+            "4",
+            "--duration",
+            "2",
+            "--workers",
+            "2",
+            "--batch",
+            "1",
+            "--log",
+            "none",
+            "--estimators",
+            "isolated,centralized",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 1
     err = capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
@@ -479,8 +603,14 @@ if __name__ == "__main__":
 def test_no_process_is_left_in_the_group(tmp_path, mode):
     script = tmp_path / "leftover.py"
     script.write_text(textwrap.dedent(LEFTOVER_SCRIPT.format()))
-    p = subprocess.Popen([sys.executable, str(script), mode], cwd=tmp_path, start_new_session=True,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, str(script), mode],
+        cwd=tmp_path,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     out, err = p.communicate(timeout=300)
     if mode == "ok":
         assert p.returncode == 0 and out.strip() == "4", err
@@ -492,13 +622,16 @@ def test_no_process_is_left_in_the_group(tmp_path, mode):
 # ------------------------------------------------------------------------------------------------ Dask
 def test_unreachable_dask_scheduler_is_one_line_at_once(tmp_path, capsys):
     t0 = time.monotonic()
-    assert main(["run", "wac_single_rate", "--runs", "1", "--dask", "tcp://127.0.0.1:1",
-                 "--out", str(tmp_path / "d")]) == 2
+    assert (
+        main(["run", "wac_single_rate", "--runs", "1", "--dask", "tcp://127.0.0.1:1", "--out", str(tmp_path / "d")])
+        == 2
+    )
     err = capsys.readouterr().err
     assert time.monotonic() - t0 < 10
     assert [line for line in err.splitlines() if line.strip()] == [
         "dcukf: error: --dask tcp://127.0.0.1:1: no Dask scheduler reachable there (Connection refused); start "
-        "one (`dask scheduler`) and give its address, or use --dask local"]
+        "one (`dask scheduler`) and give its address, or use --dask local"
+    ]
     assert not (tmp_path / "d").exists()
 
 
@@ -523,6 +656,7 @@ def test_wrong_instantiation_token_is_a_scenario_error_before_any_folder(tmp_pat
     itself): refused while loading, naming plant.fmu; it used to fail every run and leave a folder."""
     from dcukf.plants.build import build_fmu
     from dcukf.plants.fmi import read_catalogue
+
     wac = build_fmu("wac", 2)
     token = read_catalogue(wac).token.encode()
     with zipfile.ZipFile(wac) as zin, zipfile.ZipFile(tmp_path / "plant.fmu", "w") as zout:
@@ -531,8 +665,11 @@ def test_wrong_instantiation_token_is_a_scenario_error_before_any_folder(tmp_pat
             zout.writestr(item, data.replace(token, b"{0}") if item.filename == "modelDescription.xml" else data)
     text = load_scenario("wac_single_rate").text
     text = text.replace('builtin = "wac"\nfmi_version = 2\n', 'fmu = "plant.fmu"\nstate = ["x1", "x2"]\n')
-    text = re.sub(r'kind = "twin".*\nsubsteps = 1.*\n',
-                  'kind = "python"\nf = "wac_model:f"\nh = "wac_model:h"\nQ = [[1e-6, 0.0], [0.0, 1e-4]]\n', text)
+    text = re.sub(
+        r'kind = "twin".*\nsubsteps = 1.*\n',
+        'kind = "python"\nf = "wac_model:f"\nh = "wac_model:h"\nQ = [[1e-6, 0.0], [0.0, 1e-4]]\n',
+        text,
+    )
     assert 'kind = "python"' in text
     (tmp_path / "s.toml").write_text(text)
     (tmp_path / "wac_model.py").write_text(WAC_MODEL)
@@ -560,9 +697,23 @@ def _no_nan(token: str):
 
 def test_divergence_everywhere_gives_strict_json_and_exit_zero(always_diverging, tmp_path, capsys):
     out = tmp_path / "d"
-    base = ["run", str(always_diverging), "--runs", "2", "--duration", "3", "--estimators", "isolated,centralized",
-            "--workers", "1", "--log", "none", "--out", str(out)]
-    assert main(base) == 0                                          # divergence is a result
+    base = [
+        "run",
+        str(always_diverging),
+        "--runs",
+        "2",
+        "--duration",
+        "3",
+        "--estimators",
+        "isolated,centralized",
+        "--workers",
+        "1",
+        "--log",
+        "none",
+        "--out",
+        str(out),
+    ]
+    assert main(base) == 0  # divergence is a result
     captured = capsys.readouterr()
     summary = json.loads((out / "summary.json").read_text(), parse_constant=_no_nan)
     assert summary["estimators"]["isolated"]["steady_state_rmse"] is None

@@ -23,25 +23,48 @@ def edit(old: str, new: str) -> str:
     return BASE.replace(old, new)
 
 
-CASES = {   # S.toml = wac_single_rate with one change -> the key named, a part of the message
-    "random delay range": (edit(IDEAL, 'links = { model = "random_delay", max = 100000000 }'),
-                           "network.links.max", "must be <= 100000"),
+CASES = {  # S.toml = wac_single_rate with one change -> the key named, a part of the message
+    "random delay range": (
+        edit(IDEAL, 'links = { model = "random_delay", max = 100000000 }'),
+        "network.links.max",
+        "must be <= 100000",
+    ),
     "substeps": (edit("substeps = 1 ", "substeps = 1000000000 "), "model.substeps", "must be <= 10,000"),
-    "consensus rounds": (edit("rounds = 5 }", "rounds = 1000000000 }"), "estimators[2].options.rounds",
-                         "must be <= 1000"),
-    "delay buffer": (edit(IDEAL, 'links = { model = "delay", ticks = 1000000000 }'), "network.links.ticks",
-                     "must be <= 100000"),
-    "bernoulli p = 0": (BASE + '\n[network.topology]\nmodel = "bernoulli"\np = 0.0\n', "network.topology.p",
-                        "no edge is ever up"),
-    "schedule without edges": (edit(IDEAL, IDEAL + '\ntopology = { model = "schedule", schedule = [ { start = 0.0, '
-                                           'edges = [] } ] }'), "network.topology.schedule", "never connected"),
-    "schedule disconnected": (edit(IDEAL, IDEAL + '\ntopology = { model = "schedule", schedule = [ { start = 0.0, '
-                                          'edges = [[1, 2]] } ] }'), "network.topology.schedule",
-                              "join only [[1, 2], [3], [4]]"),
-    "join after the end": (BASE + '\n[[network.membership]]\nnode = 2\njoin = 1000.0\n',
-                           "network.membership[0].join", "never a member"),
-    "every node leaves at 0": (BASE + "".join(f"\n[[network.membership]]\nnode = {k}\nleave = 0.0\n"
-                                              for k in (1, 2, 3, 4)), "network.membership[0].leave", "never a member"),
+    "consensus rounds": (
+        edit("rounds = 5 }", "rounds = 1000000000 }"),
+        "estimators[2].options.rounds",
+        "must be <= 1000",
+    ),
+    "delay buffer": (
+        edit(IDEAL, 'links = { model = "delay", ticks = 1000000000 }'),
+        "network.links.ticks",
+        "must be <= 100000",
+    ),
+    "bernoulli p = 0": (
+        BASE + '\n[network.topology]\nmodel = "bernoulli"\np = 0.0\n',
+        "network.topology.p",
+        "no edge is ever up",
+    ),
+    "schedule without edges": (
+        edit(IDEAL, IDEAL + '\ntopology = { model = "schedule", schedule = [ { start = 0.0, edges = [] } ] }'),
+        "network.topology.schedule",
+        "never connected",
+    ),
+    "schedule disconnected": (
+        edit(IDEAL, IDEAL + '\ntopology = { model = "schedule", schedule = [ { start = 0.0, edges = [[1, 2]] } ] }'),
+        "network.topology.schedule",
+        "join only [[1, 2], [3], [4]]",
+    ),
+    "join after the end": (
+        BASE + "\n[[network.membership]]\nnode = 2\njoin = 1000.0\n",
+        "network.membership[0].join",
+        "never a member",
+    ),
+    "every node leaves at 0": (
+        BASE + "".join(f"\n[[network.membership]]\nnode = {k}\nleave = 0.0\n" for k in (1, 2, 3, 4)),
+        "network.membership[0].leave",
+        "never a member",
+    ),
 }
 
 
@@ -65,7 +88,7 @@ def test_delays_longer_than_every_horizon_are_warned_once(tmp_path, capsys):
     assert main(["check", str(path)]) == 0
     warned = [line for line in capsys.readouterr().err.splitlines() if line.startswith("dcukf: warning:")]
     assert warned and all("drops every message" in w for w in warned)
-    assert len(warned) == len(set(warned))   # each once
+    assert len(warned) == len(set(warned))  # each once
 
 
 @pytest.mark.filterwarnings("ignore:.*drops every message:dcukf.cosim.errors.ScenarioWarning")

@@ -30,6 +30,7 @@ def small_disk(tmp_path):
 
     def grow(mib: int) -> None:
         subprocess.run(["mount", "-o", f"remount,size={mib}m", str(disk)], check=True)
+
     try:
         yield disk, grow
     finally:
@@ -83,7 +84,7 @@ def test_logs_that_may_not_fit_are_warned_about(small_disk, capsys):
     assert main(["run", "wac_single_rate", "--runs", "1", "--duration", "1", "--out", str(disk / "w")]) == 0
     main(["run", "wac_single_rate", "--runs", "8", "--duration", "1", "--log", "none", "--out", str(disk / "n")])
     err = capsys.readouterr().err
-    assert "the disk may fill up" not in err      # one short log fits; no log needs no space
+    assert "the disk may fill up" not in err  # one short log fits; no log needs no space
 
 
 def test_full_disk_is_recognized_through_causes_and_worker_texts():
@@ -98,8 +99,10 @@ def test_full_disk_is_recognized_through_causes_and_worker_texts():
     assert not is_disk_full(OSError(errno.EACCES, "Permission denied"))
 
 
-@pytest.mark.parametrize("level, measured", [("full", 32_404_596), ("estimates", 17_577_507),
-                                             ("full/10", 3_455_716), ("estimates/10", 1_808_082)])
+@pytest.mark.parametrize(
+    "level, measured",
+    [("full", 32_404_596), ("estimates", 17_577_507), ("full/10", 3_455_716), ("estimates/10", 1_808_082)],
+)
 def test_the_log_size_estimate_errs_on_the_large_side_of_the_measured_sizes(level, measured):
     """docs/log-format.md: one run of three_inertia_multirate (60 s, seed 2) at each level."""
     est = estimated_log_bytes(load_scenario("three_inertia_multirate"), level)

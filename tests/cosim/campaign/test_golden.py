@@ -16,8 +16,15 @@ from dcukf.cosim.campaign import engines as campaign
 from dcukf.cosim.campaign.golden import MANIFEST, GoldenError, Manifest
 from dcukf.commands import golden
 from dcukf.commands.cli import main
-from dcukf.commands.golden import (ATOL, GOLDEN_DURATIONS, GOLDEN_EXCLUDED, RTOL, compare_golden, golden_dir,
-                                        update_golden)
+from dcukf.commands.golden import (
+    ATOL,
+    GOLDEN_DURATIONS,
+    GOLDEN_EXCLUDED,
+    RTOL,
+    compare_golden,
+    golden_dir,
+    update_golden,
+)
 from dcukf.cosim.config.files import list_builtin
 
 
@@ -36,7 +43,7 @@ def test_golden_trace_reproduces(name, tmp_path):
     result = compare_golden(name, tmp_path)
     assert result.ok, result.format(verbose=True)
     assert len(result.reports[0].topics) >= 10  # truth, sensors, and every estimator's estimate/diagnostics/network
-    assert (tmp_path / "logs" / "run0000.mcap").is_file()   # the new run was kept where asked
+    assert (tmp_path / "logs" / "run0000.mcap").is_file()  # the new run was kept where asked
 
 
 @pytest.mark.parametrize("name", ["three_inertia_multirate", "power_grid_14"])
@@ -44,6 +51,7 @@ def test_golden_traces_hold_with_the_noise_drawn_in_small_chunks(name, tmp_path,
     """The noise is drawn from each run's streams a chunk of ticks at a time (``cosim.run.streams``); numpy's
     Generator gives the same numbers in chunks of 7 ticks as in one chunk, so the fixtures hold unchanged."""
     import dcukf.cosim.run.streams as streams
+
     monkeypatch.setattr(streams, "CHUNK", 7)
     result = compare_golden(name, tmp_path)
     assert result.ok, result.format(verbose=True)
@@ -51,24 +59,40 @@ def test_golden_traces_hold_with_the_noise_drawn_in_small_chunks(name, tmp_path,
 
 def _openblas_in_numpy() -> bool:
     import numpy as np
+
     try:
         return "openblas" in str(np.show_config(mode="dicts")["Build Dependencies"]["blas"]["name"]).lower()
     except Exception:
         return False
 
 
-@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64") or not _openblas_in_numpy(),
-                    reason="selects OpenBLAS's x86-64 kernels")
+@pytest.mark.skipif(
+    platform.machine() not in ("x86_64", "AMD64") or not _openblas_in_numpy(),
+    reason="selects OpenBLAS's x86-64 kernels",
+)
 def test_golden_traces_hold_with_another_cpus_blas_kernels(tmp_path):
     """The fixtures are checked on whatever CPU CI gets: with OpenBLAS's Nehalem kernels (no FMA, other
     rounding than this machine's) the three-inertia fixtures, the sensitive ones, still agree within their
     tolerances. They did not before the subspace filter propagated deviations (its diverging runs
     cancelled |x| ~ 1e10 against the points' spread, amplifying a kernel's last bits past 1e-6)."""
     env = {**os.environ, "OPENBLAS_CORETYPE": "Nehalem"}
-    args = ["golden", "check", "three_inertia_single_rate", "three_inertia_multirate", "--dir", str(golden_dir()),
-            "--out", str(tmp_path)]
-    p = subprocess.run([sys.executable, "-c", f"from dcukf.commands.cli import main; raise SystemExit(main({args!r}))"],
-                       env=env, capture_output=True, text=True, timeout=600)
+    args = [
+        "golden",
+        "check",
+        "three_inertia_single_rate",
+        "three_inertia_multirate",
+        "--dir",
+        str(golden_dir()),
+        "--out",
+        str(tmp_path),
+    ]
+    p = subprocess.run(
+        [sys.executable, "-c", f"from dcukf.commands.cli import main; raise SystemExit(main({args!r}))"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert p.returncode == 0, p.stdout + p.stderr
     assert p.stdout.count(": OK: ") == 2, p.stdout
 
@@ -106,7 +130,7 @@ def test_changed_filter_fails_golden_with_readable_message(tmp_path, monkeypatch
     assert first.node is not None and f"node{first.node}" in text
     assert repr(first.a) in text and repr(first.b) in text
     assert "DIFFERENT" in text and f"{RTOL:g}" in text and f"{ATOL:g}" in text
-    assert not result.notes          # same scenario, FMU, log format and version: nothing else to report
+    assert not result.notes  # same scenario, FMU, log format and version: nothing else to report
 
 
 def _snapshot(folder):
@@ -119,7 +143,7 @@ def test_update_rewrites_only_what_changed(tmp_path, monkeypatch, capsys):
     assert f"{name}: new:" in capsys.readouterr().out
     folder = tmp_path / name
     assert sorted(p.name for p in folder.iterdir()) == [MANIFEST, "run0000.mcap"]
-    for p in folder.iterdir():                     # an old mtime, so a rewrite cannot hide in the clock's grain
+    for p in folder.iterdir():  # an old mtime, so a rewrite cannot hide in the clock's grain
         os.utime(p, ns=(1_000_000_000, 1_000_000_000))
     before = _snapshot(folder)
 
@@ -135,7 +159,7 @@ def test_update_rewrites_only_what_changed(tmp_path, monkeypatch, capsys):
     assert f"{name}: changed:" in out and "run 0 moved beyond tolerance: /estimators/" in out
     after = _snapshot(folder)
     assert after["run0000.mcap"][0] != before["run0000.mcap"][0]
-    assert after[MANIFEST][0] == before[MANIFEST][0]          # same settings and provenance: same manifest
+    assert after[MANIFEST][0] == before[MANIFEST][0]  # same settings and provenance: same manifest
     monkeypatch.undo()
     monkeypatch.setattr(campaign, "_setup_cache", {})
 

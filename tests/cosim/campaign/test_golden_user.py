@@ -28,7 +28,7 @@ from dcukf.cosim.run.resolve import load_scenario
 from dcukf.plants.build import build_fmu
 
 ROOT = Path(__file__).resolve().parents[3]
-STD_OLD, STD_NEW = "std = 0.02", "std = 0.04"          # the 'range' sensor of node 2 (first sample at tick 1)
+STD_OLD, STD_NEW = "std = 0.02", "std = 0.04"  # the 'range' sensor of node 2 (first sample at tick 1)
 
 
 def sha256(path: Path) -> str:
@@ -44,7 +44,7 @@ def cli(*args: object, cwd: Path) -> tuple[int, str, str]:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:
                 code = main([str(a) for a in args])
-            except SystemExit as exc:      # a bad flag value, refused by the argument parser
+            except SystemExit as exc:  # a bad flag value, refused by the argument parser
                 code = exc.code
     finally:
         os.chdir(old)
@@ -68,7 +68,7 @@ def recorded(example_dir, tmp_path_factory) -> dict:
     assert code == 0, out + err
     text = (proj / "oscillator.toml").read_text()
     assert text.count(STD_OLD) == 1
-    (proj / "osc_std.toml").write_text(text.replace(STD_OLD, STD_NEW))   # same scenario name, one std changed
+    (proj / "osc_std.toml").write_text(text.replace(STD_OLD, STD_NEW))  # same scenario name, one std changed
     return {"proj": proj, "out": out}
 
 
@@ -77,7 +77,7 @@ def test_record_writes_capped_runs_and_a_manifest(recorded):
     folder = proj / "golden" / "oscillator"
     assert sorted(p.name for p in folder.iterdir()) == [MANIFEST, "run0000.mcap", "run0001.mcap"]
     sc = load_scenario(proj / "oscillator.toml")
-    assert (sc.runs, sc.grid.steps) == (4, 200)     # the file says 4 runs of 200 steps: capped to keep files small
+    assert (sc.runs, sc.grid.steps) == (4, 200)  # the file says 4 runs of 200 steps: capped to keep files small
     m = Manifest.load(folder / MANIFEST)
     assert (m.scenario, m.scenario_file, m.scenario_sha256) == ("oscillator", "oscillator.toml", sc.hash)
     assert (m.runs, m.seed, m.duration, m.ticks) == (MAX_RUNS, 1, "2.5", MAX_STEPS + 1)
@@ -111,7 +111,7 @@ def test_changed_sensor_std_is_reported_and_fails_at_its_first_sample(recorded):
     code, out, err = cli("golden", "check", "osc_std.toml", "--dir", "golden", cwd=proj)
     assert code == 1, out + err
     assert "note: the scenario text differs from the recorded one" in out
-    assert f"-{STD_OLD}" in out and f"+{STD_NEW}" in out           # the unified diff of the scenario text
+    assert f"-{STD_OLD}" in out and f"+{STD_NEW}" in out  # the unified diff of the scenario text
     line = next(ln for ln in out.splitlines() if "first difference" in ln)
     assert "run 0: /sensors/2 y[0] at tick 1 (t=0.05 s): new " in line and ", golden " in line
 
@@ -138,24 +138,31 @@ def test_fmu_swapped_for_another_build_is_reported_and_passes(tmp_path):
     fmi2, fmi3 = build_fmu("three_inertia", fmi_version=2), build_fmu("three_inertia", fmi_version=3)
     assert sha256(fmi2) != sha256(fmi3)
     text = (ROOT / "scenarios" / "three_inertia_multirate.toml").read_text()
-    for old, new in [('builtin = "three_inertia"\nfmi_version = 2',
-                      'fmu = "three_inertia.fmu"\nstate = ["th1", "omega1", "th2", "omega2", "th3", "omega3"]'),
-                     ('kind = "linear" ', 'kind = "fmu"\nQ = 1e-6 '),
-                     ('name = "three_inertia_multirate"', 'name = "ti_user"')]:
+    for old, new in [
+        (
+            'builtin = "three_inertia"\nfmi_version = 2',
+            'fmu = "three_inertia.fmu"\nstate = ["th1", "omega1", "th2", "omega2", "th3", "omega3"]',
+        ),
+        ('kind = "linear" ', 'kind = "fmu"\nQ = 1e-6 '),
+        ('name = "three_inertia_multirate"', 'name = "ti_user"'),
+    ]:
         assert old in text
         text = text.replace(old, new, 1)
     (tmp_path / "ti_user.toml").write_text(text)
     shutil.copyfile(fmi2, tmp_path / "three_inertia.fmu")
-    code, out, err = cli("golden", "record", "ti_user.toml", "--dir", "golden", "--runs", 1, "--duration", 1,
-                         cwd=tmp_path)
+    code, out, err = cli(
+        "golden", "record", "ti_user.toml", "--dir", "golden", "--runs", 1, "--duration", 1, cwd=tmp_path
+    )
     assert code == 0, out + err
     assert Manifest.load(tmp_path / "golden" / "ti_user" / MANIFEST).fmus == {"three_inertia.fmu": sha256(fmi2)}
 
     shutil.copyfile(fmi3, tmp_path / "three_inertia.fmu")
     code, out, err = cli("golden", "check", "ti_user.toml", "--dir", "golden", "--out", "new", cwd=tmp_path)
     assert code == 0, out + err
-    assert (f"note: FMU three_inertia.fmu: its sha256 differs from the recorded one (another file under the same "
-            f"name): recorded {sha256(fmi2)}, now {sha256(fmi3)}") in out
+    assert (
+        f"note: FMU three_inertia.fmu: its sha256 differs from the recorded one (another file under the same "
+        f"name): recorded {sha256(fmi2)}, now {sha256(fmi3)}"
+    ) in out
     assert "scenario text" not in out and "ti_user: OK: 1 run(s)" in out
     new = logs.read(tmp_path / "new" / "logs" / "run0000.mcap", topics=["/truth"])
     assert new.metadata["fmu.three_inertia.fmu.sha256"] == sha256(fmi3)
@@ -184,8 +191,22 @@ def test_recording_again_replaces_the_set(recorded, tmp_path):
     """Recording over an existing set rewrites it, and logs of runs beyond the new count go."""
     proj = recorded["proj"]
     shutil.copytree(proj / "golden", tmp_path / "golden")
-    code, out, err = cli("golden", "record", proj / "oscillator.toml", "--dir", tmp_path / "golden", "--runs", 1,
-                         "--duration", 0.5, "--seed", 5, "--rtol", 1e-3, cwd=proj)
+    code, out, err = cli(
+        "golden",
+        "record",
+        proj / "oscillator.toml",
+        "--dir",
+        tmp_path / "golden",
+        "--runs",
+        1,
+        "--duration",
+        0.5,
+        "--seed",
+        5,
+        "--rtol",
+        1e-3,
+        cwd=proj,
+    )
     assert code == 0 and "oscillator: recorded: 1 run(s) of 0.5 s, seed 5" in out, out + err
     folder = tmp_path / "golden" / "oscillator"
     assert sorted(p.name for p in folder.iterdir()) == [MANIFEST, "run0000.mcap"]
@@ -199,6 +220,7 @@ def test_keep_unchanged_reports_a_provenance_change_and_writes_nothing(recorded,
     the FMU with an extra zip member): traces within tolerance, so --keep-unchanged touches no file and says
     what differs; a moved trace (the std change) rewrites the set."""
     import zipfile
+
     proj = recorded["proj"]
     shutil.copytree(proj / "golden", tmp_path / "golden")
     for name in ("oscillator_model.py",):
@@ -225,15 +247,14 @@ def test_keep_unchanged_reports_a_provenance_change_and_writes_nothing(recorded,
 
 
 def test_default_settings_cap_runs_and_duration(example_dir):
-    sc = load_scenario(example_dir / "oscillator.toml")            # 4 runs, 200 steps of 0.05 s, seed 1
+    sc = load_scenario(example_dir / "oscillator.toml")  # 4 runs, 200 steps of 0.05 s, seed 1
     assert default_settings(sc) == {"runs": 2, "seed": 1, "duration": "2.5", "log": "full"}
-    assert default_settings(sc, runs=3, seed=7, duration=20) == {"runs": 3, "seed": 7, "duration": "20",
-                                                                 "log": "full"}
+    assert default_settings(sc, runs=3, seed=7, duration=20) == {"runs": 3, "seed": 7, "duration": "20", "log": "full"}
     short = sc.with_overrides(runs=1, duration="3/10")
     assert default_settings(short) == {"runs": 1, "seed": 1, "duration": "0.3", "log": "full"}
 
 
-HELPER_TESTS = '''
+HELPER_TESTS = """
 from pathlib import Path
 
 import pytest
@@ -263,7 +284,7 @@ def test_wider_tolerance_passes_with_a_warning():
 
 def test_left_failing_on_purpose():
     assert_golden(HERE / "osc_std.toml", HERE / "golden")
-'''
+"""
 
 
 def test_assert_golden_in_a_users_pytest_run(recorded):
@@ -271,8 +292,13 @@ def test_assert_golden_in_a_users_pytest_run(recorded):
     one left failing shows the first difference as its AssertionError."""
     proj = recorded["proj"]
     (proj / "test_my_golden.py").write_text(HELPER_TESTS)
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "test_my_golden.py"],
-                       cwd=proj, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "test_my_golden.py"],
+        cwd=proj,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 1, r.stdout + r.stderr
     assert re.search(r"\b1 failed, 3 passed\b", r.stdout), r.stdout
     assert "FAILED test_my_golden.py::test_left_failing_on_purpose" in r.stdout
@@ -280,8 +306,10 @@ def test_assert_golden_in_a_users_pytest_run(recorded):
 
 
 def test_importing_dcukf_testing_is_light():
-    code = ("import sys, dcukf.testing; heavy = [m for m in ('numpy', 'fmpy', 'mcap', 'dcukf.cosim', 'dcukf.logs') "
-            "if m in sys.modules]; print(heavy)")
+    code = (
+        "import sys, dcukf.testing; heavy = [m for m in ('numpy', 'fmpy', 'mcap', 'dcukf.cosim', 'dcukf.logs') "
+        "if m in sys.modules]; print(heavy)"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
 
@@ -291,7 +319,7 @@ def readme_section() -> str:
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     start = text.index("\n## Golden-trace tests for your own scenarios\n")
     end = text.find("\n## ", start + 1)
-    return text[start:end if end != -1 else None]
+    return text[start : end if end != -1 else None]
 
 
 def test_readme_example_runs_as_written(example_dir, tmp_path):
@@ -312,6 +340,11 @@ def test_readme_example_runs_as_written(example_dir, tmp_path):
         assert code == 0, f"{' '.join(c)}: {out}{err}"
     assert (proj / "tests" / "golden" / "oscillator" / MANIFEST).is_file()
     (proj / "tests" / "test_golden.py").write_text(test_file)
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"], cwd=proj,
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests"],
+        cwd=proj,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0 and re.search(r"\b1 passed\b", r.stdout), r.stdout + r.stderr

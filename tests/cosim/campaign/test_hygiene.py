@@ -25,15 +25,34 @@ def _scenario(tmp_path: Path, duration: str) -> Path:
 
 def _cli(args: list[str], tmp: Path, **kw) -> subprocess.Popen:
     env = dict(os.environ, TMPDIR=str(tmp))
-    return subprocess.Popen([sys.executable, "-m", "dcukf.commands.cli", *args], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+    return subprocess.Popen(
+        [sys.executable, "-m", "dcukf.commands.cli", *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,
+    )
 
 
 def test_run_leaves_no_temporary_folders(tmp_path):
     tmp = tmp_path / "tmp"
     tmp.mkdir()
-    p = _cli(["run", str(_scenario(tmp_path, "3.0")), "--runs", "2", "--workers", "2", "--batch", "1",
-              "--out", str(tmp_path / "out")], tmp)
+    p = _cli(
+        [
+            "run",
+            str(_scenario(tmp_path, "3.0")),
+            "--runs",
+            "2",
+            "--workers",
+            "2",
+            "--batch",
+            "1",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        tmp,
+    )
     out, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     assert sorted(os.listdir(tmp)) == [], "left in TMPDIR"
@@ -53,11 +72,13 @@ def test_error_leaves_no_temporary_folders(tmp_path):
 def test_ctrl_c_leaves_no_temporary_folders(tmp_path):
     tmp = tmp_path / "tmp"
     tmp.mkdir()
-    p = _cli(["run", str(_scenario(tmp_path, "2000.0")), "--runs", "2", "--workers", "1",
-              "--out", str(tmp_path / "out")], tmp)
+    p = _cli(
+        ["run", str(_scenario(tmp_path, "2000.0")), "--runs", "2", "--workers", "1", "--out", str(tmp_path / "out")],
+        tmp,
+    )
     deadline = time.time() + 60
     while time.time() < deadline and not any((tmp_path / "out").rglob("*.mcap")):
-        time.sleep(0.2)   # the run is under way once its logs exist
+        time.sleep(0.2)  # the run is under way once its logs exist
     time.sleep(1.0)
     p.send_signal(signal.SIGINT)
     p.communicate(timeout=120)

@@ -12,17 +12,17 @@ from dcukf.cosim.campaign import accuracy, communication, consistency, observabi
 from dcukf.plants.three_inertia import twin
 
 V3 = twin.INVISIBLE  # [1, 0, 1, 0, 1, 0]
-ROWS = [[0], [1], [2], [3, 4]]          # three_inertia channels held by nodes 1..4
+ROWS = [[0], [1], [2], [3, 4]]  # three_inertia channels held by nodes 1..4
 NEIGHBOURS = [[0, 1, 2], [0, 1, 2], [0, 1, 2, 3], [2, 3]]  # edges 1-2, 1-3, 2-3, 3-4, self included
-PERIODS = [2, 3, 2, 3]                  # multi-rate 3:2 schedule
+PERIODS = [2, 3, 2, 3]  # multi-rate 3:2 schedule
 
 
 # ------------------------------------------------------------------------------------------------- RMSE
 def test_network_rmse_hand_example():
     err = np.zeros((1, 2, 2, 2))
-    err[0, 0, 0] = [3.0, 4.0]   # |e|^2 = 25
-    err[0, 0, 1] = [0.0, 1.0]   # |e|^2 = 1
-    err[0, 1, 0] = [1.0, 1.0]   # 2
+    err[0, 0, 0] = [3.0, 4.0]  # |e|^2 = 25
+    err[0, 0, 1] = [0.0, 1.0]  # |e|^2 = 1
+    err[0, 1, 0] = [1.0, 1.0]  # 2
     err[0, 1, 1] = [1.0, -1.0]  # 2
     out = accuracy.network_rmse(err)
     assert out.shape == (1, 2)
@@ -33,16 +33,16 @@ def _campaign() -> np.ndarray:
     """5 runs, 30 ticks, 2 nodes, n = 1, with known divergence status."""
     R, T, L = 5, 30, 2
     err = np.zeros((R, T, L, 1))
-    err[0] = 0.3                       # converged, constant error
+    err[0] = 0.3  # converged, constant error
     err[1] = 0.3
-    err[1, 25, 1, 0] = 1.5e3           # exceeds 1e3 after step 20 at one node: divergent
+    err[1, 25, 1, 0] = 1.5e3  # exceeds 1e3 after step 20 at one node: divergent
     err[2] = 0.3
-    err[2, 5, 0, 0] = np.nan           # non-finite (even early): divergent
-    err[3, :, 1, 0] = 0.4              # large only for t <= 20: a transient, NOT divergent
+    err[2, 5, 0, 0] = np.nan  # non-finite (even early): divergent
+    err[3, :, 1, 0] = 0.4  # large only for t <= 20: a transient, NOT divergent
     err[3, :21, 0, 0] = 2e3
     err[3, 21:, 0, 0] = 0.4
     err[4] = 0.3
-    err[4, 29, 0, 0] = -np.inf         # non-finite at the last tick: divergent
+    err[4, 29, 0, 0] = -np.inf  # non-finite at the last tick: divergent
     return err
 
 
@@ -53,9 +53,9 @@ def test_divergence_flags():
 
 def test_divergence_boundaries():
     err = np.zeros((4, 30, 1, 2))
-    err[0, 20, 0] = [2e3, 0.0]      # at step 20 exactly: not after step 20
-    err[1, 21, 0] = [2e3, 0.0]      # step 21: divergent
-    err[2, 25, 0] = [1e3, 0.0]      # equal to the threshold: does not exceed
+    err[0, 20, 0] = [2e3, 0.0]  # at step 20 exactly: not after step 20
+    err[1, 21, 0] = [2e3, 0.0]  # step 21: divergent
+    err[2, 25, 0] = [1e3, 0.0]  # equal to the threshold: does not exceed
     err[3, 25, 0] = [800.0, 800.0]  # norm 1131 > 1e3 although each component is below
     np.testing.assert_array_equal(accuracy.divergence(err), [False, True, False, True])
     np.testing.assert_array_equal(accuracy.divergence(err, after=25), [False, False, False, False])
@@ -131,13 +131,13 @@ def test_projector_general_basis_and_trivial():
 
 def test_max_projected_eigenvalue_hand_example():
     Pi = quotient.projector(np.array([1.0, 0.0]))  # diag(0, 1)
-    P = np.zeros((2, 2, 2, 2))              # (T, L, n, n)
-    P[0, 0] = [[5.0, 1.0], [1.0, 2.0]]      # Π P Π = diag(0, 2)
-    P[0, 1] = [[1.0, 0.0], [0.0, 3.0]]      # diag(0, 3)
-    P[1, 0] = [[100.0, 0.0], [0.0, 0.5]]    # the large V direction is ignored
+    P = np.zeros((2, 2, 2, 2))  # (T, L, n, n)
+    P[0, 0] = [[5.0, 1.0], [1.0, 2.0]]  # Π P Π = diag(0, 2)
+    P[0, 1] = [[1.0, 0.0], [0.0, 3.0]]  # diag(0, 3)
+    P[1, 0] = [[100.0, 0.0], [0.0, 0.5]]  # the large V direction is ignored
     P[1, 1] = [[1.0, 0.0], [0.0, 0.25]]
     np.testing.assert_allclose(accuracy.max_projected_eigenvalue(P, Pi), [3.0, 0.5], atol=1e-15)
-    Pr = np.stack([P, 2.0 * P])              # (R, T, L, n, n)
+    Pr = np.stack([P, 2.0 * P])  # (R, T, L, n, n)
     np.testing.assert_allclose(accuracy.max_projected_eigenvalue(Pr, Pi), [[3.0, 0.5], [6.0, 1.0]], atol=1e-14)
     Pr[1, 1, 0, 0, 0] = np.nan
     out = accuracy.max_projected_eigenvalue(Pr, Pi)
@@ -154,12 +154,14 @@ def test_collective_information_hand_example():
     sampled = np.array([[True, True, True], [False, True, True]])
     J_nan = J.copy()
     J_nan[1, 0] = np.nan  # no sample: ignored
-    np.testing.assert_allclose(observability.collective_information(J_nan, nb, sampled=sampled)[1, :, 0, 0],
-                               [10.0, 110.0, 110.0])
+    np.testing.assert_allclose(
+        observability.collective_information(J_nan, nb, sampled=sampled)[1, :, 0, 0], [10.0, 110.0, 110.0]
+    )
     delivered = np.ones((2, L, L), dtype=bool)
     delivered[0, 1, 2] = False  # node 2's packet to node 1 lost at tick 0
-    np.testing.assert_allclose(observability.collective_information(J, nb, delivered=delivered)[0, :, 0, 0],
-                               [11.0, 11.0, 110.0])
+    np.testing.assert_allclose(
+        observability.collective_information(J, nb, delivered=delivered)[0, :, 0, 0], [11.0, 11.0, 110.0]
+    )
     A = np.array([[1, 1, 0], [1, 1, 1], [0, 1, 1]])
     np.testing.assert_allclose(observability.collective_information(J, A), Jc)
     with pytest.raises(ValueError, match="non-finite"):
@@ -228,7 +230,7 @@ def test_gramian_lti_equals_lyapunov_window():
     BN = np.linalg.matrix_power(B, N)
     ref = W - BN.T @ W @ BN
     G = observability.windowed_gramian(np.broadcast_to(A, (T, n, n)), np.broadcast_to(J, (T, n, n)), N)
-    np.testing.assert_allclose(G[N - 1:], np.broadcast_to(ref, (T - N + 1, n, n)), rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(G[N - 1 :], np.broadcast_to(ref, (T - N + 1, n, n)), rtol=1e-9, atol=1e-10)
 
 
 def test_gramian_time_varying_matches_brute_force():
@@ -256,7 +258,7 @@ def _three_inertia_J(T: int) -> np.ndarray:
     _, _, C = twin.matrices()
     J = np.zeros((T, 4, 6, 6))
     for l, (rows, k) in enumerate(zip(ROWS, PERIODS)):
-        J[::k, l] = C[rows].T @ C[rows] / 0.02 ** 2
+        J[::k, l] = C[rows].T @ C[rows] / 0.02**2
     return J
 
 
@@ -272,14 +274,14 @@ def test_gramian_floor_three_inertia():
     np.testing.assert_allclose(G[:, N:] @ V3, 0.0, atol=1e-12 * scale)  # v is invisible: G v = 0
     floor = observability.gramian_floor(G, Pi, N)
     assert floor.shape == (4,)
-    assert np.all(floor > 1e-6 * scale)                                 # collectively detectable on V^⊥
-    assert np.all(observability.gramian_floor(G, np.eye(6), N) < 1e-12 * scale)      # but not on the full space
+    assert np.all(floor > 1e-6 * scale)  # collectively detectable on V^⊥
+    assert np.all(observability.gramian_floor(G, np.eye(6), N) < 1e-12 * scale)  # but not on the full space
     # each node on its own (no neighbourhood) is not detectable on V^⊥: floor ~ 0
     G_local = observability.windowed_gramian(F, np.moveaxis(J, 1, 0), N)
     assert np.all(observability.gramian_floor(G_local, Pi, N) < 1e-12 * scale)
     # per-tick floor is NaN before the window is full
     lam = observability.projected_min_eigenvalue(G, Pi)
-    assert lam.shape == (4, T) and np.all(np.isnan(lam[:, : N - 1])) and np.all(np.isfinite(lam[:, N - 1:]))
+    assert lam.shape == (4, T) and np.all(np.isnan(lam[:, : N - 1])) and np.all(np.isfinite(lam[:, N - 1 :]))
     np.testing.assert_allclose(floor, lam[:, N:].min(axis=1))
 
 
@@ -356,10 +358,11 @@ def test_average_nees_of_consistent_gaussian_errors():
     assert band.mean.shape == (T,) and band.runs == R and band.dof == n
     assert band.lower < n < band.upper
     inside = (band.mean >= band.lower) & (band.mean <= band.upper)
-    assert inside.mean() >= 0.85                    # ~95% of ticks expected inside
-    assert abs(band.mean.mean() - n) < 0.15         # grand mean of 2000 chi2(3) draws
+    assert inside.mean() >= 0.85  # ~95% of ticks expected inside
+    assert abs(band.mean.mean() - n) < 0.15  # grand mean of 2000 chi2(3) draws
     # the interval is the chi-square one: R * mean ~ chi2(R n)
     from scipy.stats import chi2
+
     assert band.lower == pytest.approx(chi2.ppf(0.025, R * n) / R)
     assert band.upper == pytest.approx(chi2.ppf(0.975, R * n) / R)
     # an overconfident filter (P too small by 2x) is caught

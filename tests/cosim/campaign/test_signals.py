@@ -51,13 +51,21 @@ def settled(sid: int, seconds: float = 15.0) -> list[tuple[int, str]]:
     return left
 
 
-def stop_when(args: list[str], cwd: Path, ready, sig: int, *, group: bool = True,
-              limit: float = 240.0) -> tuple[subprocess.Popen, str, float]:
+def stop_when(
+    args: list[str], cwd: Path, ready, sig: int, *, group: bool = True, limit: float = 240.0
+) -> tuple[subprocess.Popen, str, float]:
     """Start ``dcukf ARGS`` in its own session, send ``sig`` (to its whole process group, as ``timeout``,
     ``kill -- -PGID``, a terminal and a container stop do; else to it alone) once ``ready()`` holds; returns
     the process, its standard error and the seconds it took to stop."""
-    p = subprocess.Popen([*DCUKF, *args], cwd=cwd, start_new_session=True, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    p = subprocess.Popen(
+        [*DCUKF, *args],
+        cwd=cwd,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     deadline = time.monotonic() + limit
     while not ready() and p.poll() is None and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -93,11 +101,11 @@ def test_sigterm_and_sighup_raise_keyboard_interrupt_with_their_exit_code():
             signal.raise_signal(sig)
             time.sleep(1)
         assert exit_code() == code
-    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL   # restored
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # restored
 
 
 def test_an_ignored_sighup_stays_ignored():
-    old = signal.signal(signal.SIGHUP, signal.SIG_IGN)            # what nohup does
+    old = signal.signal(signal.SIGHUP, signal.SIG_IGN)  # what nohup does
     try:
         with stop_signals_as_interrupt():
             signal.raise_signal(signal.SIGHUP)
@@ -122,9 +130,28 @@ def test_a_stop_signal_with_two_workers_keeps_finished_runs_and_leaves_no_proces
     """Issue 21 item 1: ``timeout 25 dcukf run ... --workers 2`` left two orphaned workers writing logs, no
     summary and no message."""
     out = tmp_path / "T"
-    p, err, took = stop_when(["run", "wac_single_rate", "--runs", "40", "--duration", "5", "--batch", "1",
-                              "--workers", "2", "--log", "estimates", "--out", str(out)], tmp_path,
-                             lambda: bool(list((out / "records").glob("run*.npz"))), sig, group=group)
+    p, err, took = stop_when(
+        [
+            "run",
+            "wac_single_rate",
+            "--runs",
+            "40",
+            "--duration",
+            "5",
+            "--batch",
+            "1",
+            "--workers",
+            "2",
+            "--log",
+            "estimates",
+            "--out",
+            str(out),
+        ],
+        tmp_path,
+        lambda: bool(list((out / "records").glob("run*.npz"))),
+        sig,
+        group=group,
+    )
     assert p.returncode == code, err
     assert took < 30, f"took {took:.1f} s to stop"
     lines = [line for line in err.splitlines() if line.strip()]
@@ -141,19 +168,42 @@ def test_a_stop_signal_with_two_workers_keeps_finished_runs_and_leaves_no_proces
 def test_workers_of_a_killed_campaign_stop_by_themselves(tmp_path):
     """SIGKILL cannot be handled: the workers notice that their parent is gone and stop (logs finalized)."""
     out = tmp_path / "K"
-    p, _, _ = stop_when(["run", "wac_single_rate", "--runs", "40", "--duration", "5", "--batch", "1",
-                         "--workers", "2", "--log", "estimates", "--out", str(out)], tmp_path,
-                        lambda: bool(list((out / "records").glob("run*.npz"))), signal.SIGKILL, group=False)
+    p, _, _ = stop_when(
+        [
+            "run",
+            "wac_single_rate",
+            "--runs",
+            "40",
+            "--duration",
+            "5",
+            "--batch",
+            "1",
+            "--workers",
+            "2",
+            "--log",
+            "estimates",
+            "--out",
+            str(out),
+        ],
+        tmp_path,
+        lambda: bool(list((out / "records").glob("run*.npz"))),
+        signal.SIGKILL,
+        group=False,
+    )
     assert settled(p.pid, 30) == []
-    check_logs(out, None)     # a run may have finished after its parent died: its log is complete, unrecorded
+    check_logs(out, None)  # a run may have finished after its parent died: its log is complete, unrecorded
 
 
 @needs_proc
 def test_sigterm_stops_a_study_with_a_partial_summary(tmp_path):
     out = tmp_path / "S"
     point = out / "wac_single_rate" / "00_0.0"
-    p, err, _ = stop_when(["study", "loss", "wac_single_rate", "--quick", "--workers", "2", "--out", str(out)],
-                          tmp_path, lambda: bool(list((point / "records").glob("run*.npz"))), signal.SIGTERM)
+    p, err, _ = stop_when(
+        ["study", "loss", "wac_single_rate", "--quick", "--workers", "2", "--out", str(out)],
+        tmp_path,
+        lambda: bool(list((point / "records").glob("run*.npz"))),
+        signal.SIGTERM,
+    )
     assert p.returncode == 143, err
     assert "Traceback" not in err and "interrupted by SIGTERM" in err, err
     assert settled(p.pid) == []
@@ -164,13 +214,17 @@ def test_sigterm_stops_a_study_with_a_partial_summary(tmp_path):
 @needs_proc
 def test_sigterm_stops_golden_record_with_exit_143(tmp_path):
     out = tmp_path / "G"
-    start = time.monotonic()      # its logs appear only when the set is complete: stop it mid-way
-    p, err, _ = stop_when(["golden", "record", "three_inertia_multirate", "--dir", str(out), "--duration", "60"],
-                          tmp_path, lambda: time.monotonic() - start > 8, signal.SIGTERM)
+    start = time.monotonic()  # its logs appear only when the set is complete: stop it mid-way
+    p, err, _ = stop_when(
+        ["golden", "record", "three_inertia_multirate", "--dir", str(out), "--duration", "60"],
+        tmp_path,
+        lambda: time.monotonic() - start > 8,
+        signal.SIGTERM,
+    )
     assert p.returncode == 143, err
     assert "Traceback" not in err and "interrupted by SIGTERM" in err, err
     assert settled(p.pid) == []
-    assert not list(out.glob("**/*.mcap"))       # no half-recorded set
+    assert not list(out.glob("**/*.mcap"))  # no half-recorded set
 
 
 # ------------------------------------------------------------------------------------------------ HELICS, Dask
@@ -180,9 +234,25 @@ def test_sigterm_stops_golden_record_with_exit_143(tmp_path):
 def test_a_stop_signal_under_helics_stops_federates_and_broker_with_a_summary(tmp_path, sig, code):
     """Issue 21 item 5: Ctrl-C with ``--engine helics`` wrote no summary and printed HELICS errors."""
     out = tmp_path / "H"
-    p, err, took = stop_when(["run", "three_inertia_multirate", "--runs", "2", "--duration", "20", "--engine",
-                              "helics", "--federates", "2", "--out", str(out)], tmp_path,
-                             lambda: len(list((out / "logs").glob("run*.mcap"))) == 2, sig)
+    p, err, took = stop_when(
+        [
+            "run",
+            "three_inertia_multirate",
+            "--runs",
+            "2",
+            "--duration",
+            "20",
+            "--engine",
+            "helics",
+            "--federates",
+            "2",
+            "--out",
+            str(out),
+        ],
+        tmp_path,
+        lambda: len(list((out / "logs").glob("run*.mcap"))) == 2,
+        sig,
+    )
     assert p.returncode == code, err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("interrupted"), err
@@ -199,9 +269,27 @@ def test_a_stop_signal_under_helics_stops_federates_and_broker_with_a_summary(tm
 def test_a_stop_signal_under_dask_finalizes_the_running_logs(tmp_path, sig, code):
     """Issue 21 item 5: Ctrl-C with ``--dask local --batch 1`` left both running logs unfinished."""
     out = tmp_path / "D"
-    p, err, took = stop_when(["run", "wac_single_rate", "--runs", "8", "--duration", "20", "--batch", "1",
-                              "--dask", "local", "--log", "estimates", "--out", str(out)], tmp_path,
-                             lambda: len(list((out / "logs").glob("run*.mcap"))) >= 2, sig)
+    p, err, took = stop_when(
+        [
+            "run",
+            "wac_single_rate",
+            "--runs",
+            "8",
+            "--duration",
+            "20",
+            "--batch",
+            "1",
+            "--dask",
+            "local",
+            "--log",
+            "estimates",
+            "--out",
+            str(out),
+        ],
+        tmp_path,
+        lambda: len(list((out / "logs").glob("run*.mcap"))) >= 2,
+        sig,
+    )
     assert p.returncode == code, err
     assert "Traceback" not in err, err
     assert settled(p.pid) == []

@@ -19,8 +19,9 @@ from dcukf.cosim.run.resolve import load_scenario, parse_scenario
 
 def _membership():
     text = resources.files("dcukf.scenarios").joinpath("wac_single_rate.toml").read_text()
-    extra = ('[network.topology]\nmodel = "bernoulli"\np = 0.7\n'
-             '[[network.membership]]\nnode = 4\njoin = 1.1\nleave = 2.0\n')
+    extra = (
+        '[network.topology]\nmodel = "bernoulli"\np = 0.7\n[[network.membership]]\nnode = 4\njoin = 1.1\nleave = 2.0\n'
+    )
     text = text.replace('links = { model = "ideal" }', 'links = { model = "ideal" }\n' + extra)
     return parse_scenario(text).with_overrides(runs=3, duration="2.5")
 
@@ -28,7 +29,9 @@ def _membership():
 def _diverging():
     """wac_multirate with a threshold low enough that some nodes cross it after steady_after."""
     text = resources.files("dcukf.scenarios").joinpath("wac_multirate.toml").read_text()
-    text = text.replace("steady_after = 20 ", "steady_after = 5 ").replace("diverge_threshold = 1e3", "diverge_threshold = 0.65")
+    text = text.replace("steady_after = 20 ", "steady_after = 5 ").replace(
+        "diverge_threshold = 1e3", "diverge_threshold = 0.65"
+    )
     return parse_scenario(text).with_overrides(runs=2, duration="3")
 
 
@@ -40,29 +43,39 @@ def _records(sc, *, ticked: bool):
             return batch_records(sc, run_batch(setup, runs, log_level="none"), None), None
         names = stateless_estimators(sc)
         tm = TickMetrics(sc, runs, setup.ticks, names)
-        res = run_batch(setup, runs, log_level="none", observers=[tm],
-                        states=[e.name for e in setup.estimators if e.name not in names])
+        res = run_batch(
+            setup,
+            runs,
+            log_level="none",
+            observers=[tm],
+            states=[e.name for e in setup.estimators if e.name not in names],
+        )
         return batch_records(sc, res, None, tm.ticked), res
     finally:
         setup.close()
 
 
-@pytest.mark.parametrize("make", [
-    lambda: load_scenario("three_inertia_multirate").with_overrides(runs=3, duration="3"),
-    lambda: load_scenario("power_grid_14").with_overrides(runs=2, duration="1.5"),
-    lambda: _diverging(),
-    _membership,
-], ids=["three_inertia", "power_grid_14", "wac_diverging", "membership"])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: load_scenario("three_inertia_multirate").with_overrides(runs=3, duration="3"),
+        lambda: load_scenario("power_grid_14").with_overrides(runs=2, duration="1.5"),
+        lambda: _diverging(),
+        _membership,
+    ],
+    ids=["three_inertia", "power_grid_14", "wac_diverging", "membership"],
+)
 def test_metrics_computed_tick_by_tick_equal_those_of_the_stored_run(make):
     sc = make()
     full, _ = _records(sc, ticked=False)
     red, res = _records(sc, ticked=True)
     if sc.metrics.diverge_threshold < 1:
-        assert any(r.data[e]["diverged"] for r in full for e in r.data) and \
-            not all(r.data[e]["diverged"] for r in full for e in r.data)
+        assert any(r.data[e]["diverged"] for r in full for e in r.data) and not all(
+            r.data[e]["diverged"] for r in full for e in r.data
+        )
     stateless = stateless_estimators(sc)
     assert stateless
-    for name, est in res.estimates.items():   # states kept only where a metric reads them (subspace's ob_*)
+    for name, est in res.estimates.items():  # states kept only where a metric reads them (subspace's ob_*)
         assert ("x" in est) == (name not in stateless)
     for a, b in zip(full, red):
         assert a.data.keys() == b.data.keys()

@@ -23,8 +23,9 @@ def test_bca_matches_scipy_on_a_skewed_sample() -> None:
     x = np.random.default_rng(1).lognormal(sigma=1.0, size=25)
     idx = uncertainty.bootstrap_indices(x.size, 40000, seed=5)
     ours = uncertainty.bootstrap_interval(lambda i: x[i].mean(axis=-1), x.size, idx)
-    ref = scipy.stats.bootstrap((x,), np.mean, method="BCa", n_resamples=40000,
-                                rng=np.random.default_rng(3)).confidence_interval
+    ref = scipy.stats.bootstrap(
+        (x,), np.mean, method="BCa", n_resamples=40000, rng=np.random.default_rng(3)
+    ).confidence_interval
     assert ours.method == "BCa" and ours.estimate == pytest.approx(x.mean())
     width = ref.high - ref.low
     assert abs(ours.lower - ref.low) < 0.03 * width and abs(ours.upper - ref.high) < 0.03 * width
@@ -34,9 +35,9 @@ def test_bca_matches_scipy_on_a_skewed_sample() -> None:
 
 
 def test_bootstrap_is_seeded_and_covers() -> None:
-    a = uncertainty.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2 ** 31 - 1, 0)))
-    b = uncertainty.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2 ** 31 - 1, 0)))
-    c = uncertainty.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2 ** 31 - 1, 1)))
+    a = uncertainty.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2**31 - 1, 0)))
+    b = uncertainty.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2**31 - 1, 0)))
+    c = uncertainty.bootstrap_indices(20, 100, seed=np.random.SeedSequence(7, spawn_key=(2**31 - 1, 1)))
     assert (a == b).all() and not (a == c).all()
     # coverage of the mean of normal samples: ~95 % of 200 intervals hold the true mean 0
     rng = np.random.default_rng(11)
@@ -53,8 +54,8 @@ def test_pooled_rmse_leaves_divergent_runs_out() -> None:
     conv = np.array([True, True, True, False])
     stat = uncertainty.pooled_rmse(mse, conv)
     assert stat(np.arange(4)[None])[0] == pytest.approx(np.sqrt(14 / 3))
-    assert np.isnan(stat(np.array([[3, 3, 3, 3]]))[0])          # a resample of divergent runs only
-    assert uncertainty.binomial_interval(0, 20) == pytest.approx((0.0, 0.16843347), abs=1e-6)   # 1 - 0.025^(1/20)
+    assert np.isnan(stat(np.array([[3, 3, 3, 3]]))[0])  # a resample of divergent runs only
+    assert uncertainty.binomial_interval(0, 20) == pytest.approx((0.0, 0.16843347), abs=1e-6)  # 1 - 0.025^(1/20)
     lo, hi = uncertainty.binomial_interval(20, 20)
     assert hi == 1.0 and lo == pytest.approx(0.025 ** (1 / 20))
 
@@ -71,7 +72,7 @@ def test_paired_ratio_is_tighter_than_the_noise_and_decides() -> None:
     rng = np.random.default_rng(4)
     base = rng.lognormal(sigma=1.2, size=30)
     boot = uncertainty.bootstrap_indices(30, 2000, seed=1)
-    a = _operand("a", 0.95 ** 2 * base * rng.uniform(0.99, 1.01, 30), boot)
+    a = _operand("a", 0.95**2 * base * rng.uniform(0.99, 1.01, 30), boot)
     b = _operand("b", base, boot)
     iv = ratio_interval(a, b)
     assert iv.upper < 1.0 and iv.lower > 0.9
@@ -82,21 +83,28 @@ def test_paired_ratio_is_tighter_than_the_noise_and_decides() -> None:
     assert ia.upper > ib.lower
     # the same quantity: a tie; a is worse: does not hold
     assert KINDS.get("at_most").check({"a": b, "b": b}, {}, 1.0).verdict == "tie"
-    worse = _operand("w", 1.2 ** 2 * base, boot)
+    worse = _operand("w", 1.2**2 * base, boot)
     assert KINDS.get("less_than").check({"a": worse, "b": b}, {}, 1.0).verdict == "does not hold"
     out = KINDS.get("ratio_at_most").check({"a": worse, "b": b}, {"threshold": 1.2}, 1.0)
     assert out.verdict == "tie" and out.derived["factor"] == pytest.approx(1.2)
     assert KINDS.get("smallest").check({"a": a, "among": (a, b, worse)}, {}, 1.0).verdict == "holds"
     fb = KINDS.get("factor_below").check({"better": (a,), "worse": (b, worse)}, {"factor": 1.1}, 1.0)
-    assert fb.verdict == "does not hold"          # a/b = 0.95 > 1/1.1
+    assert fb.verdict == "does not hold"  # a/b = 0.95 > 1/1.1
 
 
 def test_nees_side_verdicts() -> None:
     check = KINDS.get("nees_side").check
 
     def op(lo, hi):
-        return Operand("e", (lo + hi) / 2, 0, 20, interval=uncertainty.Interval((lo + hi) / 2, lo, hi, "BCa", 2000),
-                       band=(1.0, 3.0))
+        return Operand(
+            "e",
+            (lo + hi) / 2,
+            0,
+            20,
+            interval=uncertainty.Interval((lo + hi) / 2, lo, hi, "BCa", 2000),
+            band=(1.0, 3.0),
+        )
+
     assert check({"a": op(4, 5)}, {"side": "above"}, 1.0).verdict == "holds"
     assert check({"a": op(2, 4)}, {"side": "above"}, 1.0).verdict == "tie"
     assert check({"a": op(0.2, 0.5)}, {"side": "above"}, 1.0).verdict == "does not hold"
@@ -108,15 +116,22 @@ def test_nees_side_verdicts() -> None:
     # most ticks above the per-tick band decide, whatever a heavy tail does to the interval (issue 22)
     wide = op(0.5, 300)
     assert check({"a": wide}, {"side": "above"}, 1.0).verdict == "tie"
-    heavy = Operand("e", 69.4, 0, 20, interval=uncertainty.Interval(69.4, 0.5, 300, "BCa", 2000), band=(1.0, 3.0),
-                    share=(0.0, 0.0, 1.0))
+    heavy = Operand(
+        "e",
+        69.4,
+        0,
+        20,
+        interval=uncertainty.Interval(69.4, 0.5, 300, "BCa", 2000),
+        band=(1.0, 3.0),
+        share=(0.0, 0.0, 1.0),
+    )
     assert check({"a": heavy}, {"side": "above"}, 1.0).verdict == "holds"
     assert check({"a": heavy}, {"side": "not_above"}, 1.0).verdict == "does not hold"
 
 
 # ------------------------------------------------------------------------------ quotient spectral radius
 def _kf_closed_loop(A, H, Q, R):
-    P = scipy.linalg.solve_discrete_are(A.T, H.T, Q, R)       # prior covariance of the steady state
+    P = scipy.linalg.solve_discrete_are(A.T, H.T, Q, R)  # prior covariance of the steady state
     K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
     return (np.eye(A.shape[0]) - K @ H) @ A
 
@@ -133,8 +148,9 @@ def test_radius_of_a_single_node_kalman_filter() -> None:
 def test_radius_leaves_out_an_invisible_neutral_mode() -> None:
     """x = [observable pair, invisible neutral mode v]: the filter's map has eigenvalue 1 along v; on the
     quotient only the observable closed loop counts."""
-    Phi_o = _kf_closed_loop(np.array([[1.0, 0.1], [-0.1, 0.98]]), np.array([[1.0, 0.0]]), 0.01 * np.eye(2),
-                            np.array([[0.04]]))
+    Phi_o = _kf_closed_loop(
+        np.array([[1.0, 0.1], [-0.1, 0.98]]), np.array([[1.0, 0.0]]), 0.01 * np.eye(2), np.array([[0.04]])
+    )
     Phi = scipy.linalg.block_diag(Phi_o, 1.0)
     Pi = quotient.projector(np.array([0.0, 0.0, 1.0]), n=3)
     q = observability.quotient_spectral_radius(Phi, Pi, nodes=1)
@@ -155,7 +171,7 @@ def test_radius_of_a_network_sees_a_leaking_spread(leak: float, expected: float)
     spread 0.95); the spread leaks into q with gain `leak`. Without the leak the spread is unseen (radius
     0.9 from q); with it the spread is seen (0.95); the common mode is never seen."""
     M = np.array([[0.975, 0.025], [0.025, 0.975]])
-    Phi = np.zeros((4, 4))                    # order: node 1 (q, v), node 2 (q, v)
+    Phi = np.zeros((4, 4))  # order: node 1 (q, v), node 2 (q, v)
     Phi[0, 0] = Phi[2, 2] = 0.9
     Phi[np.ix_([1, 3], [1, 3])] = M
     Phi[0, 1], Phi[0, 3] = leak, -leak
@@ -169,8 +185,13 @@ def test_radius_of_a_network_sees_a_leaking_spread(leak: float, expected: float)
 def test_runs_raise_every_campaign_and_the_defaults_are_the_papers() -> None:
     paper = load_paper()
     full, quick = study.plans(paper)
-    assert (full.b1_runs, full.b2_runs, full.b2_duration_s, full.b2_long_s, full.b2_long_window_s) == \
-        (30, 20, 60.0, 300.0, 60.0)
+    assert (full.b1_runs, full.b2_runs, full.b2_duration_s, full.b2_long_s, full.b2_long_window_s) == (
+        30,
+        20,
+        60.0,
+        300.0,
+        60.0,
+    )
     full, quick = study.plans(paper, runs=200)
     assert all(full.runs(s.key) == 200 and quick.runs(s.key) == 200 for s in study.SPECS)
     assert full.duration_s("b2.long") == 300.0 and full.duration_s("b2.p0_small") == 60.0
@@ -185,8 +206,12 @@ def test_the_p0_variant_changes_only_p0() -> None:
     var = study.scenario_for(study.spec("b2.p0_small"))
     assert all(np.array_equal(g.cov, 0.01 * np.eye(6)) for g in var.estimates.values())
     assert all(np.array_equal(g.cov, np.eye(6)) for g in base.estimates.values())
-    assert (var.seed, var.runs, var.grid.ticks, [e.name for e in var.estimators]) == \
-        (base.seed, base.runs, base.grid.ticks, [e.name for e in base.estimators])
-    assert np.array_equal(var.initial.cov, base.initial.cov)       # the truth's x0 ~ N(0, I) is unchanged
+    assert (var.seed, var.runs, var.grid.ticks, [e.name for e in var.estimators]) == (
+        base.seed,
+        base.runs,
+        base.grid.ticks,
+        [e.name for e in base.estimators],
+    )
+    assert np.array_equal(var.initial.cov, base.initial.cov)  # the truth's x0 ~ N(0, I) is unchanged
     with pytest.raises(CosimError, match=r"\[estimate.nodes\] gives per-node covariances"):
         study.variant_text("[estimate]\ncov = 1.0\n[estimate.nodes]\n1 = { cov = 2.0 }\n", 0.01, "x")

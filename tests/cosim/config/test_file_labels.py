@@ -20,12 +20,12 @@ def test_a_builtin_scenario_is_named_by_name_in_errors_and_warnings(tmp_path):
     assert str(err) == "built-in scenario 'wac_single_rate': duration: bad value" and str(SCENARIO_DIR) not in str(err)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ScenarioWarning)
-        load_scenario("wac_single_rate").with_overrides(duration="0.5")   # an empty steady-state window
+        load_scenario("wac_single_rate").with_overrides(duration="0.5")  # an empty steady-state window
     texts = [str(w.message) for w in caught if issubclass(w.category, ScenarioWarning)]
     assert texts and all(t.startswith("built-in scenario 'wac_single_rate': duration: ") for t in texts)
     copy = tmp_path / "wac_single_rate.toml"
     copy.write_text(builtin.read_text())
-    assert file_label(copy) == str(copy)                        # the user's copy keeps its path
+    assert file_label(copy) == str(copy)  # the user's copy keeps its path
     with pytest.raises(ScenarioError, match=r"^" + str(copy).replace(".", r"\.") + ": scenario file not found"):
         copy.unlink()
         load_scenario(str(copy))

@@ -15,18 +15,25 @@ from dcukf.cosim.run.assembly import assemble
 from dcukf.cosim.run.master import run_batch
 from dcukf.cosim.run.resolve import parse_scenario
 
-EXTRA = {"info_diffusion": 'mean = "information", ', "hinf": "theta = 100.0, ", "wac_ukf": "rounds = 2, ",
-         "state_diffusion": "", "subspace": ""}
+EXTRA = {
+    "info_diffusion": 'mean = "information", ',
+    "hinf": "theta = 100.0, ",
+    "wac_ukf": "rounds = 2, ",
+    "state_diffusion": "",
+    "subspace": "",
+}
 
 
 def _scenario(kinds, rules=None, source="three_inertia_multirate"):
     text = (files("dcukf.scenarios") / f"{source}.toml").read_text()
-    head, tail = text[:text.index("[[estimators]]")], text[text.index("[metrics]"):]
+    head, tail = text[: text.index("[[estimators]]")], text[text.index("[metrics]") :]
     est = []
     for kind in kinds:
-        for r in (rules or fusion_acceptance()[kind]):
-            est.append(f'[[estimators]]\nname = "{kind}-{r}"\nkind = "{kind}"\n'
-                       f'options = {{ {EXTRA[kind]}fusion_weights = "{r}" }}\n')
+        for r in rules or fusion_acceptance()[kind]:
+            est.append(
+                f'[[estimators]]\nname = "{kind}-{r}"\nkind = "{kind}"\n'
+                f'options = {{ {EXTRA[kind]}fusion_weights = "{r}" }}\n'
+            )
     return head + "\n".join(est) + "\n" + tail
 
 
@@ -49,7 +56,7 @@ def test_every_rule_runs_without_new_divergence_flags():
             e = res.estimates[f"{kind}-{r}"]
             assert not e["diverged"].any() and not e["exceeded"].any(), f"{kind}-{r}"
             assert np.isfinite(e["x"]).all()
-            if r != "fixed":     # the rule changes the numbers
+            if r != "fixed":  # the rule changes the numbers
                 assert not np.array_equal(e["x"], fixed["x"]), f"{kind}-{r}"
     # what a rule adds to the messages: optimized CI in hinf's diffusion of psi sends P^-1 (n(n+1)/2 = 21 scalars)
     n_nodes = 4
@@ -57,8 +64,12 @@ def test_every_rule_runs_without_new_divergence_flags():
     assert sd == 21 * n_nodes * res.ticks
     # ... while what the receiver can compute from the message costs nothing: P^-1 and tr P from wac_ukf's P,
     # tr P from info_diffusion's P^-1
-    for kind, r in (("info_diffusion", "ci_det"), ("info_diffusion", "inverse_trace"), ("wac_ukf", "ci_trace"),
-                    ("wac_ukf", "ci")):
+    for kind, r in (
+        ("info_diffusion", "ci_det"),
+        ("info_diffusion", "inverse_trace"),
+        ("wac_ukf", "ci_trace"),
+        ("wac_ukf", "ci"),
+    ):
         assert (res.estimates[f"{kind}-{r}"]["scalars"] == res.estimates[f"{kind}-fixed"]["scalars"]).all(), (kind, r)
 
 
@@ -69,8 +80,9 @@ def test_a_rule_the_estimator_cannot_use_is_refused_with_its_key_path():
     assert "estimators[0].options.fusion_weights" in msg
     assert "rule 'ci' applies to 'state' fusion, but this estimator fuses information pairs" in msg
     assert "valid here: fixed, inverse_trace, ci_trace, ci_det, innovation" in msg
-    text = _scenario(["wac_ukf"], ["innovation"]).replace('fusion_weights = "innovation"',
-                                                          'fusion_weights = "innovation", fusion_params = { floor = 2.0 }')
+    text = _scenario(["wac_ukf"], ["innovation"]).replace(
+        'fusion_weights = "innovation"', 'fusion_weights = "innovation", fusion_params = { floor = 2.0 }'
+    )
     with pytest.raises(ScenarioError) as e:
         parse_scenario(text)
     msg = str(e.value)

@@ -125,8 +125,11 @@ def test_builtin_loads_by_name_and_by_path(name):
     assert a.name == name and a.hash == b.hash and a.text == (SCENARIO_DIR / f"{name}.toml").read_text()
     assert "RECONSTRUCTION" in a.text and "reconstructed" in a.description
     assert a.network.graph.edges == ((1, 2), (1, 3), (2, 3), (3, 4)) and a.network.weight_rule == "metropolis"
-    np.testing.assert_allclose(a.network.weights, [[5 / 12, 1 / 3, 1 / 4, 0], [1 / 3, 5 / 12, 1 / 4, 0],
-                                                   [1 / 4, 1 / 4, 1 / 4, 1 / 4], [0, 0, 1 / 4, 3 / 4]], atol=1e-15)
+    np.testing.assert_allclose(
+        a.network.weights,
+        [[5 / 12, 1 / 3, 1 / 4, 0], [1 / 3, 5 / 12, 1 / 4, 0], [1 / 4, 1 / 4, 1 / 4, 1 / 4], [0, 0, 1 / 4, 3 / 4]],
+        atol=1e-15,
+    )
     every = {s.node: s.every for s in a.sensors}
     if name.endswith("multirate"):
         assert every == {1: 2, 2: 3, 3: 2, 4: 3}
@@ -146,21 +149,28 @@ def test_wac_builtins():
         assert [float(x.std[0]) for x in s.sensors] == [0.1, 0.2, 0.3, 0.4]
         assert [x.outputs for x in s.sensors] == [("h1",), ("h2",), ("h3",), ("h4",)]
         assert dict(s.plant.noise) == {"w1": 0.01, "w2": 0.1}
-        np.testing.assert_allclose(s.model.Q, 0.01 * np.diag([0.01 ** 2, 0.1 ** 2]), rtol=1e-15)
+        np.testing.assert_allclose(s.model.Q, 0.01 * np.diag([0.01**2, 0.1**2]), rtol=1e-15)
         kinds = [(e.kind, dict(e.options)) for e in s.estimators]
-        assert kinds == [("isolated", {}), ("state_diffusion", {}), ("wac_ukf", {"rounds": 5}),
-                         ("info_diffusion", {"mean": "diffusion"}), ("info_diffusion", {"mean": "information"}),
-                         ("centralized", {})]
+        assert kinds == [
+            ("isolated", {}),
+            ("state_diffusion", {}),
+            ("wac_ukf", {"rounds": 5}),
+            ("info_diffusion", {"mean": "diffusion"}),
+            ("info_diffusion", {"mean": "information"}),
+            ("centralized", {}),
+        ]
 
 
 def test_three_inertia_builtins():
     from dcukf.plants.three_inertia.twin import discretize
+
     for name in ("three_inertia_single_rate", "three_inertia_multirate"):
         s = load_scenario(name)
         assert s.delta == Fraction(1, 20) and s.grid.steps == 1200 and s.runs == 20
         np.testing.assert_array_equal(s.initial.cov, np.eye(6))
-        assert all(np.array_equal(g.mean, np.zeros(6)) and np.array_equal(g.cov, np.eye(6))
-                   for g in s.estimates.values())
+        assert all(
+            np.array_equal(g.mean, np.zeros(6)) and np.array_equal(g.cov, np.eye(6)) for g in s.estimates.values()
+        )
         assert s.sensors[3].outputs == ("h_th13", "h_omega3") and s.sensors[3].node == 4
         assert all(np.all(x.std == 0.02) for x in s.sensors)
         assert set(e.kind for e in s.estimators) == set(estimator_kinds())
@@ -190,14 +200,16 @@ def test_node_configs_and_initial_estimates():
     x0, P0 = s.initial_estimates(3)
     assert set(x0) == {0, 1, 2, 3, 4} and x0[2].shape == (3, 2) and P0[2].shape == (3, 2, 2)
     np.testing.assert_array_equal(x0[2], [[-1, 1]] * 3)
-    x0[2][0, 0] = 99.0                       # the caller's copy, not the scenario
+    x0[2][0, 0] = 99.0  # the caller's copy, not the scenario
     assert s.estimates[2].mean[0] == -1.0
     lm = link_model_for(s)
     assert lm.model.kind == "ideal" and lm.outages == ()
 
 
 def test_unknown_builtin_name_suggests():
-    with pytest.raises(ScenarioError, match=r"unknown built-in scenario 'wac_multi_rate'; did you mean 'wac_multirate'"):
+    with pytest.raises(
+        ScenarioError, match=r"unknown built-in scenario 'wac_multi_rate'; did you mean 'wac_multirate'"
+    ):
         load_scenario("wac_multi_rate")
 
 
@@ -226,8 +238,10 @@ def test_documented_example_loads(tmp_path):
     assert link_model_for(s).model.p == 0.1
     assert s.estimates[4].cov[5, 5] == 2.0 and s.estimates[1].cov[5, 5] == 1.0
     lm = link_model_for(s)
-    assert [(o.start_tick, o.stop_tick, o.node, o.link) for o in lm.outages] == [(400, 600, 4, None),
-                                                                               (30, 1201, None, (1, 3))]
+    assert [(o.start_tick, o.stop_tick, o.node, o.link) for o in lm.outages] == [
+        (400, 600, 4, None),
+        (30, 1201, None, (1, 3)),
+    ]
     assert s.plant.parameters["max_step"] == 0.01 and s.model.parameters["J2"] == 2.0
 
 
@@ -237,7 +251,7 @@ def test_overrides(tmp_path):
     assert (o.runs, o.seed, o.log, [e.name for e in o.estimators]) == (7, 9, "none", ["im"])
     assert o.grid.steps == 15 and o.text == s.text and o.hash == s.hash
     assert dict(o.overrides) == {"runs": 7, "seed": 9, "log": "none", "estimators": ("im",), "duration": "3/2"}
-    assert s.runs == 2 and len(s.estimators) == 2          # the original is unchanged
+    assert s.runs == 2 and len(s.estimators) == 2  # the original is unchanged
     with pytest.raises(ScenarioError, match=r"s.toml: estimators: unknown estimator 'imm'; did you mean 'im'\?"):
         s.with_overrides(estimators=["imm"])
     with pytest.raises(ScenarioError, match="duration: 1.05 s is not a whole number of base periods"):
@@ -254,8 +268,7 @@ def test_toml_syntax_error_names_the_file(tmp_path):
 
 
 def test_unknown_top_level_key(tmp_path):
-    fails(tmp_path, edit(BASE, "[network]", "[netwrok]"), "netwrok", "unknown key 'netwrok'",
-          "did you mean 'network'?")
+    fails(tmp_path, edit(BASE, "[network]", "[netwrok]"), "netwrok", "unknown key 'netwrok'", "did you mean 'network'?")
 
 
 def test_unknown_nested_key(tmp_path):
@@ -278,19 +291,28 @@ def test_missing_values(tmp_path):
     fails(tmp_path, edit(BASE, "duration = 1.0\n", ""), "duration", "missing required key 'duration'")
     fails(tmp_path, edit(BASE, 'kind = "twin"', ""), "model", "missing required key 'kind'")
     fails(tmp_path, edit(BASE, "cov = 1.0\n", ""), "estimate", "missing required key 'cov'")
-    fails(tmp_path, BASE.replace("[network]", "[networkx]").replace("[networkx]\n", "").replace(
-        "nodes = [1, 2, 3, 4]\nedges = [[1, 2], [1, 3], [2, 3], [3, 4]]\n", ""), "network",
-        "missing required table [network]")
-    no_est = BASE[:BASE.index("[[estimators]]")]
+    fails(
+        tmp_path,
+        BASE.replace("[network]", "[networkx]")
+        .replace("[networkx]\n", "")
+        .replace("nodes = [1, 2, 3, 4]\nedges = [[1, 2], [1, 3], [2, 3], [3, 4]]\n", ""),
+        "network",
+        "missing required table [network]",
+    )
+    no_est = BASE[: BASE.index("[[estimators]]")]
     fails(tmp_path, no_est, "estimators", "missing required array of tables [[estimators]]")
 
 
 def test_unknown_fmu_variable_suggests_closest(tmp_path):
     e = fails(tmp_path, edit(BASE, 'outputs = ["h3"]', 'outputs = ["h5"]'), "sensors[2].outputs[0]")
-    assert str(e).endswith("sensors[2].outputs[0]: unknown FMU variable 'h5'; did you mean 'h4'? "
-                           "valid: h1, h2, h3, h4")
-    fails(tmp_path, edit(BASE, "a = 1.0", "c = 1.0"), "plant.parameters.c", "unknown FMU variable 'c'",
-          "valid: a, b, max_step")
+    assert str(e).endswith("sensors[2].outputs[0]: unknown FMU variable 'h5'; did you mean 'h4'? valid: h1, h2, h3, h4")
+    fails(
+        tmp_path,
+        edit(BASE, "a = 1.0", "c = 1.0"),
+        "plant.parameters.c",
+        "unknown FMU variable 'c'",
+        "valid: a, b, max_step",
+    )
     fails(tmp_path, edit(BASE, "w2 = 0.1", "w3 = 0.1"), "plant.noise.w3", "did you mean 'w2'?", "valid: w1, w2")
 
 
@@ -301,18 +323,28 @@ def test_wrong_causality_on_builtin(tmp_path):
 
 
 def test_sensor_on_a_node_not_in_the_graph(tmp_path):
-    fails(tmp_path, edit(BASE, "node = 4", "node = 7"), "sensors[3].node", "node 7 is not in the graph",
-          "valid nodes: [1, 2, 3, 4]")
+    fails(
+        tmp_path,
+        edit(BASE, "node = 4", "node = 7"),
+        "sensors[3].node",
+        "node 7 is not in the graph",
+        "valid nodes: [1, 2, 3, 4]",
+    )
 
 
 def test_node_without_sensor(tmp_path):
     three = edit(BASE, 'node = 4\noutputs = ["h4"]', 'node = 3\noutputs = ["h4"]')
-    fails(tmp_path, three, "estimators[0].kind", "'isolated' (isolated) needs a sensor at every node",
-          "nodes without one: [4]")
+    fails(
+        tmp_path,
+        three,
+        "estimators[0].kind",
+        "'isolated' (isolated) needs a sensor at every node",
+        "nodes without one: [4]",
+    )
     sub = edit(three, 'kind = "isolated"', 'kind = "subspace"')
     fails(tmp_path, sub, "estimators[0].kind", "(subspace)")
     relay = edit(three, '[[estimators]]\nkind = "isolated"\n\n', "")
-    s = load_scenario(write(tmp_path, relay))       # a relay node is fine for information diffusion
+    s = load_scenario(write(tmp_path, relay))  # a relay node is fine for information diffusion
     assert node_configs_for(s)[3].sensors == ()
 
 
@@ -322,7 +354,7 @@ def test_bad_graph_in_scenario(tmp_path):
     fails(tmp_path, edit(BASE, "nodes = [1, 2, 3, 4]", "nodes = [0, 1, 2, 3, 4]"), "network.nodes[0]", ">= 1")
 
 
-WEIGHTS = "weights = \"matrix\"\nmatrix = {}\n"
+WEIGHTS = 'weights = "matrix"\nmatrix = {}\n'
 GOOD_MATRIX = "[[0.5, 0.25, 0.25, 0.0], [0.25, 0.5, 0.25, 0.0], [0.25, 0.25, 0.25, 0.25], [0.0, 0.0, 0.25, 0.75]]"
 
 
@@ -332,84 +364,173 @@ def test_weight_matrix(tmp_path):
     s = load_scenario(write(tmp_path, ok))
     np.testing.assert_allclose(s.network.weights, eval(GOOD_MATRIX))
     not_stochastic = GOOD_MATRIX.replace("[0.0, 0.0, 0.25, 0.75]", "[0.0, 0.0, 0.25, 0.5]")
-    fails(tmp_path, edit(BASE, net, net + WEIGHTS.format(not_stochastic)), "network.matrix", "sum to",
-          "node 4")
-    off_graph = ("[[0.5, 0.25, 0.25, 0.1], [0.25, 0.5, 0.25, 0.0], [0.25, 0.25, 0.25, 0.15], "
-                 "[0.0, 0.0, 0.25, 0.75]]")
-    fails(tmp_path, edit(BASE, net, net + WEIGHTS.format(off_graph)), "network.matrix",
-          "not a neighbour of node 4")
+    fails(tmp_path, edit(BASE, net, net + WEIGHTS.format(not_stochastic)), "network.matrix", "sum to", "node 4")
+    off_graph = "[[0.5, 0.25, 0.25, 0.1], [0.25, 0.5, 0.25, 0.0], [0.25, 0.25, 0.25, 0.15], [0.0, 0.0, 0.25, 0.75]]"
+    fails(tmp_path, edit(BASE, net, net + WEIGHTS.format(off_graph)), "network.matrix", "not a neighbour of node 4")
     fails(tmp_path, edit(BASE, net, net + WEIGHTS.format("[[1.0]]")), "network.matrix", "expected 4 rows")
     fails(tmp_path, edit(BASE, net, net + 'weights = "matrix"\n'), "network", "missing required key 'matrix'")
-    fails(tmp_path, edit(BASE, net, net + 'weights = "metropolys"\n'), "network.weights",
-          "did you mean 'metropolis'?")
+    fails(tmp_path, edit(BASE, net, net + 'weights = "metropolys"\n'), "network.weights", "did you mean 'metropolis'?")
     fails(tmp_path, edit(BASE, net, net + f"matrix = {GOOD_MATRIX}\n"), "network.matrix", "weights = 'metropolis'")
 
 
 def test_links_and_outages(tmp_path):
     net = "edges = [[1, 2], [1, 3], [2, 3], [3, 4]]\n"
-    ok = edit(BASE, net, net + 'links = { model = "bernoulli", p = 0.25 }\n'
-              '[[network.outages]]\nlink = [4, 3]\nstart = 0.25\nstop = "1/2"\n')
+    ok = edit(
+        BASE,
+        net,
+        net + 'links = { model = "bernoulli", p = 0.25 }\n'
+        '[[network.outages]]\nlink = [4, 3]\nstart = 0.25\nstop = "1/2"\n',
+    )
     s = load_scenario(write(tmp_path, ok))
     lm = link_model_for(s)
     assert lm.model.kind == "bernoulli" and lm.model.p == 0.25
     assert (lm.outages[0].start_tick, lm.outages[0].stop_tick) == (3, 5)
-    fails(tmp_path, edit(BASE, net, net + 'links = { model = "bernoulli", p = 1.5 }\n'), "network.links.p",
-          "must be <= 1, got 1.5; valid: a number in [0, 1]")
-    fails(tmp_path, edit(BASE, net, net + 'links = { model = "bernoulli", p = "high" }\n'), "network.links.p",
-          "expected a number in [0, 1], got string 'high'")
-    fails(tmp_path, edit(BASE, net, net + 'links = { model = "bernoulli" }\n'), "network.links",
-          "missing required bernoulli link-model key 'p' (loss probability")
-    fails(tmp_path, edit(BASE, net, net + 'links = { model = "ideal", p = 0.1 }\n'), "network.links.p",
-          "unknown ideal link-model key 'p'", "('p' belongs to link model 'bernoulli', 'delay', 'random_delay')")
-    fails(tmp_path, edit(BASE, net, net + 'links = { model = "bernouli", p = 0.1 }\n'), "network.links.model",
-          "unknown link model 'bernouli'; did you mean 'bernoulli'? valid: ideal, bernoulli")
-    fails(tmp_path, edit(BASE, net, net + 'links = { model = "lossy" }\n'), "network.links.model", "valid: ideal, bernoulli")
-    fails(tmp_path, edit(BASE, net, net + 'links = { model = 3 }\n'), "network.links.model", "expected a string")
+    fails(
+        tmp_path,
+        edit(BASE, net, net + 'links = { model = "bernoulli", p = 1.5 }\n'),
+        "network.links.p",
+        "must be <= 1, got 1.5; valid: a number in [0, 1]",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, net, net + 'links = { model = "bernoulli", p = "high" }\n'),
+        "network.links.p",
+        "expected a number in [0, 1], got string 'high'",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, net, net + 'links = { model = "bernoulli" }\n'),
+        "network.links",
+        "missing required bernoulli link-model key 'p' (loss probability",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, net, net + 'links = { model = "ideal", p = 0.1 }\n'),
+        "network.links.p",
+        "unknown ideal link-model key 'p'",
+        "('p' belongs to link model 'bernoulli', 'delay', 'random_delay')",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, net, net + 'links = { model = "bernouli", p = 0.1 }\n'),
+        "network.links.model",
+        "unknown link model 'bernouli'; did you mean 'bernoulli'? valid: ideal, bernoulli",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, net, net + 'links = { model = "lossy" }\n'),
+        "network.links.model",
+        "valid: ideal, bernoulli",
+    )
+    fails(tmp_path, edit(BASE, net, net + "links = { model = 3 }\n"), "network.links.model", "expected a string")
     fails(tmp_path, edit(BASE, net, net + 'links = "bernoulli"\n'), "network.links", "expected a table")
-    out = '[[network.outages]]\n{}\n'
-    fails(tmp_path, edit(BASE, net, net + out.format("link = [1, 4]\nstart = 0")), "network.outages[0].link",
-          "not an edge")
-    fails(tmp_path, edit(BASE, net, net + out.format("node = 9\nstart = 0")), "network.outages[0].node",
-          "node 9 is not in the graph")
-    fails(tmp_path, edit(BASE, net, net + out.format("node = 1\nlink = [1, 2]\nstart = 0")), "network.outages[0]",
-          "exactly one of")
-    fails(tmp_path, edit(BASE, net, net + out.format("node = 1\nstart = 0.5\nstop = 0.5")),
-          "network.outages[0].stop", "must be after start")
+    out = "[[network.outages]]\n{}\n"
+    fails(
+        tmp_path,
+        edit(BASE, net, net + out.format("link = [1, 4]\nstart = 0")),
+        "network.outages[0].link",
+        "not an edge",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, net, net + out.format("node = 9\nstart = 0")),
+        "network.outages[0].node",
+        "node 9 is not in the graph",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, net, net + out.format("node = 1\nlink = [1, 2]\nstart = 0")),
+        "network.outages[0]",
+        "exactly one of",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, net, net + out.format("node = 1\nstart = 0.5\nstop = 0.5")),
+        "network.outages[0].stop",
+        "must be after start",
+    )
 
 
 def test_estimators(tmp_path):
-    fails(tmp_path, edit(BASE, 'kind = "isolated"', 'kind = "isolatd"'), "estimators[0].kind",
-          "unknown estimator kind 'isolatd'; did you mean 'isolated'?", "centralized")
-    fails(tmp_path, edit(BASE, 'kind = "info_diffusion"', 'kind = "infodiff"'), "estimators[1].kind",
-          "unknown estimator kind 'infodiff'; did you mean 'info_diffusion'? valid: isolated, state_diffusion,")
-    fails(tmp_path, edit(BASE, 'kind = "isolated"', 'kind = 3'), "estimators[0].kind", "expected a string")
+    fails(
+        tmp_path,
+        edit(BASE, 'kind = "isolated"', 'kind = "isolatd"'),
+        "estimators[0].kind",
+        "unknown estimator kind 'isolatd'; did you mean 'isolated'?",
+        "centralized",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, 'kind = "info_diffusion"', 'kind = "infodiff"'),
+        "estimators[1].kind",
+        "unknown estimator kind 'infodiff'; did you mean 'info_diffusion'? valid: isolated, state_diffusion,",
+    )
+    fails(tmp_path, edit(BASE, 'kind = "isolated"', "kind = 3"), "estimators[0].kind", "expected a string")
     fails(tmp_path, edit(BASE, 'name = "im"', 'name = "isolated"'), "estimators[1].name", "already used")
-    fails(tmp_path, edit(BASE, 'options = { mean = "information" }', 'options = "information"'),
-          "estimators[1].options", "expected a table")
+    fails(
+        tmp_path,
+        edit(BASE, 'options = { mean = "information" }', 'options = "information"'),
+        "estimators[1].options",
+        "expected a table",
+    )
     fails(tmp_path, edit(BASE, 'name = "im"', 'name = "a/b"'), "estimators[1].name", "without '/'")
-    fails(tmp_path, edit(BASE, 'options = { mean = "information" }', 'options = { maen = "information" }'),
-          "estimators[1].options.maen", "unknown info_diffusion option 'maen'",
-          "did you mean 'mean'?")
-    fails(tmp_path, edit(BASE, 'options = { mean = "information" }', 'options = { mean = "median" }'),
-          "estimators[1].options.mean", "'median' is not valid; valid: diffusion, information")
-    fails(tmp_path, edit(BASE, 'options = { mean = "information" }', 'options = { theta = 10.0 }'),
-          "estimators[1].options.theta", "unknown info_diffusion option 'theta'",
-          "('theta' belongs to estimator kind 'hinf')")
+    fails(
+        tmp_path,
+        edit(BASE, 'options = { mean = "information" }', 'options = { maen = "information" }'),
+        "estimators[1].options.maen",
+        "unknown info_diffusion option 'maen'",
+        "did you mean 'mean'?",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, 'options = { mean = "information" }', 'options = { mean = "median" }'),
+        "estimators[1].options.mean",
+        "'median' is not valid; valid: diffusion, information",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, 'options = { mean = "information" }', "options = { theta = 10.0 }"),
+        "estimators[1].options.theta",
+        "unknown info_diffusion option 'theta'",
+        "('theta' belongs to estimator kind 'hinf')",
+    )
     hinf = edit(BASE, 'kind = "info_diffusion"\noptions = { mean = "information" }', 'kind = "hinf"\noptions = {}')
-    fails(tmp_path, hinf, "estimators[1].options", "missing required hinf option 'theta'",
-          "valid: a number > 0 (inf allowed)")
-    fails(tmp_path, edit(hinf, "options = {}", "options = { theta = 0 }"), "estimators[1].options.theta",
-          "must be > 0, got 0; valid: a number > 0 (inf allowed)")
+    fails(
+        tmp_path,
+        hinf,
+        "estimators[1].options",
+        "missing required hinf option 'theta'",
+        "valid: a number > 0 (inf allowed)",
+    )
+    fails(
+        tmp_path,
+        edit(hinf, "options = {}", "options = { theta = 0 }"),
+        "estimators[1].options.theta",
+        "must be > 0, got 0; valid: a number > 0 (inf allowed)",
+    )
     fails(tmp_path, edit(hinf, "options = {}", "options = { theta = nan }"), "estimators[1].options.theta", "got nan")
-    assert load_scenario(write(tmp_path, edit(hinf, "options = {}", "options = { theta = inf }"))).estimators[1] \
-        .options["theta"] == float("inf")
+    assert load_scenario(write(tmp_path, edit(hinf, "options = {}", "options = { theta = inf }"))).estimators[
+        1
+    ].options["theta"] == float("inf")
     wac = edit(BASE, 'kind = "info_diffusion"\noptions = { mean = "information" }', 'kind = "wac_ukf"\noptions = {}')
-    fails(tmp_path, edit(wac, "options = {}", "options = { rounds = 2.0 }"), "estimators[1].options.rounds",
-          "expected an integer, got float 2.0")
-    fails(tmp_path, edit(wac, "options = {}", "options = { rounds = 0 }"), "estimators[1].options.rounds",
-          "must be >= 1, got 0")
-    fails(tmp_path, edit(BASE, 'options = { mean = "information" }', 'options = { diagnostics = "yes" }'),
-          "estimators[1].options.diagnostics", "expected true or false, got string 'yes'")
+    fails(
+        tmp_path,
+        edit(wac, "options = {}", "options = { rounds = 2.0 }"),
+        "estimators[1].options.rounds",
+        "expected an integer, got float 2.0",
+    )
+    fails(
+        tmp_path,
+        edit(wac, "options = {}", "options = { rounds = 0 }"),
+        "estimators[1].options.rounds",
+        "must be >= 1, got 0",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, 'options = { mean = "information" }', 'options = { diagnostics = "yes" }'),
+        "estimators[1].options.diagnostics",
+        "expected true or false, got string 'yes'",
+    )
 
 
 def test_model_shared_keys_match_blocks():
@@ -418,6 +539,7 @@ def test_model_shared_keys_match_blocks():
     from dcukf.blocks.models import PROCESS_MODELS, process_model_kinds
     from dcukf.blocks.models.registry import SHARED_KEYS
     from dcukf.cosim.config import parse
+
     assert parse._MODEL_SHARED == SHARED_KEYS
     assert process_model_kinds()[:4] == ("twin", "linear", "fmu", "python")
     assert not [p.name for k in PROCESS_MODELS for p in k.params if p.name in SHARED_KEYS]
@@ -426,15 +548,26 @@ def test_model_shared_keys_match_blocks():
 def test_builtin_estimator_options_are_accepted_by_blocks():
     for name in BUILTINS:
         for e in load_scenario(name).estimators:
-            estimator_options(e.kind, e.options)      # raises BlockError on an unknown or missing option
+            estimator_options(e.kind, e.options)  # raises BlockError on an unknown or missing option
 
 
 def test_periods_and_duration(tmp_path):
-    fails(tmp_path, edit(BASE, "period = 0.3", "period = 0.30001"), "sensors[2].period", "not commensurate",
-          "sensors[3].period = 0.30001 s (30001 ticks)", "sensors[2].period = 0.2 s (20000 ticks)")
+    fails(
+        tmp_path,
+        edit(BASE, "period = 0.3", "period = 0.30001"),
+        "sensors[2].period",
+        "not commensurate",
+        "sensors[3].period = 0.30001 s (30001 ticks)",
+        "sensors[2].period = 0.2 s (20000 ticks)",
+    )
     fails(tmp_path, edit(BASE, "duration = 1.0", "duration = 1.05"), "duration", "not a whole number of base periods")
-    fails(tmp_path, edit(BASE, "duration = 1.0", "duration = 1.0\nbase_period = 0.075"), "base_period",
-          "does not divide every sampling period", "sensors[0].period")
+    fails(
+        tmp_path,
+        edit(BASE, "duration = 1.0", "duration = 1.0\nbase_period = 0.075"),
+        "base_period",
+        "does not divide every sampling period",
+        "sensors[0].period",
+    )
     fails(tmp_path, edit(BASE, "period = 0.2", 'period = "1/0"'), "sensors[2].period", "exact rational")
     fails(tmp_path, edit(BASE, "period = 0.2", "period = -0.2"), "sensors[2].period", "must be > 0")
     s = load_scenario(write(tmp_path, edit(BASE, "period = 0.2", 'period = "3/20"\noffset = 1')))
@@ -446,7 +579,9 @@ def test_periods_and_duration(tmp_path):
 def test_sensor_noise_std(tmp_path):
     fails(tmp_path, edit(BASE, "std = 0.3", "std = 0.0"), "sensors[2].std", "must be > 0")
     fails(tmp_path, edit(BASE, "std = 0.3", "std = [0.3, 0.1]"), "sensors[2].std", "2 stds for 1 outputs")
-    s = load_scenario(write(tmp_path, edit(BASE, 'outputs = ["h4"]\nstd = 0.4', 'outputs = ["h4", "h2"]\nstd = [0.4, 0.5]')))
+    s = load_scenario(
+        write(tmp_path, edit(BASE, 'outputs = ["h4"]\nstd = 0.4', 'outputs = ["h4", "h2"]\nstd = [0.4, 0.5]'))
+    )
     np.testing.assert_allclose(s.sensors[3].R, np.diag([0.16, 0.25]), rtol=1e-15)
 
 
@@ -455,10 +590,18 @@ def test_distributions(tmp_path):
     fails(tmp_path, edit(BASE, "cov = 1.0", "cov = [[1.0, 2.0], [2.0, 1.0]]"), "estimate.cov", "positive definite")
     fails(tmp_path, edit(BASE, "cov = 1.0", "cov = [[1.0, 0.1], [0.0, 1.0]]"), "estimate.cov", "not symmetric")
     fails(tmp_path, edit(BASE, "cov = 0.0", "cov = -1.0"), "initial.cov", "positive semidefinite")
-    fails(tmp_path, edit(BASE, "cov = 1.0", "cov = 1.0\nnodes = { 9 = { cov = 2.0 } }"), "estimate.nodes.9",
-          "node 9 is not in the graph")
-    fails(tmp_path, edit(BASE, "cov = 1.0", "cov = 1.0\nnodes = { 1 = { meen = [0, 0] } }"), "estimate.nodes.1.meen",
-          "did you mean 'mean'?")
+    fails(
+        tmp_path,
+        edit(BASE, "cov = 1.0", "cov = 1.0\nnodes = { 9 = { cov = 2.0 } }"),
+        "estimate.nodes.9",
+        "node 9 is not in the graph",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, "cov = 1.0", "cov = 1.0\nnodes = { 1 = { meen = [0, 0] } }"),
+        "estimate.nodes.1.meen",
+        "did you mean 'mean'?",
+    )
     s = load_scenario(write(tmp_path, edit(BASE, "cov = 1.0", "cov = [1.0, 2.0]\nnodes = { 3 = { mean = [5, 6] } }")))
     np.testing.assert_array_equal(s.estimates[3].mean, [5, 6])
     np.testing.assert_array_equal(s.estimates[3].cov, np.diag([1.0, 2.0]))
@@ -468,8 +611,9 @@ def test_distributions(tmp_path):
 @pytest.mark.filterwarnings("ignore:.*the filter's Q is zero:dcukf.cosim.errors.ScenarioWarning")  # expected here
 def test_plant_section(tmp_path):
     fails(tmp_path, edit(BASE, 'builtin = "wac"', 'builtin = "wacc"'), "plant.builtin", "did you mean 'wac'?")
-    fails(tmp_path, edit(BASE, 'builtin = "wac"', 'builtin = "wac"\nfmi_version = 4'), "plant.fmi_version",
-          "valid: 2, 3")
+    fails(
+        tmp_path, edit(BASE, 'builtin = "wac"', 'builtin = "wac"\nfmi_version = 4'), "plant.fmi_version", "valid: 2, 3"
+    )
     fails(tmp_path, edit(BASE, 'builtin = "wac"', 'builtin = "wac"\nfmu = "x.fmu"'), "plant", "exactly one of")
     fails(tmp_path, edit(BASE, 'builtin = "wac"', 'builtin = "wac"\nstate = ["x2", "x1"]'), "plant.state", "fixed")
     fails(tmp_path, edit(BASE, "w1 = 0.01", "w1 = -0.01"), "plant.noise.w1", ">= 0")
@@ -483,8 +627,12 @@ def test_model_section(tmp_path):
     fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "twin"\nA = [[0.0]]'), "model.A", "belongs to a linear model")
     fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "twin"\nQ = [1.0]'), "model.Q", "expected 2 numbers")
     fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "python"'), "model", "missing required 'python' model key 'f'")
-    fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "python"\nf = "no_such_mod_xyz:f"'), "model.f",
-          "cannot import module 'no_such_mod_xyz'")
+    fails(
+        tmp_path,
+        edit(BASE, 'kind = "twin"', 'kind = "python"\nf = "no_such_mod_xyz:f"'),
+        "model.f",
+        "cannot import module 'no_such_mod_xyz'",
+    )
     fails(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "python"\nf = "nocolon"'), "model.f", "package.module:function")
     s = load_scenario(write(tmp_path, edit(BASE, 'kind = "twin"', 'kind = "twin"\nQ = [1e-4, 2e-4]\nsubsteps = 4')))
     np.testing.assert_array_equal(s.model.Q, np.diag([1e-4, 2e-4]))
@@ -493,19 +641,28 @@ def test_model_section(tmp_path):
 
 def test_python_entry_point_next_to_the_scenario(tmp_path):
     (tmp_path / "dcukf_test_dyn_a.py").write_text(
-        "def f(x, u, w, params):\n    return x\n\ndef h(x, params):\n    return {'h1': x[..., 0]}\n")
+        "def f(x, u, w, params):\n    return x\n\ndef h(x, params):\n    return {'h1': x[..., 0]}\n"
+    )
     text = edit(BASE, 'kind = "twin"', 'kind = "python"\nf = "dcukf_test_dyn_a:f"\nh = "dcukf_test_dyn_a:h"')
     s = load_scenario(write(tmp_path, text))
     assert model_f(s.model)(1.0, None, None, {}) == 1.0 and model_h(s.model) is not None
-    fails(tmp_path, edit(text, 'f = "dcukf_test_dyn_a:f"', 'f = "dcukf_test_dyn_a:g"'), "model.f",
-          "unknown function in module 'dcukf_test_dyn_a' 'g'", "valid: f, h")
+    fails(
+        tmp_path,
+        edit(text, 'f = "dcukf_test_dyn_a:f"', 'f = "dcukf_test_dyn_a:g"'),
+        "model.f",
+        "unknown function in module 'dcukf_test_dyn_a' 'g'",
+        "valid: f, h",
+    )
 
 
 def test_three_inertia_linear_with_explicit_matrices(tmp_path):
     from dcukf.plants.three_inertia.twin import discretize, matrices
+
     text = (SCENARIO_DIR / "three_inertia_single_rate.toml").read_text()
     A, Bu, C = matrices()
-    rows = ", ".join(f"{n} = {C[i].tolist()}" for i, n in enumerate(["h_th12", "h_omega2", "h_th23", "h_th13", "h_omega3"]))
+    rows = ", ".join(
+        f"{n} = {C[i].tolist()}" for i, n in enumerate(["h_th12", "h_omega2", "h_th23", "h_th13", "h_omega3"])
+    )
     text = edit(text, 'kind = "linear" ', f'kind = "linear"\nA = {A.tolist()}\nB = {Bu.tolist()}\nC = {{ {rows} }} ')
     s = load_scenario(write(tmp_path, text))
     np.testing.assert_allclose(s.model.Q, discretize(0.05, 0.02)[2], rtol=1e-12)
@@ -579,16 +736,29 @@ FMU_SCENARIO = textwrap.dedent("""\
 def test_synthetic_me_fmu_loads(tmp_path):
     synthetic_fmu(tmp_path / "syn.fmu")
     text = FMU_SCENARIO.format(fmu="syn.fmu")
-    fails(tmp_path, text, "model", "cannot derive Q")               # 1 noise input for 2 states
+    fails(tmp_path, text, "model", "cannot derive Q")  # 1 noise input for 2 states
     s = load_scenario(write(tmp_path, edit(text, 'kind = "fmu"', 'kind = "fmu"\nQ = [1e-4, 1e-4]')))
     assert s.plant.fmu == (tmp_path / "syn.fmu").resolve() and s.plant.model_exchange
     assert s.plant.state == ("x", "v") and s.plant.initial_state == ("x", "v") and s.plant.outputs == ("y",)
     assert s.plant.fmi_version == 2 and dict(s.plant.parameters) == {"k": 2.0}
-    bare = load_scenario(write(tmp_path, edit(edit(text, "parameters = { k = 2.0 }\n", ""), 'kind = "fmu"',
-                                              'kind = "fmu"\nQ = 1e-4\nparameters = { k = 3.5 }')))
+    bare = load_scenario(
+        write(
+            tmp_path,
+            edit(
+                edit(text, "parameters = { k = 2.0 }\n", ""),
+                'kind = "fmu"',
+                'kind = "fmu"\nQ = 1e-4\nparameters = { k = 3.5 }',
+            ),
+        )
+    )
     assert dict(bare.plant.parameters) == {} and dict(bare.model.parameters) == {"k": 3.5}
-    assert dict(load_scenario(write(tmp_path, edit(text, "parameters = { k = 2.0 }\n", "").replace(
-        'kind = "fmu"', 'kind = "fmu"\nQ = 1e-4'))).model.parameters) == {"k": 2.0}   # the FMU's start value
+    assert dict(
+        load_scenario(
+            write(
+                tmp_path, edit(text, "parameters = { k = 2.0 }\n", "").replace('kind = "fmu"', 'kind = "fmu"\nQ = 1e-4')
+            )
+        ).model.parameters
+    ) == {"k": 2.0}  # the FMU's start value
 
 
 def test_fmu_file_problems(tmp_path):
@@ -608,32 +778,58 @@ def test_fmu_file_problems(tmp_path):
     fails(tmp_path, text, "plant.fmu", "no Co-Simulation interface")
     synthetic_fmu(tmp_path / "m.fmu", me=False)
     fails(tmp_path, text, "model.kind", "Model Exchange", "only Co-Simulation")
-    fails(tmp_path, edit(BASE, 'builtin = "wac"', 'builtin = "wac"\nfmi_versio = 2'), "plant.fmi_versio",
-          "did you mean 'fmi_version'?")
-    fails(tmp_path, edit(text, 'fmu = "m.fmu"', 'fmu = "m.fmu"\nfmi_version = 2'), "plant.fmi_version",
-          "only for built-in plants")
+    fails(
+        tmp_path,
+        edit(BASE, 'builtin = "wac"', 'builtin = "wac"\nfmi_versio = 2'),
+        "plant.fmi_versio",
+        "did you mean 'fmi_version'?",
+    )
+    fails(
+        tmp_path,
+        edit(text, 'fmu = "m.fmu"', 'fmu = "m.fmu"\nfmi_version = 2'),
+        "plant.fmi_version",
+        "only for built-in plants",
+    )
 
 
 def test_fmu_variables_and_causality(tmp_path):
     synthetic_fmu(tmp_path / "syn.fmu")
     text = edit(FMU_SCENARIO.format(fmu="syn.fmu"), 'kind = "fmu"', 'kind = "fmu"\nQ = 1e-4')
     load_scenario(write(tmp_path, text))
-    fails(tmp_path, edit(text, 'outputs = ["y"]', 'outputs = ["yy"]'), "sensors[0].outputs[0]",
-          "unknown FMU variable 'yy'; did you mean 'y'? valid: y")
-    fails(tmp_path, edit(text, 'outputs = ["y"]', 'outputs = ["w"]'), "sensors[0].outputs[0]",
-          "'w' is not an output", "causality 'input'")
-    fails(tmp_path, edit(text, "w = 0.1", "k = 0.1"), "plant.noise.k", "'k' is not an input",
-          "causality 'parameter'")
+    fails(
+        tmp_path,
+        edit(text, 'outputs = ["y"]', 'outputs = ["yy"]'),
+        "sensors[0].outputs[0]",
+        "unknown FMU variable 'yy'; did you mean 'y'? valid: y",
+    )
+    fails(
+        tmp_path,
+        edit(text, 'outputs = ["y"]', 'outputs = ["w"]'),
+        "sensors[0].outputs[0]",
+        "'w' is not an output",
+        "causality 'input'",
+    )
+    fails(tmp_path, edit(text, "w = 0.1", "k = 0.1"), "plant.noise.k", "'k' is not an input", "causality 'parameter'")
     fails(tmp_path, edit(text, "k = 2.0", "w = 2.0"), "plant.parameters.w", "not a parameter")
     fails(tmp_path, edit(text, "w = 0.1", "mode = 0.1"), "plant.noise.mode", "type Integer")
-    fails(tmp_path, edit(text, 'state = ["x", "v"]', 'state = ["x", "loc"]'), "plant.state[1]",
-          "not a continuous state")
-    fails(tmp_path, edit(edit(text, 'state = ["x", "v"]', 'state = ["x"]'), "mean = [1.0, 0.0]", "mean = [1.0]"),
-          "plant.state", "lacks ['v']")
-    fails(tmp_path, edit(text, 'state = ["x", "v"]', 'state = ["x", "vv"]'), "plant.state[1]",
-          "unknown FMU variable 'vv'")
-    fails(tmp_path, edit(text, 'state = ["x", "v"]', 'state = ["x", "y"]\ninitial_state = ["x", "v"]'),
-          "plant.state[1]", "'y' is not a continuous state")
+    fails(
+        tmp_path, edit(text, 'state = ["x", "v"]', 'state = ["x", "loc"]'), "plant.state[1]", "not a continuous state"
+    )
+    fails(
+        tmp_path,
+        edit(edit(text, 'state = ["x", "v"]', 'state = ["x"]'), "mean = [1.0, 0.0]", "mean = [1.0]"),
+        "plant.state",
+        "lacks ['v']",
+    )
+    fails(
+        tmp_path, edit(text, 'state = ["x", "v"]', 'state = ["x", "vv"]'), "plant.state[1]", "unknown FMU variable 'vv'"
+    )
+    fails(
+        tmp_path,
+        edit(text, 'state = ["x", "v"]', 'state = ["x", "y"]\ninitial_state = ["x", "v"]'),
+        "plant.state[1]",
+        "'y' is not a continuous state",
+    )
     no_state = "\n".join(ln for ln in text.splitlines() if not ln.startswith("state ="))
     fails(tmp_path, no_state, "plant", "missing required key 'state'")
     fails(tmp_path, edit(text, 'kind = "fmu"', 'kind = "twin"'), "model.kind", "needs a built-in plant")
@@ -641,30 +837,38 @@ def test_fmu_variables_and_causality(tmp_path):
     lin = edit(text, 'kind = "fmu"', 'kind = "linear"\nA = [[0.0, 1.0], [-1.0, 0.0]]\nC = { y = [1.0, 0.0] }')
     lin = lin.replace('state = ["x", "v"]', 'state = ["x", "y"]')
     fails(tmp_path, lin, "plant.state[1]", "'y' cannot take the true initial state", "plant.initial_state")
-    ok = load_scenario(write(tmp_path, lin.replace('state = ["x", "y"]', 'state = ["x", "y"]\n'
-                                                   'initial_state = ["x", "loc"]')))
+    ok = load_scenario(
+        write(tmp_path, lin.replace('state = ["x", "y"]', 'state = ["x", "y"]\ninitial_state = ["x", "loc"]'))
+    )
     assert ok.plant.initial_state == ("x", "loc")
 
 
 def test_fmu_linear_model_derives_q(tmp_path):
     synthetic_fmu(tmp_path / "syn.fmu")
-    text = edit(FMU_SCENARIO.format(fmu="syn.fmu"), 'kind = "fmu"',
-                'kind = "linear"\nA = [[0.0, 1.0], [-1.0, -0.1]]\nC = { y = [1.0, 0.0] }\nG = [[0.0], [1.0]]')
+    text = edit(
+        FMU_SCENARIO.format(fmu="syn.fmu"),
+        'kind = "fmu"',
+        'kind = "linear"\nA = [[0.0, 1.0], [-1.0, -0.1]]\nC = { y = [1.0, 0.0] }\nG = [[0.0], [1.0]]',
+    )
     s = load_scenario(write(tmp_path, text))
     # Γ G for G = e2, compared with a fine Riemann sum of e^{Aτ} e2 over [0, Δ]
     import scipy.linalg
+
     A, dt = np.array([[0.0, 1.0], [-1.0, -0.1]]), 0.1
     taus = (np.arange(400) + 0.5) * dt / 400
     g = sum(scipy.linalg.expm(A * t)[:, 1] for t in taus) * dt / 400
     np.testing.assert_allclose(s.model.Q, 0.01 * np.outer(g, g), rtol=1e-6)
-    fails(tmp_path, edit(text, "G = [[0.0], [1.0]]", "G = [[0.0, 1.0], [1.0, 0.0]]"), "model.G[0]", "expected 1 columns")
+    fails(
+        tmp_path, edit(text, "G = [[0.0], [1.0]]", "G = [[0.0, 1.0], [1.0, 0.0]]"), "model.G[0]", "expected 1 columns"
+    )
 
 
 @pytest.fixture(scope="module")
 def pythonfmu_fmu(tmp_path_factory) -> Path:
     """A real third-party FMU built by pythonfmu (Co-Simulation only; outputs without start values)."""
     d = tmp_path_factory.mktemp("pyfmu")
-    (d / "Decay.py").write_text(textwrap.dedent("""\
+    (d / "Decay.py").write_text(
+        textwrap.dedent("""\
         from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
         class Decay(Fmi2Slave):
@@ -682,9 +886,14 @@ def pythonfmu_fmu(tmp_path_factory) -> Path:
             def do_step(self, t, dt):
                 self.x += dt * (-self.a * self.x + self.w)
                 return True
-        """))
-    r = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(d / "Decay.py"), "-d", str(d)],
-                       capture_output=True, text=True, timeout=120)
+        """)
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "pythonfmu", "build", "-f", str(d / "Decay.py"), "-d", str(d)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     if r.returncode != 0 or not (d / "Decay.fmu").exists():
         pytest.fail(f"pythonfmu build failed: {r.stderr or r.stdout}")
     return d / "Decay.fmu"
@@ -715,17 +924,25 @@ def test_pythonfmu_fmu(tmp_path, pythonfmu_fmu):
         kind = "centralized"
         """)
     fails(tmp_path, text, "plant.state[0]", "'x' cannot take the true initial state", "no start value")
-    fails(tmp_path, edit(text, 'state = ["x"]', 'state = ["x"]\ninitial_state = ["x0"]'), "model.kind",
-          "Model Exchange", "only Co-Simulation")
+    fails(
+        tmp_path,
+        edit(text, 'state = ["x"]', 'state = ["x"]\ninitial_state = ["x0"]'),
+        "model.kind",
+        "Model Exchange",
+        "only Co-Simulation",
+    )
     lin = edit(text, 'kind = "fmu"', 'kind = "linear"\nA = [[-0.5]]\nC = { x = [1.0] }')
     fails(tmp_path, lin, "plant.state[0]", "'x' cannot take the true initial state", "no start value")
     lin = edit(lin, 'state = ["x"]', 'state = ["x"]\ninitial_state = ["x0"]')
     s = load_scenario(write(tmp_path, lin))
     assert s.plant.initial_state == ("x0",) and not s.plant.model_exchange
-    gamma = (1 - np.exp(-0.05)) / 0.5                        # ∫_0^0.1 e^{-0.5 τ} dτ
-    np.testing.assert_allclose(s.model.Q, [[0.05 ** 2 * gamma ** 2]], rtol=1e-12)
-    py = edit(edit(text, 'kind = "fmu"', 'kind = "python"\nf = "math:exp"'), 'state = ["x"]',
-              'state = ["x"]\ninitial_state = ["x0"]')
+    gamma = (1 - np.exp(-0.05)) / 0.5  # ∫_0^0.1 e^{-0.5 τ} dτ
+    np.testing.assert_allclose(s.model.Q, [[0.05**2 * gamma**2]], rtol=1e-12)
+    py = edit(
+        edit(text, 'kind = "fmu"', 'kind = "python"\nf = "math:exp"'),
+        'state = ["x"]',
+        'state = ["x"]\ninitial_state = ["x0"]',
+    )
     fails(tmp_path, py, "model", "needs h", "no Model Exchange interface")
     s = load_scenario(write(tmp_path, edit(py, 'f = "math:exp"', 'f = "math:exp"\nh = "math:sin"')))
     assert s.model.kind == "python" and s.model.Q.shape == (1, 1)
@@ -735,18 +952,30 @@ def test_pythonfmu_fmu(tmp_path, pythonfmu_fmu):
 def test_builtin_fmu_file_as_a_third_party_fmu(tmp_path, version):
     """Our own built FMU named by path: its real model description gives the states, outputs and inputs."""
     fmu = build_fmu("wac", fmi_version=version)
-    text = edit(edit(BASE, 'builtin = "wac"', f'fmu = "{fmu}"\nstate = ["x1", "x2"]'), 'kind = "twin"',
-                'kind = "fmu"')
+    text = edit(edit(BASE, 'builtin = "wac"', f'fmu = "{fmu}"\nstate = ["x1", "x2"]'), 'kind = "twin"', 'kind = "fmu"')
     s = load_scenario(write(tmp_path, text))
     assert s.plant.fmu == fmu.resolve() and s.plant.fmi_version == version and s.plant.model_exchange
     assert set(s.plant.outputs) >= {"h1", "h2", "h3", "h4"}
-    np.testing.assert_allclose(s.model.Q, 0.01 * np.diag([0.01 ** 2, 0.1 ** 2]), rtol=1e-15)
-    fails(tmp_path, edit(text, 'state = ["x1", "x2"]', 'state = ["x1", "h1"]'), "plant.state[1]",
-          "'h1' cannot take the true initial state", "no start value")
-    fails(tmp_path, edit(text, 'state = ["x1", "x2"]', 'state = ["x1", "h1"]\ninitial_state = ["x1", "x2"]'),
-          "plant.state[1]", "'h1' is not a continuous state")
-    fails(tmp_path, edit(text, 'outputs = ["h4"]', 'outputs = ["h44"]'), "sensors[3].outputs[0]",
-          "unknown FMU variable 'h44'; did you mean 'h4'?")
+    np.testing.assert_allclose(s.model.Q, 0.01 * np.diag([0.01**2, 0.1**2]), rtol=1e-15)
+    fails(
+        tmp_path,
+        edit(text, 'state = ["x1", "x2"]', 'state = ["x1", "h1"]'),
+        "plant.state[1]",
+        "'h1' cannot take the true initial state",
+        "no start value",
+    )
+    fails(
+        tmp_path,
+        edit(text, 'state = ["x1", "x2"]', 'state = ["x1", "h1"]\ninitial_state = ["x1", "x2"]'),
+        "plant.state[1]",
+        "'h1' is not a continuous state",
+    )
+    fails(
+        tmp_path,
+        edit(text, 'outputs = ["h4"]', 'outputs = ["h44"]'),
+        "sensors[3].outputs[0]",
+        "unknown FMU variable 'h44'; did you mean 'h4'?",
+    )
     fails(tmp_path, edit(text, "w2 = 0.1", "a = 0.1"), "plant.noise.a", "'a' is not an input")
 
 
@@ -756,7 +985,8 @@ def test_model_comminution_key(tmp_path):
     from dcukf.blocks.models.comminution import COMMINUTIONS
     from dcukf.cosim.config.schema import COMMINUTIONS as SCHEMA_COMMINUTIONS
     from dcukf.cosim.run.assembly import process_model
-    assert SCHEMA_COMMINUTIONS == COMMINUTIONS            # cosim.config may not import blocks: one list, checked
+
+    assert SCHEMA_COMMINUTIONS == COMMINUTIONS  # cosim.config may not import blocks: one list, checked
     s = load_scenario(write(tmp_path, BASE))
     assert s.model.comminution == "per_substep"
     text = BASE.replace('kind = "twin"\n', 'kind = "twin"\nsubsteps = 4\ncomminution = "per_period"\n', 1)
@@ -764,10 +994,20 @@ def test_model_comminution_key(tmp_path):
     assert (s.model.substeps, s.model.comminution) == (4, "per_period")
     model = process_model(s, None)
     assert (model.m, model.comminution) == (4, "per_period")
-    fails(tmp_path, BASE.replace('kind = "twin"\n', 'kind = "twin"\ncomminution = "per_step"\n', 1),
-          "model.comminution", "'per_step' is not valid", "per_substep", "per_period")
-    discrete = BASE.replace('kind = "twin"\n', 'kind = "linear"\ndiscrete = true\nsubsteps = 2\n'
-                            'A = [[1.0, 0.1], [0.0, 1.0]]\n'
-                            'C = { h1 = [1.0, 0.0], h2 = [1.0, 1.0], h3 = [0.0, 1.0], h4 = [0.0, 1.0] }\n'
-                            'Q = 1e-4\n', 1)
+    fails(
+        tmp_path,
+        BASE.replace('kind = "twin"\n', 'kind = "twin"\ncomminution = "per_step"\n', 1),
+        "model.comminution",
+        "'per_step' is not valid",
+        "per_substep",
+        "per_period",
+    )
+    discrete = BASE.replace(
+        'kind = "twin"\n',
+        'kind = "linear"\ndiscrete = true\nsubsteps = 2\n'
+        "A = [[1.0, 0.1], [0.0, 1.0]]\n"
+        "C = { h1 = [1.0, 0.0], h2 = [1.0, 1.0], h3 = [0.0, 1.0], h4 = [0.0, 1.0] }\n"
+        "Q = 1e-4\n",
+        1,
+    )
     fails(tmp_path, discrete, "model.comminution", "continuous A", "per_period")

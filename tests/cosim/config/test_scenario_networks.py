@@ -49,12 +49,13 @@ def gen(spec: str) -> str:
 
 # ---------------------------------------------------------------------------------------------- generated graphs
 
+
 def test_ring_has_ids_one_to_n(tmp_path):
     sc = load(tmp_path, BASE)
     assert sc.nodes == (1, 2, 3, 4, 5, 6)
     assert sc.network.graph.edges == ((1, 2), (1, 6), (2, 3), (3, 4), (4, 5), (5, 6))
     assert sc.network.origin == "ring(nodes=6)"
-    W = sc.network.weights   # metropolis on a ring: 1/3 to each neighbour and to itself
+    W = sc.network.weights  # metropolis on a ring: 1/3 to each neighbour and to itself
     np.testing.assert_allclose(W[0], [1 / 3, 1 / 3, 0, 0, 0, 1 / 3])
 
 
@@ -65,69 +66,115 @@ def test_grid_is_row_major(tmp_path):
 
 
 def test_complete_graph_and_uniform_weights(tmp_path):
-    sc = load(tmp_path, edit(gen('{ kind = "complete", nodes = 4 }'), "[[estimators]]",
-                             'weights = "uniform"\n[[estimators]]'))
+    sc = load(
+        tmp_path, edit(gen('{ kind = "complete", nodes = 4 }'), "[[estimators]]", 'weights = "uniform"\n[[estimators]]')
+    )
     assert len(sc.network.graph.edges) == 6
     np.testing.assert_allclose(sc.network.weights, np.full((4, 4), 0.25))
 
 
-@pytest.mark.parametrize("spec,build", [
-    ('{ kind = "random_geometric", nodes = 12, radius = 0.5, seed = 3 }',
-     lambda: networkx.random_geometric_graph(12, 0.5, seed=3)),
-    ('{ kind = "small_world", nodes = 12, k = 4, p = 0.2, seed = 7 }',
-     lambda: networkx.watts_strogatz_graph(12, 4, 0.2, seed=7)),
-])
+@pytest.mark.parametrize(
+    "spec,build",
+    [
+        (
+            '{ kind = "random_geometric", nodes = 12, radius = 0.5, seed = 3 }',
+            lambda: networkx.random_geometric_graph(12, 0.5, seed=3),
+        ),
+        (
+            '{ kind = "small_world", nodes = 12, k = 4, p = 0.2, seed = 7 }',
+            lambda: networkx.watts_strogatz_graph(12, 4, 0.2, seed=7),
+        ),
+    ],
+)
 def test_random_kinds_are_networkx_graphs_of_their_seed(tmp_path, spec, build):
     sc = load(tmp_path, gen(spec))
     expected = tuple(sorted((min(a, b) + 1, max(a, b) + 1) for a, b in build().edges))
     assert sc.network.graph.edges == expected and sc.nodes == tuple(range(1, 13))
     other = load(tmp_path, gen(spec.replace("seed = 3", "seed = 4").replace("seed = 7", "seed = 8")), "o.toml")
-    assert other.network.graph.edges != expected   # the seed decides the graph
+    assert other.network.graph.edges != expected  # the seed decides the graph
 
 
 def test_weight_matrix_on_a_generated_graph(tmp_path):
-    text = edit(gen('{ kind = "ring", nodes = 3 }'), "[[estimators]]",
-                'weights = "matrix"\nmatrix = [[0.5, 0.25, 0.25], [0.25, 0.5, 0.25], [0.25, 0.25, 0.5]]\n'
-                '[[estimators]]')
+    text = edit(
+        gen('{ kind = "ring", nodes = 3 }'),
+        "[[estimators]]",
+        'weights = "matrix"\nmatrix = [[0.5, 0.25, 0.25], [0.25, 0.5, 0.25], [0.25, 0.25, 0.5]]\n[[estimators]]',
+    )
     np.testing.assert_allclose(load(tmp_path, text).network.weights[0], [0.5, 0.25, 0.25])
 
 
 def test_generator_table_in_the_docs_is_the_declarations():
     from pathlib import Path
+
     doc = (Path(__file__).resolve().parents[3] / "docs" / "scenarios.md").read_text()
     assert graph_kinds_markdown() in doc
     assert list(GRAPH_KINDS) == ["ring", "grid", "random_geometric", "small_world", "complete"]
 
 
 GENERATE_ERRORS = {
-    "kind typo": ('{ kind = "rign", nodes = 6 }', "network.generate.kind",
-                  "'rign' is not valid; did you mean 'ring'? valid: ring, grid, random_geometric, small_world, "
-                  "complete"),
-    "kind missing": ("{ nodes = 6 }", "network.generate",
-                     "missing required key 'kind'; valid: ring, grid, random_geometric, small_world, complete"),
+    "kind typo": (
+        '{ kind = "rign", nodes = 6 }',
+        "network.generate.kind",
+        "'rign' is not valid; did you mean 'ring'? valid: ring, grid, random_geometric, small_world, complete",
+    ),
+    "kind missing": (
+        "{ nodes = 6 }",
+        "network.generate",
+        "missing required key 'kind'; valid: ring, grid, random_geometric, small_world, complete",
+    ),
     "not a table": ('"ring"', "network.generate", "expected a table { kind = '<generator>', ... }, got string 'ring'"),
-    "key of another kind": ('{ kind = "ring", nodes = 6, radius = 0.3 }', "network.generate.radius",
-                            "unknown ring generator key 'radius'; valid: nodes"),
-    "nodes missing": ('{ kind = "complete" }', "network.generate",
-                      "missing required complete generator key 'nodes' (number of nodes: ids 1..nodes); valid: an "
-                      "integer in [2, 100000]"),
+    "key of another kind": (
+        '{ kind = "ring", nodes = 6, radius = 0.3 }',
+        "network.generate.radius",
+        "unknown ring generator key 'radius'; valid: nodes",
+    ),
+    "nodes missing": (
+        '{ kind = "complete" }',
+        "network.generate",
+        "missing required complete generator key 'nodes' (number of nodes: ids 1..nodes); valid: an "
+        "integer in [2, 100000]",
+    ),
     "ring too small": ('{ kind = "ring", nodes = 2 }', "network.generate.nodes", "must be >= 3, got 2"),
-    "nodes not an integer": ('{ kind = "ring", nodes = 6.0 }', "network.generate.nodes",
-                             "expected an integer, got float 6.0"),
-    "too many nodes": ('{ kind = "complete", nodes = 1000000000 }', "network.generate.nodes",
-                       "must be <= 100000, got 1000000000"),
-    "radius zero": ('{ kind = "random_geometric", nodes = 5, radius = 0.0 }', "network.generate.radius",
-                    "must be > 0, got 0; valid: a number in (0, 1.41421]"),
-    "odd k": ('{ kind = "small_world", nodes = 8, k = 3, p = 0.1 }', "network.generate.k",
-              "must be even and < nodes = 8 (k/2 neighbours on each side of the ring), got 3"),
-    "p above one": ('{ kind = "small_world", nodes = 8, k = 2, p = 1.5 }', "network.generate.p",
-                    "must be <= 1, got 1.5; valid: a number in [0, 1]"),
-    "negative seed": ('{ kind = "small_world", nodes = 8, k = 2, p = 0.1, seed = -1 }', "network.generate.seed",
-                      "must be >= 0, got -1"),
-    "grid of one node": ('{ kind = "grid", rows = 1, cols = 1 }', "network.generate.cols",
-                         "a grid needs at least 2 nodes (rows x cols >= 2)"),
-    "disconnected result": ('{ kind = "random_geometric", nodes = 20, radius = 0.05, seed = 0 }', "network.generate",
-                            "the generated graph random_geometric(nodes=20, radius=0.05, seed=0) is not connected: "),
+    "nodes not an integer": (
+        '{ kind = "ring", nodes = 6.0 }',
+        "network.generate.nodes",
+        "expected an integer, got float 6.0",
+    ),
+    "too many nodes": (
+        '{ kind = "complete", nodes = 1000000000 }',
+        "network.generate.nodes",
+        "must be <= 100000, got 1000000000",
+    ),
+    "radius zero": (
+        '{ kind = "random_geometric", nodes = 5, radius = 0.0 }',
+        "network.generate.radius",
+        "must be > 0, got 0; valid: a number in (0, 1.41421]",
+    ),
+    "odd k": (
+        '{ kind = "small_world", nodes = 8, k = 3, p = 0.1 }',
+        "network.generate.k",
+        "must be even and < nodes = 8 (k/2 neighbours on each side of the ring), got 3",
+    ),
+    "p above one": (
+        '{ kind = "small_world", nodes = 8, k = 2, p = 1.5 }',
+        "network.generate.p",
+        "must be <= 1, got 1.5; valid: a number in [0, 1]",
+    ),
+    "negative seed": (
+        '{ kind = "small_world", nodes = 8, k = 2, p = 0.1, seed = -1 }',
+        "network.generate.seed",
+        "must be >= 0, got -1",
+    ),
+    "grid of one node": (
+        '{ kind = "grid", rows = 1, cols = 1 }',
+        "network.generate.cols",
+        "a grid needs at least 2 nodes (rows x cols >= 2)",
+    ),
+    "disconnected result": (
+        '{ kind = "random_geometric", nodes = 20, radius = 0.05, seed = 0 }',
+        "network.generate",
+        "the generated graph random_geometric(nodes=20, radius=0.05, seed=0) is not connected: ",
+    ),
 }
 
 
@@ -140,16 +187,29 @@ def test_bad_generate_values_name_the_key(tmp_path, case):
 
 
 def test_one_way_of_giving_the_graph(tmp_path):
-    fails(tmp_path, edit(BASE, "[network]\n", "[network]\nedges = [[1, 2]]\n"), "network.generate",
-          "give the graph one way: edges and generate are both given")
-    fails(tmp_path, edit(BASE, "[network]\n", "[network]\nnodes = [1, 2, 3, 4, 5, 6]\n"), "network.nodes",
-          "a generated graph has the nodes 1..N of its generator; leave network.nodes out")
-    fails(tmp_path, edit(BASE, 'generate = { kind = "ring", nodes = 6 }\n', ""), "network",
-          "missing required key 'nodes' (the node ids; or give the graph as generate = { kind = ... } or "
-          "edge_list = 'file')")
+    fails(
+        tmp_path,
+        edit(BASE, "[network]\n", "[network]\nedges = [[1, 2]]\n"),
+        "network.generate",
+        "give the graph one way: edges and generate are both given",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, "[network]\n", "[network]\nnodes = [1, 2, 3, 4, 5, 6]\n"),
+        "network.nodes",
+        "a generated graph has the nodes 1..N of its generator; leave network.nodes out",
+    )
+    fails(
+        tmp_path,
+        edit(BASE, 'generate = { kind = "ring", nodes = 6 }\n', ""),
+        "network",
+        "missing required key 'nodes' (the node ids; or give the graph as generate = { kind = ... } or "
+        "edge_list = 'file')",
+    )
 
 
 # ---------------------------------------------------------------------------------------------- edge-list files
+
 
 def with_edge_list(tmp_path, content: str, extra: str = "", file: str = "graphs/pmu.txt") -> str:
     path = tmp_path / file
@@ -186,16 +246,24 @@ def test_bad_edge_list_names_the_file_and_line(tmp_path, case):
 
 def test_edge_list_node_outside_network_nodes_and_missing_file(tmp_path):
     text = with_edge_list(tmp_path, "1 2\n2 7\n", extra="nodes = [1, 2, 3]\n")
-    fails(tmp_path, text, "network.edge_list", "pmu.txt line 2: node 7 is not in network.nodes; valid nodes: "
-                                               "[1, 2, 3]")
+    fails(tmp_path, text, "network.edge_list", "pmu.txt line 2: node 7 is not in network.nodes; valid nodes: [1, 2, 3]")
     text = edit(BASE, 'generate = { kind = "ring", nodes = 6 }', 'edge_list = "nowhere.txt"')
-    fails(tmp_path, text, "network.edge_list", f"edge-list file not found: {tmp_path / 'nowhere.txt'} (paths are "
-                                               f"relative to the scenario file)")
-    fails(tmp_path, with_edge_list(tmp_path, "1 2\n3 4\n5 6\n"), "network.edge_list",
-          "the communication graph is not connected: its parts are [[1, 2], [3, 4], [5, 6]]")
+    fails(
+        tmp_path,
+        text,
+        "network.edge_list",
+        f"edge-list file not found: {tmp_path / 'nowhere.txt'} (paths are relative to the scenario file)",
+    )
+    fails(
+        tmp_path,
+        with_edge_list(tmp_path, "1 2\n3 4\n5 6\n"),
+        "network.edge_list",
+        "the communication graph is not connected: its parts are [[1, 2], [3, 4], [5, 6]]",
+    )
 
 
 # ---------------------------------------------------------------------------------------------- sensor groups
+
 
 def test_group_expands_by_node_index(tmp_path):
     sc = load(tmp_path, BASE)
@@ -206,12 +274,15 @@ def test_group_expands_by_node_index(tmp_path):
 
 
 def test_group_cycles_outputs_periods_and_offsets(tmp_path):
-    text = edit(BASE, '[[sensor_groups]]\noutputs = ["h{(index - 1) % 4 + 1}"]\nstd = 0.1\n',
-                '[[sensor_groups]]\nname = "pmu"\nnodes = { first = 2, last = 6, step = 2 }\n'
-                'cycle = [["h1", "h2"], ["h4"]]\nstd = 0.2\nperiod = [0.1, 0.2, 0.3]\noffset = [0, 1]\n'
-                '[[sensor_groups]]\nname = "extra"\nnodes = [1, 3, 5]\noutputs = ["h{node // 2 + 1}", "h4"]\n'
-                'std = [0.1, 0.3]\nperiod = 0.1\n'
-                '[[sensors]]\nname = "solo"\nnode = 6\noutputs = ["h3"]\nstd = 0.5\nperiod = 0.5\n')
+    text = edit(
+        BASE,
+        '[[sensor_groups]]\noutputs = ["h{(index - 1) % 4 + 1}"]\nstd = 0.1\n',
+        '[[sensor_groups]]\nname = "pmu"\nnodes = { first = 2, last = 6, step = 2 }\n'
+        'cycle = [["h1", "h2"], ["h4"]]\nstd = 0.2\nperiod = [0.1, 0.2, 0.3]\noffset = [0, 1]\n'
+        '[[sensor_groups]]\nname = "extra"\nnodes = [1, 3, 5]\noutputs = ["h{node // 2 + 1}", "h4"]\n'
+        "std = [0.1, 0.3]\nperiod = 0.1\n"
+        '[[sensors]]\nname = "solo"\nnode = 6\noutputs = ["h3"]\nstd = 0.5\nperiod = 0.5\n',
+    )
     sc = load(tmp_path, text)
     by = {s.name: s for s in sc.sensors}
     assert list(by) == ["solo", "pmu_2", "pmu_4", "pmu_6", "extra_1", "extra_3", "extra_5"]
@@ -226,12 +297,15 @@ def test_group_cycles_outputs_periods_and_offsets(tmp_path):
 def test_template_expressions():
     assert expand("h_omega{3*index-2}", 7, 2, "k") == "h_omega4"
     assert expand("x{node}_{(node + 1) % 3}{{lit}}", 5, 1, "k") == "x5_0{lit}"
-    for template, message in [("h{nod}", "'{nod}' uses 'nod'; valid names: node, index"),
-                              ("h{3*}", "'{3*}' is not an integer expression of node and index"),
-                              ("h{node:02d}", "format specs (':' or '!') are not supported"),
-                              ("h{node // 0}", "'{node // 0}' divides by zero"),
-                              ("h{node ** 2}", "may only use integers, node, index, + - * // % and parentheses"),
-                              ("h{}", "empty '{}'"), ("h{node", "expected '}' before end of string")]:
+    for template, message in [
+        ("h{nod}", "'{nod}' uses 'nod'; valid names: node, index"),
+        ("h{3*}", "'{3*}' is not an integer expression of node and index"),
+        ("h{node:02d}", "format specs (':' or '!') are not supported"),
+        ("h{node // 0}", "'{node // 0}' divides by zero"),
+        ("h{node ** 2}", "may only use integers, node, index, + - * // % and parentheses"),
+        ("h{}", "empty '{}'"),
+        ("h{node", "expected '}' before end of string"),
+    ]:
         with pytest.raises(ScenarioError, match=None) as e:
             expand(template, 3, 1, "sensor_groups[0].outputs[0]")
         assert message in str(e.value), (template, str(e.value))
@@ -241,45 +315,87 @@ def test_template_expressions():
 G = '[[sensor_groups]]\noutputs = ["h{(index - 1) % 4 + 1}"]\nstd = 0.1\n'
 
 GROUP_ERRORS = {
-    "key typo": (G.replace("outputs", "output"), "sensor_groups[0].output",
-                 "unknown key 'output'; did you mean 'outputs'? valid keys here: name, nodes, outputs, cycle, std, "
-                 "period, offset"),
-    "outputs and cycle": (G + 'cycle = [["h1"]]\n', "sensor_groups[0]",
-                          "give exactly one of outputs = [names] (every node) or cycle = [[names], ...]"),
-    "expands to an unknown output": (G.replace('"h{(index - 1) % 4 + 1}"', '"h{node}"'),
-                                     "sensor_groups[0].outputs[0]",
-                                     "'h{node}' at node 5 gives 'h5': unknown FMU variable 'h5'; did you mean 'h4'? "
-                                     "valid: h1, h2, h3, h4"),
-    "a state is not an output": (G.replace('"h{(index - 1) % 4 + 1}"', '"x1"'), "sensor_groups[0].outputs[0]",
-                                 "at node 1: built-in plant 'wac': 'x1' is not an output (sensors read outputs)"),
-    "node not in the graph": (G + "nodes = [1, 9]\n", "sensor_groups[0].nodes",
-                              "node 9 is not in the graph; valid nodes: [1, 2, 3, 4, 5, 6]"),
-    "range backwards": (G + "nodes = { first = 5, last = 2 }\n", "sensor_groups[0].nodes",
-                        "last (2) is before first (5)"),
-    "range key typo": (G + "nodes = { first = 1, stop = 2 }\n", "sensor_groups[0].nodes.stop",
-                       "unknown key 'stop'; did you mean 'step'? valid keys here: first, last, step"),
-    "nodes a number": (G + "nodes = 3\n", "sensor_groups[0].nodes",
-                       "expected \"all\", an array of node ids or a table { first, last, step }, got integer 3"),
+    "key typo": (
+        G.replace("outputs", "output"),
+        "sensor_groups[0].output",
+        "unknown key 'output'; did you mean 'outputs'? valid keys here: name, nodes, outputs, cycle, std, "
+        "period, offset",
+    ),
+    "outputs and cycle": (
+        G + 'cycle = [["h1"]]\n',
+        "sensor_groups[0]",
+        "give exactly one of outputs = [names] (every node) or cycle = [[names], ...]",
+    ),
+    "expands to an unknown output": (
+        G.replace('"h{(index - 1) % 4 + 1}"', '"h{node}"'),
+        "sensor_groups[0].outputs[0]",
+        "'h{node}' at node 5 gives 'h5': unknown FMU variable 'h5'; did you mean 'h4'? valid: h1, h2, h3, h4",
+    ),
+    "a state is not an output": (
+        G.replace('"h{(index - 1) % 4 + 1}"', '"x1"'),
+        "sensor_groups[0].outputs[0]",
+        "at node 1: built-in plant 'wac': 'x1' is not an output (sensors read outputs)",
+    ),
+    "node not in the graph": (
+        G + "nodes = [1, 9]\n",
+        "sensor_groups[0].nodes",
+        "node 9 is not in the graph; valid nodes: [1, 2, 3, 4, 5, 6]",
+    ),
+    "range backwards": (
+        G + "nodes = { first = 5, last = 2 }\n",
+        "sensor_groups[0].nodes",
+        "last (2) is before first (5)",
+    ),
+    "range key typo": (
+        G + "nodes = { first = 1, stop = 2 }\n",
+        "sensor_groups[0].nodes.stop",
+        "unknown key 'stop'; did you mean 'step'? valid keys here: first, last, step",
+    ),
+    "nodes a number": (
+        G + "nodes = 3\n",
+        "sensor_groups[0].nodes",
+        'expected "all", an array of node ids or a table { first, last, step }, got integer 3',
+    ),
     "node twice": (G + "nodes = [1, 2, 1]\n", "sensor_groups[0].nodes", "node ids listed more than once: [1]"),
-    "std count": (G.replace("std = 0.1", "std = [0.1, 0.2]"), "sensor_groups[0].std",
-                  "2 stds for the 1 outputs of node 1 (['h1']); give one number or one per output"),
+    "std count": (
+        G.replace("std = 0.1", "std = [0.1, 0.2]"),
+        "sensor_groups[0].std",
+        "2 stds for the 1 outputs of node 1 (['h1']); give one number or one per output",
+    ),
     "std zero": (G.replace("std = 0.1", "std = 0.0"), "sensor_groups[0].std", "must be > 0, got 0.0"),
     "std missing": (G.replace("std = 0.1\n", ""), "sensor_groups[0]", "missing required key 'std'"),
-    "period not a multiple": (G + "period = 0.15\n", "base_period",
-                              "base period 0.1 s does not divide every sampling period: sensor_groups[0].period = "
-                              "0.15 s"),
-    "empty period list": (G + "period = []\n", "sensor_groups[0].period",
-                          "expected a value or a non-empty array cycled over the group's nodes"),
-    "offset beyond the run": (G + "offset = [0, 20]\n", "sensor_groups[0].offset",
-                              "node 2's sensor would never sample: its first sample is tick 20 but the run ends at "
-                              "tick 10; valid offsets: 0 .. 10"),
+    "period not a multiple": (
+        G + "period = 0.15\n",
+        "base_period",
+        "base period 0.1 s does not divide every sampling period: sensor_groups[0].period = 0.15 s",
+    ),
+    "empty period list": (
+        G + "period = []\n",
+        "sensor_groups[0].period",
+        "expected a value or a non-empty array cycled over the group's nodes",
+    ),
+    "offset beyond the run": (
+        G + "offset = [0, 20]\n",
+        "sensor_groups[0].offset",
+        "node 2's sensor would never sample: its first sample is tick 20 but the run ends at "
+        "tick 10; valid offsets: 0 .. 10",
+    ),
     "negative offset": (G + "offset = [0, -1]\n", "sensor_groups[0].offset[1]", "must be >= 0, got -1"),
-    "empty cycle": (G.replace('outputs = ["h{(index - 1) % 4 + 1}"]', "cycle = []"), "sensor_groups[0].cycle",
-                    "expected a non-empty array of output-name arrays"),
-    "output twice at a node": (G.replace('["h{(index - 1) % 4 + 1}"]', '["h1", "h{1 + 0}"]'),
-                               "sensor_groups[0].outputs", "node 1 would measure 'h1' twice (['h1', 'h{1 + 0}'])"),
-    "bad group name": (G + 'name = "a b"\n', "sensor_groups[0].name",
-                       "group name 'a b' must be non-empty without '/', ',' or spaces"),
+    "empty cycle": (
+        G.replace('outputs = ["h{(index - 1) % 4 + 1}"]', "cycle = []"),
+        "sensor_groups[0].cycle",
+        "expected a non-empty array of output-name arrays",
+    ),
+    "output twice at a node": (
+        G.replace('["h{(index - 1) % 4 + 1}"]', '["h1", "h{1 + 0}"]'),
+        "sensor_groups[0].outputs",
+        "node 1 would measure 'h1' twice (['h1', 'h{1 + 0}'])",
+    ),
+    "bad group name": (
+        G + 'name = "a b"\n',
+        "sensor_groups[0].name",
+        "group name 'a b' must be non-empty without '/', ',' or spaces",
+    ),
 }
 
 
@@ -291,8 +407,7 @@ def test_bad_group_values_name_the_key(tmp_path, case):
 
 def test_group_names_do_not_clash_with_sensors(tmp_path):
     text = edit(BASE, G, G + '[[sensors]]\nname = "g1_3"\nnode = 3\noutputs = ["h1"]\nstd = 0.1\n')
-    fails(tmp_path, text, "sensor_groups[0].name",
-          "sensor name 'g1_3' (group 'g1', node 3) already used by sensors[0]")
+    fails(tmp_path, text, "sensor_groups[0].name", "sensor name 'g1_3' (group 'g1', node 3) already used by sensors[0]")
 
 
 def test_some_sensor_is_required(tmp_path):
@@ -300,6 +415,7 @@ def test_some_sensor_is_required(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------- the built-ins
+
 
 def test_power_grid_builtins_use_both():
     sc14 = load_scenario("power_grid_14")
@@ -309,7 +425,7 @@ def test_power_grid_builtins_use_both():
     assert npcc.n == 96 and len(npcc.nodes) == 12 and len(npcc.sensors) == 12
     assert npcc.sensors[11].outputs == ("h_omega45", "h_omega46", "h_omega47", "h_omega48", "h_delta48_1")
     assert [s.every for s in npcc.sensors[:3]] == [1, 2, 1]
-    assert len(npcc.text.splitlines()) < 200   # a 48-machine, 12-node scenario is about a page of TOML
+    assert len(npcc.text.splitlines()) < 200  # a 48-machine, 12-node scenario is about a page of TOML
     sc39 = load_scenario("power_grid_39")
     assert sc39.n == 20 and len(sc39.nodes) == 13 and sc39.network.origin.startswith("small_world(nodes=13")
     assert {s.name: s.outputs for s in sc39.sensors}["power_12"] == ("h_pe4", "h_pe5", "h_pe6", "h_pe7")

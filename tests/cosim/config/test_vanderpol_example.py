@@ -22,9 +22,9 @@ def test_vanderpol_readings_differ_by_little(example_dir_vanderpol):
         res = run_campaign(sc, overrides={"runs": 6, "log": "none"}, workers=1)
         rec = sorted(res.records, key=lambda r: r.run)
         assert not any(bool(r.data["info_diffusion_im"]["flagged"]) for r in rec)
-        rm = np.stack([r.data["info_diffusion_im"]["rmse"] for r in rec])[:, sc.metrics.steady_after + 1:]
-        rmse[reading] = np.sqrt(np.mean(rm ** 2, axis=1))
+        rm = np.stack([r.data["info_diffusion_im"]["rmse"] for r in rec])[:, sc.metrics.steady_after + 1 :]
+        rmse[reading] = np.sqrt(np.mean(rm**2, axis=1))
     a, b = rmse["per_substep"], rmse["per_period"]
-    assert np.all(a < 0.1) and np.all(b < 0.1)            # tracked: sensor std 0.1, states of size 2
-    assert not np.array_equal(a, b)                       # the reading is applied
-    np.testing.assert_allclose(a, b, rtol=0.01)           # and moves each run's RMSE by < 1 % here
+    assert np.all(a < 0.1) and np.all(b < 0.1)  # tracked: sensor std 0.1, states of size 2
+    assert not np.array_equal(a, b)  # the reading is applied
+    np.testing.assert_allclose(a, b, rtol=0.01)  # and moves each run's RMSE by < 1 % here

@@ -19,7 +19,7 @@ from dcukf.plants.ssp import read_system
 
 MONO = ["th1", "omega1", "th2", "omega2", "th3", "omega3"]
 X0 = np.array([[0.3, 0.1, -0.2, 0.4, 0.5, -0.3]])
-FINE = 0.001   # internal RK4 step of every FMU: the integration error is far below the coupling error
+FINE = 0.001  # internal RK4 step of every FMU: the integration error is far below the coupling error
 
 
 @pytest.fixture(scope="module")
@@ -33,15 +33,25 @@ def drive(cache):
 
 
 def system_plant(drive, dt, algorithm="gauss_seidel", steps=None, order=None, outputs=()):
-    return SystemPlant(drive, plan_coupling(drive, algorithm, order=order, steps=steps), 1, dt,
-                       states=drive.states, outputs=outputs,
-                       parameters={f"inertia{i}.max_step": FINE for i in (1, 2, 3)})
+    return SystemPlant(
+        drive,
+        plan_coupling(drive, algorithm, order=order, steps=steps),
+        1,
+        dt,
+        states=drive.states,
+        outputs=outputs,
+        parameters={f"inertia{i}.max_step": FINE for i in (1, 2, 3)},
+    )
 
 
 def coupling_error(drive, cache, dt: Fraction, algorithm: str, duration: float = 5.0, steps=None) -> float:
     """max over the run of |x_system - x_monolithic| (both FMUs stepped at Δ = dt)."""
-    with FmuPlant(build_fmu("three_inertia", cache_dir=cache), 1, dt, states=MONO,
-                  parameters={"max_step": FINE}) as mono, system_plant(drive, dt, algorithm, steps) as sp:
+    with (
+        FmuPlant(
+            build_fmu("three_inertia", cache_dir=cache), 1, dt, states=MONO, parameters={"max_step": FINE}
+        ) as mono,
+        system_plant(drive, dt, algorithm, steps) as sp,
+    ):
         mono.reset(X0)
         sp.reset(X0)
         err = 0.0
@@ -57,13 +67,14 @@ def coupling_error(drive, cache, dt: Fraction, algorithm: str, duration: float =
 def test_cosimulated_truth_converges_to_the_monolithic_fmu_at_first_order(drive, cache, algorithm):
     errs = [coupling_error(drive, cache, Fraction(1, d), algorithm) for d in (20, 40, 80)]
     ratios = [errs[0] / errs[1], errs[1] / errs[2]]
-    assert all(1.8 < r < 2.2 for r in ratios), (errs, ratios)   # error ~ C Δ
+    assert all(1.8 < r < 2.2 for r in ratios), (errs, ratios)  # error ~ C Δ
     assert errs[-1] < 0.1
 
 
 def test_gauss_seidel_and_jacobi_differ(drive, cache):
     assert coupling_error(drive, cache, Fraction(1, 20), "gauss_seidel", 1.0) != pytest.approx(
-        coupling_error(drive, cache, Fraction(1, 20), "jacobi", 1.0), rel=1e-3)
+        coupling_error(drive, cache, Fraction(1, 20), "jacobi", 1.0), rel=1e-3
+    )
 
 
 def test_initial_exchange_makes_feedthrough_outputs_consistent(drive):
@@ -74,7 +85,7 @@ def test_initial_exchange_makes_feedthrough_outputs_consistent(drive):
         assert sp.y[0, 1] == pytest.approx(1.0 * (x[2] - x[4]) + 0.05 * (x[3] - x[5]), abs=1e-15)
         for k in range(1, 4):
             sp.step(k, None)
-            assert sp.y[0, 0] == pytest.approx(sp.x[0, 0] - sp.x[0, 2], abs=1e-15)   # exchanged after the step
+            assert sp.y[0, 0] == pytest.approx(sp.x[0, 0] - sp.x[0, 2], abs=1e-15)  # exchanged after the step
 
 
 def test_a_component_with_a_step_of_two_base_periods_moves_on_even_ticks_only(drive, cache):
@@ -88,12 +99,12 @@ def test_a_component_with_a_step_of_two_base_periods_moves_on_even_ticks_only(dr
     assert th3[1] == th3[0] and th3[3] == th3[2] and th3[5] == th3[4]
     assert th3[2] != th3[1] and th3[4] != th3[3]
     errs = [coupling_error(drive, cache, Fraction(1, d), "jacobi", steps=steps) for d in (20, 40)]
-    assert 1.7 < errs[0] / errs[1] < 2.3   # still first order
+    assert 1.7 < errs[0] / errs[1] < 2.3  # still first order
 
 
 def test_derived_and_declared_order(drive):
     plan = plan_coupling(drive)
-    assert plan.order == ("inertia1", "inertia2", "inertia3", "shaft1", "shaft2")   # shafts after their inputs
+    assert plan.order == ("inertia1", "inertia2", "inertia3", "shaft1", "shaft2")  # shafts after their inputs
     assert plan.steps == dict.fromkeys(drive.component_names, 1)
     declared = ("shaft2", "inertia3", "shaft1", "inertia2", "inertia1")
     assert plan_coupling(drive, order=declared).order == declared
@@ -102,13 +113,16 @@ def test_derived_and_declared_order(drive):
     assert pos["inertia2.th -> shaft1.th_b"] < pos["shaft1.tau_b -> inertia2.tau_l"]
 
 
-@pytest.mark.parametrize("kwargs, needle", [
-    ({"algorithm": "newton"}, "valid: gauss_seidel, jacobi"),
-    ({"order": ["inertia1", "inertia2"]}, "must name every component once"),
-    ({"steps": {"gearbox": 1}}, "not a component"),
-    ({"steps": {"shaft1": 0}}, "positive integer"),
-    ({"steps": {"shaft1": 1.5}}, "positive integer"),
-])
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        ({"algorithm": "newton"}, "valid: gauss_seidel, jacobi"),
+        ({"order": ["inertia1", "inertia2"]}, "must name every component once"),
+        ({"steps": {"gearbox": 1}}, "not a component"),
+        ({"steps": {"shaft1": 0}}, "positive integer"),
+        ({"steps": {"shaft1": 1.5}}, "positive integer"),
+    ],
+)
 def test_bad_plans(drive, kwargs, needle):
     with pytest.raises(CosimError, match=needle):
         plan_coupling(drive, **kwargs)
@@ -120,11 +134,15 @@ def test_algebraic_loop_is_refused_with_the_loop_named(drive, tmp_path):
     text = SSD_FILE.read_text()
     # shaft2's torque into shaft1's angle input and back: direct feed-through all around
     old = '<ssd:Connection startElement="inertia1" startConnector="th" endElement="shaft1" endConnector="th_a"/>'
-    new = ('<ssd:Connection startElement="shaft2" startConnector="tau_a" endElement="shaft1" endConnector="th_a" '
-           'suppressUnitConversion="true"/>')
+    new = (
+        '<ssd:Connection startElement="shaft2" startConnector="tau_a" endElement="shaft1" endConnector="th_a" '
+        'suppressUnitConversion="true"/>'
+    )
     old2 = '<ssd:Connection startElement="inertia2" startConnector="th" endElement="shaft2" endConnector="th_a"/>'
-    new2 = ('<ssd:Connection startElement="shaft1" startConnector="tau_b" endElement="shaft2" endConnector="th_a" '
-            'suppressUnitConversion="true"/>')
+    new2 = (
+        '<ssd:Connection startElement="shaft1" startConnector="tau_b" endElement="shaft2" endConnector="th_a" '
+        'suppressUnitConversion="true"/>'
+    )
     (tmp_path / "loop.ssd").write_text(text.replace(old, new).replace(old2, new2))
     looped = read_system(tmp_path / "loop.ssd")
     loop = algebraic_loop(looped)

@@ -43,10 +43,17 @@ def scenario_text(links: str | None = None, estimators: dict | None = None) -> s
     return text
 
 
-def batch(links: str | None, runs=(0, 1), estimators=("state_diffusion", "wac_ukf", "info_diffusion_im"),
-          options: dict | None = None, log_dir=None, duration: str = "1"):
-    sc = parse_scenario(scenario_text(links, options)).with_overrides(runs=4, duration=duration,
-                                                                      estimators=list(estimators))
+def batch(
+    links: str | None,
+    runs=(0, 1),
+    estimators=("state_diffusion", "wac_ukf", "info_diffusion_im"),
+    options: dict | None = None,
+    log_dir=None,
+    duration: str = "1",
+):
+    sc = parse_scenario(scenario_text(links, options)).with_overrides(
+        runs=4, duration=duration, estimators=list(estimators)
+    )
     setup = assemble(sc)
     try:
         return run_batch(setup, list(runs), log_dir=log_dir, log_level="full" if log_dir else "none")
@@ -109,30 +116,35 @@ def test_age_is_that_of_the_freshest_message_arriving(graph):
 def test_random_delay_law():
     """Geometric truncated to [0, max] (P(d = k) ~ q (1 - q)^k) and a given pmf, as drawn over many messages."""
     g = Graph.from_edges(range(1, 21), [[i, i + 1] for i in range(1, 20)])
-    for model, want in ((RandomDelay(q=0.5, max=3), np.array([8, 4, 2, 1]) / 15),
-                        (RandomDelay(distribution="pmf", pmf=[0.2, 0.0, 0.8]), np.array([0.2, 0.0, 0.8]))):
+    for model, want in (
+        (RandomDelay(q=0.5, max=3), np.array([8, 4, 2, 1]) / 15),
+        (RandomDelay(distribution="pmf", pmf=[0.2, 0.0, 0.8]), np.array([0.2, 0.0, 0.8])),
+    ):
         np.testing.assert_allclose(model.probabilities(), want, rtol=1e-12)
         state = NetworkLinks(g, model).start(rngs(range(50)))
-        d = np.concatenate([state.delay_array(n).ravel() for n in range(50)])   # 38 * 50 * 50 messages
+        d = np.concatenate([state.delay_array(n).ravel() for n in range(50)])  # 38 * 50 * 50 messages
         freq = np.bincount(d, minlength=len(want)) / d.size
         np.testing.assert_allclose(freq, want, atol=0.01)
 
 
-@pytest.mark.parametrize("kind, values, key, text", [
-    ("delay", {"ticks": -1}, "ticks", "must be >= 0, got -1; valid: an integer in [0, 100000]"),
-    ("delay", {"ticks": 1_000_000_000}, "ticks", "must be <= 100000, got 1000000000"),          # issue 21 item 4
-    ("random_delay", {"max": 100_000_000}, "max", "must be <= 100000, got 100000000"),          # issue 21 item 3
-    ("delay", {"ticks": 1.5}, "ticks", "expected an integer, got float 1.5"),
-    ("delay", {"per_link": {"1_2": 1}}, "per_link", "edge '1_2' must be written 'a-b'"),
-    ("delay", {"per_link": {"1-2": 0.5}}, "per_link", "delay of edge '1-2' must be an integer from 0 to 100,000"),
-    ("delay", {"p": 2}, "p", "must be <= 1, got 2"),
-    ("random_delay", {"q": 0}, "q", "must be > 0, got 0; valid: a number in (0, 1]"),
-    ("random_delay", {"distribution": "poisson"}, "distribution", "'poisson' is not valid; valid: geometric, pmf"),
-    ("random_delay", {"distribution": "pmf"}, "pmf", "needs the key 'pmf'"),
-    ("random_delay", {"distribution": "pmf", "pmf": [0.5, 0.4]}, "pmf", "summing to 1, got [0.5, 0.4]"),
-    ("random_delay", {"pmf": [1.0]}, "pmf", "only with distribution = 'pmf'"),
-    ("random_delay", {"max": -3}, "max", "must be >= 0, got -3"),
-])
+@pytest.mark.parametrize(
+    "kind, values, key, text",
+    [
+        ("delay", {"ticks": -1}, "ticks", "must be >= 0, got -1; valid: an integer in [0, 100000]"),
+        ("delay", {"ticks": 1_000_000_000}, "ticks", "must be <= 100000, got 1000000000"),  # issue 21 item 4
+        ("random_delay", {"max": 100_000_000}, "max", "must be <= 100000, got 100000000"),  # issue 21 item 3
+        ("delay", {"ticks": 1.5}, "ticks", "expected an integer, got float 1.5"),
+        ("delay", {"per_link": {"1_2": 1}}, "per_link", "edge '1_2' must be written 'a-b'"),
+        ("delay", {"per_link": {"1-2": 0.5}}, "per_link", "delay of edge '1-2' must be an integer from 0 to 100,000"),
+        ("delay", {"p": 2}, "p", "must be <= 1, got 2"),
+        ("random_delay", {"q": 0}, "q", "must be > 0, got 0; valid: a number in (0, 1]"),
+        ("random_delay", {"distribution": "poisson"}, "distribution", "'poisson' is not valid; valid: geometric, pmf"),
+        ("random_delay", {"distribution": "pmf"}, "pmf", "needs the key 'pmf'"),
+        ("random_delay", {"distribution": "pmf", "pmf": [0.5, 0.4]}, "pmf", "summing to 1, got [0.5, 0.4]"),
+        ("random_delay", {"pmf": [1.0]}, "pmf", "only with distribution = 'pmf'"),
+        ("random_delay", {"max": -3}, "max", "must be >= 0, got -3"),
+    ],
+)
 def test_bad_link_values_name_the_key(kind, values, key, text):
     with pytest.raises(ParamError) as exc:
         link_model(kind, values)
@@ -140,18 +152,33 @@ def test_bad_link_values_name_the_key(kind, values, key, text):
 
 
 # ------------------------------------------------------------------------------------------------ scenarios
-@pytest.mark.parametrize("links, options, key, text", [
-    ('{ model = "delay", ticks = -2 }', None, "network.links.ticks", "must be >= 0, got -2"),
-    ('{ model = "delay", ticks = 1, per_link = { "1-4" = 2 } }', None, "network.links.per_link",
-     "edge '1-4' is not an edge of the network; edges: 1-2, 1-3, 2-3, 3-4"),
-    ('{ model = "random_delay", q = 1.5 }', None, "network.links.q", "must be <= 1, got 1.5"),
-    ('{ model = "random_delay", distribution = "pmf", pmf = [0.3] }', None, "network.links.pmf", "summing to 1"),
-    ('{ model = "delay", tick = 2 }', None, "network.links.tick", "ticks"),
-    ('{ model = "delay", ticks = 1 }', {"state_diffusion": '{ stale = "late" }'},
-     "estimators[1].options.stale", "'late' is not valid; valid: propagate, naive"),
-    ('{ model = "delay", ticks = 1 }', {"wac_ukf": '{ rounds = 5, horizon = -1 }'},
-     "estimators[2].options.horizon", "must be >= 0, got -1"),
-])
+@pytest.mark.parametrize(
+    "links, options, key, text",
+    [
+        ('{ model = "delay", ticks = -2 }', None, "network.links.ticks", "must be >= 0, got -2"),
+        (
+            '{ model = "delay", ticks = 1, per_link = { "1-4" = 2 } }',
+            None,
+            "network.links.per_link",
+            "edge '1-4' is not an edge of the network; edges: 1-2, 1-3, 2-3, 3-4",
+        ),
+        ('{ model = "random_delay", q = 1.5 }', None, "network.links.q", "must be <= 1, got 1.5"),
+        ('{ model = "random_delay", distribution = "pmf", pmf = [0.3] }', None, "network.links.pmf", "summing to 1"),
+        ('{ model = "delay", tick = 2 }', None, "network.links.tick", "ticks"),
+        (
+            '{ model = "delay", ticks = 1 }',
+            {"state_diffusion": '{ stale = "late" }'},
+            "estimators[1].options.stale",
+            "'late' is not valid; valid: propagate, naive",
+        ),
+        (
+            '{ model = "delay", ticks = 1 }',
+            {"wac_ukf": "{ rounds = 5, horizon = -1 }"},
+            "estimators[2].options.horizon",
+            "must be >= 0, got -1",
+        ),
+    ],
+)
 def test_bad_scenario_values_are_clear_errors(links, options, key, text):
     t = scenario_text(links)
     if options:
@@ -183,8 +210,13 @@ def test_delay_zero_reproduces_ideal_and_bernoulli_results(monkeypatch):
         for name in ideal.estimates:
             for a, b in ((ideal, zero), (lossy, lossy0)):
                 for key in ("x", "P"):
-                    np.testing.assert_allclose(b.estimates[name][key], a.estimates[name][key], rtol=rtol, atol=0,
-                                               err_msg=f"{kernel} {name} {key}")
+                    np.testing.assert_allclose(
+                        b.estimates[name][key],
+                        a.estimates[name][key],
+                        rtol=rtol,
+                        atol=0,
+                        err_msg=f"{kernel} {name} {key}",
+                    )
 
 
 def test_delays_change_the_estimates_and_policies_differ():
@@ -207,9 +239,14 @@ def test_random_delays_deterministic_per_run_whatever_the_batch():
 def test_accounting_and_logged_ages(tmp_path):
     """Fixed delay 2, no loss: from tick 2 on every link delivers one message of age 2 per round, and two
     ticks' messages are in flight; before, nothing arrives. Horizon 1 drops them all instead."""
-    with pytest.warns(ScenarioWarning, match="drops every message"):   # issue 21 item 8
-        res = batch('{ model = "delay", ticks = 2 }', runs=(0,), estimators=("state_diffusion", "wac_ukf"),
-                    options={"state_diffusion": "{ horizon = 1 }"}, log_dir=tmp_path)
+    with pytest.warns(ScenarioWarning, match="drops every message"):  # issue 21 item 8
+        res = batch(
+            '{ model = "delay", ticks = 2 }',
+            runs=(0,),
+            estimators=("state_diffusion", "wac_ukf"),
+            options={"state_diffusion": "{ horizon = 1 }"},
+            log_dir=tmp_path,
+        )
     data = logs.read(res.logs[0])
     T = 11
     for name, rounds, fused in (("wac_ukf", 5, True), ("state_diffusion", 1, False)):
@@ -220,7 +257,7 @@ def test_accounting_and_logged_ages(tmp_path):
         assert (ifl[0] == rounds).all() and (ifl[1:] == 2 * rounds).all()
         if fused:
             assert (age[2:] == 2).all() and (dl[2:] == rounds).all() and (dr[2:] == 0).all()
-        else:   # horizon 1 < delay 2: every message arrives and is dropped
+        else:  # horizon 1 < delay 2: every message arrives and is dropped
             assert np.isnan(age).all() and (dl == 0).all() and (dr[2:] == rounds).all()
     # horizon 1 drops everything: state diffusion is then the isolated filter
     iso = batch(None, runs=(0,), estimators=("isolated",))
@@ -240,6 +277,7 @@ def test_helics_engine_refuses_delayed_links(tmp_path):
     pytest.importorskip("helics")
     from dcukf.cosim.distributed.launch import run_helics
     from dcukf.cosim.errors import CosimError
+
     path = tmp_path / "delayed.toml"
     path.write_text(scenario_text('{ model = "delay", ticks = 1 }'))
     with pytest.raises(CosimError, match="delays messages, which the HELICS engine does not model"):
@@ -250,6 +288,7 @@ def test_result_store_counts_messages_in_flight_and_mean_ages():
     """The BatchResult (and the run metrics 'messages', 'message_age'): per tick the messages delivered, lost,
     in flight and dropped over all directed links (8 here, 5 rounds of wac_ukf) and the mean age."""
     from dcukf.cosim.campaign.reductions import RUN_METRICS
+
     assert "messages" in RUN_METRICS and "message_age" in RUN_METRICS
     res = batch('{ model = "delay", ticks = 2 }', runs=(0, 1), estimators=("wac_ukf",))
     m, age = res.estimates["wac_ukf"]["messages"], res.estimates["wac_ukf"]["age"]

@@ -6,13 +6,21 @@ import numpy as np
 import pytest
 
 from dcukf.cosim.errors import ScenarioError
-from dcukf.cosim.core.grid import (Grid, Schedule, base_period, fraction_gcd, positive_fraction, ticks_of, to_fraction)
+from dcukf.cosim.core.grid import Grid, Schedule, base_period, fraction_gcd, positive_fraction, ticks_of, to_fraction
 
 
-@pytest.mark.parametrize("value, expected", [
-    (0.1, Fraction(1, 10)), ("3/20", Fraction(3, 20)), (2, Fraction(2)), ("0.15", Fraction(3, 20)),
-    (0.05, Fraction(1, 20)), (1e-3, Fraction(1, 1000)), (" 1/3 ", Fraction(1, 3)),
-])
+@pytest.mark.parametrize(
+    "value, expected",
+    [
+        (0.1, Fraction(1, 10)),
+        ("3/20", Fraction(3, 20)),
+        (2, Fraction(2)),
+        ("0.15", Fraction(3, 20)),
+        (0.05, Fraction(1, 20)),
+        (1e-3, Fraction(1, 1000)),
+        (" 1/3 ", Fraction(1, 3)),
+    ],
+)
 def test_to_fraction_uses_the_decimal_text(value, expected):
     assert to_fraction(value) == expected
 
@@ -85,7 +93,7 @@ def test_grid_duration_and_ticks():
 
 def test_log_time_is_exact_integer_ns():
     g = Grid.for_duration(to_fraction(0.1), Fraction(10**6))
-    assert 3 * 0.1 * 1e9 != 300_000_000          # the float way is off
+    assert 3 * 0.1 * 1e9 != 300_000_000  # the float way is off
     assert g.t_ns(3) == 300_000_000 and isinstance(g.t_ns(3), int)
     n = 9_999_999
     assert g.t_ns(n) == n * 100_000_000

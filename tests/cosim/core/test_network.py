@@ -9,15 +9,24 @@ import pytest
 from dcukf.cosim.errors import ScenarioError
 from dcukf.cosim.core.grid import Grid
 from dcukf.cosim.core.graph import Graph
-from dcukf.cosim.core.links import (LINK_MODELS, BernoulliLinks, IdealLinks, LinkModel, MessageCounter,
-                                    NetworkLinks, Outage, link_model)
+from dcukf.cosim.core.links import (
+    LINK_MODELS,
+    BernoulliLinks,
+    IdealLinks,
+    LinkModel,
+    MessageCounter,
+    NetworkLinks,
+    Outage,
+    link_model,
+)
 from dcukf.declare import ParamError
 from dcukf.cosim.run.wiring import node_configs
 
 EDGES = [[1, 2], [1, 3], [2, 3], [3, 4]]
 # The paper's Metropolis matrix for this graph (docs/benchmarks.md), [j, l] = c_{j,l}.
-METROPOLIS = np.array([[5 / 12, 1 / 3, 1 / 4, 0], [1 / 3, 5 / 12, 1 / 4, 0],
-                       [1 / 4, 1 / 4, 1 / 4, 1 / 4], [0, 0, 1 / 4, 3 / 4]])
+METROPOLIS = np.array(
+    [[5 / 12, 1 / 3, 1 / 4, 0], [1 / 3, 5 / 12, 1 / 4, 0], [1 / 4, 1 / 4, 1 / 4, 1 / 4], [0, 0, 1 / 4, 3 / 4]]
+)
 
 
 @pytest.fixture
@@ -56,13 +65,16 @@ def test_edges_are_normalized_and_isolated_nodes_allowed():
     assert g.neighbours(5) == (5,)
 
 
-@pytest.mark.parametrize("nodes, edges, match, key", [
-    ([1, 2, 3], [[1, 4]], "node 4 is not in the graph", "network.edges[0]"),
-    ([1, 2], [[1, 1]], "self-loop", "network.edges[0]"),
-    ([1, 2], [[1, 2], [2, 1]], "listed twice", "network.edges[1]"),
-    ([1, 2, 2], [], "more than once", "network.nodes"),
-    ([1, 2, 3], [[1, 2, 3]], "pair", "network.edges[0]"),
-])
+@pytest.mark.parametrize(
+    "nodes, edges, match, key",
+    [
+        ([1, 2, 3], [[1, 4]], "node 4 is not in the graph", "network.edges[0]"),
+        ([1, 2], [[1, 1]], "self-loop", "network.edges[0]"),
+        ([1, 2], [[1, 2], [2, 1]], "listed twice", "network.edges[1]"),
+        ([1, 2, 2], [], "more than once", "network.nodes"),
+        ([1, 2, 3], [[1, 2, 3]], "pair", "network.edges[0]"),
+    ],
+)
 def test_bad_graphs(nodes, edges, match, key):
     with pytest.raises(ScenarioError, match=match) as e:
         Graph.from_edges(nodes, edges)
@@ -82,6 +94,7 @@ def test_node_configs_take_column_l_of_the_weights(graph):
 
 def test_metropolis_weights_from_blocks_match_the_paper(graph):
     from dcukf.cosim.run.wiring import combination_weights
+
     np.testing.assert_allclose(combination_weights(graph, "metropolis"), METROPOLIS, atol=1e-15)
 
 
@@ -141,8 +154,8 @@ def test_same_seed_same_losses_and_skipping_ticks_draws_them(graph):
     model = links(graph, 0.5)
     a, b = model.start(rngs(3, range(3))), model.start(rngs(3, range(3)))
     seq = [a.mask_array(n).copy() for n in range(8)]
-    np.testing.assert_array_equal(b.mask_array(7), seq[7])   # tick 7 is the 8th draw either way
-    np.testing.assert_array_equal(b.mask_array(7), seq[7])   # asking twice gives the same mask
+    np.testing.assert_array_equal(b.mask_array(7), seq[7])  # tick 7 is the 8th draw either way
+    np.testing.assert_array_equal(b.mask_array(7), seq[7])  # asking twice gives the same mask
     with pytest.raises(ValueError, match="tick order"):
         b.mask_array(3)
     c = model.start(rngs(4, range(3)))
@@ -167,21 +180,21 @@ def test_link_outage_silences_both_directions_for_start_le_t_lt_stop(graph):
 def test_outage_times_convert_exactly():
     grid = Grid(Fraction(1, 10), 100)
     o = Outage.from_times(grid, Fraction(3, 20), Fraction(3, 10), node=2)  # 0.15 s .. 0.3 s
-    assert (o.start_tick, o.stop_tick) == (2, 3)      # ticks at t = 0.2 only (0.3 excluded)
+    assert (o.start_tick, o.stop_tick) == (2, 3)  # ticks at t = 0.2 only (0.3 excluded)
     o = Outage.from_times(grid, Fraction(0), None, node=2)
     assert (o.start_tick, o.stop_tick) == (0, 101)
 
 
 def test_node_outage_silences_what_the_node_sends(graph):
     grid = Grid(Fraction(1, 20), 40)
-    o = Outage.from_times(grid, Fraction(1, 2), Fraction(1), node=3)     # ticks 10..19
+    o = Outage.from_times(grid, Fraction(1, 2), Fraction(1), node=3)  # ticks 10..19
     state = links(graph, 0.0, outages=(o,)).start(rngs(0, [0]))
     for n in range(25):
         m = state.masks(n)
         down = 10 <= n < 20
         for j in (1, 2, 4):
-            assert bool(m[(3, j)][0]) != down       # 3 sends nothing
-            assert m[(j, 3)][0]                     # 3 still receives
+            assert bool(m[(3, j)][0]) != down  # 3 sends nothing
+            assert m[(j, 3)][0]  # 3 still receives
         assert m[(3, 3)][0]
 
 
@@ -196,7 +209,7 @@ def test_outage_combines_with_loss(graph):
         if n < 10:
             assert not a[i].any()
         else:
-            np.testing.assert_array_equal(a[i], b[i])   # the outage does not shift the loss stream
+            np.testing.assert_array_equal(a[i], b[i])  # the outage does not shift the loss stream
         np.testing.assert_array_equal(a[k], b[k])
 
 
@@ -237,5 +250,6 @@ def test_a_link_model_returning_the_wrong_shape_is_reported(graph):
     class Broken(LinkModel):
         def draw(self, tick, links, rngs, memory):
             return np.ones(3, dtype=bool)
+
     with pytest.raises(ValueError, match=r"draw returned shape \(3,\) at tick 0, expected \(n_links, B\) = \(8, 2\)"):
         NetworkLinks(graph, Broken()).start(rngs(0, range(2))).mask_array(0)

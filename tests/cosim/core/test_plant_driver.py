@@ -25,8 +25,7 @@ def wac(request) -> Path:
 
 
 def plant(path: Path, batch: int) -> FmuPlant:
-    return FmuPlant(path, batch, DELTA, states=("x1", "x2"), noise=("w1", "w2"), outputs=OUTPUTS,
-                    parameters={"a": 1.5})
+    return FmuPlant(path, batch, DELTA, states=("x1", "x2"), noise=("w1", "w2"), outputs=OUTPUTS, parameters={"a": 1.5})
 
 
 def test_lockstep_equals_single_instances_and_reset_repeats(wac):
@@ -97,9 +96,13 @@ def test_nothing_is_left_behind(wac, tmp_path, private_tmp):
     with zipfile.ZipFile(wac) as zin, zipfile.ZipFile(bad, "w") as zout:
         for item in zin.infolist():
             data = zin.read(item.filename)
-            zout.writestr(item, data.replace(token.encode(), b"{0}") if item.filename == "modelDescription.xml"
-                          else data)
-    with pytest.raises(FmiCallError, match=r"FMU 'wrong_token.fmu', instance 'run0': fmi.Instantiate\w* failed "
-                                           r"\(it returned NULL\): .*does not match"):
+            zout.writestr(
+                item, data.replace(token.encode(), b"{0}") if item.filename == "modelDescription.xml" else data
+            )
+    with pytest.raises(
+        FmiCallError,
+        match=r"FMU 'wrong_token.fmu', instance 'run0': fmi.Instantiate\w* failed "
+        r"\(it returned NULL\): .*does not match",
+    ):
         plant(bad, 2)
     assert list(private_tmp.iterdir()) == []

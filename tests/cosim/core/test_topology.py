@@ -29,7 +29,7 @@ def scenario_text(extra: str, *, network: str = "", estimators: str | None = Non
     """wac_single_rate with ``extra`` TOML after its [network] table (``network``: more [network] keys)."""
     text = BASE.replace('links = { model = "ideal" }', 'links = { model = "ideal" }\n' + network + "\n" + extra)
     if estimators is not None:
-        text = text[:text.index("[[estimators]]")] + estimators + "\n" + text[text.index("[metrics]"):]
+        text = text[: text.index("[[estimators]]")] + estimators + "\n" + text[text.index("[metrics]") :]
     return text
 
 
@@ -92,7 +92,7 @@ def test_current_weights_are_column_stochastic_and_zero_off_the_current_graph(ru
     np.testing.assert_allclose(W.sum(axis=0), 1.0, rtol=0, atol=1e-15)
     assert (W >= 0).all()
     off = ~up.copy()
-    off[0] = False                       # the own slot always carries weight
+    off[0] = False  # the own slot always carries weight
     assert (W[off] == 0).all()
     # each run's column equals the static rule on that run's graph
     for b in range(up.shape[1]):
@@ -127,7 +127,7 @@ def test_a_matrix_rule_cannot_be_recomputed():
 def test_schedule_switches_at_the_exact_ticks():
     sc = load(SCHEDULE)
     topo = topology_for(sc)
-    assert [t for t, _ in topo.schedule] == [0, 3, 7]    # 0.25 s -> tick 3 (first n with 0.1 n >= 0.25), 0.7 s -> 7
+    assert [t for t, _ in topo.schedule] == [0, 3, 7]  # 0.25 s -> tick 3 (first n with 0.1 n >= 0.25), 0.7 s -> 7
     st = states(topo, [0, 1])
     g = sc.network.graph
     expect = {0: set(g.edges), 2: set(g.edges), 3: {(1, 2)}, 6: {(1, 2)}, 7: {(2, 3), (3, 4)}, 30: {(2, 3), (3, 4)}}
@@ -143,12 +143,12 @@ def test_bernoulli_switching_is_per_run_and_has_the_right_up_rate():
     T = 4000
     big = states(topo, range(6))
     alone = states(topo, [4])
-    a = np.stack([big.edges_up(t) for t in range(T)])         # (T, E, B)
+    a = np.stack([big.edges_up(t) for t in range(T)])  # (T, E, B)
     b = np.stack([alone.edges_up(t) for t in range(T)])
     np.testing.assert_array_equal(a[:, :, 4], b[:, :, 0])
     rate = a.mean()
     assert abs(rate - 0.7) < 4 * np.sqrt(0.7 * 0.3 / a.size)
-    assert not np.array_equal(a[:, :, 0], a[:, :, 1])           # runs draw independently
+    assert not np.array_equal(a[:, :, 0], a[:, :, 1])  # runs draw independently
 
 
 def test_markov_switching_starts_up_is_per_run_and_has_the_stationary_up_rate():
@@ -189,6 +189,7 @@ def _spy_weights(monkeypatch):
     def spy(self, W):
         seen.append((self.kind, None if W is None else np.array(W), self.nbr_ids.copy(), self.nbr_valid.copy()))
         return orig(self, W)
+
     monkeypatch.setattr(NodeGroup, "set_current_weights", spy)
     return seen
 
@@ -203,11 +204,12 @@ def test_run_weights_follow_the_edges_that_are_up_every_tick_and_run(monkeypatch
         setup.close()
     assert seen
     from dcukf import logs
+
     kinds = [e.kind for e in sc.estimators if e.kind not in ("isolated", "centralized")]
-    assert len(seen) == sc.grid.ticks * len(kinds)       # every fusing estimator, every tick
+    assert len(seen) == sc.grid.ticks * len(kinds)  # every fusing estimator, every tick
     name = "state_diffusion"
     data = [logs.read(p) for p in res.logs]
-    ups = [d.get(f"/estimators/{name}/network", "up") for d in data]        # (T, n_links) per run
+    ups = [d.get(f"/estimators/{name}/network", "up") for d in data]  # (T, n_links) per run
     links = [tuple(x) for x in data[0].get(f"/estimators/{name}/network", "links")[0]]
     sd = [s for s in seen if s[0] == "state_diffusion"]
     assert len(sd) == sc.grid.ticks
@@ -233,7 +235,8 @@ def test_run_weights_follow_the_edges_that_are_up_every_tick_and_run(monkeypatch
 
 def test_run_with_switching_is_the_same_whatever_the_batch():
     sc = load('[network.topology]\nmodel = "markov"\np_fail = 0.2\np_repair = 0.4\n').with_overrides(
-        runs=3, duration="2.5")
+        runs=3, duration="2.5"
+    )
     setup = assemble(sc)
     try:
         together = run_batch(setup, [0, 1, 2], log_level="none")
@@ -248,8 +251,7 @@ def test_static_model_and_bernoulli_p1_reproduce_the_static_graph_bit_for_bit():
     runs = [0, 1]
     plain = assemble(load("").with_overrides(runs=2, duration="2.5"))
     static = assemble(load('[network.topology]\nmodel = "static"\n').with_overrides(runs=2, duration="2.5"))
-    always = assemble(load('[network.topology]\nmodel = "bernoulli"\np = 1.0\n').with_overrides(runs=2,
-                                                                                               duration="2.5"))
+    always = assemble(load('[network.topology]\nmodel = "bernoulli"\np = 1.0\n').with_overrides(runs=2, duration="2.5"))
     try:
         a, b, c = (run_batch(s, runs, log_level="none") for s in (plain, static, always))
     finally:
@@ -265,9 +267,10 @@ def test_static_model_and_bernoulli_p1_reproduce_the_static_graph_bit_for_bit():
 def test_a_joining_node_restarts_from_its_prior_and_an_absent_node_counts_nowhere(monkeypatch):
     # node 4 samples every 0.2 s (even ticks) and joins at 1.1 s = tick 11: no sample at its join tick, so the
     # isolated filter's estimate there is exactly its [estimate] prior
-    text = scenario_text('[[network.membership]]\nnode = 4\njoin = 1.1\nleave = 2.0\n')
-    text = text.replace('outputs = ["h4"]       # x2\nstd = 0.4\nperiod = 0.1',
-                        'outputs = ["h4"]       # x2\nstd = 0.4\nperiod = 0.2')
+    text = scenario_text("[[network.membership]]\nnode = 4\njoin = 1.1\nleave = 2.0\n")
+    text = text.replace(
+        'outputs = ["h4"]       # x2\nstd = 0.4\nperiod = 0.1', 'outputs = ["h4"]       # x2\nstd = 0.4\nperiod = 0.2'
+    )
     sc = parse_scenario(text).with_overrides(runs=2, duration="2.5")
     seen = _spy_weights(monkeypatch)
     setup = assemble(sc)
@@ -296,9 +299,10 @@ def test_a_joining_node_restarts_from_its_prior_and_an_absent_node_counts_nowher
             assert (W[k4, :, l3] == 0).all() and (own4 == 0).all(), tick
     # metrics: the RMSE averages over the members only
     from dcukf.cosim.campaign.reductions import reduce_batch
+
     red = reduce_batch(sc, res)
     err = res.estimates["isolated"]["x"] - res.x_true[:, :, None, :]
-    sq = (err ** 2).sum(-1)
+    sq = (err**2).sum(-1)
     expect = np.sqrt(np.where(pres[None], sq, 0).sum(-1) / pres.sum(-1))
     np.testing.assert_allclose(red["isolated"]["rmse"], expect, rtol=1e-12)
 
@@ -306,7 +310,7 @@ def test_a_joining_node_restarts_from_its_prior_and_an_absent_node_counts_nowher
 def test_member_rmse_ignores_absent_nodes():
     err = np.zeros((1, 2, 2, 1))
     err[0, :, 0, 0] = 3.0
-    err[0, :, 1, 0] = 1e9                  # garbage at an absent node
+    err[0, :, 1, 0] = 1e9  # garbage at an absent node
     present = np.array([[True, False], [True, True]])
     r = accuracy.member_rmse(err, present)
     assert r[0, 0] == 3.0 and r[0, 1] == pytest.approx(np.sqrt((9 + 1e18) / 2))
@@ -317,42 +321,93 @@ def _entry(start, edges):
     return f"[[network.topology.schedule]]\nstart = {start}\nedges = {edges}\n"
 
 
-@pytest.mark.parametrize("extra, key, match", [
-    ('[network.topology]\nmodel = "schedule"\n' + _entry(0.0, [[1, 9]]),
-     "network.topology.schedule[0].edges[0]", r"node 9 in edge \[1, 9\] is not in the graph; valid nodes: \[1, 2, 3, 4\]"),
-    ('[network.topology]\nmodel = "schedule"\n' + _entry(0.0, [[1, 4]]),
-     "network.topology.schedule[0].edges[0]", r"\[1, 4\] is not an edge of the network graph"),
-    ('[network.topology]\nmodel = "schedule"\n' + _entry(0.0, [[1, 2]]) + _entry(2.0, [[1, 3]]) + _entry(1.0, [[1, 2]]),
-     "network.topology.schedule[2].start", r"strictly increasing: 1.0 s is not after the previous entry's 2.0 s"),
-    ('[network.topology]\nmodel = "schedule"\n' + _entry(0.5, [[1, 2]]),
-     "network.topology.schedule[0].start", "must start at 0"),
-    ('[network.topology]\nmodel = "schedule"\n' + _entry(0.0, [[1, 2]]) + _entry(0.21, [[1, 3]]) + _entry(0.25, [[1, 2]]),
-     "network.topology.schedule[2].start", "same tick"),
-    ('[network.topology]\nmodel = "schedule"\n' + _entry(0.0, [[1, 2], [2, 1]]),
-     "network.topology.schedule[0].edges[1]", "listed twice"),
-    ('[network.topology]\nmodel = "bernoulli"\np = 1.5\n', "network.topology.p",
-     r"1.5 is not a probability: valid values are numbers in \[0, 1\]"),
-    ('[network.topology]\nmodel = "bernoulli"\np = -0.1\n', "network.topology.p", "not a probability"),
-    ('[network.topology]\nmodel = "markov"\np_fail = 0.1\np_repair = 2\n', "network.topology.p_repair",
-     "not a probability"),
-    ('[network.topology]\nmodel = "markov"\np_fail = 0.1\n', "network.topology.p_repair", "needs 'p_repair'"),
-    ('[network.topology]\nmodel = "bernoulli"\n', "network.topology.p", "needs 'p'"),
-    ('[network.topology]\nmodel = "bernoulli"\np = 0.5\np_fail = 0.1\n', "network.topology.p_fail",
-     "belongs to topology model 'markov'"),
-    ('[network.topology]\nmodel = "flaky"\n', "network.topology.model",
-     "valid: static, schedule, bernoulli, markov"),
-    ('[network.topology]\nmodel = "bernoulli"\nprob = 0.5\n', "network.topology.prob", "unknown key 'prob'"),
-    ('[[network.membership]]\nnode = 3\njoin = 5.0\nleave = 2.0\n', "network.membership[0].leave",
-     r"leave = 2.0 s must be after join = 5.0 s"),
-    ('[[network.membership]]\nnode = 3\njoin = 5.01\nleave = 5.05\n', "network.membership[0].leave",
-     "never be a member"),
-    ('[[network.membership]]\nnode = 7\njoin = 1.0\n', "network.membership[0].node",
-     r"node 7 is not in the graph; valid nodes: \[1, 2, 3, 4\]"),
-    ('[[network.membership]]\nnode = 3\n', "network.membership[0]", "join = <time> and/or leave"),
-    ('[[network.membership]]\nnode = 3\njoin = 1.0\n[[network.membership]]\nnode = 3\nleave = 5.0\n',
-     "network.membership[1].node", "has a membership entry already"),
-    ('[[network.membership]]\nnode = 3\njoin = -1.0\n', "network.membership[0].join", ">= 0"),
-])
+@pytest.mark.parametrize(
+    "extra, key, match",
+    [
+        (
+            '[network.topology]\nmodel = "schedule"\n' + _entry(0.0, [[1, 9]]),
+            "network.topology.schedule[0].edges[0]",
+            r"node 9 in edge \[1, 9\] is not in the graph; valid nodes: \[1, 2, 3, 4\]",
+        ),
+        (
+            '[network.topology]\nmodel = "schedule"\n' + _entry(0.0, [[1, 4]]),
+            "network.topology.schedule[0].edges[0]",
+            r"\[1, 4\] is not an edge of the network graph",
+        ),
+        (
+            '[network.topology]\nmodel = "schedule"\n'
+            + _entry(0.0, [[1, 2]])
+            + _entry(2.0, [[1, 3]])
+            + _entry(1.0, [[1, 2]]),
+            "network.topology.schedule[2].start",
+            r"strictly increasing: 1.0 s is not after the previous entry's 2.0 s",
+        ),
+        (
+            '[network.topology]\nmodel = "schedule"\n' + _entry(0.5, [[1, 2]]),
+            "network.topology.schedule[0].start",
+            "must start at 0",
+        ),
+        (
+            '[network.topology]\nmodel = "schedule"\n'
+            + _entry(0.0, [[1, 2]])
+            + _entry(0.21, [[1, 3]])
+            + _entry(0.25, [[1, 2]]),
+            "network.topology.schedule[2].start",
+            "same tick",
+        ),
+        (
+            '[network.topology]\nmodel = "schedule"\n' + _entry(0.0, [[1, 2], [2, 1]]),
+            "network.topology.schedule[0].edges[1]",
+            "listed twice",
+        ),
+        (
+            '[network.topology]\nmodel = "bernoulli"\np = 1.5\n',
+            "network.topology.p",
+            r"1.5 is not a probability: valid values are numbers in \[0, 1\]",
+        ),
+        ('[network.topology]\nmodel = "bernoulli"\np = -0.1\n', "network.topology.p", "not a probability"),
+        (
+            '[network.topology]\nmodel = "markov"\np_fail = 0.1\np_repair = 2\n',
+            "network.topology.p_repair",
+            "not a probability",
+        ),
+        ('[network.topology]\nmodel = "markov"\np_fail = 0.1\n', "network.topology.p_repair", "needs 'p_repair'"),
+        ('[network.topology]\nmodel = "bernoulli"\n', "network.topology.p", "needs 'p'"),
+        (
+            '[network.topology]\nmodel = "bernoulli"\np = 0.5\np_fail = 0.1\n',
+            "network.topology.p_fail",
+            "belongs to topology model 'markov'",
+        ),
+        (
+            '[network.topology]\nmodel = "flaky"\n',
+            "network.topology.model",
+            "valid: static, schedule, bernoulli, markov",
+        ),
+        ('[network.topology]\nmodel = "bernoulli"\nprob = 0.5\n', "network.topology.prob", "unknown key 'prob'"),
+        (
+            "[[network.membership]]\nnode = 3\njoin = 5.0\nleave = 2.0\n",
+            "network.membership[0].leave",
+            r"leave = 2.0 s must be after join = 5.0 s",
+        ),
+        (
+            "[[network.membership]]\nnode = 3\njoin = 5.01\nleave = 5.05\n",
+            "network.membership[0].leave",
+            "never be a member",
+        ),
+        (
+            "[[network.membership]]\nnode = 7\njoin = 1.0\n",
+            "network.membership[0].node",
+            r"node 7 is not in the graph; valid nodes: \[1, 2, 3, 4\]",
+        ),
+        ("[[network.membership]]\nnode = 3\n", "network.membership[0]", "join = <time> and/or leave"),
+        (
+            "[[network.membership]]\nnode = 3\njoin = 1.0\n[[network.membership]]\nnode = 3\nleave = 5.0\n",
+            "network.membership[1].node",
+            "has a membership entry already",
+        ),
+        ("[[network.membership]]\nnode = 3\njoin = -1.0\n", "network.membership[0].join", ">= 0"),
+    ],
+)
 def test_bad_topology_values_name_the_key_and_what_is_valid(extra, key, match):
     with pytest.raises(ScenarioError, match=match) as e:
         load(extra)
@@ -362,20 +417,25 @@ def test_bad_topology_values_name_the_key_and_what_is_valid(extra, key, match):
 def test_a_given_weight_matrix_is_refused_with_switching():
     M = "[[0.5, 0.25, 0.25, 0.0], [0.25, 0.5, 0.25, 0.0], [0.25, 0.25, 0.25, 0.25], [0.0, 0.0, 0.25, 0.75]]"
     text = scenario_text('[network.topology]\nmodel = "bernoulli"\np = 0.9\n').replace(
-        'weights = "metropolis"', f'weights = "matrix"\nmatrix = {M}')
-    with pytest.raises(ScenarioError, match="weights = 'matrix' cannot be used with a time-varying graph "
-                                            r"\(network.topology.model = 'bernoulli'\).*'metropolis' or 'uniform'") as e:
+        'weights = "metropolis"', f'weights = "matrix"\nmatrix = {M}'
+    )
+    with pytest.raises(
+        ScenarioError,
+        match="weights = 'matrix' cannot be used with a time-varying graph "
+        r"\(network.topology.model = 'bernoulli'\).*'metropolis' or 'uniform'",
+    ) as e:
         parse_scenario(text)
     assert e.value.key == "network.weights"
     # the same matrix on a static graph is fine
     parse_scenario(BASE.replace('weights = "metropolis"', f'weights = "matrix"\nmatrix = {M}'))
-    est = ('[[estimators]]\nname = "sd"\nkind = "state_diffusion"\n'
-           f'options = {{ weights = {M} }}\n')
+    est = f'[[estimators]]\nname = "sd"\nkind = "state_diffusion"\noptions = {{ weights = {M} }}\n'
     with pytest.raises(ScenarioError, match="estimator 'sd': weights = a matrix cannot be used") as e:
-        load('[[network.membership]]\nnode = 4\njoin = 1.0\n', estimators=est)
+        load("[[network.membership]]\nnode = 4\njoin = 1.0\n", estimators=est)
     assert e.value.key == "estimators[0].options.weights"
-    ok = load('[network.topology]\nmodel = "bernoulli"\np = 0.9\n',
-              estimators='[[estimators]]\nname = "sd"\nkind = "state_diffusion"\noptions = { weights = "uniform" }\n')
+    ok = load(
+        '[network.topology]\nmodel = "bernoulli"\np = 0.9\n',
+        estimators='[[estimators]]\nname = "sd"\nkind = "state_diffusion"\noptions = { weights = "uniform" }\n',
+    )
     setup = assemble(ok)
     try:
         assert setup.estimators[0].switch_rule == "uniform"
@@ -386,12 +446,12 @@ def test_a_given_weight_matrix_is_refused_with_switching():
 # -------------------------------------------------------------------------------------------------- check
 def test_check_reports_detectability_per_topology(tmp_path):
     from dcukf.studies.detectability import check_scenario
+
     path = tmp_path / "sched.toml"
     path.write_text(scenario_text(SCHEDULE))
     rep = check_scenario(str(path), error_map=False)
     labels = [t.label for t in rep.topologies]
-    assert labels == ["union graph", "topology 1 (from tick 0)", "topology 2 (from tick 3)",
-                      "topology 3 (from tick 7)"]
+    assert labels == ["union graph", "topology 1 (from tick 0)", "topology 2 (from tick 3)", "topology 3 (from tick 7)"]
     union, full, only12, chain = rep.topologies
     assert union.floor == pytest.approx(rep.floor) and full.floor == pytest.approx(rep.floor)
     assert only12.edges == ((1, 2),) and only12.components == 3
@@ -421,13 +481,14 @@ def test_presence_table_matches_present_per_tick():
 
 def test_message_counter_skips_links_that_are_down():
     from dcukf.cosim.core.links import MessageCounter
+
     g = graph()
     c = MessageCounter(g.links, 2)
     mask = np.ones((len(g.links), 2), dtype=bool)
     up = np.ones_like(mask)
     up[0, 1] = False
     mask[0, 1] = False
-    mask[1, 0] = False                       # a real loss on an edge that is up
+    mask[1, 0] = False  # a real loss on an edge that is up
     c.record_array(mask, np.ones(len(g.links), dtype=bool), up)
     assert c.lost_array[0, 1] == 0 and c.delivered_array[0, 1] == 0
     assert c.lost_array[1, 0] == 1

@@ -29,11 +29,12 @@ from dcukf.logs.diff import diff
 
 ROOT = Path(__file__).resolve().parents[3]
 BUILTIN = ROOT / "scenarios" / "three_inertia_multirate.toml"
-SHORT = {"runs": 2, "duration": "1.5"}          # 31 ticks: 3 s of wall time on the embedded master at most
+SHORT = {"runs": 2, "duration": "1.5"}  # 31 ticks: 3 s of wall time on the embedded master at most
 FAULT = Path(__file__).parent / "helics_fault"  # its sitecustomize makes one filter federate die or raise
 
 
 # --- plain data: no HELICS needed ---------------------------------------------------------------------------
+
 
 def test_nodes_split_into_contiguous_groups_of_near_equal_size():
     assert split_nodes([1, 2, 3, 4], None) == [(1,), (2,), (3,), (4,)]
@@ -59,8 +60,14 @@ def test_codec_round_trip_is_bit_exact():
     rng = np.random.default_rng(1)
     x = rng.standard_normal((3, 4, 6))
     x[0, 0, 0] = np.nan
-    tree = {"tick": 7, "x": x, "mask": np.array([True, False]), "k": np.arange(5, dtype=np.int64),
-            "nested": [{"P": x[..., :2].T}, None, "text", 1.5], "empty": np.zeros((0, 3))}
+    tree = {
+        "tick": 7,
+        "x": x,
+        "mask": np.array([True, False]),
+        "k": np.arange(5, dtype=np.int64),
+        "nested": [{"P": x[..., :2].T}, None, "text", 1.5],
+        "empty": np.zeros((0, 3)),
+    }
     back = codec.decode(codec.encode(tree))
     assert back["tick"] == 7 and back["nested"][1:] == [None, "text", 1.5]
     assert back["x"].dtype == np.float64 and back["x"].tobytes() == x.tobytes()
@@ -76,18 +83,25 @@ def _with_engine(table: str) -> str:
 
 
 def test_engine_table_is_validated_with_key_paths():
-    sc = parse_scenario(_with_engine('kind = "helics"\nfederates = 2\ntimeout = 12\n'
-                                     'filters = [{ kind = "delay", delay = 0.05 }, { kind = "random_drop", p = 0.1 }]'))
+    sc = parse_scenario(
+        _with_engine(
+            'kind = "helics"\nfederates = 2\ntimeout = 12\n'
+            'filters = [{ kind = "delay", delay = 0.05 }, { kind = "random_drop", p = 0.1 }]'
+        )
+    )
     eng = sc.engine
     assert (eng.kind, eng.federates, eng.timeout, eng.broker) == ("helics", 2, 12.0, None)
     assert [f.kind for f in eng.filters] == ["delay", "random_drop"]
     assert eng.filters[0].values["delay"] == 50_000_000 and eng.filters[1].values["p"] == 0.1
     assert load_scenario("three_inertia_multirate").engine.kind == "embedded"
-    bad = {'kind = "hla"': "engine.kind",
-           'filters = [{ kind = "delay", delay = 1e-10 }]': "engine.filters[0].delay",
-           'filters = [{ kind = "delay", wait = 1 }]': "engine.filters[0]",
-           'filters = [{ kind = "random_drop", p = 2 }]': "engine.filters[0].p",
-           'federates = 0': "engine.federates", 'colour = 1': "engine.colour"}
+    bad = {
+        'kind = "hla"': "engine.kind",
+        'filters = [{ kind = "delay", delay = 1e-10 }]': "engine.filters[0].delay",
+        'filters = [{ kind = "delay", wait = 1 }]': "engine.filters[0]",
+        'filters = [{ kind = "random_drop", p = 2 }]': "engine.filters[0].p",
+        "federates = 0": "engine.federates",
+        "colour = 1": "engine.colour",
+    }
     for table, key in bad.items():
         with pytest.raises(ScenarioError) as err:
             parse_scenario(_with_engine(table))
@@ -101,20 +115,28 @@ def test_helics_is_imported_only_inside_the_engine_package():
             if "distributed" in path.parts:
                 continue
             for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-                names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
-                         [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+                names = (
+                    [a.name for a in node.names]
+                    if isinstance(node, ast.Import)
+                    else [node.module or ""]
+                    if isinstance(node, ast.ImportFrom)
+                    else []
+                )
                 offenders += [f"{path.relative_to(ROOT)}:{node.lineno}" for n in names if n.split(".")[0] == "helics"]
     assert not offenders
-    code = ("import sys, dcukf.commands.cli as c, dcukf.commands.run, dcukf.cosim.distributed.plan; "
-            "c.build_parser(); print('helics' in sys.modules)")
+    code = (
+        "import sys, dcukf.commands.cli as c, dcukf.commands.run, dcukf.cosim.distributed.plan; "
+        "c.build_parser(); print('helics' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.stdout.strip() == "False", out.stderr
 
 
 # --- federations on 127.0.0.1 ---------------------------------------------------------------------------------
 
-needs_helics = pytest.mark.skipif(importlib.util.find_spec("helics") is None,
-                                  reason="needs the helics extra: pip install 'dcukf[helics]'")
+needs_helics = pytest.mark.skipif(
+    importlib.util.find_spec("helics") is None, reason="needs the helics extra: pip install 'dcukf[helics]'"
+)
 
 
 @pytest.fixture(scope="module")
@@ -124,6 +146,7 @@ def embedded(tmp_path_factory) -> Path:
     kernels equal it to 1e-10, tests/blocks/test_compiled_kernel.py, not to the bit)."""
     from dcukf.cosim.campaign.engines import run_campaign
     from dcukf.commands.run import write_summary
+
     out = tmp_path_factory.mktemp("embedded")
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("DCUKF_KERNEL", "numpy")
@@ -146,9 +169,24 @@ def _summary(out: Path) -> dict:
 @needs_helics
 def test_four_node_federates_in_separate_processes_match_the_embedded_master(embedded, tmp_path):
     from dcukf.commands.cli import main
+
     out = tmp_path / "helics"
-    rc = main(["run", "three_inertia_multirate", "--runs", "2", "--duration", "1.5", "--engine", "helics",
-               "--out", str(out), "--timeout", "60"])
+    rc = main(
+        [
+            "run",
+            "three_inertia_multirate",
+            "--runs",
+            "2",
+            "--duration",
+            "1.5",
+            "--engine",
+            "helics",
+            "--out",
+            str(out),
+            "--timeout",
+            "60",
+        ]
+    )
     assert rc == 0
     assert sorted(p.name for p in (out / "helics").iterdir()) == [f"dcukf_nodes_{v}.log" for v in (1, 2, 3, 4)]
     _same_logs(embedded, out)
@@ -160,6 +198,7 @@ def test_four_node_federates_in_separate_processes_match_the_embedded_master(emb
 @pytest.mark.slow
 def test_two_federates_of_two_nodes_match_the_embedded_master(embedded, tmp_path):
     from dcukf.cosim.distributed.launch import run_helics
+
     out = tmp_path / "helics2"
     res = run_helics("three_inertia_multirate", overrides=SHORT, out=out, federates=2, timeout=60)
     assert res.stats.federates == {"dcukf_nodes_1_2": [1, 2], "dcukf_nodes_3_4": [3, 4]}
@@ -171,6 +210,7 @@ def test_two_federates_of_two_nodes_match_the_embedded_master(embedded, tmp_path
 def test_full_length_run_matches_the_embedded_master(tmp_path):
     from dcukf.cosim.campaign.engines import run_campaign
     from dcukf.cosim.distributed.launch import run_helics
+
     run_campaign("three_inertia_multirate", overrides={"runs": 2}, out=tmp_path / "e", workers=1)
     run_helics("three_inertia_multirate", overrides={"runs": 2}, out=tmp_path / "h", timeout=120)
     _same_logs(tmp_path / "e", tmp_path / "h")
@@ -180,10 +220,15 @@ def test_full_length_run_matches_the_embedded_master(tmp_path):
 @pytest.mark.slow
 def test_a_helics_delay_of_one_tick_makes_every_fused_message_one_tick_old(tmp_path):
     from dcukf.cosim.distributed.launch import run_helics
+
     path = tmp_path / "delayed.toml"
-    path.write_text(_with_engine('federates = 2\nfilters = [{ kind = "delay", delay = 0.05 }]'))   # Δ = 0.05 s
-    res = run_helics(path, overrides={"runs": 1, "duration": "1.5", "estimators": ["state_diffusion", "wac_ukf"]},
-                     out=tmp_path / "out", timeout=60)
+    path.write_text(_with_engine('federates = 2\nfilters = [{ kind = "delay", delay = 0.05 }]'))  # Δ = 0.05 s
+    res = run_helics(
+        path,
+        overrides={"runs": 1, "duration": "1.5", "estimators": ["state_diffusion", "wac_ukf"]},
+        out=tmp_path / "out",
+        timeout=60,
+    )
     ticks = 31
     links = [(1, 2), (1, 3), (2, 3), (3, 4)]
     directed = {f"{a}|{b}" for a, b in links} | {f"{b}|{a}" for a, b in links}
@@ -202,13 +247,19 @@ def test_a_helics_delay_of_one_tick_makes_every_fused_message_one_tick_old(tmp_p
 @pytest.mark.parametrize("mode", ["exit", pytest.param("raise", marks=pytest.mark.slow)])
 def test_a_federate_that_dies_stops_the_run_with_its_name_and_finalized_logs(tmp_path, monkeypatch, mode):
     from dcukf.cosim.distributed.launch import run_helics
+
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(FAULT), os.environ.get("PYTHONPATH")])))
     monkeypatch.setenv("DCUKF_TEST_HELICS_FAULT", f"dcukf_nodes_3_4:6:{mode}")
     out = tmp_path / "out"
     t0 = time.monotonic()
     with pytest.raises(CosimError) as err:
-        run_helics("three_inertia_multirate", overrides={**SHORT, "estimators": ["isolated", "state_diffusion"]},
-                   out=out, federates=2, timeout=20)
+        run_helics(
+            "three_inertia_multirate",
+            overrides={**SHORT, "estimators": ["isolated", "state_diffusion"]},
+            out=out,
+            federates=2,
+            timeout=20,
+        )
     assert time.monotonic() - t0 < 60
     text = str(err.value)
     assert "dcukf_nodes_3_4" in text, text
@@ -229,14 +280,17 @@ def test_stopped_federate_processes_leave_no_temporary_folder(tmp_path, monkeypa
     import tempfile
 
     from dcukf.cosim.distributed.launch import _Children
+
     private = tmp_path / "tmp"
     private.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(private))
     monkeypatch.setenv("TMPDIR", str(private))
     children = _Children(tmp_path)
     flag = tmp_path / "made"
-    code = (f"import pathlib, tempfile, time; tempfile.mkdtemp(prefix='dcukf-fmu-'); "
-            f"pathlib.Path({str(flag)!r}).touch(); time.sleep(60)")
+    code = (
+        f"import pathlib, tempfile, time; tempfile.mkdtemp(prefix='dcukf-fmu-'); "
+        f"pathlib.Path({str(flag)!r}).touch(); time.sleep(60)"
+    )
     children.start("dcukf_nodes_1", (1,), [sys.executable, "-c", code])
     deadline = time.monotonic() + 30
     while not flag.exists() and time.monotonic() < deadline:
@@ -247,23 +301,48 @@ def test_stopped_federate_processes_leave_no_temporary_folder(tmp_path, monkeypa
 
 
 def _dcukf(*args: str, out: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "dcukf.commands.cli", *args], stdout=open(out, "wb"),
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    return subprocess.Popen(
+        [sys.executable, "-m", "dcukf.commands.cli", *args],
+        stdout=open(out, "wb"),
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 @needs_helics
 @pytest.mark.slow
 def test_the_by_hand_commands_make_the_same_federation(embedded, tmp_path):
     from dcukf.cosim.distributed import hx
+
     address = f"tcp://127.0.0.1:{hx.free_port()}"
     common = ["--broker", address, "--runs", "2", "--duration", "1.5", "--timeout", "60"]
     procs = [_dcukf("helics", "broker", "--federates", "3", "--address", address, out=tmp_path / "broker.txt")]
     try:
         time.sleep(0.5)
-        procs += [_dcukf("helics", "federate", "three_inertia_multirate", "--nodes", nodes, *common,
-                         out=tmp_path / f"nodes{nodes}.txt") for nodes in ("1,2", "3,4")]
-        procs.append(_dcukf("helics", "federate", "three_inertia_multirate", "--plant", *common, "--out",
-                            str(tmp_path / "hand"), out=tmp_path / "plant.txt"))
+        procs += [
+            _dcukf(
+                "helics",
+                "federate",
+                "three_inertia_multirate",
+                "--nodes",
+                nodes,
+                *common,
+                out=tmp_path / f"nodes{nodes}.txt",
+            )
+            for nodes in ("1,2", "3,4")
+        ]
+        procs.append(
+            _dcukf(
+                "helics",
+                "federate",
+                "three_inertia_multirate",
+                "--plant",
+                *common,
+                "--out",
+                str(tmp_path / "hand"),
+                out=tmp_path / "plant.txt",
+            )
+        )
         codes = [p.wait(120) for p in procs]
     finally:
         for p in procs:
@@ -278,30 +357,75 @@ def test_the_by_hand_commands_make_the_same_federation(embedded, tmp_path):
 @pytest.mark.slow
 def test_a_federate_of_another_scenario_is_refused(tmp_path):
     from dcukf.cosim.distributed.launch import run_helics
+
     with pytest.raises(CosimError, match="start every federate with the same scenario"):
-        run_helics("three_inertia_multirate", overrides=SHORT, out=tmp_path / "o", federates=2, timeout=30,
-                   extra_args=["--seed", "99"])
+        run_helics(
+            "three_inertia_multirate",
+            overrides=SHORT,
+            out=tmp_path / "o",
+            federates=2,
+            timeout=30,
+            extra_args=["--seed", "99"],
+        )
 
 
 @needs_helics
 @pytest.mark.slow
 def test_by_hand_a_dead_federate_is_named_by_helics_and_the_plant_finalizes_its_logs(tmp_path):
     from dcukf.cosim.distributed import hx
+
     address = f"tcp://127.0.0.1:{hx.free_port()}"
-    common = ["--broker", address, "--runs", "2", "--duration", "3", "--estimators", "isolated,state_diffusion",
-              "--timeout", "30"]
-    env = dict(os.environ, DCUKF_TEST_HELICS_FAULT="dcukf_nodes_3_4:20:exit",
-               PYTHONPATH=os.pathsep.join(filter(None, [str(FAULT), os.environ.get("PYTHONPATH")])))
+    common = [
+        "--broker",
+        address,
+        "--runs",
+        "2",
+        "--duration",
+        "3",
+        "--estimators",
+        "isolated,state_diffusion",
+        "--timeout",
+        "30",
+    ]
+    env = dict(
+        os.environ,
+        DCUKF_TEST_HELICS_FAULT="dcukf_nodes_3_4:20:exit",
+        PYTHONPATH=os.pathsep.join(filter(None, [str(FAULT), os.environ.get("PYTHONPATH")])),
+    )
     procs = [_dcukf("helics", "broker", "--federates", "3", "--address", address, out=tmp_path / "broker.txt")]
     try:
         time.sleep(0.5)
-        procs.append(_dcukf("helics", "federate", "three_inertia_multirate", "--nodes", "1,2", *common,
-                            out=tmp_path / "a.txt"))
-        procs.append(subprocess.Popen([sys.executable, "-m", "dcukf.commands.cli", "helics", "federate",
-                                       "three_inertia_multirate", "--nodes", "3,4", *common], env=env,
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        plant = _dcukf("helics", "federate", "three_inertia_multirate", "--plant", *common, "--out",
-                       str(tmp_path / "out"), out=tmp_path / "plant.txt")
+        procs.append(
+            _dcukf("helics", "federate", "three_inertia_multirate", "--nodes", "1,2", *common, out=tmp_path / "a.txt")
+        )
+        procs.append(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "dcukf.commands.cli",
+                    "helics",
+                    "federate",
+                    "three_inertia_multirate",
+                    "--nodes",
+                    "3,4",
+                    *common,
+                ],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
+        plant = _dcukf(
+            "helics",
+            "federate",
+            "three_inertia_multirate",
+            "--plant",
+            *common,
+            "--out",
+            str(tmp_path / "out"),
+            out=tmp_path / "plant.txt",
+        )
         procs.append(plant)
         t0 = time.monotonic()
         assert plant.wait(90) == 2
@@ -330,14 +454,19 @@ def test_by_hand_a_dead_federate_is_named_by_helics_and_the_plant_finalizes_its_
 def test_lossy_links_and_outages_applied_at_the_endpoints_give_the_embedded_master_s_losses(tmp_path):
     from dcukf.cosim.campaign.engines import run_campaign
     from dcukf.cosim.distributed.launch import run_helics
+
     text = (ROOT / "scenarios" / "wac_multirate.toml").read_text()
     assert 'links = { model = "ideal" }' in text
     path = tmp_path / "lossy.toml"
-    path.write_text(text.replace('links = { model = "ideal" }', 'links = { model = "bernoulli", p = 0.3 }\n\n'
-                                 '[[network.outages]]\nnode = 2\nstart = 0.5\nstop = 1.0'))
+    path.write_text(
+        text.replace(
+            'links = { model = "ideal" }',
+            'links = { model = "bernoulli", p = 0.3 }\n\n[[network.outages]]\nnode = 2\nstart = 0.5\nstop = 1.0',
+        )
+    )
     overrides = {"runs": 3, "duration": "2"}
     run_campaign(path, overrides=overrides, out=tmp_path / "e", workers=1)
     run_helics(path, overrides=overrides, out=tmp_path / "h", federates=2, timeout=60)
     _same_logs(tmp_path / "e", tmp_path / "h", runs=3)
     lost = read(tmp_path / "h" / "logs" / "run0002.mcap").topics["/estimators/state_diffusion/network"]["lost"]
-    assert lost.sum() > 0   # the losses did happen
+    assert lost.sum() > 0  # the losses did happen

@@ -39,7 +39,7 @@ class EveryOtherTick(LinkModel):
     params = (Param("phase", "integer", 1, "the ticks n with n % 2 == phase lose every message", lo=0, hi=1),)
 
     def draw(self, tick, links, rngs, memory) -> np.ndarray:
-        memory["draws"] = memory.get("draws", 0) + 1        # called once per tick, in order
+        memory["draws"] = memory.get("draws", 0) + 1  # called once per tick, in order
         assert memory["draws"] == tick + 1
         return np.full((len(links), len(rngs)), tick % 2 != self.phase)
 
@@ -55,8 +55,11 @@ def worst_final_rmse(runs) -> float:
 
 
 def register() -> None:
-    register_estimator(ESTIMATOR, fuses=False, params=(
-        Param("inflate", "number", 1.0, "factor applied to the prior covariance P0", lo=1.0),))(PredictOnlyNode)
+    register_estimator(
+        ESTIMATOR,
+        fuses=False,
+        params=(Param("inflate", "number", 1.0, "factor applied to the prior covariance P0", lo=1.0),),
+    )(PredictOnlyNode)
     register_link_model(LINKS)(EveryOtherTick)
     run_metric(RUN_METRIC)(final_rmse)
     summary_metric(SUMMARY_METRIC)(worst_final_rmse)

@@ -18,9 +18,15 @@ RTOL = 1e-10
 FIXED = {"isolated", "state_diffusion", "info_diffusion_dm", "info_diffusion_im", "wac_ukf", "centralized"}
 #: (the wac and power-grid twins are nonlinear: their sigma points go through the model in Python and their
 #: nonlinear sensors update through the numpy code; NPCC has n = 96 > MAX_N)
-COMPILED = {"three_inertia_single_rate": FIXED, "three_inertia_multirate": FIXED, "wac_single_rate": FIXED,
-            "wac_multirate": FIXED, "power_grid_14": FIXED, "power_grid_39": FIXED,
-            "three_inertia_ssp": FIXED}
+COMPILED = {
+    "three_inertia_single_rate": FIXED,
+    "three_inertia_multirate": FIXED,
+    "wac_single_rate": FIXED,
+    "wac_multirate": FIXED,
+    "power_grid_14": FIXED,
+    "power_grid_39": FIXED,
+    "three_inertia_ssp": FIXED,
+}
 DURATION = {"power_grid_14": "1", "power_grid_39": "0.2"}
 
 
@@ -45,7 +51,7 @@ def test_builtin_scenario_compiled_equals_numpy(name, monkeypatch):
     g_auto, r_auto = run(name, "auto", monkeypatch, simulate=bool(expected))
     assert {g.kernel for g in g_num.values()} == {"numpy"}
     assert {e for e, g in g_auto.items() if g.kernel == "compiled"} == expected
-    assert all(g.kernel_note for g in g_auto.values() if g.kernel == "numpy")   # why not compiled, in words
+    assert all(g.kernel_note for g in g_auto.values() if g.kernel == "numpy")  # why not compiled, in words
     nonlinear = any(not sm.is_linear for g in g_auto.values() for sm in getattr(g, "sensor_models", {}).values())
     assert all(("not linear" in g.kernel_note) == nonlinear for g in g_auto.values() if g.kernel == "compiled")
     k_auto = {e: g.kernel for e, g in g_auto.items()}

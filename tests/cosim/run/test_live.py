@@ -70,9 +70,29 @@ async def _watch(port: int, proc: subprocess.Popen, limit: float = 120.0, subpro
 
 def _live_session(out, *extra: str, subprotocol: str = "foxglove.sdk.v1", duration: str = "1"):
     port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "dcukf.commands.cli", "run", "wac_single_rate",
-                             "--runs", "2", "--duration", duration, "--out", str(out), "--live", str(port),
-                             "--live-wait", "60", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "dcukf.commands.cli",
+            "run",
+            "wac_single_rate",
+            "--runs",
+            "2",
+            "--duration",
+            duration,
+            "--out",
+            str(out),
+            "--live",
+            str(port),
+            "--live-wait",
+            "60",
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         channels, got = asyncio.run(_watch(port, proc, subprotocol=subprotocol))
         assert proc.wait(120) == 0, proc.stderr.read()
@@ -84,7 +104,7 @@ def _live_session(out, *extra: str, subprotocol: str = "foxglove.sdk.v1", durati
 def test_live_view_serves_every_channel_and_matches_the_file_log(tmp_path):
     out = tmp_path / "out"
     channels, got = _live_session(out)
-    if not got:   # a heavily loaded machine can miss the whole short run once (seen at load 6 on 2 cores)
+    if not got:  # a heavily loaded machine can miss the whole short run once (seen at load 6 on 2 cores)
         out = tmp_path / "again"
         channels, got = _live_session(out)
     log = read(out / "logs" / "run0000.mcap")
@@ -92,31 +112,40 @@ def test_live_view_serves_every_channel_and_matches_the_file_log(tmp_path):
     # the same channels as the file, and /events (which says which run is shown; the file has it when
     # something happened)
     assert topics == set(log.topics) | {"/events"}
-    assert set(got) == topics and all(got.values())                   # a message on every channel
+    assert set(got) == topics and all(got.values())  # a message on every channel
     assert "live view: run 0" in json.loads(got["/events"][0][1])["text"]
     for c in channels.values():
         if c["topic"] == "/events":
             assert c["schemaName"] == "dcukf.Event" and c["encoding"] == "json"
             continue
-        assert c["schemaName"] == log.channels[c["topic"]].schema     # and the same schemas
+        assert c["schemaName"] == log.channels[c["topic"]].schema  # and the same schemas
         assert c["encoding"] == log.channels[c["topic"]].message_encoding
     est = next(c for c in channels.values() if c["topic"] == "/estimators/info_diffusion_im/estimate")
     import base64
-    live = decode_protobuf([p for _, p in got[est["topic"]]], [t for t, _ in got[est["topic"]]], "dcukf.Estimate",
-                           base64.b64decode(est["schema"]), ESTIMATE, "live")
+
+    live = decode_protobuf(
+        [p for _, p in got[est["topic"]]],
+        [t for t, _ in got[est["topic"]]],
+        "dcukf.Estimate",
+        base64.b64decode(est["schema"]),
+        ESTIMATE,
+        "live",
+    )
     file_est = log.topics["/estimators/info_diffusion_im/estimate"]
     assert live["x"].shape == file_est["x"].shape
-    assert live["x"][5, 1, 0] == file_est["x"][5, 1, 0]          # run 0, tick 5, the second node, x1
+    assert live["x"][5, 1, 0] == file_est["x"][5, 1, 0]  # run 0, tick 5, the second node, x1
     np.testing.assert_array_equal(live["nees"], file_est["nees"])  # and everything else of run 0
     times = [t for t, _ in got["/truth"]]
     np.testing.assert_array_equal(times, log.topics["/truth"]["log_time"])
 
 
 def test_without_live_foxglove_is_not_imported(tmp_path):
-    code = ("import sys; from dcukf.commands.cli import main; "
-            f"rc = main(['run', 'wac_single_rate', '--runs', '1', '--duration', '0.5', '--out', r'{tmp_path}']); "
-            "assert rc == 0, rc; bad = [m for m in sys.modules if m.split('.')[0] in ('foxglove', 'websockets')]; "
-            "assert not bad, bad")
+    code = (
+        "import sys; from dcukf.commands.cli import main; "
+        f"rc = main(['run', 'wac_single_rate', '--runs', '1', '--duration', '0.5', '--out', r'{tmp_path}']); "
+        "assert rc == 0, rc; bad = [m for m in sys.modules if m.split('.')[0] in ('foxglove', 'websockets')]; "
+        "assert not bad, bad"
+    )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "layout.json").is_file()
@@ -125,13 +154,32 @@ def test_without_live_foxglove_is_not_imported(tmp_path):
 
 def test_live_refuses_worker_processes(tmp_path):
     from dcukf.commands.cli import main
-    assert main(["run", "wac_single_rate", "--runs", "1", "--duration", "0.5", "--out", str(tmp_path),
-                 "--live", "0", "--workers", "2"]) == 2
+
+    assert (
+        main(
+            [
+                "run",
+                "wac_single_rate",
+                "--runs",
+                "1",
+                "--duration",
+                "0.5",
+                "--out",
+                str(tmp_path),
+                "--live",
+                "0",
+                "--workers",
+                "2",
+            ]
+        )
+        == 2
+    )
 
 
 def _file_messages(path):
     """topic -> [(log time, payload bytes)] of an MCAP file, as written."""
     from mcap.reader import make_reader
+
     out: dict[str, list[tuple[int, bytes]]] = {}
     with open(path, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
@@ -146,7 +194,7 @@ def test_live_view_sends_exactly_the_file_at_its_log_level_to_either_subprotocol
     times), plus the /events line naming the run shown."""
     out = tmp_path / "out"
     channels, got = _live_session(out, "--log", "estimates/5", subprotocol=subprotocol, duration="2")
-    if not got:   # a heavily loaded machine can miss the whole short run once
+    if not got:  # a heavily loaded machine can miss the whole short run once
         out = tmp_path / "again"
         channels, got = _live_session(out, "--log", "estimates/5", subprotocol=subprotocol, duration="2")
     path = out / "logs" / "run0000.mcap"

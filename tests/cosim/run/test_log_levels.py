@@ -32,8 +32,9 @@ def test_levels_choose_topics_and_ticks(tmp_path):
     assert not [t for t in b.topics if t.endswith("/diagnostics")]
     assert {t for t in a.topics if not t.endswith("/diagnostics")} == set(b.topics)
     np.testing.assert_array_equal(c.topics["/truth"]["tick"], ticks[ticks % 4 == 0])
-    np.testing.assert_array_equal(c.topics["/estimators/isolated/estimate"]["x"],
-                                  a.topics["/estimators/isolated/estimate"]["x"][ticks % 4 == 0])
+    np.testing.assert_array_equal(
+        c.topics["/estimators/isolated/estimate"]["x"], a.topics["/estimators/isolated/estimate"]["x"][ticks % 4 == 0]
+    )
     s4 = c.topics["/sensors/4"]["tick"]
     assert (s4 % 4 == 0).all() and len(s4) > 0
     assert c.metadata["log_level"] == "full/4" and a.metadata["log_level"] == "full"
@@ -64,7 +65,7 @@ def test_error_is_projected_on_the_quotient_and_nees_uses_its_coordinates(tmp_pa
         est = data.topics[f"/estimators/{name}/estimate"]
         e = est["x"] - truth[:, None, :]
         np.testing.assert_allclose(est["error"], e @ Pi, rtol=0, atol=1e-12)
-        assert np.abs(est["error"] @ sc.metrics.invisible.ravel()).max() < 1e-9   # nothing along v
+        assert np.abs(est["error"] @ sc.metrics.invisible.ravel()).max() < 1e-9  # nothing along v
         w, vecs = np.linalg.eigh(Pi)
         U = vecs[:, w > 0.5]
         eq, Pq = e @ U, np.swapaxes(U, 0, 1) @ est["P"] @ U

@@ -24,8 +24,9 @@ def _private_imports(folder: Path) -> list[str]:
     for path in sorted(folder.rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("dcukf"):
-                out += [f"{path.relative_to(ROOT)}:{node.lineno} {a.name}" for a in node.names
-                        if a.name.startswith("_")]
+                out += [
+                    f"{path.relative_to(ROOT)}:{node.lineno} {a.name}" for a in node.names if a.name.startswith("_")
+                ]
     return out
 
 
@@ -71,8 +72,12 @@ def test_group_table_and_per_node_gather_agree(wac):
 
 
 def test_run_streams_do_not_depend_on_the_batch_or_the_chunk():
-    kw = dict(x0_mean=np.zeros(3), x0_chol=np.eye(3), process_std=np.array([0.1, 0.2]),
-              sensor_std=[np.array([1.0]), np.array([2.0, 3.0])])
+    kw = dict(
+        x0_mean=np.zeros(3),
+        x0_chol=np.eye(3),
+        process_std=np.array([0.1, 0.2]),
+        sensor_std=[np.array([1.0]), np.array([2.0, 3.0])],
+    )
     whole = RunStreams(7, [0, 1, 2], 50, chunk=50, **kw)
     parts = RunStreams(7, [2, 1], 50, chunk=7, **kw)
     for t in range(50):

@@ -54,8 +54,9 @@ def test_run_is_independent_of_batch(wac_short):
     alone = run_batch(wac_short, [2], log_level="none")
     np.testing.assert_array_equal(together.x_true[2], alone.x_true[0])
     for name in together.estimates:
-        np.testing.assert_allclose(together.estimates[name]["x"][2], alone.estimates[name]["x"][0],
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            together.estimates[name]["x"][2], alone.estimates[name]["x"][0], rtol=1e-12, atol=1e-12
+        )
 
 
 def test_estimators_share_truth_and_measurements(tmp_path):
@@ -65,20 +66,26 @@ def test_estimators_share_truth_and_measurements(tmp_path):
     text = load_scenario("wac_single_rate").text
     text += '\n[[estimators]]\nname = "isolated_again"\nkind = "isolated"\n'
     path.write_text(text)
-    setup = assemble(load_scenario(path).with_overrides(runs=2, duration="2", estimators=["isolated", "isolated_again"]))
+    setup = assemble(
+        load_scenario(path).with_overrides(runs=2, duration="2", estimators=["isolated", "isolated_again"])
+    )
     res = run_batch(setup, [0, 1], log_level="none")
     np.testing.assert_array_equal(res.estimates["isolated"]["x"], res.estimates["isolated_again"]["x"])
     setup.close()
 
 
 def test_total_packet_loss_makes_info_diffusion_isolated(tmp_path):
-    text = load_scenario("wac_multirate").text.replace('links = { model = "ideal" }',
-                                                       'links = { model = "bernoulli", p = 1.0 }')
+    text = load_scenario("wac_multirate").text.replace(
+        'links = { model = "ideal" }', 'links = { model = "bernoulli", p = 1.0 }'
+    )
     assert "bernoulli" in text
     path = tmp_path / "lossy.toml"
     path.write_text(text)
-    setup = assemble(load_scenario(path).with_overrides(
-        runs=2, duration="3", estimators=["isolated", "info_diffusion_im", "info_diffusion_dm"]))
+    setup = assemble(
+        load_scenario(path).with_overrides(
+            runs=2, duration="3", estimators=["isolated", "info_diffusion_im", "info_diffusion_dm"]
+        )
+    )
     res = run_batch(setup, [0, 1], log_level="none")
     iso = res.estimates["isolated"]
     for name in ("info_diffusion_im", "info_diffusion_dm"):
@@ -105,7 +112,7 @@ def test_logs_roundtrip_with_schemas(tmp_path, wac_short):
         assert meta["dcukf"]["states"] == "x1,x2" and meta["dcukf"]["base_period"] == "1/10"
         attachments = [a.name for a in reader.iter_attachments()]
         assert attachments == ["wac_multirate.toml"]
-        for schema, channel, message in reader.iter_messages():   # log format 2: protobuf, JSON events
+        for schema, channel, message in reader.iter_messages():  # log format 2: protobuf, JSON events
             if channel.topic == "/events":
                 assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
                 jsonschema.validate(orjson.loads(message.data), orjson.loads(schema.data))
@@ -113,7 +120,7 @@ def test_logs_roundtrip_with_schemas(tmp_path, wac_short):
                 assert schema.encoding == "protobuf" and channel.message_encoding == "protobuf"
                 if counts.get(channel.topic, 0) < 3:
                     msg = decode.decoder_for("protobuf", schema)(message.data)
-                    assert msg.tick * 100_000_000 == message.log_time   # Δ = 1/10 s
+                    assert msg.tick * 100_000_000 == message.log_time  # Δ = 1/10 s
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
     T = wac_short.scenario.grid.ticks
     assert counts["/truth"] == T
@@ -186,8 +193,9 @@ def test_fmu_failure_stops_that_run_and_keeps_its_log(tmp_path, capsys):
 
     from dcukf.commands.cli import main
 
-    text = re.sub(r"parameters = \{[^}]*\}", "parameters = { a = 1.0, b = -80.0 }",
-                  load_scenario("wac_single_rate").text, count=1)
+    text = re.sub(
+        r"parameters = \{[^}]*\}", "parameters = { a = 1.0, b = -80.0 }", load_scenario("wac_single_rate").text, count=1
+    )
     path = tmp_path / "unstable.toml"
     path.write_text(text)
     setup = assemble(load_scenario(path).with_overrides(runs=1, estimators=["isolated"]))
@@ -237,8 +245,7 @@ def test_kept_diagnostics_from_the_group_view_equal_the_per_node_mappings(wac_sh
         def estimator(self, tick, step):
             seen.setdefault(step.name, []).append([dict(d) for d in step.diagnostics])
 
-    run_batch(wac_short, [0, 1], log_level="none", observers=[Slow([0, 1], wac_short.scenario.grid.ticks,
-                                                                   2, {}, ())])
+    run_batch(wac_short, [0, 1], log_level="none", observers=[Slow([0, 1], wac_short.scenario.grid.ticks, 2, {}, ())])
     for name in ("info_diffusion_im", "isolated"):
         J = res.estimates[name]["J"]
         for t, per_node in enumerate(seen[name]):
@@ -247,6 +254,7 @@ def test_kept_diagnostics_from_the_group_view_equal_the_per_node_mappings(wac_sh
                     np.testing.assert_array_equal(J[:, t, li], d["J"])
                 else:
                     assert np.isnan(J[:, t, li]).all()
-                np.testing.assert_array_equal(res.estimates[name]["F"][:, t, li],
-                                              d["F"] if "F" in d else np.full((2, 2, 2), np.nan))
-        assert np.isnan(J).any() and np.isfinite(J).any()   # wac_multirate: not every node samples every tick
+                np.testing.assert_array_equal(
+                    res.estimates[name]["F"][:, t, li], d["F"] if "F" in d else np.full((2, 2, 2), np.nan)
+                )
+        assert np.isnan(J).any() and np.isfinite(J).any()  # wac_multirate: not every node samples every tick

@@ -118,21 +118,21 @@ def check_logs(logs: Path, runs: int) -> None:
     xs = []
     for k in range(runs):
         d = read(logs / f"run{k:04d}.mcap")
-        x, P = d.get("/estimators/toy/estimate", "x"), d.get("/estimators/toy/estimate", "P")   # (T, L, n)
+        x, P = d.get("/estimators/toy/estimate", "x"), d.get("/estimators/toy/estimate", "P")  # (T, L, n)
         np.testing.assert_array_equal(P[0], np.broadcast_to(4.0 * np.eye(2), (3, 2, 2)))
-        assert np.all(x == x[:, :1])                                    # every node: the same prediction
+        assert np.all(x == x[:, :1])  # every node: the same prediction
         xs.append(x)
         assert (d.get("/estimators/toy/network", "scalars") == 0).all()
         net = "/estimators/sd/network"
         ticks, delivered, lost = d.get(net, "tick"), d.get(net, "delivered"), d.get(net, "lost")
         odd = ticks % 2 == 1
-        assert delivered.shape == (11, 4) and odd.sum() == 5             # 4 directed links, ticks 0..10
+        assert delivered.shape == (11, 4) and odd.sum() == 5  # 4 directed links, ticks 0..10
         assert (delivered[odd] == 0).all() and (lost[odd] == 1).all()
         assert (delivered[~odd] == 1).all() and (lost[~odd] == 0).all()
         iso = d.get("/estimators/isolated/estimate", "x")
         assert not np.array_equal(iso[1:], x[1:])
     for x in xs[1:]:
-        np.testing.assert_array_equal(x, xs[0])                        # measurements differ, estimates do not
+        np.testing.assert_array_equal(x, xs[0])  # measurements differ, estimates do not
 
 
 def test_toy_plugins_run_through_load_scenario_and_run_campaign(toys, tmp_path):
@@ -143,8 +143,8 @@ def test_toy_plugins_run_through_load_scenario_and_run_campaign(toys, tmp_path):
     assert not res.failed and len(res.records) == 3
     s = res.summary()
     assert s["toy"]["kind"] == "toy_predict" and s["toy"]["scalars_per_node_per_tick"] == 0
-    assert s["sd"]["scalars_per_node_per_tick"] == 2                   # psi (n = 2) every tick, lost or not
-    for name in ("toy", "sd", "isolated"):                             # the toy metrics reach records and summary
+    assert s["sd"]["scalars_per_node_per_tick"] == 2  # psi (n = 2) every tick, lost or not
+    for name in ("toy", "sd", "isolated"):  # the toy metrics reach records and summary
         finals = [r.data[name]["final_rmse"] for r in res.records]
         np.testing.assert_array_equal(finals, [r.data[name]["rmse"][-1] for r in res.records])
         assert s[name]["worst_final_rmse"] == max(finals)
@@ -155,11 +155,21 @@ def test_toy_plugins_run_through_load_scenario_and_run_campaign(toys, tmp_path):
 def test_toy_declarations_validate_the_scenario(toys, tmp_path):
     text = SCENARIO.format(plugins="")
     for old, new, key, msg in [
-            ("inflate = 4.0", "inflate = 0.5", "estimators[0].options.inflate", "must be >= 1, got 0.5; valid: a number >= 1"),
-            ("inflate = 4.0", "inflat = 4.0", "estimators[0].options.inflat", "did you mean 'inflate'?"),
-            ("phase = 1", "phase = 2", "network.links.phase", "must be <= 1, got 2; valid: an integer in [0, 1]"),
-            ('"every_other"', '"every_othr"', "network.links.model", "did you mean 'every_other'? valid: ideal, "
-                                                                       "bernoulli, delay, random_delay, every_other")]:
+        (
+            "inflate = 4.0",
+            "inflate = 0.5",
+            "estimators[0].options.inflate",
+            "must be >= 1, got 0.5; valid: a number >= 1",
+        ),
+        ("inflate = 4.0", "inflat = 4.0", "estimators[0].options.inflat", "did you mean 'inflate'?"),
+        ("phase = 1", "phase = 2", "network.links.phase", "must be <= 1, got 2; valid: an integer in [0, 1]"),
+        (
+            '"every_other"',
+            '"every_othr"',
+            "network.links.model",
+            "did you mean 'every_other'? valid: ideal, bernoulli, delay, random_delay, every_other",
+        ),
+    ]:
         with pytest.raises(ScenarioError) as e:
             load_scenario(write(tmp_path, text.replace(old, new)))
         assert str(e.value).startswith(f"{tmp_path / 'toys.toml'}: {key}: ") and msg in str(e.value), str(e.value)
@@ -261,6 +271,7 @@ def installed_toys(clean_registries, tmp_path, monkeypatch):
     """Three one-file plugins (an estimator, a process model, a link model) in a folder with the
     dist-info of a package registering them in the entry-point group ``dcukf.plugins``."""
     from dcukf.cosim.run import entry_points
+
     site = tmp_path / "site"
     site.mkdir()
     for name, text in (("toy_est", TOY_ESTIMATOR), ("toy_model", TOY_MODEL), ("toy_links", TOY_LINKS)):
@@ -268,8 +279,9 @@ def installed_toys(clean_registries, tmp_path, monkeypatch):
     info = site / "dcukf_toys-0.1.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: dcukf-toys\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text("[dcukf.plugins]\ntoy_est = toy_est\ntoy_model = toy_model\n"
-                                           "toy_links = toy_links\n")
+    (info / "entry_points.txt").write_text(
+        "[dcukf.plugins]\ntoy_est = toy_est\ntoy_model = toy_model\ntoy_links = toy_links\n"
+    )
     monkeypatch.syspath_prepend(str(site))
     yield site
     for name in ("toy_est", "toy_model", "toy_links"):
@@ -277,17 +289,22 @@ def installed_toys(clean_registries, tmp_path, monkeypatch):
         entry_points._LOADED.pop(name, None)
 
 
-TOY_SCENARIO = SCENARIO.format(plugins="").replace('kind = "twin"', 'kind = "toy_decay"\nrate = 0.5').replace(
-    'model = "every_other", phase = 1', 'model = "toy_cut", at = 4').replace(
-    'kind = "toy_predict"\noptions = {{ inflate = 4.0 }}'.replace("{{", "{").replace("}}", "}"),
-    'kind = "toy_scaled"\noptions = { scale = 4.0 }')
+TOY_SCENARIO = (
+    SCENARIO.format(plugins="")
+    .replace('kind = "twin"', 'kind = "toy_decay"\nrate = 0.5')
+    .replace('model = "every_other", phase = 1', 'model = "toy_cut", at = 4')
+    .replace(
+        'kind = "toy_predict"\noptions = {{ inflate = 4.0 }}'.replace("{{", "{").replace("}}", "}"),
+        'kind = "toy_scaled"\noptions = { scale = 4.0 }',
+    )
+)
 
 
 def test_installed_plugins_are_validated_run_and_listed(installed_toys, tmp_path, capsys):
     """A toy estimator, process model and link model, each one file outside dcukf, registered through the
     entry-point group ``dcukf.plugins`` of an installed package: the scenario (which does not name them in
     ``plugins``) is validated against their declarations, runs, and ``dcukf estimators`` lists all three."""
-    assert "toy_scaled" not in ESTIMATORS          # nothing imported yet: resolving the scenario loads them
+    assert "toy_scaled" not in ESTIMATORS  # nothing imported yet: resolving the scenario loads them
     sc = load_scenario(write(tmp_path, TOY_SCENARIO))
     assert (sc.model.kind, dict(sc.model.values)) == ("toy_decay", {"rate": 0.5})
     assert sc.estimators[0].kind == "toy_scaled" and sc.network.links == "toy_cut"
@@ -298,13 +315,14 @@ def test_installed_plugins_are_validated_run_and_listed(installed_toys, tmp_path
     gap = d.get("/estimators/toy/estimate", "P")[0] - d.get("/estimators/isolated/estimate", "P")[0]
     assert (np.linalg.eigvalsh(gap) >= -1e-12).all() and (np.linalg.eigvalsh(gap)[:, -1] > 1e-6).all()
     delivered = d.get("/estimators/sd/network", "delivered")
-    assert (delivered[:4] == 1).all() and (delivered[4:] == 0).all()    # toy_cut at = 4
+    assert (delivered[:4] == 1).all() and (delivered[4:] == 0).all()  # toy_cut at = 4
     for old, new, key, msg in [
-            ("rate = 0.5", "rate = -1.0", "model.rate", "must be > 0, got -1; valid: a number > 0"),
-            ("rate = 0.5", "rat = 0.5", "model.rat", "did you mean 'rate'?"),
-            ("rate = 0.5", "", "model", "missing required 'toy_decay' model key 'rate' (decay rate [1/s])"),
-            ("scale = 4.0", "scale = 0.0", "estimators[0].options.scale", "must be > 0, got 0"),
-            ("at = 4", "at = -1", "network.links.at", "must be >= 0, got -1")]:
+        ("rate = 0.5", "rate = -1.0", "model.rate", "must be > 0, got -1; valid: a number > 0"),
+        ("rate = 0.5", "rat = 0.5", "model.rat", "did you mean 'rate'?"),
+        ("rate = 0.5", "", "model", "missing required 'toy_decay' model key 'rate' (decay rate [1/s])"),
+        ("scale = 4.0", "scale = 0.0", "estimators[0].options.scale", "must be > 0, got 0"),
+        ("at = 4", "at = -1", "network.links.at", "must be >= 0, got -1"),
+    ]:
         with pytest.raises(ScenarioError) as e:
             load_scenario(write(tmp_path, TOY_SCENARIO.replace(old, new)))
         assert str(e.value).startswith(f"{tmp_path / 'toys.toml'}: {key}: ") and msg in str(e.value), str(e.value)
@@ -317,8 +335,7 @@ def test_installed_plugins_are_validated_run_and_listed(installed_toys, tmp_path
     assert "\ntoy_cut: Every message arrives before tick 'at', none from it on." in out
 
 
-def test_estimators_lists_a_plugin_module_given_on_the_command_line(clean_registries, tmp_path, monkeypatch,
-                                                                    capsys):
+def test_estimators_lists_a_plugin_module_given_on_the_command_line(clean_registries, tmp_path, monkeypatch, capsys):
     (tmp_path / "toy_links_cli.py").write_text(TOY_LINKS.replace('"toy_cut"', '"toy_cut_cli"'))
     monkeypatch.chdir(tmp_path)
     try:

@@ -21,8 +21,7 @@ def summary(out) -> dict:
 
 def test_power_grid_14_runs_every_estimator(tmp_path, capsys):
     out = tmp_path / "r14"
-    assert main(["run", "power_grid_14", "--runs", "1", "--duration", "0.4", "--workers", "1", "--out",
-                 str(out)]) == 0
+    assert main(["run", "power_grid_14", "--runs", "1", "--duration", "0.4", "--workers", "1", "--out", str(out)]) == 0
     s = summary(out)
     sc = load_scenario("power_grid_14")
     assert list(s["estimators"]) == [e.name for e in sc.estimators] and s["ticks"] == 21
@@ -40,13 +39,19 @@ def test_power_grid_39_runs_every_estimator(tmp_path):
     set, centre weight (3 - n)/3 = -17/3 at n = 20, failed at tick 0 at the power concentrators: the scenario
     uses rule = "equal"), the concentrators at 10 frames per second."""
     out = tmp_path / "r39"
-    assert main(["run", "power_grid_39", "--runs", "1", "--duration", "0.4", "--workers", "1", "--out",
-                 str(out)]) == 0
+    assert main(["run", "power_grid_39", "--runs", "1", "--duration", "0.4", "--workers", "1", "--out", str(out)]) == 0
     s = summary(out)
     sc = load_scenario("power_grid_39")
     assert list(s["estimators"]) == [e.name for e in sc.estimators] and s["ticks"] == 21
-    assert {e.kind for e in sc.estimators} == {"isolated", "state_diffusion", "subspace", "info_diffusion", "hinf",
-                                               "wac_ukf", "centralized"}
+    assert {e.kind for e in sc.estimators} == {
+        "isolated",
+        "state_diffusion",
+        "subspace",
+        "info_diffusion",
+        "hinf",
+        "wac_ukf",
+        "centralized",
+    }
     for name, e in s["estimators"].items():
         assert e["diverged"] == 0, name
     log = read(out / "logs" / "run0000.mcap")
@@ -57,8 +62,27 @@ def test_power_grid_39_runs_every_estimator(tmp_path):
 
 def test_power_grid_npcc_runs_shortened(tmp_path):
     out = tmp_path / "npcc"
-    assert main(["run", "power_grid_npcc", "--runs", "1", "--duration", "0.04", "--estimators",
-                 "state_diffusion,centralized", "--log", "estimates", "--workers", "1", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "power_grid_npcc",
+                "--runs",
+                "1",
+                "--duration",
+                "0.04",
+                "--estimators",
+                "state_diffusion,centralized",
+                "--log",
+                "estimates",
+                "--workers",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     s = summary(out)
     assert s["ticks"] == 3 and list(s["estimators"]) == ["state_diffusion", "centralized"]
     assert all(e["diverged"] == 0 for e in s["estimators"].values())
@@ -76,5 +100,7 @@ def test_power_grid_npcc_full_run(tmp_path, capsys):
     s = summary(out)
     assert s["ticks"] == 51 and len(s["estimators"]) == 7
     assert all(e["diverged"] == 0 for e in s["estimators"].values())
-    print(f"power_grid_npcc, 1 run: {wall:.1f} s wall; " + ", ".join(
-        f"{k} {e['wall_s']:.1f} s" for k, e in s["estimators"].items()))
+    print(
+        f"power_grid_npcc, 1 run: {wall:.1f} s wall; "
+        + ", ".join(f"{k} {e['wall_s']:.1f} s" for k, e in s["estimators"].items())
+    )

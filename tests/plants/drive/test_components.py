@@ -20,7 +20,7 @@ from dcukf.plants.fmi import open_fmu
 def component_fmus(tmp_path_factory):
     cache = tmp_path_factory.mktemp("drive_cache")
     with warnings.catch_warnings():
-        warnings.simplefilter("error")   # a compiler warning fails the build
+        warnings.simplefilter("error")  # a compiler warning fails the build
         return {(s.name, v): build_spec_fmu(s, v, cache_dir=cache) for s in (INERTIA, SHAFT) for v in (2, 3)}
 
 
@@ -32,11 +32,16 @@ def test_shaft_declares_feedthrough_and_inertia_does_not(component_fmus, version
         assert root.find("CoSimulation") is not None and root.find("ModelExchange") is not None
         if version == 2:
             names = [sv.get("name") for sv in root.find("ModelVariables")]
-            return {names[int(u.get("index")) - 1]: {names[int(i) - 1] for i in u.get("dependencies").split()}
-                    for u in root.find("ModelStructure/Outputs")}
+            return {
+                names[int(u.get("index")) - 1]: {names[int(i) - 1] for i in u.get("dependencies").split()}
+                for u in root.find("ModelStructure/Outputs")
+            }
         vr = {v.get("valueReference"): v.get("name") for v in root.find("ModelVariables")}
-        return {vr[o.get("valueReference")]: {vr[i] for i in o.get("dependencies").split()}
-                for o in root.find("ModelStructure").findall("Output")}
+        return {
+            vr[o.get("valueReference")]: {vr[i] for i in o.get("dependencies").split()}
+            for o in root.find("ModelStructure").findall("Output")
+        }
+
     shaft = deps("shaft")
     assert set(shaft) == {"tau_a", "tau_b", "twist"}
     assert all(d == {"th_a", "omega_a", "th_b", "omega_b"} for d in shaft.values())
@@ -59,8 +64,9 @@ def test_shaft_outputs_follow_its_inputs_at_once(component_fmus, version):
 def test_inertia_integrates_constant_torque_exactly(component_fmus, version):
     # RK4 is exact on th(t) = th0 + omega0 t + a t^2 / 2 with a = (tau_l + tau_r + u) / J
     with open_fmu(component_fmus[("inertia", version)]) as f:
-        inst = f.instantiate("cs").initialize(0.0, {"J": 2.0, "th": 0.1, "omega": -0.3, "tau_l": 0.5,
-                                                    "tau_r": -0.2, "u": 0.1})
+        inst = f.instantiate("cs").initialize(
+            0.0, {"J": 2.0, "th": 0.1, "omega": -0.3, "tau_l": 0.5, "tau_r": -0.2, "u": 0.1}
+        )
         inst.do_step(0.0, 0.5)
         x = inst.get_reals(f.refs(["th", "omega"]))
     a, t = 0.4 / 2.0, 0.5
@@ -72,4 +78,4 @@ def test_built_in_system_archive_holds_the_ssd_and_both_fmus(tmp_path):
     with zipfile.ZipFile(path) as zf:
         assert sorted(zf.namelist()) == ["SystemStructure.ssd", "resources/inertia.fmu", "resources/shaft.fmu"]
         assert zf.read("SystemStructure.ssd") == SSD_FILE.read_bytes()
-    assert build_system(cache_dir=tmp_path) == path   # cached: same name, not rebuilt
+    assert build_system(cache_dir=tmp_path) == path  # cached: same name, not rebuilt

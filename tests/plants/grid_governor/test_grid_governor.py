@@ -67,12 +67,14 @@ def test_the_governor_damps_machine_1(archive):
     from fractions import Fraction
 
     from dcukf.cosim.core.coupling import SystemPlant, plan_coupling
+
     system = read_system(archive)
     x0 = np.array([[0.483181, 0.5, 0.159868, 0.0, 0.153901, 0.0, 0.037897, 0.0, 0.160882, 0.0, 0.0]])
     tails = {}
     for R in (0.05, 1e9):
-        with SystemPlant(system, plan_coupling(system), 1, Fraction(1, 50), states=system.states,
-                         parameters={"governor.R": R}) as plant:
+        with SystemPlant(
+            system, plan_coupling(system), 1, Fraction(1, 50), states=system.states, parameters={"governor.R": R}
+        ) as plant:
             plant.reset(x0)
             late = []
             for k in range(1, 501):

@@ -35,8 +35,9 @@ def test_files_exist(quick: Path) -> None:
         assert path.is_file() and path.stat().st_size > 0, name
     for png in quick.glob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
-    assert not (quick / "campaigns" / "wac_multirate" / "logs").exists() or \
-        not list((quick / "campaigns" / "wac_multirate" / "logs").glob("*.mcap")), "--log none wrote MCAP logs"
+    assert not (quick / "campaigns" / "wac_multirate" / "logs").exists() or not list(
+        (quick / "campaigns" / "wac_multirate" / "logs").glob("*.mcap")
+    ), "--log none wrote MCAP logs"
 
 
 def _check_estimator(where: str, d: dict, runs: int) -> None:
@@ -105,10 +106,13 @@ def test_report_table_and_disclaimer(quick: Path) -> None:
         for name, d in doc["b1"][regime]["estimators"].items():
             v, iv = d["steady_state_rmse"], d["steady_state_rmse_interval"]
             ci = f" [{iv['lower']:.3g}, {iv['upper']:.3g}]" if iv["lower"] is not None else ""
-            cell = (f"{v:.3g}{ci} ({d['diverged']}/{d['runs']} div.)" if v is not None
-                    else f"— ({d['diverged']}/{d['runs']} div.)")
+            cell = (
+                f"{v:.3g}{ci} ({d['diverged']}/{d['runs']} div.)"
+                if v is not None
+                else f"— ({d['diverged']}/{d['runs']} div.)"
+            )
             assert cell in text, (regime, name, cell)
-            if v is not None and d["runs"] - d["diverged"] >= 2:     # the interval holds the estimate
+            if v is not None and d["runs"] - d["diverged"] >= 2:  # the interval holds the estimate
                 assert iv["lower"] <= v <= iv["upper"] and iv["method"] in ("BCa", "percentile")
     # the paper's numbers are printed beside ours
     assert "0.47 [0]" in text and "0.036 [0]" in text and "diverges [30]" in text
@@ -123,8 +127,10 @@ def test_claims_follow_the_numbers(quick: Path) -> None:
     assert all(c["verdict"] in rp.criteria.VERDICTS for c in claims.values())
     # 3 runs per campaign: no verdict on Monte Carlo numbers (their numbers are still shown), the run-free
     # quantities (communication, error-map radii, Gramian floors, covariances) are decided
-    assert claims["B1-6"]["verdict"] == "too few runs to decide" and "(from 3 runs; a verdict needs at least 10)" \
-        in claims["B1-6"]["ours"]
+    assert (
+        claims["B1-6"]["verdict"] == "too few runs to decide"
+        and "(from 3 runs; a verdict needs at least 10)" in claims["B1-6"]["ours"]
+    )
     spec = {c.id: c for c in rp.CLAIMS.specs}
     for cid, c in claims.items():
         run_free = spec[cid].quantity in rp.criteria.RUN_FREE_QUANTITIES
@@ -135,7 +141,7 @@ def test_claims_follow_the_numbers(quick: Path) -> None:
     text = (quick / "report.md").read_text()
     for c in claims.values():
         assert f"**{c['id']}**" in text and f"**{c['verdict']}**" in text
-        assert f"| {c['id']} | {c['verdict']} |" in text           # the verdict table
+        assert f"| {c['id']} | {c['verdict']} |" in text  # the verdict table
 
 
 def test_settings_radii_and_supplementary_rows(quick: Path) -> None:
@@ -157,7 +163,7 @@ def test_settings_radii_and_supplementary_rows(quick: Path) -> None:
     assert set(sup) == {"b2.p0_small", "b2.long"}
     assert set(sup["b2.long"]["estimators"]) == set(rp.study.LONG_ESTIMATORS)
     for d in sup["b2.long"]["estimators"].values():
-        assert d["diverged"] <= d["diverged_by_the_paper_rule"]     # the window rule is never stricter
+        assert d["diverged"] <= d["diverged_by_the_paper_rule"]  # the window rule is never stricter
     # NEES with its band for every estimator that has a converged run
     for d in doc["b1"]["single_rate"]["estimators"].values():
         if d["runs"] - d["diverged"] >= 2:
@@ -170,8 +176,9 @@ def test_settings_radii_and_supplementary_rows(quick: Path) -> None:
             share = d["nees_share_below_in_above"]
             if share[2] > 0.5:
                 assert d["nees_reading"] == "overconfident"
-            assert d["nees_reading"] in ("overconfident", "conservative", "consistent") or \
-                d["nees_reading"].startswith("inconsistent")
+            assert d["nees_reading"] in ("overconfident", "conservative", "consistent") or d["nees_reading"].startswith(
+                "inconsistent"
+            )
     assert "χ² 95 % band of the mean" in text and "at the band edge" not in text
     assert (quick / "b2_settings.png").is_file()
 
@@ -206,20 +213,25 @@ def test_settings_state_the_subspace_reading() -> None:
     coordinates (issue 22: it ran per period whatever the scenario said, and the row claimed Appendix A)."""
     from types import SimpleNamespace
     from dcukf.studies.reproduce.settings import comminution_reading
-    for reading, says in (("per_substep", "fresh reduced sigma points every sub-step"),
-                          ("per_period", "reduced points carried through the period")):
+
+    for reading, says in (
+        ("per_substep", "fresh reduced sigma points every sub-step"),
+        ("per_period", "reduced points carried through the period"),
+    ):
         model = SimpleNamespace(substeps=2, comminution=reading, kind="fmu")
         text = comminution_reading(model, {"subspace", "isolated"})
         assert text.startswith(f"m = 2, {reading}") and "; subspace: " in text and says in text
         assert "subspace" not in comminution_reading(model, {"isolated"})
-    assert "subspace" not in comminution_reading(SimpleNamespace(substeps=1, comminution="per_substep",
-                                                                 kind="fmu"), {"subspace"})
+    assert "subspace" not in comminution_reading(
+        SimpleNamespace(substeps=1, comminution="per_substep", kind="fmu"), {"subspace"}
+    )
 
 
 def test_model_variant_text_sets_the_model_keys() -> None:
     text = load_scenario("wac_multirate").text
     var = rp.study.model_variant_text(text, 4, "per_period", "wac_multirate")
     from dcukf.cosim.run.resolve import parse_scenario
+
     sc = parse_scenario(var)
     assert (sc.model.substeps, sc.model.comminution) == (4, "per_period")
     assert var.count("substeps =") == 1 and var.count("comminution =") == 1
@@ -230,45 +242,103 @@ def test_model_variant_text_sets_the_model_keys() -> None:
 
 
 # ------------------------------------------------------------------------- claim logic on synthetic numbers
-def _stats(name: str, rmse: float, diverged: int = 0, runs: int = 30, comm: float = 5.0, eig_final: float = 1e-4,
-           floor: np.ndarray | None = None, nees: float = 1.8, radius: float = float("nan")) -> rp.EstimatorStats:
+def _stats(
+    name: str,
+    rmse: float,
+    diverged: int = 0,
+    runs: int = 30,
+    comm: float = 5.0,
+    eig_final: float = 1e-4,
+    floor: np.ndarray | None = None,
+    nees: float = 1.8,
+    radius: float = float("nan"),
+) -> rp.EstimatorStats:
     from dcukf.cosim.campaign.uncertainty import Interval
+
     T = 30
     eig = np.geomspace(1.0, eig_final, T) if math.isfinite(eig_final) else np.full(T, np.nan)
-    return rp.EstimatorStats(name=name, kind=name, runs=runs, diverged=diverged, steady_state_rmse=rmse,
-                             median_run_rmse=rmse, scalars_per_node_per_tick=comm,
-                             rmse_over_time=np.full(T, rmse), eig_median=eig, filter_wall_s=0.0,
-                             gramian_floor=floor, nodes=[1, 2, 3, 4],
-                             nees_ci=Interval(nees, 0.9 * nees, 1.1 * nees, "BCa", 2000), nees_band=(1.2, 2.9),
-                             nees_mean_band=(1.9, 2.1),
-                             error_map_radius=radius)
+    return rp.EstimatorStats(
+        name=name,
+        kind=name,
+        runs=runs,
+        diverged=diverged,
+        steady_state_rmse=rmse,
+        median_run_rmse=rmse,
+        scalars_per_node_per_tick=comm,
+        rmse_over_time=np.full(T, rmse),
+        eig_median=eig,
+        filter_wall_s=0.0,
+        gramian_floor=floor,
+        nodes=[1, 2, 3, 4],
+        nees_ci=Interval(nees, 0.9 * nees, 1.1 * nees, "BCa", 2000),
+        nees_band=(1.2, 2.9),
+        nees_mean_band=(1.9, 2.1),
+        error_map_radius=radius,
+    )
 
 
-def _synthetic(im_multirate_diverged: int, floor_node4: float, dm_rmse: float, claims: rp.Claims | None = None,
-               wac_nees: float = 5.0, sd_radius: float = 1.0):
+def _synthetic(
+    im_multirate_diverged: int,
+    floor_node4: float,
+    dm_rmse: float,
+    claims: rp.Claims | None = None,
+    wac_nees: float = 5.0,
+    sd_radius: float = 1.0,
+):
     nan = float("nan")
-    sr = {n: _stats(n, v, comm=c) for n, v, c in (
-        ("isolated", 0.5, 0), ("state_diffusion", 0.9, 2), ("wac_ukf", 0.7, 25), ("info_diffusion_dm", 0.9, 5),
-        ("info_diffusion_im", 0.4, 5), ("centralized", 0.6, 0))}
+    sr = {
+        n: _stats(n, v, comm=c)
+        for n, v, c in (
+            ("isolated", 0.5, 0),
+            ("state_diffusion", 0.9, 2),
+            ("wac_ukf", 0.7, 25),
+            ("info_diffusion_dm", 0.9, 5),
+            ("info_diffusion_im", 0.4, 5),
+            ("centralized", 0.6, 0),
+        )
+    }
     mr = {n: _stats(n, nan, diverged=30) for n in ("isolated", "state_diffusion", "info_diffusion_dm")}
     mr["wac_ukf"] = _stats("wac_ukf", 0.05, nees=wac_nees)
-    mr["info_diffusion_im"] = _stats("info_diffusion_im", 0.03 if im_multirate_diverged < 30 else nan,
-                                     diverged=im_multirate_diverged, nees=0.8)
+    mr["info_diffusion_im"] = _stats(
+        "info_diffusion_im", 0.03 if im_multirate_diverged < 30 else nan, diverged=im_multirate_diverged, nees=0.8
+    )
     mr["centralized"] = _stats("centralized", 0.02)
     floor = np.array([1.0, 2.0, 3.0, floor_node4])
-    b2 = {"isolated": _stats("isolated", 0.4, eig_final=0.9),
-          "state_diffusion": _stats("state_diffusion", 0.7, eig_final=0.8, radius=sd_radius),
-          "state_diffusion_ci": _stats("state_diffusion_ci", 0.6, eig_final=0.5, radius=sd_radius),
-          "info_diffusion_dm": _stats("info_diffusion_dm", dm_rmse, floor=floor),
-          "info_diffusion_im": _stats("info_diffusion_im", 0.03, floor=floor)}
-    p0 = {n: _stats(n, v) for n, v in (("isolated", 0.5), ("state_diffusion", 0.6), ("info_diffusion_dm", 0.05),
-                                       ("info_diffusion_im", 0.03))}
-    long = {n: _stats(n, v) for n, v in (("isolated", 0.3), ("state_diffusion", 0.9), ("state_diffusion_ci", 0.8),
-                                         ("info_diffusion_im", 0.01))}
-    return rp.check_claims(claims or rp.CLAIMS, {"b1.single_rate": rp.Campaign(sr, 1.0),
-                                                  "b1.multirate": rp.Campaign(mr, 1.0), "b2": rp.Campaign(b2, 1.0),
-                                                  "b2.p0_small": rp.Campaign(p0, 1.0),
-                                                  "b2.long": rp.Campaign(long, 1.0)})
+    b2 = {
+        "isolated": _stats("isolated", 0.4, eig_final=0.9),
+        "state_diffusion": _stats("state_diffusion", 0.7, eig_final=0.8, radius=sd_radius),
+        "state_diffusion_ci": _stats("state_diffusion_ci", 0.6, eig_final=0.5, radius=sd_radius),
+        "info_diffusion_dm": _stats("info_diffusion_dm", dm_rmse, floor=floor),
+        "info_diffusion_im": _stats("info_diffusion_im", 0.03, floor=floor),
+    }
+    p0 = {
+        n: _stats(n, v)
+        for n, v in (
+            ("isolated", 0.5),
+            ("state_diffusion", 0.6),
+            ("info_diffusion_dm", 0.05),
+            ("info_diffusion_im", 0.03),
+        )
+    }
+    long = {
+        n: _stats(n, v)
+        for n, v in (
+            ("isolated", 0.3),
+            ("state_diffusion", 0.9),
+            ("state_diffusion_ci", 0.8),
+            ("info_diffusion_im", 0.01),
+        )
+    }
+    return rp.check_claims(
+        claims or rp.CLAIMS,
+        {
+            "b1.single_rate": rp.Campaign(sr, 1.0),
+            "b1.multirate": rp.Campaign(mr, 1.0),
+            "b2": rp.Campaign(b2, 1.0),
+            "b2.p0_small": rp.Campaign(p0, 1.0),
+            "b2.long": rp.Campaign(long, 1.0),
+        },
+    )
 
 
 def test_claim_verdicts_flip_with_the_numbers() -> None:
@@ -278,18 +348,18 @@ def test_claim_verdicts_flip_with_the_numbers() -> None:
     assert good.pop("B1-5") == "does not hold"
     assert all(v == "holds" for v in good.values()), good
     bad = {c.id: c.verdict for c in _synthetic(3, 5.0, 0.2, wac_nees=0.5, sd_radius=0.992)}
-    assert bad["B1-6"] == "does not hold"           # the information mean diverged in some multi-rate run
-    assert bad["B2-7"] == "does not hold"           # the floor moved from node 4 to node 1
-    assert bad["B2-1"] == "does not hold"           # 0.2 x 5 > 0.4
-    assert bad["B2-2"] == "holds"                   # 0.03 <= 0.2
-    assert bad["B1-8"] == "does not hold"           # NEES interval [0.45, 0.55] below the band: not overconfident
-    assert bad["B2-9"] == "does not hold"           # radius 0.992 < 1: asymptotically stable
+    assert bad["B1-6"] == "does not hold"  # the information mean diverged in some multi-rate run
+    assert bad["B2-7"] == "does not hold"  # the floor moved from node 4 to node 1
+    assert bad["B2-1"] == "does not hold"  # 0.2 x 5 > 0.4
+    assert bad["B2-2"] == "holds"  # 0.03 <= 0.2
+    assert bad["B1-8"] == "does not hold"  # NEES interval [0.45, 0.55] below the band: not overconfident
+    assert bad["B2-9"] == "does not hold"  # radius 0.992 < 1: asymptotically stable
     none = {c.id: c.verdict for c in _synthetic(30, 0.5, 0.04)}
-    assert none["B1-7"] == "not decidable"          # no multi-rate RMSE of the information mean
+    assert none["B1-7"] == "not decidable"  # no multi-rate RMSE of the information mean
     edge = {c.id: c.verdict for c in _synthetic(0, 0.5, 0.04, wac_nees=2.0)}
-    assert edge["B1-8"] == "tie"                    # [1.8, 2.2] straddles the upper edge 2.1 of the band of the mean
+    assert edge["B1-8"] == "tie"  # [1.8, 2.2] straddles the upper edge 2.1 of the band of the mean
     above = {c.id: c.verdict for c in _synthetic(0, 0.5, 0.04, wac_nees=2.8)}
-    assert above["B1-8"] == "holds"                 # [2.52, 3.08]: inside the per-tick band, above the mean's
+    assert above["B1-8"] == "holds"  # [2.52, 3.08]: inside the per-tick band, above the mean's
 
 
 def test_bad_arguments(tmp_path: Path) -> None:
@@ -302,8 +372,9 @@ def test_bad_arguments(tmp_path: Path) -> None:
 # ------------------------------------------------------------------------------------------ the data files
 PACKAGE = Path(rp.__file__).parent
 #: the paper beside the checkout (`../shared/paper/`, as on the developers' machines and in CI)
-PAPER_TEX = Path(os.environ.get("DCUKF_PAPER_TEX", Path(__file__).resolve().parents[4] / "shared" / "paper" /
-                                "multirate-dukf.tex"))
+PAPER_TEX = Path(
+    os.environ.get("DCUKF_PAPER_TEX", Path(__file__).resolve().parents[4] / "shared" / "paper" / "multirate-dukf.tex")
+)
 
 
 def _tables(d: dict, path: str = ""):
@@ -316,11 +387,19 @@ def _tables(d: dict, path: str = ""):
 
 def test_every_paper_number_names_its_place_in_the_paper() -> None:
     tables = dict(_tables(rp.PAPER))
-    assert {"b1.protocol", "b1.table2", "b1.factor_of_centralized", "b2.protocol", "b2.quotient_rmse",
-            "b2.projected_covariance", "b2.gramian_floor"} <= set(tables)
+    assert {
+        "b1.protocol",
+        "b1.table2",
+        "b1.factor_of_centralized",
+        "b2.protocol",
+        "b2.quotient_rmse",
+        "b2.projected_covariance",
+        "b2.gramian_floor",
+    } <= set(tables)
     for name, t in tables.items():
-        assert re.search(r"\b(Table|Figure) \d|section 7\.[12]\b|section 5, paragraph after Corollary 1",
-                         t["source"]), (name, t["source"])
+        assert re.search(
+            r"\b(Table|Figure) \d|section 7\.[12]\b|section 5, paragraph after Corollary 1", t["source"]
+        ), (name, t["source"])
     # no number outside a table with a source
     covered = {id(v) for t in tables.values() for v in _leaves(t)}
     assert all(id(v) in covered for v in _leaves(rp.PAPER)), "a number of paper.toml has no source"
@@ -337,7 +416,7 @@ def _leaves(d):
 @pytest.mark.skipif(not PAPER_TEX.is_file(), reason=f"the paper's LaTeX source is not at {PAPER_TEX}")
 def test_paper_numbers_are_the_tex_ones() -> None:
     tex = PAPER_TEX.read_text(encoding="utf-8")
-    body = tex[tex.index(r"\label{tab:bench}"):tex.index(r"\end{tabular}", tex.index(r"\label{tab:bench}"))]
+    body = tex[tex.index(r"\label{tab:bench}") : tex.index(r"\end{tabular}", tex.index(r"\label{tab:bench}"))]
     lines = [ln for ln in body.splitlines() if ln.count("&") == 3 and "single-rate" not in ln]
     rows = rp.PAPER["b1"]["table2"]["rows"]
     assert len(lines) == len(rows)
@@ -351,24 +430,38 @@ def test_paper_numbers_are_the_tex_ones() -> None:
         for got, rate in ((cell(sr), "single_rate"), (cell(mr), "multirate")):
             assert got == (row[rate].get("rmse"), row[rate]["divergent"]), (name, rate, line)
         assert (None if comm == "---" else float(comm)) == row.get("comm"), (name, line)
-    sim = tex[tex.index(r"\section{Numerical Studies}"):tex.index(r"\section{Conclusion}")]
-    for phrase in ("$100$ steps, and $30$ runs", "$20$ runs of $60$ s", "within a factor $2.3$ of centralized",
-                   "$0.41$ for isolated filters and $0.67$ for state-only averaging, but $0.042/0.036$",
-                   "contracts from $1$ to $10^{-3}$", "$N=8$ gives a network-wide projected eigenvalue floor "
-                   r"$1.3\times10^{-4}$, attained at node 4"):
+    sim = tex[tex.index(r"\section{Numerical Studies}") : tex.index(r"\section{Conclusion}")]
+    for phrase in (
+        "$100$ steps, and $30$ runs",
+        "$20$ runs of $60$ s",
+        "within a factor $2.3$ of centralized",
+        "$0.41$ for isolated filters and $0.67$ for state-only averaging, but $0.042/0.036$",
+        "contracts from $1$ to $10^{-3}$",
+        "$N=8$ gives a network-wide projected eigenvalue floor "
+        r"$1.3\times10^{-4}$, attained at node 4",
+    ):
         assert phrase in sim, phrase
     p1, p2 = rp.PAPER["b1"], rp.PAPER["b2"]
     assert (p1["protocol"]["steps"], p1["protocol"]["runs"], p1["factor_of_centralized"]["value"]) == (100, 30, 2.3)
     assert (p2["protocol"]["runs"], p2["protocol"]["duration_s"]) == (20, 60)
-    assert p2["quotient_rmse"]["values"] == {"isolated": 0.41, "state_diffusion": 0.67, "info_diffusion_dm": 0.042,
-                                             "info_diffusion_im": 0.036}
+    assert p2["quotient_rmse"]["values"] == {
+        "isolated": 0.41,
+        "state_diffusion": 0.67,
+        "info_diffusion_dm": 0.042,
+        "info_diffusion_im": 0.036,
+    }
     assert (p2["projected_covariance"]["from"], p2["projected_covariance"]["to"]) == (1.0, 1e-3)
     assert (p2["gramian_floor"]["value"], p2["gramian_floor"]["node"], p2["gramian_floor"]["window"]) == (1.3e-4, 4, 8)
     # the 14-bus check of Algorithm 2 (section 5, after Corollary alg2err)
-    check = tex[tex.index("A direct numerical check on a 14-bus test network"):]
-    check = check[:check.index("left for future work")]
-    for phrase in (r"within $0.035$--$0.092\,$rad across all ranks and seeds", r"$\lambda_{\max}(\mathcal P^{ob})\approx1$",
-                   "one run exhibits the injection", r"exceeds $10^{3}\,$rad", r"$\lambda_{\max}(\mathcal P^{ob})=1.08$"):
+    check = tex[tex.index("A direct numerical check on a 14-bus test network") :]
+    check = check[: check.index("left for future work")]
+    for phrase in (
+        r"within $0.035$--$0.092\,$rad across all ranks and seeds",
+        r"$\lambda_{\max}(\mathcal P^{ob})\approx1$",
+        "one run exhibits the injection",
+        r"exceeds $10^{3}\,$rad",
+        r"$\lambda_{\max}(\mathcal P^{ob})=1.08$",
+    ):
         assert phrase in check, phrase
     s14 = rp.PAPER["s14"]
     assert (s14["band"]["lo"], s14["band"]["hi"], s14["lambda_none"]) == (0.035, 0.092, 1.0)
@@ -377,6 +470,7 @@ def test_paper_numbers_are_the_tex_ones() -> None:
 
 def test_every_criterion_kind_is_documented_and_described() -> None:
     from dcukf.studies.reproduce.claimtext import DESCRIBE
+
     header = (PACKAGE / "claims.toml").read_text(encoding="utf-8").split("ordering =")[0]
     for kind in rp.CRITERION_KINDS.kinds():
         assert kind in DESCRIBE, kind
@@ -395,13 +489,20 @@ def _edited_claims(tmp_path: Path, *edits: tuple[str, str]) -> Path:
 
 def test_a_criterion_changes_in_claims_toml_without_code(tmp_path: Path) -> None:
     base = {c.id: c for c in _synthetic(0, 0.5, 0.04)}
-    assert base["B2-1"].verdict == "holds" and base["B1-7"].verdict == "holds"   # 0.04 x 5 <= 0.4; 0.03/0.02
-    edited = rp.load_claims(rp.PAPER, _edited_claims(
-        tmp_path, ("factor = 5.0", "factor = 20.0"),
-        ('threshold = { paper = "b1.factor_of_centralized.value" }', "threshold = 1.2")))
+    assert base["B2-1"].verdict == "holds" and base["B1-7"].verdict == "holds"  # 0.04 x 5 <= 0.4; 0.03/0.02
+    edited = rp.load_claims(
+        rp.PAPER,
+        _edited_claims(
+            tmp_path,
+            ("factor = 5.0", "factor = 20.0"),
+            ('threshold = { paper = "b1.factor_of_centralized.value" }', "threshold = 1.2"),
+        ),
+    )
     got = {c.id: c for c in _synthetic(0, 0.5, 0.04, claims=edited)}
     assert got["B2-1"].verdict == "does not hold" and "quotient RMSE x 20 <=" in got["B2-1"].criterion
-    assert got["B1-7"].verdict == "does not hold" and got["B1-7"].criterion.endswith("interval of the ratio lies below 1.2.")
+    assert got["B1-7"].verdict == "does not hold" and got["B1-7"].criterion.endswith(
+        "interval of the ratio lies below 1.2."
+    )
     assert got["B1-7"].claim.endswith("within a factor 1.2 of centralized")
     assert edited.criteria()["B2-1"] == got["B2-1"].criterion
     # a number shared by reference follows its source claim
@@ -410,22 +511,34 @@ def test_a_criterion_changes_in_claims_toml_without_code(tmp_path: Path) -> None
     assert spec["B2-4"].params["orders"] == spec["B2-5"].params["orders"] == 5.0
 
 
-@pytest.mark.parametrize("edit,message", [
-    (('kind = "smallest"', 'kind = "smalest"'), r"claim 'B1-1': check.kind: unknown claim criterion kind 'smalest'; "
-                                                r"did you mean 'smallest'\?"),
-    (('lo = 0.19', 'low = 0.19'), r"claim 'B1-2': check.low: unknown key of a 'ratio_within' check 'low'"),
-    (('quantity = "scalars_per_node_per_tick"', 'quantity = "comm"'),
-     r"claim 'B1-2': check.quantity: unknown quantity of a 'ratio_within' check 'comm'.*valid: steady_state_rmse"),
-    (('campaign = "b2"', 'campaign = "b3"'), r"claim 'B2-1': check.campaign: unknown campaign 'b3'"),
-    (('threshold = { paper = "b1.factor_of_centralized.value" }', 'threshold = { paper = "b1.factor.value" }'),
-     r"claim 'B1-7': check.threshold: paper.toml: 'b1.factor.value': unknown key under b1 'factor'"),
-    (('fraction = { same_as = "B2-3a" }', 'fraction = { same_as = "B2-3b" }'), r"refers back to itself"),
-    (('factor = 5.0', 'factor = "five"'), r"claim 'B2-1': check.factor: expected a number"),
-    (('{paper.b2.gramian_floor.value:g}"\n', '{paper.b2.gramian_floor.valu:g}"\n'),
-     r"claim 'B2-6': paper: 'paper.b2.gramian_floor.valu': unknown key under paper.b2.gramian_floor 'valu'"),
-    (('id = "B1-2"', 'id = "B1-1"'), r"the id 'B1-1' is used twice"),
-    (('among = ["state_diffusion",', 'among = [1,'), r"claim 'B1-1': check.among: expected a non-empty array"),
-])
+@pytest.mark.parametrize(
+    "edit,message",
+    [
+        (
+            ('kind = "smallest"', 'kind = "smalest"'),
+            r"claim 'B1-1': check.kind: unknown claim criterion kind 'smalest'; "
+            r"did you mean 'smallest'\?",
+        ),
+        (("lo = 0.19", "low = 0.19"), r"claim 'B1-2': check.low: unknown key of a 'ratio_within' check 'low'"),
+        (
+            ('quantity = "scalars_per_node_per_tick"', 'quantity = "comm"'),
+            r"claim 'B1-2': check.quantity: unknown quantity of a 'ratio_within' check 'comm'.*valid: steady_state_rmse",
+        ),
+        (('campaign = "b2"', 'campaign = "b3"'), r"claim 'B2-1': check.campaign: unknown campaign 'b3'"),
+        (
+            ('threshold = { paper = "b1.factor_of_centralized.value" }', 'threshold = { paper = "b1.factor.value" }'),
+            r"claim 'B1-7': check.threshold: paper.toml: 'b1.factor.value': unknown key under b1 'factor'",
+        ),
+        (('fraction = { same_as = "B2-3a" }', 'fraction = { same_as = "B2-3b" }'), r"refers back to itself"),
+        (("factor = 5.0", 'factor = "five"'), r"claim 'B2-1': check.factor: expected a number"),
+        (
+            ('{paper.b2.gramian_floor.value:g}"\n', '{paper.b2.gramian_floor.valu:g}"\n'),
+            r"claim 'B2-6': paper: 'paper.b2.gramian_floor.valu': unknown key under paper.b2.gramian_floor 'valu'",
+        ),
+        (('id = "B1-2"', 'id = "B1-1"'), r"the id 'B1-1' is used twice"),
+        (('among = ["state_diffusion",', "among = [1,"), r"claim 'B1-1': check.among: expected a non-empty array"),
+    ],
+)
 def test_bad_claims_files_are_refused_with_the_place(tmp_path: Path, edit, message) -> None:
     path = _edited_claims(tmp_path, edit)
     with pytest.raises(CosimError, match=message) as err:
@@ -435,10 +548,11 @@ def test_bad_claims_files_are_refused_with_the_place(tmp_path: Path, edit, messa
 
 def test_a_claim_on_a_missing_estimator_fails_before_running(tmp_path: Path) -> None:
     from dcukf.studies.reproduce.pipeline import check_estimators
+
     claims = rp.load_claims(rp.PAPER, _edited_claims(tmp_path, ('b = "wac_ukf"', 'b = "wac_ukff"')))
     with pytest.raises(CosimError, match=r"claim 'B1-2'.*unknown estimator 'wac_ukff'; did you mean 'wac_ukf'"):
         check_estimators(claims, [n for n, _ in rp.B1_ROWS])
-    check_estimators(rp.CLAIMS, [n for n, _ in rp.B1_ROWS])   # the shipped claims name existing estimators
+    check_estimators(rp.CLAIMS, [n for n, _ in rp.B1_ROWS])  # the shipped claims name existing estimators
 
 
 def test_optional_claims_are_left_out_and_others_are_errors() -> None:
@@ -446,10 +560,16 @@ def test_optional_claims_are_left_out_and_others_are_errors() -> None:
     assert {"B2-5", "B2-6", "B2-7"} <= claims
     sr = {n: _stats(n, 0.5) for n, _ in rp.B1_ROWS}
     b2 = {n: _stats(n, 0.1) for n in ("isolated", "state_diffusion", "info_diffusion_dm", "info_diffusion_im")}
-    extra = {"b2.p0_small": rp.Campaign(dict(b2), 1.0),
-             "b2.long": rp.Campaign({**b2, "state_diffusion_ci": _stats("state_diffusion_ci", 0.1)}, 1.0)}
-    camps = {"b1.single_rate": rp.Campaign(sr, 1.0), "b1.multirate": rp.Campaign(dict(sr), 1.0),
-             "b2": rp.Campaign(b2, 1.0), **extra}   # b2: no state_diffusion_ci, no Gramian floors
+    extra = {
+        "b2.p0_small": rp.Campaign(dict(b2), 1.0),
+        "b2.long": rp.Campaign({**b2, "state_diffusion_ci": _stats("state_diffusion_ci", 0.1)}, 1.0),
+    }
+    camps = {
+        "b1.single_rate": rp.Campaign(sr, 1.0),
+        "b1.multirate": rp.Campaign(dict(sr), 1.0),
+        "b2": rp.Campaign(b2, 1.0),
+        **extra,
+    }  # b2: no state_diffusion_ci, no Gramian floors
     got = {c.id for c in rp.check_claims(rp.CLAIMS, camps)}
     assert not got & {"B2-5", "B2-6", "B2-7", "B2-9"} and "B2-4" in got
     del b2["isolated"]
@@ -473,6 +593,7 @@ def test_bad_paper_file_is_refused(tmp_path: Path) -> None:
 
 def test_criteria_are_pure_functions_of_numbers() -> None:
     from dcukf.studies.reproduce.criteria import KINDS, Operand
+
     nan = float("nan")
 
     def op(v, d=0, r=3):
@@ -482,7 +603,7 @@ def test_criteria_are_pure_functions_of_numbers() -> None:
     assert ratio({"a": op(5.0), "b": op(25.0)}, {"lo": 0.19, "hi": 0.21}, 1.0).verdict == "holds"
     assert ratio({"a": op(5.0), "b": op(0.0)}, {"lo": 0.19, "hi": 0.21}, 1.0).verdict == "not decidable"
     less = KINDS.get("less_than").check
-    assert less({"a": op(1.0), "b": op(nan)}, {}, 1.0).verdict == "holds"     # all-divergent counts as +inf
+    assert less({"a": op(1.0), "b": op(nan)}, {}, 1.0).verdict == "holds"  # all-divergent counts as +inf
     assert less({"a": op(nan), "b": op(nan)}, {}, 1.0).verdict == "not decidable"
     contract = KINDS.get("contracts_orders").check
     out = contract({"estimators": (op(1e-3), op(1e-2))}, {"orders": 2.5}, 1.0)
@@ -497,6 +618,7 @@ def test_criteria_are_pure_functions_of_numbers() -> None:
 
 def test_templates_join_lists_and_name_missing_keys() -> None:
     from dcukf.studies.reproduce.data import fill
+
     ns = {"e": ["a", "b", "c"], "x": 0.5, "paper": {"t": {"v": 4}}}
     assert fill("{e} | {e:and} | {x:g} | {paper.t.v}", ns, "here") == "a, b, c | a, b and c | 0.5 | 4"
     with pytest.raises(CosimError, match=r"^here: 'paper.t.w': unknown key under paper.t 'w'"):
@@ -509,6 +631,7 @@ def test_supplementary_campaigns_share_the_runs(quick: Path) -> None:
     """Run k of b2.long is run k of b2 continued: the same truth and noise, so the same errors up to b2's end;
     b2.p0_small differs by P0, so its errors differ."""
     from dcukf.cosim.campaign.engines import RunRecord
+
     a = RunRecord.load(quick / "campaigns" / "b2" / "records" / "run0001.npz")
     b = RunRecord.load(quick / "campaigns" / "b2.long" / "records" / "run0001.npz")
     T = a.data["isolated"]["rmse"].size
@@ -525,33 +648,44 @@ def test_the_14_bus_subspace_section(quick: Path) -> None:
     verdicts, its settings rows and its results.json cells."""
     report = (quick / "report.md").read_text(encoding="utf-8")
     assert "## S14: the 14-bus check of Algorithm 2" in report and "**Our reconstruction.**" in report
-    sec = report[report.index("## S14"):report.index("## Which of the paper's claims")]
-    for place, ranks in (("mixed", "1: 9, 2: 9, 3: 9, 4: 9, 5: 9, 6: 8, 7: 8, 8: 8"), ("speed", "8: 9"),
-                         ("no_speed", "1: 8"), ("pmu_all", "8: 9")):
+    sec = report[report.index("## S14") : report.index("## Which of the paper's claims")]
+    for place, ranks in (
+        ("mixed", "1: 9, 2: 9, 3: 9, 4: 9, 5: 9, 6: 8, 7: 8, 8: 8"),
+        ("speed", "8: 9"),
+        ("no_speed", "1: 8"),
+        ("pmu_all", "8: 9"),
+    ):
         assert re.search(rf"^\| {place}: .*\| 3 x 4 \| .*{ranks}", sec, re.M), place
-    rows = re.findall(r"^\| (mixed|speed|no_speed|pmu_all) \| (\d) \| [\d, ]+ \| (none|full|common) \| ", sec,
-                      re.M)
+    rows = re.findall(r"^\| (mixed|speed|no_speed|pmu_all) \| (\d) \| [\d, ]+ \| (none|full|common) \| ", sec, re.M)
     assert len(rows) == 3 * (2 + 1 + 1 + 1) and {r[2] for r in rows} == {"none", "full", "common"}
     assert "0.035-0.092 rad across all ranks and seeds" in sec and "λmax(P^ob) = 1.08" in sec
-    assert re.search(r"\| \d+/3 \[0, 0\.\d+\] \|", sec)                     # injection runs with their interval
+    assert re.search(r"\| \d+/3 \[0, 0\.\d+\] \|", sec)  # injection runs with their interval
     for cid in ("S14-1", "S14-2", "S14-3", "S14-4", "S14-5", "S14-6"):
-        assert re.search(rf"^\| {cid} \| too few runs to decide \|$", report, re.M), cid   # 3 runs
+        assert re.search(rf"^\| {cid} \| too few runs to decide \|$", report, re.M), cid  # 3 runs
     # the corollary's quantities per cell: span-compatible pairs, kappa_2, 1 - rho, kappa_2 rho, runs with (ii)
     assert "| placement | rank | mode | span-compatible pairs | κ₂ range | 1 - ρ̂ range | κ₂ρ̂ range |" in sec
-    comp = dict(((p, r, m), (int(a), int(b))) for p, r, m, a, b in re.findall(
-        r"^\| (mixed|speed|no_speed|pmu_all) \| (\d) \| (none|full|common) \| (\d+)/(\d+) \| ", sec, re.M))
+    comp = dict(
+        ((p, r, m), (int(a), int(b)))
+        for p, r, m, a, b in re.findall(
+            r"^\| (mixed|speed|no_speed|pmu_all) \| (\d) \| (none|full|common) \| (\d+)/(\d+) \| ", sec, re.M
+        )
+    )
     assert len(comp) == len(rows)
-    assert comp["speed", "9", "full"][0] == comp["speed", "9", "full"][1]             # equal spans
+    assert comp["speed", "9", "full"][0] == comp["speed", "9", "full"][1]  # equal spans
     assert comp["no_speed", "8", "full"][0] == comp["no_speed", "8", "full"][1]
-    assert comp["mixed", "9", "full"][0] < comp["mixed", "9", "full"][1]             # rank 9 listens to rank 8
+    assert comp["mixed", "9", "full"][0] < comp["mixed", "9", "full"][1]  # rank 9 listens to rank 8
     # the corollary's reading per diffusing cell: the three regimes of issue 22
-    reading = dict(((p, r, m), t) for p, r, m, t in re.findall(
-        r"^\| (mixed|speed|no_speed|pmu_all) \| (\d) \| (full|common) \| .* \| ([^|]+) \|$", sec, re.M))
+    reading = dict(
+        ((p, r, m), t)
+        for p, r, m, t in re.findall(
+            r"^\| (mixed|speed|no_speed|pmu_all) \| (\d) \| (full|common) \| .* \| ([^|]+) \|$", sec, re.M
+        )
+    )
     assert reading["pmu_all", "9", "full"].startswith("(a) both hypotheses hold: bound holds")
     assert reading["mixed", "9", "full"].startswith("(b) spans incompatible")
     assert reading["speed", "9", "full"].startswith("(c) spans compatible, κ₂ρ̂ >= 1")
     assert all(len(c["runaway_per_run"]) == 3 for c in json.loads((quick / "results.json").read_text())["s14"]["cells"])
-    notes = report[report.index("## Notes"):]
+    notes = report[report.index("## Notes") :]
     assert "14-bus subspace check, mode none" in notes and "paper: 0.035-0.092 rad" in notes
     res = json.loads((quick / "results.json").read_text(), parse_constant=_no_nan)
     cells = res["s14"]["cells"]
@@ -559,7 +693,7 @@ def test_the_14_bus_subspace_section(quick: Path) -> None:
     for c in cells:
         kr = np.array(c["kappa2_rho_per_run"], dtype=float)
         bound = np.array(c["kappa2_per_run"], dtype=float) * np.array(c["rho_hat_per_run"], dtype=float)
-        assert np.all((kr > 0) & (kr <= bound * (1 + 1e-12)))   # max of the products <= product of the maxima
+        assert np.all((kr > 0) & (kr <= bound * (1 + 1e-12)))  # max of the products <= product of the maxima
         assert len(c["corollary_ii_hypotheses_per_run"]) == 3
     assert res["s14"]["ranks"]["speed"] == {str(v): 9 for v in range(1, 9)}
     keys = [r["campaign"] for r in res["settings"]]

@@ -33,7 +33,7 @@ def test_the_scenarios_own_block_is_the_mixed_placement():
 def test_a_placement_adds_its_plant_noise_to_the_scenario():
     base = load_scenario("power_grid_14_subspace").text
     sc = scenario_for(next(s for s in S14_SPECS if s.placement == "pmu_all"))
-    assert dict(sc.plant.noise) == {f"w{i}": 0.5 for i in range(1, 11)}       # the speeds' and now the angles'
+    assert dict(sc.plant.noise) == {f"w{i}": 0.5 for i in range(1, 11)}  # the speeds' and now the angles'
     assert dict(load_scenario("power_grid_14_subspace").plant.noise) == {f"w{i}": 0.5 for i in (2, 4, 6, 8, 10)}
     table = {"x": {"label": "x", "sensors": placements()["speed"]["sensors"], "plant_noise": "w1 = 0.5\n"}}
     with pytest.raises(CosimError, match=r"2 '\[plant.noise\]' tables"):
@@ -47,7 +47,7 @@ def test_placements_give_the_documented_ranks(spec):
     for est in MODES.values():
         Us = observable_bases(sc, est)
         assert [U.shape[1] for U in Us] == RANKS[spec.placement], (spec.key, est)
-        v = np.tile([1.0, 0.0], 5) / np.sqrt(5)     # the common angle: invisible at every node
+        v = np.tile([1.0, 0.0], 5) / np.sqrt(5)  # the common angle: invisible at every node
         # out of every U to the rounding of the decomposition (measured: 1.9e-7 with the numpy swing equations,
         # 1.06e-6 with the compiled ones, whose sums run in another order); an observable direction would be O(1)
         assert max(np.abs(U.T @ v).max() for U in Us) < 1e-5
@@ -57,6 +57,7 @@ def test_placements_give_the_documented_ranks(spec):
 def test_ob_metrics_are_the_observable_subspace_error_and_covariance():
     from dcukf.cosim.run.assembly import assemble
     from dcukf.cosim.run.master import run_batch
+
     sc = load_scenario("power_grid_14_subspace").with_overrides(duration="1.2")
     setup = assemble(sc)
     try:
@@ -71,15 +72,15 @@ def test_ob_metrics_are_the_observable_subspace_error_and_covariance():
         st = res.estimates[est]
         err = st["x"] - res.x_true[:, :, None, :]
         for l, U in enumerate(Us):
-            z = err[:, after + 1:, l] @ U
-            np.testing.assert_allclose(v["ob_rmse"][:, l], np.sqrt(np.mean(np.sum(z ** 2, -1), axis=1)), rtol=1e-12)
+            z = err[:, after + 1 :, l] @ U
+            np.testing.assert_allclose(v["ob_rmse"][:, l], np.sqrt(np.mean(np.sum(z**2, -1), axis=1)), rtol=1e-12)
             np.testing.assert_allclose(v["ob_peak"][:, l], np.linalg.norm(z, axis=-1).max(axis=1), rtol=1e-12)
             ev = np.linalg.eigvalsh(U.T @ st["P"][:, :, l] @ U)
             lam = ev[..., -1].max(axis=1)
             np.testing.assert_allclose(v["ob_lam"][:, l], lam, rtol=1e-10)
             np.testing.assert_allclose(v["ob_lam_min"][:, l], ev[..., 0].min(axis=1), rtol=1e-8)
             # the window contraction from the logged P^ob and the linearized reduced model
-            assert np.all(np.isfinite(v["ob_rho"][:, l]) & (v["ob_rho"][:, l] > 0))   # an estimate: may exceed 1
+            assert np.all(np.isfinite(v["ob_rho"][:, l]) & (v["ob_rho"][:, l] > 0))  # an estimate: may exceed 1
         assert (v["ob_peak"] >= v["ob_rmse"]).all()
         assert (v["ob_rank"] == RANKS["mixed"]).all()
 
@@ -112,49 +113,85 @@ def test_injection_kinds_count_runs():
 
 def test_span_compatibility_of_observable_bases():
     from dcukf.studies.reproduce.subspace14 import span_compatible
+
     e = np.eye(4)
     assert span_compatible(e[:, :2], e[:, :3]) and not span_compatible(e[:, :3], e[:, :2])
     assert not span_compatible(e[:, [0, 3]], e[:, :3])
     R = np.linalg.qr(np.random.default_rng(0).standard_normal((3, 3)))[0]
-    assert span_compatible(e[:, :3] @ R[:, :2], e[:, :3])          # any basis of a subspace of span U_j
+    assert span_compatible(e[:, :3] @ R[:, :2], e[:, :3])  # any basis of a subspace of span U_j
     assert span_compatible(np.zeros((4, 0)), e[:, :1])
 
 
 def test_corollary_hypotheses_per_run():
     from dcukf.studies.reproduce.subspace14 import Cell
+
     iv = uncertainty.Interval(1.0, 0.9, 1.1, "BCa", 2000)
     R = 4
-    c = Cell("p", 2, "full", [1, 2], np.ones(R), np.ones(R), np.zeros(R, bool), np.zeros(R, bool), iv, iv, (0, 1),
-             (3, 3), np.array([2.0, 5.0, 1.5, np.nan]), np.full(R, 0.5), np.array([1.0, 2.5, 0.75, np.nan]))
-    np.testing.assert_array_equal(c.hypotheses, [False, False, True, False])   # κ₂ρ̂ < 1 strictly, NaN fails
-    c.compatible = (2, 3)                                                        # one pair not compatible
+    c = Cell(
+        "p",
+        2,
+        "full",
+        [1, 2],
+        np.ones(R),
+        np.ones(R),
+        np.zeros(R, bool),
+        np.zeros(R, bool),
+        iv,
+        iv,
+        (0, 1),
+        (3, 3),
+        np.array([2.0, 5.0, 1.5, np.nan]),
+        np.full(R, 0.5),
+        np.array([1.0, 2.5, 0.75, np.nan]),
+    )
+    np.testing.assert_array_equal(c.hypotheses, [False, False, True, False])  # κ₂ρ̂ < 1 strictly, NaN fails
+    c.compatible = (2, 3)  # one pair not compatible
     assert not c.hypotheses.any()
 
 
 def test_corollary_reading_names_the_regime_and_decides_the_band():
     from dcukf.studies.reproduce.subspace14 import Cell, corollary_reading
+
     iv = uncertainty.Interval(1.0, 0.9, 1.1, "BCa", 2000)
     R = 3
 
     def cell(mode, rmse, compatible=(4, 4), kr=0.5, injected=0):
         inj = np.zeros(R, bool)
         inj[:injected] = True
-        return Cell("p", 9, mode, [1], np.asarray(rmse, float), np.ones(R), inj, np.zeros(R, bool), iv, iv,
-                    (0, 1), compatible, np.full(R, 2.0), np.full(R, kr / 2), np.full(R, kr))
+        return Cell(
+            "p",
+            9,
+            mode,
+            [1],
+            np.asarray(rmse, float),
+            np.ones(R),
+            inj,
+            np.zeros(R, bool),
+            iv,
+            iv,
+            (0, 1),
+            compatible,
+            np.full(R, 2.0),
+            np.full(R, kr / 2),
+            np.full(R, kr),
+        )
 
     local = cell("none", [0.02, 0.023, 0.022])
     assert corollary_reading(local, None).startswith("no diffusion")
-    assert corollary_reading(cell("full", [0.015, 0.014, 0.015]), local).startswith("(a) both hypotheses hold: "
-                                                                                    "bound holds")
+    assert corollary_reading(cell("full", [0.015, 0.014, 0.015]), local).startswith(
+        "(a) both hypotheses hold: bound holds"
+    )
     assert "bound FAILS" in corollary_reading(cell("full", [0.015, 0.03, 0.015]), local)
     assert "bound FAILS" in corollary_reading(cell("full", [0.015, 0.01, 0.015], injected=1), local)
     assert corollary_reading(cell("full", [1, 1, 1], compatible=(3, 4)), local).startswith("(b) spans incompatible")
-    assert corollary_reading(cell("full", [1, 1, 1], kr=1.0), local).startswith("(c) spans compatible, κ₂ρ̂ >= 1 "
-                                                                                 "in 3/3 runs")
+    assert corollary_reading(cell("full", [1, 1, 1], kr=1.0), local).startswith(
+        "(c) spans compatible, κ₂ρ̂ >= 1 in 3/3 runs"
+    )
     away = cell("full", [0.015, 30.0, 0.015], kr=1.0)
-    away.runaway = np.array([False, True, False])            # counted apart, named in the reading, not in the band
-    assert corollary_reading(away, local).endswith("; 1/3 runaway runs (RMSE > 10 x the local band; out of the "
-                                                   "band: they amplify rounding)")
+    away.runaway = np.array([False, True, False])  # counted apart, named in the reading, not in the band
+    assert corollary_reading(away, local).endswith(
+        "; 1/3 runaway runs (RMSE > 10 x the local band; out of the band: they amplify rounding)"
+    )
     np.testing.assert_array_equal(away.usable, [True, False, True])
 
 
@@ -163,6 +200,7 @@ def test_regime_a_placement_meets_both_hypotheses_and_stays_in_the_local_band():
     every run, and the diffused error within the band of the filter without diffusion (2 runs x 1.6 s)."""
     from dcukf.cosim.campaign.engines import run_campaign
     from dcukf.studies.reproduce.subspace14 import reduce_s14
+
     spec = next(s for s in S14_SPECS if s.placement == "pmu_all")
     res = run_campaign(scenario_for(spec), overrides={"runs": 2, "duration": "1.6", "log": "none"}, workers=1)
     s14 = reduce_s14({spec.key: res}, [spec.key], 50, 7)
@@ -179,6 +217,7 @@ def test_window_contraction_is_the_kalman_error_map():
     """On a linear reduced model the window contraction is the exact error map of the Kalman filter: the
     noise-free error after T - 1 ticks satisfies V_T <= rho^(T-1) V_0 with equality for the worst start."""
     from dcukf.cosim.campaign.subspace_metrics import window_contraction
+
     rng = np.random.default_rng(3)
     r, T = 3, 30
     F = np.eye(r) + 0.05 * rng.standard_normal((r, r))
@@ -194,7 +233,7 @@ def test_window_contraction_is_the_kalman_error_map():
     rho = window_contraction(P, F, Q)[0]
     L0, L1 = np.linalg.cholesky(P[0, 0]), np.linalg.cholesky(P[0, -1])
     w, V = np.linalg.eigh((np.linalg.solve(L1, Phi @ L0)).T @ np.linalg.solve(L1, Phi @ L0))
-    z0 = L0 @ V[:, -1]                                             # the worst start, V_0 = 1
+    z0 = L0 @ V[:, -1]  # the worst start, V_0 = 1
     zT = Phi @ z0
     VT = zT @ np.linalg.solve(P[0, -1], zT)
     assert rho == pytest.approx(VT ** (1 / (T - 1)), rel=1e-9) and 0 < rho < 1
@@ -207,6 +246,7 @@ def test_runs_within_judges_every_run():
 
     def op(rows):
         return Operand(name="a", value=np.array(rows, dtype=float), diverged=0, runs=20)
+
     assert check({"estimators": (op([[0.95, 1.05], [0.92, 1.08]]),)}, p, 1.0).verdict == HOLDS
     assert check({"estimators": (op([[0.95, 1.05], [0.92, 4.54]]),)}, p, 1.0).verdict == FAILS
     assert check({"estimators": (op([[0.53, 0.58]]),)}, p, 1.0).verdict == FAILS

@@ -41,10 +41,10 @@ options = { rule = "scaled" }
 # ------------------------------------------------------------------------------------------- key setter
 def test_set_nested_and_inline_tables_keep_comments() -> None:
     doc = tomlkit.parse(TOY)
-    set_key(doc, "network.links.p", 0.25)          # into an inline table
-    set_key(doc, "network.topology.model", "bernoulli")   # a missing table is created
+    set_key(doc, "network.links.p", 0.25)  # into an inline table
+    set_key(doc, "network.topology.model", "bernoulli")  # a missing table is created
     set_key(doc, "runs", 7)
-    set_key(doc, "metrics.steady_after", 3)      # a missing top-level table
+    set_key(doc, "metrics.steady_after", 3)  # a missing top-level table
     text = tomlkit.dumps(doc)
     data = tomllib.loads(text)
     assert data["network"]["links"] == {"model": "ideal", "p": 0.25}
@@ -55,28 +55,31 @@ def test_set_nested_and_inline_tables_keep_comments() -> None:
 
 def test_set_on_arrays_of_estimator_tables() -> None:
     doc = tomlkit.parse(TOY)
-    assert set_key(doc, "estimators.*.fusion_weights", "ci") == 2   # an option of every estimator
+    assert set_key(doc, "estimators.*.fusion_weights", "ci") == 2  # an option of every estimator
     assert set_key(doc, "estimators[1].options.rule", "julier") == 1
-    assert set_key(doc, "estimators.a.options.diagnostics", False) == 1   # by name
+    assert set_key(doc, "estimators.a.options.diagnostics", False) == 1  # by name
     data = tomllib.loads(tomlkit.dumps(doc))
     a, b = data["estimators"]
     assert a["options"] == {"fusion_weights": "ci", "diagnostics": False}
     assert b["options"] == {"rule": "julier", "fusion_weights": "ci"}
-    assert a["name"] == "a" and a["kind"] == "isolated"   # own keys untouched
+    assert a["name"] == "a" and a["kind"] == "isolated"  # own keys untouched
     assert get_key(tomlkit.dumps(doc), "estimators.*.fusion_weights") == ["ci", "ci"]
 
 
-@pytest.mark.parametrize("path, words", [
-    ("name.x", ["'name' is the string", "not a table"]),
-    ("network.links.model.x", ["'network.links.model'", "not a table"]),
-    ("network", ["'network' is a table"]),
-    ("estimators[5].kind", ["index 5 out of range", "2 tables"]),
-    ("estimators.zzz.options.rule", ["no estimator named 'zzz'", "a, b"]),
-    ("network[*].x", ["'network' is not an array of tables"]),
-    ("estimators[*]", ["must name a key"]),
-    ("a..b", ["not a key step"]),
-    ("a.b c", ["not a key step"]),
-])
+@pytest.mark.parametrize(
+    "path, words",
+    [
+        ("name.x", ["'name' is the string", "not a table"]),
+        ("network.links.model.x", ["'network.links.model'", "not a table"]),
+        ("network", ["'network' is a table"]),
+        ("estimators[5].kind", ["index 5 out of range", "2 tables"]),
+        ("estimators.zzz.options.rule", ["no estimator named 'zzz'", "a, b"]),
+        ("network[*].x", ["'network' is not an array of tables"]),
+        ("estimators[*]", ["must name a key"]),
+        ("a..b", ["not a key step"]),
+        ("a.b c", ["not a key step"]),
+    ],
+)
 def test_setter_refuses_impossible_paths(path: str, words: list[str]) -> None:
     with pytest.raises(ScenarioError) as e:
         set_keys(TOY, [(path, 1)])
@@ -87,8 +90,10 @@ def test_setter_refuses_impossible_paths(path: str, words: list[str]) -> None:
 
 def test_unknown_scenario_key_is_named_with_the_variant_file(tmp_path: Path) -> None:
     f = tmp_path / "s.toml"
-    f.write_text(f'sweep = "network.links.jitter"\nvalues = [1, 2]\nscenarios = ["{SCENARIO}"]\nruns = 2\n'
-                 f'[set]\n"network.links.model" = "bernoulli"\n')
+    f.write_text(
+        f'sweep = "network.links.jitter"\nvalues = [1, 2]\nscenarios = ["{SCENARIO}"]\nruns = 2\n'
+        f'[set]\n"network.links.model" = "bernoulli"\n'
+    )
     with pytest.raises(ScenarioError) as e:
         build_points(read_study(f), tmp_path / "out")
     msg = str(e.value)
@@ -115,20 +120,26 @@ def test_builtin_studies_parse() -> None:
     assert (q.runs, q.duration) == (3, 5.0)
 
 
-@pytest.mark.parametrize("text, key, words", [
-    ('sweep = "a.b"\nvalues = [1]\nscenarios = ["x"]\nruns = 2\nbogus = 1\n', "bogus", ["unknown key 'bogus'"]),
-    ('values = [1]\nscenarios = ["x"]\nruns = 2\n', "", ["missing required key 'sweep'"]),
-    ('sweep = "a.b"\nvalues = [1]\nscenarios = ["x"]\nruns = 1\n', "runs", [">= 2"]),
-    ('sweep = "a.b"\nvalues = []\nscenarios = ["x"]\nruns = 2\n', "values", ["at least one value"]),
-    ('sweep = "a.b"\nvalues = [1, 1]\nscenarios = ["x"]\nruns = 2\n', "values", ["repeated"]),
-    ('sweep = "a.b"\nvalues = [[1]]\nscenarios = ["x"]\nruns = 2\n', "values[0]", ["number, string or boolean"]),
-    ('sweep = "a.b"\nvalues = [1]\nscenarios = []\nruns = 2\n', "scenarios", ["at least one scenario"]),
-    ('sweep = "a..b"\nvalues = [1]\nscenarios = ["x"]\nruns = 2\n', "sweep", ["dotted scenario key"]),
-    ('sweep = "a.b"\nvalues = [1]\nscenarios = ["x"]\nruns = 2\n[set]\n"a.b" = 3\n', "set.a.b", ["swept key"]),
-    ('sweep = "a.b"\nvalues = [1]\nscenarios = ["x"]\nruns = 2\n[quick]\nsteps = 3\n', "quick.steps",
-     ["unknown key 'steps'", "runs, duration"]),
-    ('sweep = "a.b"\nvalues = [1]\nscenarios = ["x"]\nruns = 2\nduration = -1.0\n', "duration", ["> 0"]),
-])
+@pytest.mark.parametrize(
+    "text, key, words",
+    [
+        ('sweep = "a.b"\nvalues = [1]\nscenarios = ["x"]\nruns = 2\nbogus = 1\n', "bogus", ["unknown key 'bogus'"]),
+        ('values = [1]\nscenarios = ["x"]\nruns = 2\n', "", ["missing required key 'sweep'"]),
+        ('sweep = "a.b"\nvalues = [1]\nscenarios = ["x"]\nruns = 1\n', "runs", [">= 2"]),
+        ('sweep = "a.b"\nvalues = []\nscenarios = ["x"]\nruns = 2\n', "values", ["at least one value"]),
+        ('sweep = "a.b"\nvalues = [1, 1]\nscenarios = ["x"]\nruns = 2\n', "values", ["repeated"]),
+        ('sweep = "a.b"\nvalues = [[1]]\nscenarios = ["x"]\nruns = 2\n', "values[0]", ["number, string or boolean"]),
+        ('sweep = "a.b"\nvalues = [1]\nscenarios = []\nruns = 2\n', "scenarios", ["at least one scenario"]),
+        ('sweep = "a..b"\nvalues = [1]\nscenarios = ["x"]\nruns = 2\n', "sweep", ["dotted scenario key"]),
+        ('sweep = "a.b"\nvalues = [1]\nscenarios = ["x"]\nruns = 2\n[set]\n"a.b" = 3\n', "set.a.b", ["swept key"]),
+        (
+            'sweep = "a.b"\nvalues = [1]\nscenarios = ["x"]\nruns = 2\n[quick]\nsteps = 3\n',
+            "quick.steps",
+            ["unknown key 'steps'", "runs, duration"],
+        ),
+        ('sweep = "a.b"\nvalues = [1]\nscenarios = ["x"]\nruns = 2\nduration = -1.0\n', "duration", ["> 0"]),
+    ],
+)
 def test_study_file_errors(text: str, key: str, words: list[str]) -> None:
     with pytest.raises(ScenarioError) as e:
         parse_study(text, "mystudy.toml")
@@ -155,7 +166,7 @@ def test_points_are_rerunnable_scenarios(tmp_path: Path) -> None:
     (sp,) = build_points(d, tmp_path)
     assert [p.value for p in sp.points] == [0.0, 0.3]
     for p in sp.points:
-        sc = load_scenario(p.file)   # what `dcukf run <file>` loads
+        sc = load_scenario(p.file)  # what `dcukf run <file>` loads
         assert sc.network.links == "bernoulli" and sc.network.link_values["p"] == p.value
         assert sc.runs == 3 and float(sc.grid.duration) == 5.0
         assert p.file.parent == p.folder and p.file.read_text().startswith("# Variant of scenario")
@@ -164,8 +175,10 @@ def test_points_are_rerunnable_scenarios(tmp_path: Path) -> None:
 
 def test_na_marking_for_an_estimator_option(tmp_path: Path) -> None:
     f = tmp_path / "w.toml"
-    f.write_text(f'sweep = "estimators.*.fusion_weights"\nvalues = ["fixed", "ci", "no_such_rule"]\n'
-                 f'scenarios = ["{SCENARIO}"]\nruns = 2\nestimators = ["isolated", "state_diffusion"]\n')
+    f.write_text(
+        f'sweep = "estimators.*.fusion_weights"\nvalues = ["fixed", "ci", "no_such_rule"]\n'
+        f'scenarios = ["{SCENARIO}"]\nruns = 2\nestimators = ["isolated", "state_diffusion"]\n'
+    )
     (sp,) = build_points(read_study(f), tmp_path / "out")
     fixed, ci, bogus = sp.points
     assert sp.estimators == ("isolated", "state_diffusion")
@@ -178,10 +191,12 @@ def test_na_marking_for_an_estimator_option(tmp_path: Path) -> None:
     assert bogus.file is None and set(bogus.na) == {"isolated", "state_diffusion"}
     assert "'no_such_rule' is not valid" in bogus.na["state_diffusion"]
     # a key no estimator takes at any value is an error, not a study of n/a
-    f.write_text(f'sweep = "estimators.*.fusion_weight"\nvalues = ["fixed"]\nscenarios = ["{SCENARIO}"]\n'
-                 f'runs = 2\n')
-    with pytest.raises(ScenarioError, match=r"no estimator of scenario three_inertia_multirate takes any of the "
-                                            r"values"):
+    f.write_text(f'sweep = "estimators.*.fusion_weight"\nvalues = ["fixed"]\nscenarios = ["{SCENARIO}"]\nruns = 2\n')
+    with pytest.raises(
+        ScenarioError,
+        match=r"no estimator of scenario three_inertia_multirate takes any of the "
+        r"values",
+    ):
         build_points(read_study(f), tmp_path / "out2")
 
 
@@ -191,7 +206,7 @@ def _pt(value, index, **figs) -> PointResult:
 
 
 def test_verdict_rule() -> None:
-    ok = lambda r, d=0: Figures("e", runs=5, diverged=d, rmse=r)   # noqa: E731
+    ok = lambda r, d=0: Figures("e", runs=5, diverged=d, rmse=r)  # noqa: E731
     na = Figures("e", na="not taken")
     g = verdict([_pt(0, 0, e=ok(1.0)), _pt(1, 1, e=ok(3.0)), _pt(2, 2, e=ok(1.9))], "e", 2.0, True)
     assert g.label == GRACEFUL and math.isclose(g.ratio, 1.9) and g.harshest == 2
@@ -216,16 +231,19 @@ def test_graceful_needs_a_converged_filter_that_is_not_overconfident_at_nominal(
 
     def fig(rmse, nees, lo, start=1.0):
         return Figures("e", runs=3, rmse=rmse, rmse_start=start, nees=nees, nees_lo=lo, nees_hi=nees * 1.1, **band)
+
     isolated = verdict([_pt(0.0, 0, e=fig(1.006, 3.96, 3.5)), _pt(0.5, 1, e=fig(1.006, 3.9, 3.4))], "e", 2.0, True)
     assert isolated.label == NOT_JUDGED and isolated.why.startswith("not converged (steady-state RMSE 1.01 against 1")
     dm = verdict([_pt(0.0, 0, e=fig(0.34, 857.0, 800.0)), _pt(0.5, 1, e=fig(0.5, 900.0, 850.0))], "e", 2.0, True)
     assert dm.label == NOT_JUDGED and "overconfident (mean NEES 857 above the 95 % band [2.09, 9.16]" in dm.why
     edge = verdict([_pt(0.0, 0, e=fig(0.34, 12.0, 9.0)), _pt(0.5, 1, e=fig(0.5, 12.0, 9.0))], "e", 2.0, True)
-    assert edge.label == GRACEFUL                     # its interval reaches into the band: not shown overconfident
+    assert edge.label == GRACEFUL  # its interval reaches into the band: not shown overconfident
     wac = verdict([_pt(0.0, 0, e=fig(0.095, 0.47, 0.4)), _pt(0.5, 1, e=fig(0.12, 0.5, 0.4))], "e", 2.0, True)
-    assert wac.label == GRACEFUL                      # conservative, converged: judged
-    assert verdict([_pt(0.0, 0, e=fig(0.6, 4.0, 3.0)), _pt(0.5, 1, e=fig(0.7, 4.0, 3.0))], "e", 2.0,
-                   True).label == NOT_JUDGED          # 0.6 of the initial error: above CONVERGED_FRACTION
+    assert wac.label == GRACEFUL  # conservative, converged: judged
+    assert (
+        verdict([_pt(0.0, 0, e=fig(0.6, 4.0, 3.0)), _pt(0.5, 1, e=fig(0.7, 4.0, 3.0))], "e", 2.0, True).label
+        == NOT_JUDGED
+    )  # 0.6 of the initial error: above CONVERGED_FRACTION
 
 
 # ------------------------------------------------------------------------------------------- end to end
@@ -263,7 +281,7 @@ def test_report_tables_plots_and_settings(tiny) -> None:
     assert "`network.links.p`" in text and '`network.links.model = "bernoulli"`' in text
     assert "2 runs, root seed 2, horizon 3 s" in text and "## Verdict rule" in text
     rows = [ln for ln in text.splitlines() if ln.startswith("| 0.0 |") or ln.startswith("| 0.4 |")]
-    assert len(rows) == 2 * 3   # one row per value in each of the three tables
+    assert len(rows) == 2 * 3  # one row per value in each of the three tables
     assert "| value | isolated | state_diffusion_ci | info_diffusion_im |" in text
     png = out / f"{SCENARIO}.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -292,19 +310,21 @@ def test_intervals_contain_the_estimate(tiny) -> None:
 def test_same_seed_same_numbers_and_resume(tiny, tmp_path: Path) -> None:
     f, report = tiny
     again = tmp_path / "again"
-    assert main(["study", str(f), "--out", str(again), "--workers", "1"]) == 0   # through the CLI
+    assert main(["study", str(f), "--out", str(again), "--workers", "1"]) == 0  # through the CLI
     assert _numbers(again) == _numbers(report.parent)
     rec = again / SCENARIO / "01_0.4" / "records"
     stamps = {p.name: p.stat().st_mtime_ns for p in rec.glob("run*.npz")}
     study(f, out=again, workers=1, resume=True, echo=lambda s: None)
-    assert {p.name: p.stat().st_mtime_ns for p in rec.glob("run*.npz")} == stamps   # nothing rerun
+    assert {p.name: p.stat().st_mtime_ns for p in rec.glob("run*.npz")} == stamps  # nothing rerun
     assert _numbers(again) == _numbers(report.parent)
 
 
 def test_na_in_the_report(tmp_path: Path) -> None:
     f = tmp_path / "w.toml"
-    f.write_text(f'sweep = "estimators.*.fusion_weights"\nvalues = ["fixed", "ci"]\nscenarios = ["{SCENARIO}"]\n'
-                 f'runs = 2\nduration = 2.0\nestimators = ["isolated", "state_diffusion"]\n')
+    f.write_text(
+        f'sweep = "estimators.*.fusion_weights"\nvalues = ["fixed", "ci"]\nscenarios = ["{SCENARIO}"]\n'
+        f'runs = 2\nduration = 2.0\nestimators = ["isolated", "state_diffusion"]\n'
+    )
     report = study(f, out=tmp_path / "out", workers=1, echo=lambda s: None)
     doc = json.loads((report.parent / "results.json").read_text())
     pts = doc["scenarios"][0]["points"]
@@ -313,13 +333,15 @@ def test_na_in_the_report(tmp_path: Path) -> None:
     assert doc["scenarios"][0]["verdicts"]["isolated"]["label"] == NOT_JUDGED
     text = report.read_text()
     assert '| "fixed" | n/a |' in text and '| "ci" | n/a |' in text
-    assert "- isolated at \"fixed\", \"ci\": unknown isolated option 'fusion_weights'" in text
+    assert '- isolated at "fixed", "ci": unknown isolated option \'fusion_weights\'' in text
 
 
 def test_cli_error_names_the_unknown_key(tmp_path: Path, capsys) -> None:
     f = tmp_path / "bad.toml"
-    f.write_text(f'sweep = "network.links.ticks"\nvalues = [0, 1]\nscenarios = ["{SCENARIO}"]\nruns = 2\n'
-                 f'[set]\n"network.links.model" = "no_such_model"\n')
+    f.write_text(
+        f'sweep = "network.links.ticks"\nvalues = [0, 1]\nscenarios = ["{SCENARIO}"]\nruns = 2\n'
+        f'[set]\n"network.links.model" = "no_such_model"\n'
+    )
     assert main(["study", str(f), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "network.links.model: unknown link model 'no_such_model'" in err and "scenario.toml" in err
@@ -342,25 +364,33 @@ def test_issue14_study_quick_from_the_cli(name: str, tmp_path: Path) -> None:
     """Each issue-14 study from the CLI (quick, three-inertia, nominal and harshest value)."""
     d = read_study(name)
     values = [str(d.values[0]), str(d.values[-1])]
-    assert main(["study", name, SCENARIO, "--quick", "--values", *values, "--out", str(tmp_path / "out"),
-                 "--workers", "2"]) == 0
+    assert (
+        main(
+            ["study", name, SCENARIO, "--quick", "--values", *values, "--out", str(tmp_path / "out"), "--workers", "2"]
+        )
+        == 0
+    )
     text = (tmp_path / "out" / "report.md").read_text()
     assert f"## {SCENARIO}" in text and "### Verdict" in text
 
 
 def test_scenario_paths_relative_to_the_study_file_or_the_working_directory(tmp_path: Path, monkeypatch) -> None:
     from dcukf.cosim.config.files import builtin_source
+
     sub = tmp_path / "studies"
     sub.mkdir()
-    (tmp_path / "mine.toml").write_text(builtin_source(SCENARIO)[0].replace('name = "three_inertia_multirate"',
-                                                                           'name = "mine"'))
+    (tmp_path / "mine.toml").write_text(
+        builtin_source(SCENARIO)[0].replace('name = "three_inertia_multirate"', 'name = "mine"')
+    )
     f = sub / "s.toml"
-    f.write_text('sweep = "network.links.p"\nvalues = [0.1]\nscenarios = ["../mine.toml"]\nruns = 2\n'
-                 '[set]\n"network.links.model" = "bernoulli"\n')
+    f.write_text(
+        'sweep = "network.links.p"\nvalues = [0.1]\nscenarios = ["../mine.toml"]\nruns = 2\n'
+        '[set]\n"network.links.model" = "bernoulli"\n'
+    )
     d = read_study(f)
     assert Path(d.scenario_source(d.scenarios[0])).resolve() == (tmp_path / "mine.toml").resolve()
     (sp,) = build_points(d, tmp_path / "o1")
     assert sp.name == "mine"
     monkeypatch.chdir(tmp_path)
-    (sp,) = build_points(d.with_changes(scenarios=("mine.toml",)), tmp_path / "o2")   # from the command line
+    (sp,) = build_points(d.with_changes(scenarios=("mine.toml",)), tmp_path / "o2")  # from the command line
     assert sp.name == "mine"

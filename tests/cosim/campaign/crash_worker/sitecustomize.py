@@ -25,7 +25,7 @@ if _RUN is not None:
                 (Path(_MARKERS) / f"slow{_SLOW}").touch(exist_ok=False)
             except FileExistsError:
                 pass
-            else:   # the first attempt never finishes: the crash breaks the pool, which ends this worker
+            else:  # the first attempt never finishes: the crash breaks the pool, which ends this worker
                 time.sleep(120)
         return _task(source, runs, *args, **kwargs)
 
