@@ -33,6 +33,16 @@ from dcukf.plants.errors import PlantError
 from dcukf.plants.fmi import Refs, open_fmu
 
 
+def check_stepping(who: str, dt: float, m: int, comminution: str) -> None:
+    """Refuse, naming ``who``, a base period ``dt`` [s] that is not positive and finite, sub-steps ``m`` that are
+    not an integer >= 1, or an unknown comminution reading."""
+    check_comminution(comminution, who)
+    if not (isinstance(m, (int, np.integer)) and m >= 1):
+        raise BlockError(f"{who}: sub-steps m = {m!r} must be an integer >= 1")
+    if not (dt > 0 and np.isfinite(dt)):
+        raise BlockError(f"{who}: base period dt = {dt!r} must be a positive finite number [s]")
+
+
 class FMUModel(ProcessModel):
     """A Model Exchange FMU integrated by RK4 over each base period ``dt`` [s] with ``m`` sub-steps.
 
@@ -56,11 +66,7 @@ class FMUModel(ProcessModel):
     ):
         path = Path(path)
         who = f"FMU model '{path}'"
-        check_comminution(comminution, who)
-        if not (isinstance(m, (int, np.integer)) and m >= 1):
-            raise BlockError(f"{who}: sub-steps m = {m!r} must be an integer >= 1")
-        if not (dt > 0 and np.isfinite(dt)):
-            raise BlockError(f"{who}: base period dt = {dt!r} must be a positive finite number [s]")
+        check_stepping(who, dt, m, comminution)
         self._file = None
         try:
             self._file = open_fmu(path)

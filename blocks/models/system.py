@@ -18,8 +18,7 @@ import numpy as np
 
 from dcukf.blocks.errors import BlockError
 from dcukf.blocks.models.base import check_Q
-from dcukf.blocks.models.comminution import check_comminution
-from dcukf.blocks.models.fmu import FMUModel
+from dcukf.blocks.models.fmu import FMUModel, check_stepping
 from dcukf.plants.errors import PlantError
 from dcukf.plants.fmi import open_fmu
 from dcukf.plants.ssp import System, connection_order, read_system
@@ -45,11 +44,7 @@ class SystemModel(FMUModel):
     ):
         path = Path(path)
         who = f"system model '{path.name}'"
-        check_comminution(comminution, who)
-        if not (isinstance(m, (int, np.integer)) and m >= 1):
-            raise BlockError(f"{who}: sub-steps m = {m!r} must be an integer >= 1")
-        if not (dt > 0 and np.isfinite(dt)):
-            raise BlockError(f"{who}: base period dt = {dt!r} must be a positive finite number [s]")
+        check_stepping(who, dt, m, comminution)
         self._files = {}
         self._file = None
         try:
