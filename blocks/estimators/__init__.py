@@ -202,9 +202,8 @@ def build_estimator(
     ]
 
 
-CHUNK = (
-    16384  # node-runs per part of a vectorized group (blocks.estimators.chunks.RunChunks): bounds the memory of a step
-)
+#: node-runs per part of a vectorized group (blocks.estimators.chunks.RunChunks): bounds the memory of a step
+CHUNK = 16384
 
 
 def build_group(
