@@ -9,10 +9,14 @@ wraps a sequence of campaigns (``start(name)`` before each, ``done()`` after).
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 from collections.abc import Sequence
 from typing import TextIO
+
+#: the line printed for every finished run off a terminal (for tools and tests that read standard error)
+RUN_LINE = re.compile(r".+: run \d+ finished \(\d+/\d+ runs, [\d.]+ s\)")
 
 
 def _is_tty(file: TextIO) -> bool:

@@ -77,13 +77,7 @@ def run_batch(
         plant.reset(streams.x0)
         for tick in range(T):
             with timed("plant"):
-                if tick > 0:
-                    for text, fields in manipulator.step_commencing(tick - 1, plant):  # e.g. a timed event
-                        obs.event_in_every_run(B, tick - 1, text, "scenario", **fields)
-                    plant.step(tick, streams.process(tick - 1))
-            for f in plant.failures:  # that run stops here: its log is finalized before this tick
-                obs.event(f.run, f.tick, f.message(plant.name), "error")
-            plant.failures.clear()
+                advance_plant(plant, tick, streams, manipulator, obs)
             samples, clean = sampling.frames(tick, plant.y, streams.sensor(tick), ~plant.failed)
             with timed("logging"):
                 obs.truth(tick, plant.x, streams.process(tick), u)  # w: the noise held over [tΔ, (t+1)Δ)
@@ -111,6 +105,19 @@ def run_batch(
         obs.close()
         result.logs = writer.paths if writer else []
     return result
+
+
+def advance_plant(plant, tick: int, streams, manipulator, obs: Observers) -> None:
+    """Bring the plant of the batch to tick ``tick`` (tick 0: the initial state): the manipulators' changes at
+    the step's start (e.g. a timed event, logged in every run), then the step from ``tick - 1`` with the process
+    noise held over it; a run whose plant failed gets its error event (its log is finalized before this tick)."""
+    if tick > 0:
+        for text, fields in manipulator.step_commencing(tick - 1, plant):
+            obs.event_in_every_run(plant.batch, tick - 1, text, "scenario", **fields)
+        plant.step(tick, streams.process(tick - 1))
+    for f in plant.failures:
+        obs.event(f.run, f.tick, f.message(plant.name), "error")
+    plant.failures.clear()
 
 
 def stopwatch(timing: MutableMapping[str, float]) -> Callable[[str], AbstractContextManager[None]]:

@@ -68,7 +68,7 @@ def test_load_scenario_from_name_file_and_text_with_overrides(tmp_path):
     assert from_file.path == path and from_text.path is None
     with pytest.raises(
         ScenarioError,
-        match="valid: power_grid_14, power_grid_14_subspace, power_grid_39, power_grid_npcc, three_inertia_multirate",
+        match="valid: power_grid_14, power_grid_14_governor, power_grid_14_subspace, power_grid_39, power_grid_npcc, three_inertia_multirate",
     ):
         dcukf.load_scenario("no_such_scenario")
     with pytest.raises(ScenarioError, match="runs"):

@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from dcukf.cosim.campaign import memory
+from dcukf.cosim.campaign.progress import RUN_LINE
 from dcukf.cosim.campaign.engines import (
     CampaignInterrupted,
     RunRecord,
@@ -76,7 +77,7 @@ def test_batch_memory_estimate_bounds_what_a_batch_allocates():
     _setup_for(source.load(), source.overrides)  # assembled once per process, before the batch
     # the compiled kernels are loaded (imported, compiled or read from numba's cache) once per process too:
     # part of the process base, not of a batch
-    run_batch_task(source, [0], None, "none", 8)
+    run_batch_task(source, [0, 1], None, "none", 8)  # the same shapes: every specialization is loaded
     tracemalloc.start()
     try:
         run_batch_task(source, [0, 1], None, "none", 8)
@@ -471,7 +472,6 @@ def test_runs_beyond_the_bound_are_refused_at_load(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------------------------ Ctrl-C
-PROGRESS_LINE = re.compile(r".+: run \d+ finished \(\d+/\d+ runs, [\d.]+ s\)")
 
 
 @needs_proc
@@ -507,7 +507,7 @@ def test_ctrl_c_stops_queued_batches_and_writes_a_partial_summary(tmp_path):
     assert p.returncode == 130
     assert took < 20, f"took {took:.1f} s to stop"
     # off a terminal the progress is a line per finished run (cosim.campaign.progress); besides them, one line
-    lines = [line for line in err.splitlines() if line.strip() and not PROGRESS_LINE.fullmatch(line)]
+    lines = [line for line in err.splitlines() if line.strip() and not RUN_LINE.fullmatch(line)]
     assert len(lines) == 1 and lines[0].startswith("interrupted: "), err
     summary = json.loads((out / "summary.json").read_text())
     records = sorted(int(f.stem[3:]) for f in (out / "records").glob("run*.npz"))

@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from dcukf.cosim.campaign.interrupts import ctrl_c_deferred
+from dcukf.cosim.campaign.progress import RUN_LINE
 from dcukf.cosim.campaign.signals import Stopped, exit_code, stop_signals_as_interrupt
 from dcukf.logs import read
 
@@ -154,7 +155,7 @@ def test_a_stop_signal_with_two_workers_keeps_finished_runs_and_leaves_no_proces
     )
     assert p.returncode == code, err
     assert took < 30, f"took {took:.1f} s to stop"
-    lines = [line for line in err.splitlines() if line.strip()]
+    lines = [line for line in err.splitlines() if line.strip() and not RUN_LINE.fullmatch(line)]
     name = signal.Signals(sig).name
     assert len(lines) == 1 and lines[0].startswith(f"interrupted by {name}: "), err
     assert settled(p.pid) == []
@@ -254,7 +255,7 @@ def test_a_stop_signal_under_helics_stops_federates_and_broker_with_a_summary(tm
         sig,
     )
     assert p.returncode == code, err
-    lines = [line for line in err.splitlines() if line.strip()]
+    lines = [line for line in err.splitlines() if line.strip() and not RUN_LINE.fullmatch(line)]
     assert len(lines) == 1 and lines[0].startswith("interrupted"), err
     assert settled(p.pid) == []
     summary = json.loads((out / "summary.json").read_text())
