@@ -207,10 +207,13 @@ def test_two_federates_of_two_nodes_match_the_embedded_master(embedded, tmp_path
 
 @needs_helics
 @pytest.mark.slow
-def test_full_length_run_matches_the_embedded_master(tmp_path):
+def test_full_length_run_matches_the_embedded_master(tmp_path, monkeypatch):
     from dcukf.cosim.campaign.engines import run_campaign
     from dcukf.cosim.distributed.launch import run_helics
 
+    # the node federates step node blocks (the numpy groups): the embedded run does the same arithmetic; over
+    # the full length the diverging estimators amplify the compiled kernels' last bits beyond the tolerance
+    monkeypatch.setenv("DCUKF_KERNEL", "numpy")
     run_campaign("three_inertia_multirate", overrides={"runs": 2}, out=tmp_path / "e", workers=1)
     run_helics("three_inertia_multirate", overrides={"runs": 2}, out=tmp_path / "h", timeout=120)
     _same_logs(tmp_path / "e", tmp_path / "h")
