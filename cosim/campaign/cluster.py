@@ -23,7 +23,7 @@ from dcukf.cosim.campaign.outcomes import Outcomes
 from dcukf.cosim.campaign.batch_stop import DaskStop
 from dcukf.cosim.campaign.diskspace import is_disk_full
 from dcukf.cosim.campaign.interrupts import ctrl_c_deferred, sigint_blocked, stop_signals_blocked
-from dcukf.cosim.campaign.processes import GRACE_S, WATCH_S, _detail, _stop_tracker, _tracker_pid
+from dcukf.cosim.campaign.processes import GRACE_S, WATCH_S, failure_detail, stop_tracker, tracker_pid
 from dcukf.cosim.errors import CosimError
 
 #: seconds to wait for a Dask scheduler before giving up
@@ -82,7 +82,7 @@ def run_on_dask(
     # the threads distributed starts spawn the LocalCluster's processes: with SIGINT blocked in them, the
     # terminal's Ctrl-C reaches only this process. The resource tracker is started first: starting it
     # unblocks SIGINT in the calling thread.
-    tracker_before = _tracker_pid()
+    tracker_before = tracker_pid()
     resource_tracker.ensure_running()
     try:
         with sigint_blocked():
@@ -152,7 +152,7 @@ def run_on_dask(
                 except Exception as exc:
                     if is_disk_full(exc):  # every batch would fail so: the campaign stops
                         raise
-                    outcomes.fail(b, f"Dask task failed on runs {b}: {_detail(exc)}")
+                    outcomes.fail(b, f"Dask task failed on runs {b}: {failure_detail(exc)}")
                 submit_next()
     except KeyboardInterrupt:
         if client is not None and futures and stop is not None:
@@ -165,4 +165,4 @@ def run_on_dask(
         if cluster is not None:
             cluster.close()
         if tracker_before is None:
-            _stop_tracker()
+            stop_tracker()

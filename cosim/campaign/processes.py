@@ -113,7 +113,7 @@ def _call(task: Callable, *args):
         _busy = False
 
 
-def _detail(exc: BaseException) -> str:
+def failure_detail(exc: BaseException) -> str:
     return "".join(traceback.format_exception_only(type(exc), exc)).strip()
 
 
@@ -202,11 +202,11 @@ def _signal(p: mp.Process, sig: int) -> None:
         pass
 
 
-def _tracker_pid() -> int | None:
+def tracker_pid() -> int | None:
     return getattr(getattr(resource_tracker, "_resource_tracker", None), "_pid", None)
 
 
-def _stop_tracker() -> None:
+def stop_tracker() -> None:
     """Stop the resource tracker (it is restarted on demand by the next multiprocessing user)."""
     gc.collect()  # the pools' queues unregister their semaphores when collected
     from multiprocessing.synchronize import SemLock
@@ -233,7 +233,7 @@ def run_on_processes(
     ``outcomes``; see the module docstring. Re-raises KeyboardInterrupt after stopping and joining every
     worker."""
     ctx = mp.get_context("spawn")  # FMU libraries and threads do not survive fork safely
-    tracker_before = _tracker_pid()
+    tracker_before = tracker_pid()
     if threading.current_thread() is threading.main_thread():
         resource_tracker.ensure_running()  # started now, outside the SIGINT block it would undo
     suspects: deque[list[int]] = deque()
@@ -305,8 +305,8 @@ def run_on_processes(
                 for s, h in (old or {}).items():
                     signal.signal(s, h)
             pool = None
-        if tracker_before is None and _tracker_pid() is not None:
-            _stop_tracker()
+        if tracker_before is None and tracker_pid() is not None:
+            stop_tracker()
         shutil.rmtree(scratch, ignore_errors=True)
 
 
@@ -335,7 +335,7 @@ def _collect(
         except Exception as exc:  # the batch raised: report its runs, the others go on
             if is_disk_full(exc):  # except on a full disk: every batch would fail so, the campaign stops
                 raise
-            outcomes.fail(b, f"batch of runs {b} failed: {_detail(exc)}")
+            outcomes.fail(b, f"batch of runs {b} failed: {failure_detail(exc)}")
             continue
         outcomes.done(b, records)
         if alone:

@@ -335,14 +335,14 @@ def test_ctrl_c_held_back_while_a_worker_starts_leaves_no_process(monkeypatch):
 
     monkeypatch.setattr(processes, "sigint_blocked", interrupted_block)
     monkeypatch.setattr(processes, "_signal", recorded_signal)
-    tracker_before = processes._tracker_pid()
+    tracker_before = processes.tracker_pid()
     with pytest.raises(KeyboardInterrupt):
         run_on_processes(_idle_task, iter([[0], [1], [2]]), lambda b: (b, 5.0), Outcomes(lambda recs: None), 2)
     assert len(calls) == 2
     assert len(stopped) == 2, "the worker started by the interrupted submit was not stopped"
     assert mp.active_children() == []
     if tracker_before is None:
-        assert processes._tracker_pid() is None, "the resource tracker this engine started is still running"
+        assert processes.tracker_pid() is None, "the resource tracker this engine started is still running"
 
 
 # ------------------------------------------------------------------------------------------------ resume / reuse
